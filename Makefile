@@ -1,0 +1,53 @@
+# Set-up, tests and the demo. Everything lives in .venv at the repo root.
+#
+#   make demo   create .venv if missing, bake the built-in Cornell box into out/
+#   make test   create .venv if missing, run pytest on tests/
+#
+# The repo root *is* the Python package `interleaved_radiosity` (a Blender
+# extension's layout). `make venv` makes it importable inside the venv with a
+# symlink  <site-packages>/interleaved_radiosity -> <repo root>, so
+# `.venv/bin/python -m interleaved_radiosity ...` works from any directory.
+
+PYTHON ?= $(shell for p in python3.11 python3.13 python3; do command -v $$p >/dev/null 2>&1 && { echo $$p; break; }; done)
+VENV   := .venv
+VPY    := $(VENV)/bin/python
+OUT    ?= out
+DEMO_ARGS ?=
+
+.PHONY: venv deps link test demo build validate clean
+
+venv: deps link
+
+# Creates .venv when missing; installs from PyPI only what does not import yet.
+deps:
+	@test -x $(VPY) || $(PYTHON) -m venv $(VENV)
+	@$(VPY) -c 'import bpy, embreex, numpy, pytest, hypothesis, matplotlib' 2>/dev/null || { set -e; ver=$$($(VPY) -c 'import sys; print("%d.%d" % sys.version_info[:2])'); \
+	case $$ver in \
+	  3.11) bpy='bpy==5.0.1'; numpy='numpy<2' ;; \
+	  3.13) bpy='bpy>=5.1'; numpy='numpy' ;; \
+	  *) echo "error: bpy wheels need Python 3.11 or 3.13, found $$ver (set PYTHON=...)" >&2; exit 2 ;; \
+	esac; \
+	$(VPY) -m pip install --quiet "$$bpy" embreex "$$numpy" pytest hypothesis matplotlib; }
+
+link:
+	@set -e; site=$$($(VPY) -c 'import sysconfig; print(sysconfig.get_paths()["purelib"])'); \
+	if [ "$$(readlink $$site/interleaved_radiosity 2>/dev/null)" != "$(CURDIR)" ]; then \
+	  rm -rf "$$site/interleaved_radiosity"; ln -s "$(CURDIR)" "$$site/interleaved_radiosity"; \
+	fi
+
+test: venv
+	$(VPY) -m pytest -q
+
+demo: venv
+	$(VPY) -m interleaved_radiosity demo --out-dir $(OUT) $(DEMO_ARGS)
+
+# Blender's own extension tool, shipped in the bpy wheel.
+BLENDER_EXT = $(shell $(VPY) -c 'import importlib.util as u, glob, os; print(glob.glob(os.path.join(os.path.dirname(u.find_spec("bpy").origin), "*", "scripts/addons_core/bl_pkg/cli/blender_ext.py"))[0])' 2>/dev/null)
+validate: venv
+	$(VPY) $(BLENDER_EXT) validate $(CURDIR)
+
+build: venv
+	mkdir -p dist && $(VPY) $(BLENDER_EXT) build --source-dir $(CURDIR) --output-dir dist
+
+clean:
+	rm -rf $(OUT) dist .pytest_cache
