@@ -1,0 +1,195 @@
+"""Elements: faces split to a maximum size, and the way back to the input corners.
+
+A face that needs no split is one element (a quad stays one element). A face
+with an edge longer than `max_element_size` has each of its triangles split
+into k x k sub-triangles, each its own element. Faces of more than two
+triangles (n-gons) are split per triangle, so every element has one or two
+triangles (`tris` is padded by repeating the first). Two-sided faces get a
+back element with the opposite normal.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .scene import SceneArrays
+
+# Relative to the scene diagonal squared: triangles smaller than this are
+# degenerate (zero area, collinear or repeated vertices) and get no element.
+DEGENERATE_AREA_REL = 1e-14
+
+
+@dataclass
+class Elements:
+    area: np.ndarray            # (n,)
+    normal: np.ndarray          # (n,3) unit
+    centroid: np.ndarray        # (n,3)
+    diameter: np.ndarray        # (n,) longest edge
+    tris: np.ndarray            # (n,2,3,3) the element's triangles (second may repeat the first, weight 0)
+    tri_weight: np.ndarray      # (n,2) 1 for a real triangle, 0 for padding
+    face: np.ndarray            # (n,) input face
+    back: np.ndarray            # (n,) bool: back side of a two-sided face
+    reflectance: np.ndarray     # (n,3)
+    emission: np.ndarray        # (n,3)
+    tri_vertices: np.ndarray    # (Ts,3,3) every element triangle, for element-level copies
+    tri_element: np.ndarray     # (Ts,)
+    corner_element: np.ndarray  # (T,3) front element at each input triangle corner, -1 if none
+    input_triangles: np.ndarray  # (T,3) vertex ids of the input triangles
+    diagonal: float             # scene bounding-box diagonal
+    degenerate: int             # input triangles skipped as degenerate
+
+    @property
+    def n(self) -> int:
+        return len(self.area)
+
+
+def _tri_area_normal(tri):
+    cr = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    a2 = np.linalg.norm(cr, axis=1)
+    return 0.5 * a2, cr / np.where(a2 > 0, a2, 1)[:, None]
+
+
+def _split_template(k):
+    """Barycentric corners (k^2,3,3) of a k x k split, and which sub-triangle holds each corner."""
+    tris = []
+    for i in range(k):
+        for j in range(k - i):
+            tris.append([(i, j), (i + 1, j), (i, j + 1)])
+            if i + j < k - 1:
+                tris.append([(i + 1, j), (i + 1, j + 1), (i, j + 1)])
+    ij = np.asarray(tris, float) / k                      # (k^2,3,2) in (u,v)
+    bary = np.stack([1 - ij[..., 0] - ij[..., 1], ij[..., 0], ij[..., 1]], axis=-1)
+    corner_sub = [int(np.argmax(np.isclose(bary[:, :, c], 1).any(1))) for c in range(3)]
+    return bary, corner_sub
+
+
+def build_elements(scene: SceneArrays, max_element_size: float = np.inf) -> Elements:
+    V, T, tf = scene.vertices, scene.triangles, scene.tri_face
+    tri = V[T]                                            # (T,3,3)
+    lo, hi = V.min(0), V.max(0)
+    diagonal = float(np.linalg.norm(hi - lo)) or 1.0
+    area, normal = _tri_area_normal(tri)
+    edge = np.max(np.linalg.norm(tri - np.roll(tri, 1, axis=1), axis=2), axis=1)
+    good = area > DEGENERATE_AREA_REL * diagonal ** 2
+    receiver = scene.face_receiver[tf] & good
+    nF = scene.n_faces
+
+    k_tri = np.ones(len(T), int)
+    if np.isfinite(max_element_size):
+        k_tri = np.maximum(1, np.ceil(edge / max_element_size - 1e-9)).astype(int)
+    tri_count = np.bincount(tf[receiver], minlength=nF)
+    face_k = np.zeros(nF, int)
+    np.maximum.at(face_k, tf[receiver], k_tri[receiver])
+    whole = (face_k == 1) & (tri_count <= 2) & (tri_count > 0)   # faces that are one element
+
+    # --- whole faces: one element each, one or two triangles
+    wf = np.flatnonzero(whole)
+    wt = np.flatnonzero(receiver & whole[tf])
+    order = np.argsort(tf[wt], kind="stable")
+    wt = wt[order]
+    face_to_el = np.full(nF, -1)
+    face_to_el[wf] = np.arange(len(wf))
+    el_of_wt = face_to_el[tf[wt]]
+    first = np.ones(len(wt), bool)
+    first[1:] = el_of_wt[1:] != el_of_wt[:-1]
+    slot = np.where(first, 0, 1)
+    w_tris = np.zeros((len(wf), 2, 3, 3))
+    w_wt = np.zeros((len(wf), 2))
+    w_tris[el_of_wt, slot] = tri[wt]
+    w_wt[el_of_wt, slot] = 1
+    single = w_wt[:, 1] == 0
+    w_tris[single, 1] = w_tris[single, 0]
+    corner_element = np.full((len(T), 3), -1)
+    corner_element[wt] = el_of_wt[:, None]
+    w_face = wf
+
+    # --- split triangles: k x k sub-triangles each, grouped by k
+    s_tris, s_face, s_src = [], [], []
+    st = np.flatnonzero(receiver & ~whole[tf])
+    n_el = len(wf)
+    for k in np.unique(k_tri[st]) if len(st) else []:
+        sel = st[k_tri[st] == k]
+        bary, corner_sub = _split_template(int(k))
+        sub = np.einsum("skc,tcj->tskj", bary, tri[sel])  # (t,k^2,3,3)
+        ids = n_el + np.arange(len(sel) * len(bary)).reshape(len(sel), len(bary))
+        corner_element[sel] = ids[:, corner_sub]
+        s_tris.append(sub.reshape(-1, 3, 3))
+        s_face.append(np.repeat(tf[sel], len(bary)))
+        n_el += ids.size
+    if s_tris:
+        s_tris = np.concatenate(s_tris)
+        s_face = np.concatenate(s_face)
+    else:
+        s_tris, s_face = np.zeros((0, 3, 3)), np.zeros(0, int)
+    s_pair = np.stack([s_tris, s_tris], axis=1)
+    s_w = np.tile([1.0, 0.0], (len(s_tris), 1))
+
+    tris = np.concatenate([w_tris, s_pair])
+    tri_weight = np.concatenate([w_wt, s_w])
+    face = np.concatenate([w_face, s_face]).astype(np.int64)
+    back = np.zeros(len(face), bool)
+
+    # --- back sides of two-sided faces
+    two = scene.face_two_sided[face]
+    if two.any():
+        bt = tris[two][:, :, ::-1].copy()
+        tris = np.concatenate([tris, bt])
+        tri_weight = np.concatenate([tri_weight, tri_weight[two]])
+        face = np.concatenate([face, face[two]])
+        back = np.concatenate([back, np.ones(int(two.sum()), bool)])
+
+    flat = tris.reshape(-1, 3, 3)
+    ta, tn = _tri_area_normal(flat)
+    ta = ta.reshape(-1, 2) * tri_weight
+    el_area = ta.sum(1)
+    el_normal = (tn.reshape(-1, 2, 3) * ta[..., None]).sum(1)
+    el_normal /= np.linalg.norm(el_normal, axis=1, keepdims=True)
+    tc = flat.mean(axis=1).reshape(-1, 2, 3)
+    el_centroid = (tc * ta[..., None]).sum(1) / el_area[:, None]
+    diam = np.max(np.linalg.norm(tris - tris[:, :, [1, 2, 0]], axis=3), axis=(1, 2))
+    # one-element faces of two triangles: the diameter is the longest span of the quad
+    pts = tris.reshape(-1, 6, 3)
+    span = np.linalg.norm(pts[:, :, None] - pts[:, None], axis=3).max(axis=(1, 2))
+    diam = np.maximum(diam, span)
+
+    real = tri_weight.reshape(-1) > 0
+    tri_vertices = flat[real]
+    tri_element = np.repeat(np.arange(len(face)), 2)[real]
+
+    warnings = []
+    degenerate = int((~good).sum())
+    return Elements(
+        area=el_area, normal=el_normal, centroid=el_centroid, diameter=diam, tris=tris,
+        tri_weight=tri_weight, face=face, back=back,
+        reflectance=scene.face_reflectance[face], emission=scene.face_emission[face],
+        tri_vertices=tri_vertices, tri_element=tri_element, corner_element=corner_element,
+        input_triangles=T, diagonal=diagonal, degenerate=degenerate)
+
+
+def corner_exitance(result, smooth: bool = True) -> np.ndarray:
+    """Exitance at each input triangle corner, (T,3,3); zeros where no element.
+
+    Flat: the element holding the corner. Smooth: the area-weighted mean over
+    every element that holds a corner at the same input vertex (vertex ids are
+    shared within an object and distinct across objects, so smoothing never
+    crosses objects).
+    """
+    el = result.elements
+    B = result.display_radiosity()
+    ce = el.corner_element
+    has = ce >= 0
+    out = np.zeros(ce.shape + (3,))
+    out[has] = B[ce[has]]
+    if not smooth:
+        return out
+    vid = el.input_triangles[has]
+    e = ce[has]
+    nv = int(el.input_triangles.max()) + 1
+    w = el.area[e]
+    acc = np.zeros((nv, 3))
+    wsum = np.zeros(nv)
+    np.add.at(acc, vid, B[e] * w[:, None])
+    np.add.at(wsum, vid, w)
+    out[has] = acc[vid] / wsum[vid][:, None]
+    return out

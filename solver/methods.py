@@ -1,0 +1,164 @@
+"""The iterative methods, as generators of steps over a shared state.
+
+Every method works on a `rows` provider with `row(i) -> G_i` (the symmetric
+throughput A_i F_ij as a float64 vector), the element areas, reflectances and
+initial exitances. Each `next()` performs one step (one row of work) and yields
+its kind. The driver in solve.py decides when to stop.
+
+Bookkeeping (DESIGN.md section 3): B radiosity, U unshot, K credit. After any
+sequence of shots and gathers the true residual E + P F B - B equals
+P F U - K, with 0 <= K <= P F U, so interleaving never double-counts energy.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+
+class DenseRows:
+    """Rows of a given dense F (tests, the exact solve): G = A_i F_ij."""
+
+    def __init__(self, F, area):
+        self.G = np.asarray(F, float) * np.asarray(area, float)[:, None]
+        self.n = len(area)
+        self.rows_computed = 0
+
+    def row(self, i):
+        self.rows_computed += 1
+        return self.G[i]
+
+
+class State:
+    def __init__(self, rows, area, rho, emission):
+        self.rows = rows
+        self.A = np.asarray(area, float)
+        self.rho = np.asarray(rho, float)
+        self.E = np.asarray(emission, float)
+        n = len(self.A)
+        self.B = self.E.copy()
+        self.U = self.E.copy()
+        self.K = np.zeros_like(self.E)
+        self.ffa = np.zeros(n)
+        self.shots = 0
+        self.gathers = 0
+        self.emitted = float((self.A[:, None] * self.E).sum()) or 1.0
+
+    # -- the two operations -------------------------------------------------
+    def shoot(self, i, amount=None):
+        """Shoot `amount` (default: all of U_i) from element i to everyone."""
+        u = self.U[i].copy() if amount is None else np.asarray(amount, float)
+        F_ji = self.rows.row(i) / self.A
+        d = self.rho * F_ji[:, None] * u[None, :]
+        if self.K.any():
+            s = np.minimum(self.K, d)
+            self.K -= s
+            d -= s
+        self.B += d
+        self.U += d
+        self.U[i] -= u
+        self.ffa += F_ji
+        self.shots += 1
+        return F_ji
+
+    def gather(self, r):
+        """Element r takes the first bounce of all unshot energy it is still owed."""
+        F_rj = self.rows.row(r) / self.A[r]
+        g = np.maximum(self.rho[r] * (F_rj @ self.U) - self.K[r], 0.0)
+        self.B[r] += g
+        self.U[r] += g
+        self.K[r] += g
+        self.gathers += 1
+
+    # -- helpers --------------------------------------------------------------
+    def shooter(self):
+        return int(np.argmax(np.abs(self.U).sum(1) * self.A))
+
+    def unshot_fraction(self):
+        return float((np.abs(self.U) * self.A[:, None]).sum()) / self.emitted
+
+    def ambient(self):
+        """Cohen et al.'s ambient term per element: rho_i * R * mean unshot."""
+        total_area = self.A.sum()
+        mean_rho = (self.rho * self.A[:, None]).sum(0) / total_area
+        mean_unshot = (self.U * self.A[:, None]).sum(0) / total_area
+        return self.rho * (mean_unshot / (1 - mean_rho))[None, :]
+
+
+def shooting(st: State):
+    while True:
+        st.shoot(st.shooter())
+        yield "shot"
+
+
+def overshooting(st: State):
+    """Feda & Purgathofer: shoot the unshot plus an estimate of what is still to come.
+
+    The shooter sends U_i + o_i and keeps -o_i as (negative) unshot, so the
+    bookkeeping stays exact and the solution still converges; o_i is the
+    shooter's share of the ambient term.
+    """
+    while True:
+        i = st.shooter()
+        o = np.maximum(st.ambient()[i], 0.0)
+        st.shoot(i, st.U[i] + o)
+        yield "shot"
+
+
+def interleaved(st: State, shots_per_session: int, gathers_per_session: int):
+    """Wu & Wang: S shots, then G gathers at the least covered elements."""
+    n = len(st.A)
+    can_gather = st.rho.sum(1) > 0
+    while True:
+        st.ffa[:] = 0.0
+        shooters = []
+        for _ in range(shots_per_session):
+            i = st.shooter()
+            st.shoot(i)
+            shooters.append(i)
+            yield "shot"
+        covered = st.ffa.copy()
+        covered[shooters] = np.inf
+        covered[~can_gather] = np.inf
+        g = min(gathers_per_session, int(np.isfinite(covered).sum()))
+        if g <= 0:
+            continue
+        picks = np.argpartition(covered, g - 1)[:g] if g < n else np.arange(n)
+        picks = picks[np.argsort(covered[picks], kind="stable")]
+        for r in picks:
+            st.gather(int(r))
+            yield "gather"
+
+
+def gathering(st: State):
+    """Gauss-Seidel sweeps; U holds each element's change at its last update."""
+    n = len(st.A)
+    st.U = st.E.copy()
+    while True:
+        for i in range(n):
+            F_ij = st.rows.row(i) / st.A[i]
+            new = st.E[i] + st.rho[i] * (F_ij @ st.B)
+            st.U[i] = new - st.B[i]
+            st.B[i] = new
+            st.gathers += 1
+            yield "gather"
+
+
+def exact(F, rho, emission):
+    """Dense direct solve of (I - P F) B = E, per channel."""
+    n = len(F)
+    B = np.empty_like(np.asarray(emission, float))
+    for c in range(B.shape[1]):
+        M = np.eye(n) - rho[:, c:c + 1] * F
+        B[:, c] = np.linalg.solve(M, emission[:, c])
+    return B
+
+
+def make_steps(method, st: State, shots_per_session=100, gathers_per_session=25):
+    if method == "shooting":
+        return shooting(st)
+    if method == "overshooting":
+        return overshooting(st)
+    if method == "interleaved":
+        return interleaved(st, shots_per_session, gathers_per_session)
+    if method == "gathering":
+        return gathering(st)
+    raise ValueError(f"{method!r} is not an iterative method")

@@ -1,0 +1,82 @@
+"""Options in, result out: the solver's public types."""
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+METHODS = ("interleaved", "shooting", "overshooting", "gathering", "exact")
+
+
+@dataclass
+class SolveOptions:
+    method: str = "interleaved"
+    shots_per_session: int = 100        # S
+    gathers_per_session: int = 25       # G
+    max_steps: int = 200_000            # shots + gathers (+ row updates for gathering)
+    tolerance: float = 1e-4             # stop when unshot energy / emitted energy <= this
+    time_limit: float = math.inf        # seconds of iteration
+    max_element_size: float = math.inf  # longest element edge, scene units
+    cache_memory_mb: float = 1024.0     # form-factor row cache budget
+    reference: bool = False             # also compute the exact solution and p-error
+    ambient: bool = False               # add Cohen's ambient term to the displayed result
+    seed: int = 0                       # sample jitter seed (results are deterministic)
+    threads: int = 2                    # ray-tracing threads
+    history_limit: int = 2000           # at most this many history rows (evenly strided)
+
+    def validate(self) -> "SolveOptions":
+        if self.method not in METHODS:
+            raise ValueError(f"unknown method {self.method!r}; choose one of {', '.join(METHODS)}")
+        for name in ("shots_per_session", "gathers_per_session", "threads", "history_limit"):
+            v = getattr(self, name)
+            if int(v) != v or v < (0 if name == "gathers_per_session" else 1):
+                raise ValueError(f"{name} must be a positive integer, got {v}")
+        if int(self.max_steps) != self.max_steps or self.max_steps < 0:
+            raise ValueError(f"max_steps must be a non-negative integer, got {self.max_steps}")
+        if not (self.tolerance >= 0):
+            raise ValueError(f"tolerance must be >= 0, got {self.tolerance}")
+        if not (self.time_limit > 0):
+            raise ValueError(f"time_limit must be > 0 seconds, got {self.time_limit}")
+        if not (self.max_element_size > 0):
+            raise ValueError(f"max_element_size must be > 0, got {self.max_element_size}")
+        if not (self.cache_memory_mb >= 0):
+            raise ValueError(f"cache_memory_mb must be >= 0, got {self.cache_memory_mb}")
+        return self
+
+    def as_dict(self) -> dict:
+        d = asdict(self)
+        return {k: (None if isinstance(v, float) and math.isinf(v) else v) for k, v in d.items()}
+
+
+@dataclass
+class Progress:
+    """What the callback sees after each step; return True from it to cancel."""
+    step: int
+    kind: str
+    seconds: float
+    unshot: float                 # unshot energy relative to the emitted energy
+    radiosity: np.ndarray         # (n,3) current exitance, read-only view
+
+
+@dataclass
+class Result:
+    radiosity: np.ndarray         # (n,3) exitance W/m^2 per element
+    elements: object              # mesh.Elements
+    history: list                 # dicts: step, kind, seconds, unshot[, perror]
+    stop_reason: str              # converged | max_steps | time_limit | cancelled
+    timings: dict
+    stats: dict
+    unshot: np.ndarray            # (n,3) what is still unshot (0 for exact)
+    ffa: np.ndarray               # (n,) covered form factor sum of the last session
+    reference: np.ndarray | None = None
+    perror: dict | None = None
+    ambient: np.ndarray | None = None   # (n,3) display-only correction, when asked for
+    warnings: list = field(default_factory=list)
+
+    @property
+    def converged(self) -> bool:
+        return self.stop_reason == "converged"
+
+    def display_radiosity(self) -> np.ndarray:
+        return self.radiosity if self.ambient is None else self.radiosity + self.ambient

@@ -1,0 +1,199 @@
+"""solve(scene, options, callback) -> Result: the solver's one entry point.
+
+`Solver` holds a bake in progress so a caller can run it in time slices (a
+modal operator) and read a consistent partial result between slices; `solve`
+runs one to the end. Seconds in the history count everything since the
+Solver was created (elements, BVH, direct light, form factors, iterations) but
+not the reference solve nor the p-error bookkeeping, which only measure.
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from . import methods
+from .error import perror_stats
+from .formfactor import FormFactors
+from .lights import direct_irradiance
+from .mesh import build_elements
+from .options import Progress, Result, SolveOptions
+from .scene import SceneArrays, SceneError
+from .visibility import Visibility
+
+# The exact (dense) solve needs n^2 float64 twice over: refuse beyond this.
+EXACT_MAX_ELEMENTS = 12_000
+
+
+class Solver:
+    def __init__(self, scene: SceneArrays, options: SolveOptions | None = None):
+        self.options = opts = (options or SolveOptions()).validate()
+        self._t0 = time.perf_counter()
+        self._paused = 0.0
+        self.timings = {}
+        scene = scene.validated()
+        self.warnings = list(scene.warnings)
+
+        t = time.perf_counter()
+        self.elements = el = build_elements(scene, opts.max_element_size)
+        self.timings["elements"] = time.perf_counter() - t
+        if el.degenerate:
+            self.warnings.append(f"{el.degenerate} degenerate triangle(s) skipped (zero area)")
+        if el.n == 0:
+            raise SceneError("nothing to bake: the scene has no receiving faces with area")
+
+        t = time.perf_counter()
+        V, T = scene.vertices, scene.triangles
+        tri = V[T]
+        area2 = np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+        self.visibility = Visibility(tri[area2 > 0], threads=opts.threads)
+        self.timings["bvh"] = time.perf_counter() - t
+
+        t = time.perf_counter()
+        self.irradiance = direct_irradiance(el, self.visibility, scene.lights)
+        self.initial = el.emission + el.reflectance * self.irradiance
+        self.timings["direct_light"] = time.perf_counter() - t
+        if not np.any(self.initial > 0):
+            raise SceneError("no light: no face emits and no light reaches any face")
+
+        self.reference = None
+        if opts.reference or opts.method == "exact":
+            self._check_exact_size()
+        if opts.reference:
+            self._pause()
+            t = time.perf_counter()
+            ff = FormFactors(el, self.visibility, cache_memory_mb=0)
+            self.reference = self._exact(ff)
+            self.timings["reference"] = time.perf_counter() - t
+            self._resume(t)
+
+        self.ff = FormFactors(el, self.visibility, opts.cache_memory_mb)
+        self.state = methods.State(self.ff, el.area, el.reflectance, self.initial)
+        self.history = []
+        self._stride = 1
+        self.step = 0
+        self.stop_reason = None
+        self._iter_seconds = 0.0
+        self._steps = None if opts.method == "exact" else methods.make_steps(
+            opts.method, self.state, opts.shots_per_session, opts.gathers_per_session)
+        self._record("start")
+
+    # ------------------------------------------------------------- timing
+    def elapsed(self) -> float:
+        return time.perf_counter() - self._t0 - self._paused
+
+    def _pause(self):
+        self._pause_start = time.perf_counter()
+
+    def _resume(self, _=None):
+        self._paused += time.perf_counter() - self._pause_start
+
+    # --------------------------------------------------------------- exact
+    def _check_exact_size(self):
+        n = self.elements.n
+        if n > EXACT_MAX_ELEMENTS:
+            gb = 2 * 8 * n * n / 1e9
+            raise SceneError(f"the exact solve needs a dense {n} x {n} matrix (~{gb:.1f} GB); "
+                             f"it is limited to {EXACT_MAX_ELEMENTS} elements: use a larger "
+                             "element size or an iterative method")
+
+    def _exact(self, ff):
+        G = ff.dense()
+        F = G / self.elements.area[:, None]
+        return methods.exact(F, self.elements.reflectance, self.initial)
+
+    # ------------------------------------------------------------- history
+    def _record(self, kind):
+        st = self.state
+        entry = {"step": self.step, "kind": kind, "seconds": self.elapsed(),
+                 "unshot": st.unshot_fraction() if self.options.method != "exact" or kind == "start" else 0.0,
+                 "shots": st.shots, "gathers": st.gathers, "rays": self.visibility.rays_cast}
+        if self.reference is not None:
+            self._pause()
+            entry["perror"] = perror_stats(st.B, self.reference, self.elements.area)
+            self._resume()
+        self.history.append(entry)
+        if len(self.history) > self.options.history_limit:
+            # keep the start, thin the rest, and record half as often from now on
+            self.history = self.history[:1] + self.history[2::2]
+            self._stride *= 2
+
+    # --------------------------------------------------------------- run
+    def done(self) -> bool:
+        return self.stop_reason is not None
+
+    def advance(self, seconds: float = np.inf, callback=None) -> bool:
+        """Run steps for up to `seconds`; True when the bake has finished."""
+        if self.done():
+            return True
+        opts = self.options
+        if opts.method == "exact":
+            t = time.perf_counter()
+            self.state.B = self._exact(self.ff)
+            self.state.U[:] = 0
+            self._iter_seconds += time.perf_counter() - t
+            self.step = 1
+            self.stop_reason = "converged"
+            self._record("solve")
+            return True
+        t_slice = time.perf_counter()
+        last_kind = "start"
+        while True:
+            if self.state.unshot_fraction() <= opts.tolerance:
+                self.stop_reason = "converged"
+            elif self.step >= opts.max_steps:
+                self.stop_reason = "max_steps"
+            elif self._iter_seconds + (time.perf_counter() - t_slice) >= opts.time_limit:
+                self.stop_reason = "time_limit"
+            if self.stop_reason:
+                break
+            last_kind = next(self._steps)
+            self.step += 1
+            if self.step % self._stride == 0:
+                self._record(last_kind)
+            if callback is not None:
+                prog = Progress(self.step, last_kind, self.elapsed(), self.state.unshot_fraction(), self.state.B)
+                if callback(prog):
+                    self.stop_reason = "cancelled"
+                    break
+            if time.perf_counter() - t_slice >= seconds:
+                break
+        self._iter_seconds += time.perf_counter() - t_slice
+        if self.stop_reason and self.history[-1]["step"] != self.step:
+            self._record(last_kind)
+        return self.done()
+
+    def cancel(self):
+        if not self.done():
+            self.stop_reason = "cancelled"
+            if self.history[-1]["step"] != self.step:
+                self._record("cancel")
+
+    def result(self) -> Result:
+        """A consistent snapshot (copies), finished or not."""
+        st = self.state
+        timings = dict(self.timings)
+        timings["form_factors"] = self.ff.seconds
+        timings["iterations"] = max(self._iter_seconds - self.ff.seconds, 0.0)
+        timings["total"] = self.elapsed()
+        el = self.elements
+        stats = {"elements": el.n, "triangles": int(len(el.input_triangles)),
+                 "element_triangles": int(len(el.tri_vertices)), "steps": self.step,
+                 "shots": st.shots, "gathers": st.gathers, "rays": self.visibility.rays_cast,
+                 "rows_computed": self.ff.rows_computed, "rows_cached": len(self.ff.cache),
+                 "degenerate_triangles": el.degenerate}
+        res = Result(
+            radiosity=st.B.copy(), elements=el, history=list(self.history),
+            stop_reason=self.stop_reason or "running", timings=timings, stats=stats,
+            unshot=st.U.copy(), ffa=st.ffa.copy(), reference=self.reference,
+            ambient=st.ambient() if self.options.ambient else None, warnings=list(self.warnings))
+        if self.reference is not None:
+            res.perror = perror_stats(st.B, self.reference, el.area)
+        return res
+
+
+def solve(scene: SceneArrays, options: SolveOptions | None = None, callback=None) -> Result:
+    """Bake `scene` with `options`; `callback(Progress)` may return True to cancel."""
+    s = Solver(scene, options)
+    s.advance(callback=callback)
+    return s.result()
