@@ -8,8 +8,8 @@ import json
 import math
 import os
 import sys
-import tempfile
 import time
+import uuid
 from dataclasses import asdict, dataclass, field
 
 from ..solver.options import SolveOptions
@@ -151,17 +151,20 @@ def run_bake(settings: BakeSettings, depsgraph=None, callback=None) -> BakeOutco
 
 
 def atomic_write(path, write, suffix=""):
-    """Call write(tmp_path) then move tmp_path onto path; no partial file on failure."""
+    """Call write(tmp_path) with a fresh (not yet existing) path beside `path`,
+    then move it onto `path`; on failure no file is left behind."""
     path = os.path.abspath(path)
-    d = os.path.dirname(path) or "."
-    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=suffix, dir=d)
-    os.close(fd)
+    d, base = os.path.split(path)
+    tmp = os.path.join(d, f".{base}.tmp-{os.getpid()}-{uuid.uuid4().hex[:8]}{suffix}")
     try:
         write(tmp)
+        if not os.path.exists(tmp):
+            raise OSError(f"could not write {path}")
         os.replace(tmp, path)
     except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+        for junk in (tmp, tmp + "1"):       # Blender's .blend1 backup, should it appear
+            if os.path.exists(junk):
+                os.unlink(junk)
         raise
 
 
