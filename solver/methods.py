@@ -94,11 +94,14 @@ def overshooting(st: State):
 
     The shooter sends U_i + o_i and keeps -o_i as (negative) unshot, so the
     bookkeeping stays exact and the solution still converges; o_i is the
-    shooter's share of the ambient term.
+    shooter's share of the ambient term, capped at U_i (an over-relaxation
+    factor of at most 2: uncapped, a bright closed room makes the shooter's
+    negative remainder the largest again and it shoots forever). Negative
+    unshot is shot back as it is.
     """
     while True:
         i = st.shooter()
-        o = np.maximum(st.ambient()[i], 0.0)
+        o = np.clip(st.ambient()[i], 0.0, np.maximum(st.U[i], 0.0))
         st.shoot(i, st.U[i] + o)
         yield "shot"
 

@@ -1,0 +1,35 @@
+"""Small scene builders shared by the solver tests (no bpy)."""
+import numpy as np
+
+from solver.scene import SceneArrays
+
+
+def quads_to_arrays(quads, reflectance=0.5, emission=0.0, two_sided=False):
+    """One face per quad (4 corners, counter-clockwise seen from the front)."""
+    V, T, tf = [], [], []
+    for f, q in enumerate(quads):
+        base = 4 * f
+        V.extend(np.asarray(q, float))
+        T += [(base, base + 1, base + 2), (base, base + 2, base + 3)]
+        tf += [f, f]
+    F = len(quads)
+    rho = np.broadcast_to(np.asarray(reflectance, float).reshape(-1, 3) if np.ndim(reflectance) else np.full((1, 3), reflectance), (F, 3)).copy()
+    em = np.broadcast_to(np.asarray(emission, float).reshape(-1, 3) if np.ndim(emission) else np.full((1, 3), emission), (F, 3)).copy()
+    return SceneArrays(np.array(V), np.array(T), np.array(tf), rho, em,
+                       face_two_sided=np.full(F, two_sided))
+
+
+def random_dense_system(rng, n):
+    """A random symmetric throughput G with row sums of F = G/A below 1."""
+    A = rng.uniform(0.2, 3.0, n)
+    G = rng.uniform(0, 1, (n, n)) * (rng.uniform(0, 1, (n, n)) < 0.6)
+    G[0, 1] = 0.5  # never all zero
+    G = np.triu(G, 1)
+    G = G + G.T
+    F = G / A[:, None]
+    F *= rng.uniform(0.3, 0.999) / F.sum(1).max()
+    G = F * A[:, None]
+    rho = rng.uniform(0, 0.95, (n, 3))
+    E = np.where(rng.uniform(0, 1, (n, 1)) < 0.2, rng.uniform(0, 10, (n, 3)), 0.0)
+    E[0] = rng.uniform(1, 10, 3)
+    return A, G / A[:, None], rho, E
