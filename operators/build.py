@@ -18,6 +18,11 @@ def principled_material(name, base_color, emission_color=(0, 0, 0), emission_str
     bsdf.inputs["Emission Color"].default_value = (*emission_color, 1.0)
     bsdf.inputs["Emission Strength"].default_value = emission_strength
     bsdf.inputs["Roughness"].default_value = 1.0
+    # Purely diffuse, like the radiosity model: no specular layer (its white
+    # ~4% reflection would tint the coloured walls' weak channels in Cycles).
+    spec = bsdf.inputs.get("Specular IOR Level") or bsdf.inputs.get("Specular")
+    if spec is not None:
+        spec.default_value = 0.0
     mat.diffuse_color = (*base_color, 1.0)
     return mat
 
@@ -67,11 +72,52 @@ def cornell_camera(scene):
     return obj
 
 
-def new_cornell_scene(cell_size=0.05, light_strength=15.0):
+def ceiling_cut_around(ceiling, light, cell_size):
+    """Re-grid an axis-aligned horizontal ceiling so element edges follow the light's outline.
+
+    The Cornell light hangs 0.1 mm under the ceiling and emits from both sides
+    (as Cycles' mesh emission does). A ceiling element that straddles the
+    light's outline would spread the energy trapped in that gap over its whole
+    area, i.e. leak it into the room (measured: the room 40-56% too bright
+    against Cycles). With the ceiling cut along the outline, that energy stays
+    on the elements hidden above the light.
+    """
+    v = np.asarray(ceiling.vertices, float)
+    lv = np.asarray(light.vertices, float)
+    xs = np.unique(np.round([v[:, 0].min(), lv[:, 0].min(), lv[:, 0].max(), v[:, 0].max()], 9))
+    ys = np.unique(np.round([v[:, 1].min(), lv[:, 1].min(), lv[:, 1].max(), v[:, 1].max()], 9))
+    z = float(v[:, 2].mean())
+    f0 = np.asarray(ceiling.faces)[0]
+    p = v[f0]
+    down = np.cross(p[1] - p[0], p[2] - p[0])[2] < 0
+    verts, faces, off = [], [], 0
+    for x0, x1 in zip(xs[:-1], xs[1:]):
+        for y0, y1 in zip(ys[:-1], ys[1:]):
+            q = [(x0, y0, z), (x1, y0, z), (x1, y1, z), (x0, y1, z)]
+            if down:
+                q = q[::-1]
+            pts, f = scenes.grid_quad(q, cell_size)
+            verts.append(pts)
+            faces.append(f + off)
+            off += len(pts)
+    ceiling.vertices = np.concatenate(verts)
+    ceiling.faces = np.concatenate(faces)
+    return ceiling
+
+
+def cornell_objects(cell_size=0.05, light_strength=15.0, cut_ceiling=True):
+    objs = scenes.cornell_box(cell_size, light_strength)
+    if cut_ceiling:
+        by_name = {o.name: o for o in objs}
+        ceiling_cut_around(by_name["Ceiling"], by_name["Light"], cell_size)
+    return objs
+
+
+def new_cornell_scene(cell_size=0.05, light_strength=15.0, cut_ceiling=True):
     """Empty the file, then build the Cornell box with a camera and a black world."""
     bpy.ops.wm.read_homefile(use_empty=True)
     scene = bpy.context.scene
-    objs = add_scene_objects(scenes.cornell_box(cell_size, light_strength))
+    objs = add_scene_objects(cornell_objects(cell_size, light_strength, cut_ceiling))
     black_world(scene)
     cornell_camera(scene)
     return objs
