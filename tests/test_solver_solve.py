@@ -1,0 +1,195 @@
+"""The solve() driver: stop criteria, cancel, history, errors, lights, p-error."""
+import numpy as np
+import pytest
+
+from solver import PointLight, SceneError, SolveOptions, Solver, SunLight, AreaLight, solve
+from solver.error import estimated_perror, perror, perror_stats
+from solver.mesh import corner_exitance
+from solver.scenes import cornell_box, to_arrays
+
+from solver_helpers import quads_to_arrays
+
+FLOOR = [(0, 0, 0), (1, 0, 0), (1, 1, 0), (0, 1, 0)]
+
+
+@pytest.fixture(scope="module")
+def cornell():
+    return to_arrays(cornell_box(cell_size=0.14))
+
+
+def test_max_steps_stops_and_says_so(cornell):
+    res = solve(cornell, SolveOptions(method="shooting", max_steps=7, tolerance=0))
+    assert res.stop_reason == "max_steps" and res.stats["steps"] == 7
+    assert not res.converged
+
+
+def test_time_limit_stops(cornell):
+    res = solve(cornell, SolveOptions(method="gathering", time_limit=0.05, tolerance=0))
+    assert res.stop_reason == "time_limit"
+
+
+def test_callback_can_cancel_and_leaves_a_consistent_result(cornell):
+    seen = []
+
+    def cb(p):
+        seen.append(p.step)
+        return p.step >= 5
+
+    res = solve(cornell, SolveOptions(method="interleaved", shots_per_session=3, gathers_per_session=2), cb)
+    assert res.stop_reason == "cancelled" and seen == [1, 2, 3, 4, 5]
+    assert np.all(np.isfinite(res.radiosity)) and np.all(res.radiosity >= 0)
+
+
+def test_time_slices_reach_the_same_answer_as_one_run(cornell):
+    opts = SolveOptions(method="interleaved", tolerance=1e-3)
+    whole = solve(cornell, opts)
+    s = Solver(cornell, opts)
+    slices = 0
+    while not s.advance(seconds=0.01):
+        slices += 1
+        partial = s.result()
+        assert partial.stop_reason == "running"
+    assert slices > 0
+    assert np.array_equal(s.result().radiosity, whole.radiosity)
+
+
+def test_history_with_reference_carries_perror_and_ends_low(cornell):
+    res = solve(cornell, SolveOptions(method="interleaved", reference=True, tolerance=1e-5))
+    h = res.history
+    assert h[0]["kind"] == "start" and h[-1]["step"] == res.stats["steps"]
+    secs = [e["seconds"] for e in h]
+    assert secs == sorted(secs)
+    assert all({"step", "kind", "seconds", "unshot", "perror"} <= set(e) for e in h)
+    assert h[-1]["perror"]["all"]["mean"] < 1e-3 < h[0]["perror"]["all"]["mean"]
+    assert res.perror["all"]["mean"] == h[-1]["perror"]["all"]["mean"]
+
+
+def test_history_is_bounded(cornell):
+    res = solve(cornell, SolveOptions(method="shooting", tolerance=1e-6, history_limit=50))
+    assert len(res.history) <= 51 and res.history[-1]["step"] == res.stats["steps"]
+
+
+def test_deterministic(cornell):
+    a = solve(cornell, SolveOptions(max_steps=300))
+    b = solve(cornell, SolveOptions(max_steps=300))
+    assert np.array_equal(a.radiosity, b.radiosity)
+
+
+def test_light_quad_keeps_its_emission(cornell):
+    res = solve(cornell, SolveOptions(tolerance=1e-4))
+    el = res.elements
+    light = el.emission.max(1) > 0
+    assert light.sum() > 0
+    assert np.allclose(res.radiosity[light], el.emission[light])  # black base colour
+
+
+def test_no_light_is_an_error():
+    arr = quads_to_arrays([FLOOR])
+    with pytest.raises(SceneError, match="no light"):
+        solve(arr)
+
+
+def test_nothing_to_bake_is_an_error():
+    arr = quads_to_arrays([FLOOR], emission=1.0)
+    arr.face_receiver = np.array([False])
+    with pytest.raises(SceneError, match="nothing to bake"):
+        solve(arr)
+
+
+def test_bad_options_are_rejected():
+    with pytest.raises(ValueError, match="unknown method"):
+        SolveOptions(method="magic").validate()
+    with pytest.raises(ValueError, match="tolerance"):
+        SolveOptions(tolerance=-1).validate()
+
+
+def test_degenerate_triangles_are_skipped_and_counted():
+    arr = quads_to_arrays([FLOOR, [(0, 0, 1), (1, 0, 1), (2, 0, 1), (3, 0, 1)]], emission=1.0)
+    res = solve(arr, SolveOptions(method="exact"))
+    assert res.elements.n == 1 and res.stats["degenerate_triangles"] == 2
+    assert any("degenerate" in w for w in res.warnings)
+
+
+# --- lights in Cycles units ---------------------------------------------------
+
+def _lit_floor(light, size=0.02):
+    arr = quads_to_arrays([[(-size, -size, 0), (size, -size, 0), (size, size, 0), (-size, size, 0)]],
+                          reflectance=0.5)
+    arr.lights = [light]
+    return solve(arr, SolveOptions(method="exact"))
+
+
+def test_point_light_irradiance():
+    P = 100.0
+    res = _lit_floor(PointLight(np.array([0, 0, 2.0]), np.full(3, P)))
+    H = P / (4 * np.pi) / 4.0
+    assert res.radiosity[0] == pytest.approx(0.5 * H * np.ones(3), rel=1e-3)
+
+
+def test_sun_irradiance_with_cosine():
+    d = np.array([0, np.sin(0.5), -np.cos(0.5)])
+    res = _lit_floor(SunLight(d, np.full(3, 3.0)))
+    assert res.radiosity[0] == pytest.approx(0.5 * 3.0 * np.cos(0.5) * np.ones(3), rel=1e-9)
+
+
+def test_area_light_small_and_far_behaves_like_its_power():
+    s = 0.01  # a 2 cm square light 2 m above, facing down: H ~ P/A * A cos^2/(pi d^2)
+    poly = np.array([(-s, -s, 2), (-s, s, 2), (s, s, 2), (s, -s, 2)], float)
+    res = _lit_floor(AreaLight(poly, np.full(3, 100.0)))
+    H = 100.0 / (np.pi * 4.0)
+    assert res.radiosity[0] == pytest.approx(0.5 * H * np.ones(3), rel=2e-3)
+
+
+def test_area_light_is_one_sided():
+    s = 0.01
+    poly = np.array([(-s, -s, 2), (s, -s, 2), (s, s, 2), (-s, s, 2)], float)  # faces up
+    arr = quads_to_arrays([[(-1, -1, 0), (1, -1, 0), (1, 1, 0), (-1, 1, 0)]])
+    arr.lights = [AreaLight(poly, np.full(3, 100.0))]
+    with pytest.raises(SceneError, match="no light"):
+        solve(arr)
+
+
+def test_shadowed_point_light():
+    arr = quads_to_arrays([FLOOR, [(-1, -1, 1), (2, -1, 1), (2, 2, 1), (-1, 2, 1)]])
+    arr.face_receiver = np.array([True, False])
+    arr.lights = [PointLight(np.array([0.5, 0.5, 3.0]), np.full(3, 100.0))]
+    with pytest.raises(SceneError, match="no light"):
+        solve(arr)
+
+
+# --- p-error --------------------------------------------------------------
+
+def test_perror_sign_and_floor():
+    ref = np.array([[1.0, 1, 1], [2, 2, 2], [0, 0, 0]])
+    B = np.array([[0.5, 1, 1], [3, 2, 2], [0, 0, 0]])
+    A = np.ones(3)
+    p = perror(B, ref, A)
+    assert p[0, 0] == -0.5 and p[1, 0] == 0.5 and np.all(np.isfinite(p)) and p[2, 0] == 0
+    s = perror_stats(B, ref, A)
+    assert s["r"]["max"] == 0.5 and s["g"]["max"] == 0
+    assert s["r"]["mean"] == pytest.approx(1 / 3)
+
+
+def test_estimated_error_tracks_the_true_error(cornell):
+    s = Solver(cornell, SolveOptions(method="shooting", reference=True, tolerance=0, max_steps=10**6))
+    est, true = [], []
+    for _ in range(6):
+        s.options.max_steps = s.step + 40
+        s.stop_reason = None
+        s.advance()
+        st = s.state
+        A = s.elements.area
+        est.append(float((estimated_perror(st.B, st.U, A, s.elements.reflectance).mean(1) * A).sum() / A.sum()))
+        true.append(perror_stats(st.B, s.reference, A)["all"]["mean"])
+    assert np.all(np.diff(est) < 0) and np.all(np.diff(true) < 0)
+    assert np.corrcoef(np.log(est), np.log(true))[0, 1] > 0.9
+
+
+def test_corner_values_flat_and_smooth(cornell):
+    res = solve(cornell, SolveOptions(tolerance=1e-3))
+    flat = corner_exitance(res, smooth=False)
+    smooth = corner_exitance(res, smooth=True)
+    assert flat.shape == smooth.shape == (len(cornell.triangles), 3, 3)
+    assert np.all(np.isfinite(smooth)) and np.all(smooth >= 0)
+    # smoothing is an average: it stays within the range of the flat values
+    assert smooth.max() <= flat.max() * (1 + 1e-12) and smooth.min() >= flat.min() - 1e-12
