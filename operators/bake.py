@@ -1,5 +1,4 @@
 """The bake operator, ``bpy.ops.radiosity.bake()`` (blocking; progress lines in background)."""
-from __future__ import annotations
 
 import bpy
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, StringProperty

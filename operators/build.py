@@ -11,7 +11,7 @@ from ..solver import scenes
 
 def principled_material(name, base_color, emission_color=(0, 0, 0), emission_strength=0.0):
     mat = bpy.data.materials.new(name)
-    if hasattr(mat, "use_nodes") and not mat.use_nodes:   # use_nodes is always on in 5.0+
+    if bpy.app.version < (5, 0, 0) and not mat.use_nodes:   # use_nodes is always on in 5.0+
         mat.use_nodes = True
     bsdf = next(n for n in mat.node_tree.nodes if n.type == "BSDF_PRINCIPLED")
     bsdf.inputs["Base Color"].default_value = (*base_color, 1.0)

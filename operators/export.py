@@ -176,11 +176,16 @@ def read_material(mat, warn):
 
 # --------------------------------------------------------------------------- visibility
 
+BAKE_OUTPUT_COLLECTION = "Radiosity Bake"   # writeback.BAKE_COLLECTION: our own output, never input
+
+
 def _render_visible(obj) -> bool:
     obj = obj.original
     if obj.hide_render:
         return False
     cols = obj.users_collection
+    if any(c.name == BAKE_OUTPUT_COLLECTION for c in cols):
+        return False
     return not cols or any(not c.hide_render for c in cols)
 
 

@@ -7,7 +7,7 @@ import bpy
 def _attribute_material(attribute):
     """Emission shader (strength 1) fed by the colour attribute: renders the bake as is."""
     mat = bpy.data.materials.get("Radiosity View") or bpy.data.materials.new("Radiosity View")
-    if hasattr(mat, "use_nodes") and not mat.use_nodes:
+    if bpy.app.version < (5, 0, 0) and not mat.use_nodes:
         mat.use_nodes = True
     nt = mat.node_tree
     nt.nodes.clear()

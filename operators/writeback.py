@@ -17,12 +17,16 @@ import bpy
 import numpy as np
 
 from ..solver.mesh import corner_exitance
-
-BAKE_COLLECTION = "Radiosity Bake"
+from .export import BAKE_OUTPUT_COLLECTION as BAKE_COLLECTION
 
 
 class WritebackError(Exception):
     """The result cannot be written; one-line message."""
+
+
+def _check_finite(values):
+    if not np.all(np.isfinite(values)) or np.abs(values).max(initial=0) > np.finfo(np.float32).max:
+        raise WritebackError("the solver returned non-finite or out-of-range radiosity; nothing written")
 
 
 @dataclass
@@ -37,6 +41,7 @@ def plan_corner_colours(export, result, smooth: bool = True):
 
     Returns (planned list, skipped list of 'object: reason' strings)."""
     ce = corner_exitance(result, smooth) / math.pi              # (T,3,3) radiance
+    _check_finite(ce)
     planned, skipped = [], []
     for om in export.objects:
         if not om.writable:
@@ -100,6 +105,7 @@ def plan_new_meshes(export, result, smooth: bool = True):
     """Element-level copies: one new mesh per exported object, front elements only."""
     el = result.elements
     rad = result.display_radiosity() / math.pi
+    _check_finite(rad)
     face_start = np.array([om.face_start for om in export.objects])
     tri_el = np.asarray(el.tri_element)
     tri_face = np.asarray(el.face)[tri_el]
