@@ -1,0 +1,76 @@
+"""Oracle: Blender's own Cycles path tracer baking the same scene to a colour attribute.
+
+Cycles' COMBINED bake to a colour attribute stores outgoing radiance, the same
+quantity we store (exitance / pi), so the two attributes sit side by side on the
+same meshes and are compared as area-weighted means per object.
+
+Measured here (cell 0.1 m, 248 elements, Cycles 64 samples, 2 threads): every
+object and channel within 5.5% (floor -3..-4.5%, back wall +4..+5%, red wall
++5%; the light exactly). The gap is the discretisation: Cycles samples radiance
+at the vertices, we store area-weighted element means.
+"""
+import numpy as np
+import pytest
+
+bpy = pytest.importorskip("bpy")
+
+from blender_helpers import area_mean  # noqa: E402
+
+from interleaved_radiosity.operators import build, pipeline  # noqa: E402
+
+TOLERANCE = 0.08            # relative, per object and channel
+
+
+@pytest.fixture(autouse=True)
+def fresh_file():
+    bpy.ops.wm.read_homefile(use_empty=True)
+    yield
+    bpy.ops.wm.read_homefile(use_empty=True)
+
+
+def cycles_bake(objs, name="Cycles", samples=64):
+    scene = bpy.context.scene
+    scene.render.engine = "CYCLES"
+    c = scene.cycles
+    c.device = "CPU"
+    c.samples = samples
+    c.use_adaptive_sampling = False
+    c.use_denoising = False
+    c.max_bounces = c.diffuse_bounces = 64
+    c.glossy_bounces = c.transmission_bounces = c.transparent_max_bounces = 0
+    c.sample_clamp_direct = c.sample_clamp_indirect = 0.0
+    c.seed = 1
+    scene.render.threads_mode, scene.render.threads = "FIXED", 2
+    bpy.ops.object.select_all(action="DESELECT")
+    for o in objs:
+        attr = o.data.color_attributes.new(name, "FLOAT_COLOR", "CORNER")
+        o.data.color_attributes.active_color = attr
+        o.select_set(True)
+    bpy.context.view_layer.objects.active = objs[0]
+    assert bpy.ops.object.bake(type="COMBINED", target="VERTEX_COLORS") == {"FINISHED"}
+
+
+def test_cornell_box_agrees_with_cycles():
+    objs = build.new_cornell_scene(0.1)          # black world, purely diffuse materials
+    pipeline.run_bake(pipeline.BakeSettings(method="interleaved", tolerance=1e-5))
+    cycles_bake(objs)
+    rows = []
+    for o in objs:
+        ours, ref = area_mean(o, "Radiosity"), area_mean(o, "Cycles")
+        rows.append((o.name, ours, ref, ours / ref - 1))
+    table = "\n".join(f"{n:10s} ours {np.round(a, 4)} cycles {np.round(b, 4)} rel {np.round(r, 3)}"
+                      for n, a, b, r in rows)
+    for name, ours, ref, rel in rows:
+        assert np.all(np.abs(rel) < TOLERANCE), f"{name} disagrees with Cycles:\n{table}"
+
+
+def test_furnace_agrees_with_cycles():
+    """Closed box, all faces emitting 1 with reflectance 0.5: both give 1/(1-0.5) = 2."""
+    from interleaved_radiosity.solver import scenes
+    objs = build.add_scene_objects(scenes.closed_box(1.0, 3, reflectance=0.5, strength=1.0))
+    build.black_world(bpy.context.scene)
+    pipeline.run_bake(pipeline.BakeSettings(method="gathering", tolerance=1e-7))
+    cycles_bake(objs, samples=32)
+    ours, ref = area_mean(objs[0], "Radiosity"), area_mean(objs[0], "Cycles")
+    np.testing.assert_allclose(ours, 2.0, rtol=5e-3)
+    np.testing.assert_allclose(ref, 2.0, rtol=0.05)
