@@ -12,8 +12,11 @@ def register():
     import bpy
 
     from .operators import bake
+    from .ui import panel, props
 
     bake.register()
+    props.register()
+    panel.register()
     if hasattr(bpy.utils, "register_cli_command") and _cli_handle is None:
         from .operators import cli
 
@@ -25,8 +28,11 @@ def unregister():
     import bpy
 
     from .operators import bake
+    from .ui import panel, props
 
     if _cli_handle is not None and hasattr(bpy.utils, "unregister_cli_command"):
         bpy.utils.unregister_cli_command(_cli_handle)
         _cli_handle = None
+    panel.unregister()
+    props.unregister()
     bake.unregister()

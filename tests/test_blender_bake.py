@@ -279,3 +279,11 @@ def test_cli_errors_exit_2_without_output(tmp_path, case):
                 "nothing": "nothing to bake", "unwritable": "does not exist"}[case]
     assert expected in lines[0]
     assert not os.listdir(outdir)
+
+
+def test_scene_settings_drive_operator(addon):
+    build.new_cornell_scene(CELL)
+    s = bpy.context.scene.radiosity
+    s.tolerance, s.attribute, s.method = 1e-3, "FromPanel", "shooting"
+    assert bpy.ops.radiosity.bake(**s.operator_kwargs()) == {"FINISHED"}
+    check_baked("FromPanel")
