@@ -18,7 +18,10 @@ class SolveOptions:
     tolerance: float = 1e-4             # stop when unshot energy / emitted energy <= this
     time_limit: float = math.inf        # seconds of iteration
     max_element_size: float = math.inf  # longest element edge, scene units
-    cache_memory_mb: float = 1024.0     # form-factor row cache budget
+    cache_memory_mb: float = 1024.0     # form-factor rows kept in memory; the whole matrix
+                                        # is built up front when it fits (fastest route)
+    memory_budget_mb: float = 8192.0    # refuse work (exact solve) that needs more than this
+    closure_correction: bool = True     # closed rooms: rows of F sum to exactly 1 (closure.py)
     reference: bool = False             # also compute the exact solution and p-error
     ambient: bool = False               # add Cohen's ambient term to the displayed result
     seed: int = 0                       # sample jitter seed (results are deterministic)
@@ -42,6 +45,8 @@ class SolveOptions:
             raise ValueError(f"max_element_size must be > 0, got {self.max_element_size}")
         if not (self.cache_memory_mb >= 0):
             raise ValueError(f"cache_memory_mb must be >= 0, got {self.cache_memory_mb}")
+        if not (self.memory_budget_mb > 0):
+            raise ValueError(f"memory_budget_mb must be > 0, got {self.memory_budget_mb}")
         return self
 
     def as_dict(self) -> dict:
@@ -72,6 +77,7 @@ class Result:
     reference: np.ndarray | None = None
     perror: dict | None = None
     ambient: np.ndarray | None = None   # (n,3) display-only correction, when asked for
+    error_bound: dict | None = None     # guaranteed bound on |p-error| (see Solver.error_bound)
     warnings: list = field(default_factory=list)
 
     @property

@@ -13,7 +13,8 @@ import time
 import numpy as np
 
 from . import methods
-from .error import perror_stats
+from .closure import is_closed, normalise_closed
+from .error import floors, perror_stats
 from .formfactor import FormFactors
 from .lights import direct_irradiance
 from .mesh import build_elements
@@ -21,8 +22,20 @@ from .options import Progress, Result, SolveOptions
 from .scene import SceneArrays, SceneError
 from .visibility import Visibility
 
-# The exact (dense) solve needs n^2 float64 twice over: refuse beyond this.
-EXACT_MAX_ELEMENTS = 12_000
+
+
+class DenseMatrixRows:
+    """Rows served from a whole G matrix built up front (it fit the cache budget)."""
+
+    def __init__(self, G, ff):
+        self.G = G
+        self.ff = ff
+        self.n = len(G)
+        self.rows_computed = 0
+
+    def row(self, i):
+        self.rows_computed += 1
+        return self.G[i].astype(np.float64, copy=False)
 
 
 class Solver:
@@ -56,19 +69,35 @@ class Solver:
         if not np.any(self.initial > 0):
             raise SceneError("no light: no face emits and no light reaches any face")
 
-        self.reference = None
         if opts.reference or opts.method == "exact":
             self._check_exact_size()
+        self.ff = FormFactors(el, self.visibility, opts.cache_memory_mb)
+        self.closed = None
+        self.rows = self.ff
+        n = el.n
+        # The whole matrix, when it fits, is the fastest route for every
+        # method (one batched computation, no recomputed rows).
+        if 8 * n * n <= opts.cache_memory_mb * 2**20 or opts.method == "exact":
+            G = self.ff.dense()
+            self.ff.cache.clear()
+            self.closed = is_closed(G, el.area)
+            if opts.closure_correction and self.closed:
+                G = normalise_closed(G, el.area)
+            self.rows = DenseMatrixRows(np.asarray(G, np.float64), self.ff)
+
+        self.reference = None
         if opts.reference:
             self._pause()
             t = time.perf_counter()
-            ff = FormFactors(el, self.visibility, cache_memory_mb=0)
-            self.reference = self._exact(ff)
+            if isinstance(self.rows, DenseMatrixRows):
+                G = self.rows.G
+            else:  # rows computed afresh, outside the timed bake and its cache
+                G = FormFactors(el, self.visibility, cache_memory_mb=0).dense()
+            self.reference = self._exact(G)
             self.timings["reference"] = time.perf_counter() - t
             self._resume(t)
 
-        self.ff = FormFactors(el, self.visibility, opts.cache_memory_mb)
-        self.state = methods.State(self.ff, el.area, el.reflectance, self.initial)
+        self.state = methods.State(self.rows, el.area, el.reflectance, self.initial)
         self.history = []
         self._stride = 1
         self.step = 0
@@ -91,14 +120,14 @@ class Solver:
     # --------------------------------------------------------------- exact
     def _check_exact_size(self):
         n = self.elements.n
-        if n > EXACT_MAX_ELEMENTS:
-            gb = 2 * 8 * n * n / 1e9
-            raise SceneError(f"the exact solve needs a dense {n} x {n} matrix (~{gb:.1f} GB); "
-                             f"it is limited to {EXACT_MAX_ELEMENTS} elements: use a larger "
-                             "element size or an iterative method")
+        need_mb = 3 * 8 * n * n / 2**20   # G, F and the LU copy, float64
+        if need_mb > self.options.memory_budget_mb:
+            raise SceneError(f"the exact solve of {n} elements needs about {need_mb:,.3g} MB "
+                             f"(three dense {n} x {n} float64 matrices), over the memory budget "
+                             f"of {self.options.memory_budget_mb:,.3g} MB: use a larger element "
+                             "size, a larger budget or an iterative method without --reference")
 
-    def _exact(self, ff):
-        G = ff.dense()
+    def _exact(self, G):
         F = G / self.elements.area[:, None]
         return methods.exact(F, self.elements.reflectance, self.initial)
 
@@ -129,7 +158,7 @@ class Solver:
         opts = self.options
         if opts.method == "exact":
             t = time.perf_counter()
-            self.state.B = self._exact(self.ff)
+            self.state.B = self._exact(self.rows.G)
             self.state.U[:] = 0
             self._iter_seconds += time.perf_counter() - t
             self.step = 1
@@ -189,7 +218,39 @@ class Solver:
             ambient=st.ambient() if self.options.ambient else None, warnings=list(self.warnings))
         if self.reference is not None:
             res.perror = perror_stats(st.B, self.reference, el.area)
+        res.error_bound = self.error_bound()
+        stats["closed"] = self.closed
         return res
+
+    def error_bound(self):
+        """A guaranteed bound on |p-error| from what is left to do, or None.
+
+        The error e = B* - B solves (I - P F) e = r with r the residual, so
+        |e|_max <= |r|_max / (1 - rho_max * s_max) (s_max the largest row sum
+        of F, <= 1 up to quadrature). With the whole matrix r is computed
+        exactly; otherwise |r| <= rho_max |U|_max for the shooting methods
+        (r = P F U - K with 0 <= K <= P F U). Relative to max(B, floor): an
+        upper bound of |p| wherever B <= B* (every method but overshooting).
+        """
+        st = self.state
+        rho_max = st.rho.max(0)
+        if isinstance(self.rows, DenseMatrixRows):
+            s_max = float((self.rows.G.sum(1) / st.A).max())
+            F = self.rows.G / st.A[:, None]
+            r = np.abs(st.E + st.rho * (F @ st.B) - st.B).max(0)
+        elif self.options.method in ("shooting", "interleaved", "overshooting"):
+            s_max = 1.0 + 2e-4    # the quadrature's measured row-sum tolerance
+            r = rho_max * np.abs(st.U).max(0)
+        else:
+            return None
+        gap = 1.0 - rho_max * s_max
+        if np.any(gap <= 0):
+            return {"max": None, "mean": None}
+        e = r / gap
+        rel = e[None, :] / np.maximum(st.B, floors(st.B, st.A)[None, :])
+        w = st.A / st.A.sum()
+        return {"max": float(rel.max()), "mean": float(w @ rel.mean(1)),
+                "absolute": e.tolist(), "valid": self.options.method != "overshooting"}
 
 
 def solve(scene: SceneArrays, options: SolveOptions | None = None, callback=None) -> Result:
