@@ -74,3 +74,32 @@ def test_furnace_agrees_with_cycles():
     ours, ref = area_mean(objs[0], "Radiosity"), area_mean(objs[0], "Cycles")
     np.testing.assert_allclose(ours, 2.0, rtol=5e-3)
     np.testing.assert_allclose(ref, 2.0, rtol=0.05)
+
+
+@pytest.mark.parametrize("kind", ["POINT", "AREA"])
+def test_blender_lights_agree_with_cycles(kind):
+    """Blender lights in Cycles' units: the Cornell box lit by a point or an area light.
+
+    Measured: point within 3.2%, area within 4% per object and channel.
+    (Spot and sun agree in scale, but their sharp cone and shadow edges on
+    0.1 m elements differ by up to 20-30% on single objects, so they are not
+    compared here.)
+    """
+    objs = build.new_cornell_scene(0.1)
+    bpy.data.objects.remove(bpy.data.objects["Light"])
+    objs = [o for o in bpy.context.scene.objects if o.type == "MESH"]
+    bpy.ops.object.light_add(type=kind, location=(0.278, 0.28, 0.45))
+    light = bpy.context.object
+    light.data.energy = 20.0
+    light.data.color = (1.0, 0.9, 0.7)
+    light.data.shadow_soft_size = 0.0
+    if kind == "AREA":
+        light.data.shape = "RECTANGLE"
+        light.data.size, light.data.size_y = 0.13, 0.105
+        light.location.z = 0.5
+    pipeline.run_bake(pipeline.BakeSettings(method="interleaved", tolerance=1e-5))
+    cycles_bake(objs)
+    for o in objs:
+        ours, ref = area_mean(o, "Radiosity"), area_mean(o, "Cycles")
+        rel = ours / ref - 1
+        assert np.all(np.abs(rel) < TOLERANCE), f"{o.name}: ours {ours} cycles {ref}"
