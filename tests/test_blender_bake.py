@@ -287,3 +287,31 @@ def test_scene_settings_drive_operator(addon):
     s.tolerance, s.attribute, s.method = 1e-3, "FromPanel", "shooting"
     assert bpy.ops.radiosity.bake(**s.operator_kwargs()) == {"FINISHED"}
     check_baked("FromPanel")
+
+
+def test_export_collection_instance_is_lit_but_not_written():
+    coll = bpy.data.collections.new("Src")
+    bpy.context.scene.collection.children.link(coll)
+    mesh = bpy.data.meshes.new("Quad")
+    mesh.from_pydata([(0, 0, 0), (1, 0, 0), (1, 1, 0), (0, 1, 0)], [], [(0, 1, 2, 3)])
+    mesh.materials.append(build.principled_material("E", (0.5, 0.5, 0.5), (1, 1, 1), 1.0))
+    coll.objects.link(bpy.data.objects.new("Quad", mesh))
+    inst = bpy.data.objects.new("Inst", None)
+    inst.instance_type = "COLLECTION"
+    inst.instance_collection = coll
+    inst.location = (0, 0, 2)
+    inst.rotation_euler = (math.pi, 0, 0)          # facing down, towards the original
+    bpy.context.scene.collection.objects.link(inst)
+    bpy.context.view_layer.update()
+    ex = export.export_scene()
+    assert [m.is_instance for m in ex.objects] == [False, True]
+    assert ex.objects[0].writable and not ex.objects[1].writable
+    z = ex.arrays.vertices[ex.arrays.triangles[ex.objects[1].tri_start:]][..., 2]
+    np.testing.assert_allclose(z, 2.0, atol=1e-6)
+    n = _normals(ex.arrays)
+    assert n[0, 2] > 0 and n[-1, 2] < 0
+    out = pipeline.run_bake(pipeline.BakeSettings(method="exact"))
+    assert out.written == ["Quad"] and any("instance" in w for w in out.warnings)
+    # Each quad emits 1 (black would store 1); reflectance 0.5 adds what the other sends.
+    c = attribute(bpy.data.objects["Quad"])[:, :3]
+    assert (c > 1.0).all() and (c < 2.0).all()
