@@ -1,0 +1,40 @@
+"""Oracle: Blender's own extension tool (blender_ext.py, shipped in the bpy wheel)."""
+import glob
+import importlib.util
+import os
+import subprocess
+import sys
+import zipfile
+
+import pytest
+
+from blender_helpers import REPO
+
+
+def _blender_ext():
+    spec = importlib.util.find_spec("bpy")
+    if spec is None:
+        pytest.skip("bpy wheel not installed")
+    hits = glob.glob(os.path.join(os.path.dirname(spec.origin), "*", "scripts", "addons_core",
+                                  "bl_pkg", "cli", "blender_ext.py"))
+    if not hits:
+        pytest.skip("blender_ext.py not found in the bpy wheel")
+    return hits[0]
+
+
+def test_manifest_validates():
+    r = subprocess.run([sys.executable, _blender_ext(), "validate", REPO],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "Success" in r.stdout
+
+
+def test_build_packs_the_addon_only(tmp_path):
+    r = subprocess.run([sys.executable, _blender_ext(), "build", "--source-dir", REPO,
+                        "--output-dir", str(tmp_path)], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stdout + r.stderr
+    (zpath,) = tmp_path.glob("interleaved_radiosity-*.zip")
+    names = zipfile.ZipFile(zpath).namelist()
+    for required in ("blender_manifest.toml", "__init__.py", "operators/bake.py", "solver/scene.py"):
+        assert required in names
+    assert not [n for n in names if n.startswith((".venv/", "tests/", ".git/", ".hypothesis/", "out/"))]
