@@ -36,6 +36,7 @@ def add_scene_objects(objects, collection=None):
         mesh = bpy.data.meshes.new(so.name)
         faces = [tuple(int(i) for i in (f[:3] if f[3] == f[2] else f)) for f in np.asarray(so.faces)]
         mesh.from_pydata([tuple(map(float, v)) for v in np.asarray(so.vertices)], [], faces)
+        mesh.polygons.foreach_set("use_smooth", np.ones(len(mesh.polygons), bool))   # shade smooth
         mesh.update()
         mesh.materials.append(principled_material(
             so.name, so.base_color, so.emission_color, so.emission_strength))

@@ -207,7 +207,25 @@ def _mesh_arrays(mesh):
     mesh.polygons.foreach_get("material_index", mi)
     ls = np.empty(np_, np.int32)
     mesh.polygons.foreach_get("loop_start", ls)
-    return co.reshape(nv, 3), tv.reshape(nt, 3), tl.reshape(nt, 3), tp, mi, ls, len(mesh.loops)
+    sm = np.empty(np_, bool)
+    mesh.polygons.foreach_get("use_smooth", sm)
+    return co.reshape(nv, 3), tv.reshape(nt, 3), tl.reshape(nt, 3), tp, mi, ls, sm, len(mesh.loops)
+
+
+def _split_flat(co, tv, tp, smooth_poly):
+    """Give the triangles of flat-shaded polygons vertices of their own.
+
+    The solver smooths over elements that share an input vertex; Blender's
+    flat shading (the default, e.g. a cube) means the polygon's colour should
+    not bleed over its edges, so only smooth-shaded polygons share vertices."""
+    flat = ~smooth_poly[tp]
+    if not flat.any():
+        return co, tv
+    key = np.stack([np.repeat(tp[flat], 3), tv[flat].reshape(-1)], 1)
+    uniq, inv = np.unique(key, axis=0, return_inverse=True)
+    tv = tv.copy()
+    tv[flat] = len(co) + inv.reshape(-1, 3)
+    return np.concatenate([co, co[uniq[:, 1]]]), tv
 
 
 def _same_topology(orig_mesh, n_loops, loop_start) -> bool:
@@ -302,7 +320,7 @@ def export_scene(depsgraph=None, *, require_light: bool = True) -> Export:
         if mesh is None:
             continue
         try:
-            co, tv, tl, tp, mi, ls, n_loops = _mesh_arrays(mesh)
+            co, tv, tl, tp, mi, ls, smooth_poly, n_loops = _mesh_arrays(mesh)
         finally:
             ob.to_mesh_clear()
         if len(tv) == 0:
@@ -322,6 +340,7 @@ def export_scene(depsgraph=None, *, require_light: bool = True) -> Export:
             tv, tl, tp = tv[keep], tl[keep], tp[keep]
         if len(tv) == 0:
             continue
+        wco, tv = _split_flat(wco, tv, tp, smooth_poly)
 
         slots = ob.material_slots
         mats = [s.material for s in slots]

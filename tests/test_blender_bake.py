@@ -315,3 +315,23 @@ def test_export_collection_instance_is_lit_but_not_written():
     # Each quad emits 1 (black would store 1); reflectance 0.5 adds what the other sends.
     c = attribute(bpy.data.objects["Quad"])[:, :3]
     assert (c > 1.0).all() and (c < 2.0).all()
+
+
+def test_smooth_stays_inside_flat_shaded_polygons():
+    """A flat-shaded cube keeps each face's colour to itself; shade smooth blends the corners."""
+    bpy.ops.mesh.primitive_cube_add(size=2.0)
+    cube = bpy.context.object
+    cube.data.materials.append(build.principled_material("Grey", (0.5, 0.5, 0.5)))
+    cube.scale = (1.0, 1.0, 0.5)
+    bpy.ops.object.light_add(type="POINT", location=(0, 0, 3))
+    bpy.context.object.data.energy = 100.0
+    bpy.context.view_layer.update()
+    ex = export.export_scene()
+    assert len(np.unique(ex.arrays.triangles)) == 24          # 6 faces x 4 own corners
+    pipeline.run_bake(pipeline.BakeSettings(method="exact"))
+    c = attribute(cube)[:, :3]
+    poly_loops = [list(p.loop_indices) for p in cube.data.polygons]
+    for loops in poly_loops:                                # one element per face: uniform
+        np.testing.assert_allclose(c[loops], np.broadcast_to(c[loops[0]], (4, 3)), rtol=1e-5)
+    bottom = next(i for i, p in enumerate(cube.data.polygons) if p.normal.z < -0.5)
+    np.testing.assert_allclose(c[poly_loops[bottom]], 0.0, atol=1e-7)   # unlit, even at shared corners
