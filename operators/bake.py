@@ -57,14 +57,28 @@ class RADIOSITY_OT_bake(bpy.types.Operator):
             smooth=self.smooth, to_new_meshes=self.to_new_meshes, reference=self.reference)
 
     def execute(self, context):
-        printer = ProgressPrinter(enabled=bpy.app.background)
+        background = bpy.app.background
+        printer = ProgressPrinter(enabled=background)
+        wm = context.window_manager
+
+        def progress(p):
+            printer(p)
+            if not background:     # blocking for now: the cursor's progress number only
+                wm.progress_update(int(100 * (1.0 - min(1.0, max(0.0, p.unshot)))))
+            return False
+
+        if not background:
+            wm.progress_begin(0, 100)
         try:
-            outcome = run_bake(self.settings(), context.evaluated_depsgraph_get(), printer)
+            outcome = run_bake(self.settings(), context.evaluated_depsgraph_get(), progress)
             if self.report_path:
                 write_report(bpy.path.abspath(self.report_path), outcome.report)
         except (ExportError, WritebackError, SceneError, ValueError, OSError) as e:
             self.report({"ERROR"}, str(e))
             return {"CANCELLED"}
+        finally:
+            if not background:
+                wm.progress_end()
         for w in outcome.warnings:
             self.report({"WARNING"}, w)
         r = outcome.report
