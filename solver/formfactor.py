@@ -1,15 +1,25 @@
-"""Form-factor rows on demand, symmetric by construction, with a row cache.
+"""Form factors: rows on demand or the whole matrix in blocks, exactly symmetric.
 
 A row holds the geometric throughput G_ij = A_i F_ij, which is symmetric, so
 F_ij = G_ij / A_i and F_ji = G_ij / A_j come from the same numbers (exact
-reciprocity) and one set of rays serves both directions.
+reciprocity) and one ray serves both directions.
 
-G_ij is computed by a rule that depends only on the pair, never on which row
-asked for it: the element with the smaller area (ties: smaller index) is the
-"source", integrated with a quadrature whose order grows as the pair gets
-closer; the other is the "receiver", integrated exactly with Lambert's contour
-formula (clipped to the source point's hemisphere). Visibility is one ray per
-source quadrature point. Far pairs use the point-to-point kernel.
+Every pair (a, b) is evaluated in a canonical orientation (a < b) by a rule
+that depends only on the pair, so a row computed alone and the same pair
+seen from the other row give bit-identical values. Tiers by the distance
+ratio d / (diam_a + diam_b):
+  < 1.5  near field (nearfield.py): Richardson quadrature, several rays;
+  < 3    C4: 4 sigma points on the smaller element, exact contour on the other;
+  >= 3   T2: point kernel with its covariance correction, in float32 over
+         whole blocks of pairs (the vast majority: ~85% of pairs on a
+         5,000-element Cornell box).
+Mid and far pairs get one centre-to-centre ray (float32, built in bulk,
+pairs facing away culled without a ray). See geometry.py for the measured
+error of each kernel.
+
+Speed comes from working on blocks of rows x columns (numpy overhead
+amortised over ~10^5 pairs a call) and running blocks on the visibility
+pool's threads (numpy and Embree both release the GIL).
 """
 from __future__ import annotations
 
@@ -18,38 +28,113 @@ from collections import OrderedDict
 
 import numpy as np
 
-from .geometry import point_triangles_factor, subtriangle_points
+from .geometry import c4_factor, p16_kernel, sigma_vectors, t2_kernel
+from .nearfield import NEAR_RATIO, facing, near_G
 
-# Tiers by distance / (diameter_i + diameter_j): (upper bound, quadrature level).
-# Level L puts L^2 points on each source triangle (and 4 L^2 for the
-# extrapolation partner); beyond the last tier, the point-to-point kernel.
-TIERS = ((0.3, 3), (1.0, 2), (6.0, 1))
+MID_RATIO = 3.0          # below: the mid kernel; at and above: T2
+MID_KERNEL = "p16"       # "p16" (16 sigma-point pairs) or "c4" (4 points to an exact contour)
+COVER_PROBE = 0.05       # probe length / element diameter: contact occluders only
+BLOCK_PAIRS = 1 << 17    # pairs per block: arrays of 0.5 MB stay in L2
+_C4_CHUNK = 4096
+
+
+class _DenseCache:
+    """The whole matrix as the cache: len() and membership like the row cache."""
+
+    def __init__(self, G, owner):
+        self.G = G
+        self.owner = owner
+
+    def clear(self):
+        """The caller took the matrix: free it and stay with rows on demand."""
+        self.owner._dense = None
+        self.owner.cache = OrderedDict()
+        self.owner.prefetch = "never"
+
+    def __len__(self):
+        return len(self.G)
+
+    def __contains__(self, i):
+        return 0 <= i < len(self.G)
 
 
 class FormFactors:
-    def __init__(self, elements, visibility, cache_memory_mb: float = 1024.0):
-        self.el = elements
+    """G rows with a cache under `cache_memory_mb`.
+
+    prefetch: "auto" computes the whole matrix in blocks on the first row
+    request when it fits the budget (every method then reads rows for free),
+    "never" keeps to rows on demand (LRU cache of float32 rows).
+    """
+
+    def __init__(self, elements, visibility, cache_memory_mb: float = 1024.0, prefetch: str = "auto"):
+        self.el = e = elements
         self.vis = visibility
-        e = elements
-        self.n = e.n
+        self.n = n = e.n
+        self.budget = int(cache_memory_mb * 2**20)
         self.cache = OrderedDict()
-        self.cache_limit = int(cache_memory_mb * 2**20 // max(1, 4 * self.n))
+        self.cache_limit = int(self.budget // max(1, 4 * n))
+        self.prefetch = prefetch
         self.rows_computed = 0
         self.seconds = 0.0
-        # plane offsets for culling pairs that cannot see each other
-        pts = e.tris.reshape(self.n, 6, 3)
-        self._pts = pts
+        self.pairs = {"near": 0, "mid": 0, "far": 0}
+        self._dense = None
+        # float32 fields for the far kernel, coordinates centred on the scene
+        # so float32 keeps its precision wherever the scene sits
+        centre = 0.5 * (e.centroid.min(0) + e.centroid.max(0)) if n else np.zeros(3)
+        s = sigma_vectors(e.tris, e.tri_weight, e.centroid, e.area) if n else np.zeros((0, 2, 3))
+        self._s = s
+        self._cover(s)
+        self._area_open = e.area * self.open_frac
+        fields = [*(e.centroid - centre).T, *e.normal.T, *s[:, 0].T, *s[:, 1].T,
+                  (s ** 2).sum((1, 2)), e.area * self.open_frac, e.diameter]
+        self._f = np.ascontiguousarray(np.array(fields, np.float32))  # (16, n)
+        self._pts = e.tris.reshape(n, 6, 3)
+
+    def _cover(self, s):
+        """Open fraction and ray origin of each element, for mid and far pairs.
+
+        Geometry lying on an element (a block standing on a floor element, a
+        lamp 0.1 mm under a ceiling element) hides part of it from the whole
+        room, which one centre-to-centre ray cannot see: measured on the
+        Cornell box, such elements had row sums up to 1.25. Five points
+        (centroid, sigma points) each test a short ray along the normal; the
+        covered fraction sees nothing beyond the near field, so mid/far G is
+        scaled by open_a * open_b (symmetric), and rays start from the first
+        open point.
+        """
+        e, vis = self.el, self.vis
+        n = self.n
+        h = np.sqrt(2.0)
+        pts = np.concatenate([e.centroid[:, None], e.centroid[:, None] + h * s, e.centroid[:, None] - h * s], axis=1)
+        P = pts.reshape(-1, 3)
+        N = np.repeat(e.normal, 5, axis=0)
+        L = np.repeat(COVER_PROBE * e.diameter, 5)
+        o = np.ascontiguousarray((P + vis.eps * N).astype(np.float32))
+        d = np.ascontiguousarray((L[:, None] * N).astype(np.float32))
+        free = vis.segments_free(o, d).reshape(n, 5) if n else np.zeros((0, 5), bool)
+        self.open_frac = free.mean(1)
+        first = np.where(free.any(1), np.argmax(free, axis=1), 0)
+        origin = pts[np.arange(n), first]
+        # ray end points: eps off each surface, world space (what Embree holds)
+        self._rp = np.ascontiguousarray((origin + vis.eps * e.normal).astype(np.float32))
         self._plane_d = np.einsum("ij,ij->i", e.normal, e.centroid)
 
-    # ------------------------------------------------------------------ rows
+    # ------------------------------------------------------------ public
+    def fits_dense(self) -> bool:
+        return 4 * self.n * self.n <= self.budget
+
     def row(self, i: int) -> np.ndarray:
         """G_i. as float64 (n,)."""
+        if self._dense is None and self.prefetch == "auto" and self.n > 1 and self.fits_dense():
+            self.precompute()
+        if self._dense is not None:
+            return self._dense[i].astype(np.float64)
         r = self.cache.get(i)
         if r is not None:
             self.cache.move_to_end(i)
             return r.astype(np.float64)
         t0 = time.perf_counter()
-        g = self._compute_row(i)
+        g = self._row(int(i))
         self.seconds += time.perf_counter() - t0
         self.rows_computed += 1
         if self.cache_limit > 0:
@@ -58,116 +143,131 @@ class FormFactors:
                 self.cache.popitem(last=False)
         return g
 
+    def precompute(self):
+        """Compute the whole matrix into the cache (it must fit the budget)."""
+        if self._dense is None:
+            t0 = time.perf_counter()
+            self._dense = self._compute_dense()
+            self.cache = _DenseCache(self._dense, self)
+            self.rows_computed += self.n
+            self.seconds += time.perf_counter() - t0
+        return self._dense
+
     def dense(self) -> np.ndarray:
-        """The whole G matrix (n,n); for the exact solve and tests."""
-        return np.stack([self.row(i) for i in range(self.n)])
+        """The whole G matrix (n,n) float64; kept as the cache when it fits."""
+        if self._dense is not None:
+            return self._dense.astype(np.float64)
+        t0 = time.perf_counter()
+        G = self._compute_dense()
+        self.seconds += time.perf_counter() - t0
+        self.rows_computed += self.n
+        if self.fits_dense() and self.budget > 0:
+            self._dense = G
+            self.cache = _DenseCache(G, self)
+        return G.astype(np.float64)
 
-    # ----------------------------------------------------------- internals
-    def _candidates(self, i):
-        """Pairs (i, j) where each element has some part in front of the other."""
-        e = self.el
-        eps = 1e-9 * e.diagonal
-        # j in front of i: some vertex of j above i's plane, and vice versa
-        dj = np.einsum("jkc,c->jk", self._pts, e.normal[i]) - self._plane_d[i]
-        di = np.einsum("kc,jc->jk", self._pts[i], e.normal) - self._plane_d[:, None]
-        ok = (dj.max(1) > eps) & (di.max(1) > eps)
-        ok[i] = False
-        return np.flatnonzero(ok)
-
-    def _compute_row(self, i):
-        e = self.el
+    # --------------------------------------------------------- internals
+    def _compute_dense(self) -> np.ndarray:
+        """Upper triangle in blocks of rows (one ray per pair), then mirrored."""
         n = self.n
-        g = np.zeros(n)
-        js = self._candidates(i)
-        if len(js) == 0:
-            return g
-        d = np.linalg.norm(e.centroid[js] - e.centroid[i], axis=1)
-        ratio = d / (e.diameter[js] + e.diameter[i])
-        # source = smaller area; ties broken by index so the rule is symmetric
-        i_src = (e.area[i] < e.area[js]) | ((e.area[i] == e.area[js]) & (i < js))
-        lo = 0.0
-        for hi, level in TIERS:
-            sel = (ratio >= lo) & (ratio < hi)
-            lo = hi
-            if sel.any():
-                for src_is_i in (True, False):
-                    m = sel & (i_src == src_is_i)
-                    if m.any():
-                        jj = js[m]
-                        src = np.full(len(jj), i) if src_is_i else jj
-                        dst = jj if src_is_i else np.full(len(jj), i)
-                        g[jj] = self._quadrature(src, dst, level)
-        far = ratio >= lo
-        if far.any():
-            g[js[far]] = self._point_to_point(np.full(int(far.sum()), i), js[far])
+        G = np.zeros((n, n), np.float32)
+        blocks, i0 = [], 0
+        while i0 < n:
+            rows = max(1, min(n - i0, BLOCK_PAIRS // max(1, n - i0)))
+            blocks.append((i0, i0 + rows))
+            i0 += rows
+        # biggest blocks first keeps both threads busy to the end
+        blocks.sort(key=lambda b: -(b[1] - b[0]) * (n - b[0]))
+
+        def work(b):
+            lo, hi = b
+            ia = np.arange(lo, hi)[:, None]
+            ib = np.arange(lo, n)[None, :]
+            G[lo:hi, lo:] = self._pairs(ia, ib, self._f[:, lo:hi, None], self._f[:, None, lo:], ib > ia)
+
+        self.vis.map(work, blocks)
+        for lo, hi in sorted(blocks):
+            G[lo:hi, :lo] = G[:lo, lo:hi].T
+            D = G[lo:hi, lo:hi]
+            D += D.T.copy()
+        return G
+
+    def _row(self, i):
+        g = np.zeros(self.n)
+        if i + 1 < self.n:   # pairs (i, j > i): i is the canonical a
+            ib = np.arange(i + 1, self.n)[None, :]
+            g[i + 1:] = self._pairs(np.array([[i]]), ib, self._f[:, i:i + 1, None], self._f[:, None, i + 1:])[0]
+        if i > 0:            # pairs (j < i, i): j is the canonical a
+            ia = np.arange(i)[None, :]
+            g[:i] = self._pairs(ia, np.array([[i]]), self._f[:, None, :i], self._f[:, i:i + 1, None])[0]
         return g
 
-    def _unoccluded(self, src, dst, level):
-        """Quadrature points, weights and point-to-receiver factors at `level`."""
-        e = self.el
-        pts, w = subtriangle_points(e.tris[src], level)        # (P,2,s,3), (P,2,s)
-        w = w * e.tri_weight[src][:, :, None]
-        P = len(src)
-        pts = pts.reshape(P, -1, 3)
-        w = w.reshape(P, -1)
-        S = pts.shape[1]
-        nrm = np.broadcast_to(e.normal[src][:, None, :], pts.shape)
-        rec = e.tris[dst]                                       # (P,2,3,3)
-        f = point_triangles_factor(pts[:, :, None, :].repeat(2, 2),
-                                   nrm[:, :, None, :].repeat(2, 2),
-                                   np.broadcast_to(rec[:, None], (P, S, 2, 3, 3)))
-        f = (f * e.tri_weight[dst][:, None, :]).sum(-1)         # (P,S)
-        return pts, nrm, w, f
+    def _pairs(self, ia, ib, fa, fb, mask=None):
+        """G (float32) for the broadcast pairs ia x ib, all with a < b where mask."""
+        cxa, cya, cza, nxa, nya, nza, s1xa, s1ya, s1za, s2xa, s2ya, s2za, qa, Aa, Da = fa[:15]
+        cxb, cyb, czb, nxb, nyb, nzb, s1xb, s1yb, s1zb, s2xb, s2yb, s2zb, qb, Ab, Db = fb[:15]
+        with np.errstate(all="ignore"):  # coincident centroids (two-sided faces): masked below
+            val, d2, al, be = t2_kernel((cxb - cxa, cyb - cya, czb - cza), (nxa, nya, nza), (nxb, nyb, nzb),
+                                        ((s1xa, s1ya, s1za), (s2xa, s2ya, s2za)),
+                                        ((s1xb, s1yb, s1zb), (s2xb, s2yb, s2zb)), qa, qb)
+            val = val * (Aa * Ab)
+        span2 = (Da + Db) * (Da + Db)
+        near = d2 < np.float32(NEAR_RATIO ** 2) * span2
+        live = (al > 0) & (be > 0) & ~near
+        if mask is not None:
+            near &= mask
+            live &= mask
+        val[~live] = 0
+        flat = val.reshape(-1)
+        idx = np.flatnonzero(live)
+        if len(idx):
+            r, c = np.unravel_index(idx, val.shape)
+            a, b = _take(ia, r, c), _take(ib, r, c)
+            o = self._rp[a]
+            free = self.vis.segments_free(o, self._rp[b] - o)
+            flat[idx[~free]] = 0
+            mid = (d2 < np.float32(MID_RATIO ** 2) * span2).reshape(-1)[idx]
+            m = np.flatnonzero(mid & free)
+            if len(m):
+                flat[idx[m]] = self._c4(a[m], b[m])
+            nmid = int(mid.sum())
+            self.pairs["far"] += len(idx) - nmid
+            self.pairs["mid"] += nmid
+        nidx = np.flatnonzero(near)
+        if len(nidx):
+            r, c = np.unravel_index(nidx, val.shape)
+            a, b = _take(ia, r, c), _take(ib, r, c)
+            ok = facing(self.el, self._pts, self._plane_d, a, b)
+            if ok.any():
+                a, b = a[ok], b[ok]
+                e = self.el
+                ratio = np.linalg.norm(e.centroid[b] - e.centroid[a], axis=1) / (e.diameter[a] + e.diameter[b])
+                flat[nidx[ok]] = near_G(e, self.vis, a, b, ratio)
+                self.pairs["near"] += len(a)
+        return val
 
-    def _quadrature(self, src, dst, level):
-        """G for pairs (src, dst): Richardson-extrapolated quadrature times visibility.
-
-        The midpoint rule on the source converges as 1/L^2 (slowly next to a
-        shared edge, where the integrand has a log singularity), so levels L
-        and 2L are combined as (4 G_2L - G_L) / 3: on unit squares this gives
-        the catalogue values to 1e-5 where L=8 alone is off by 4e-4, and closed
-        rooms get row sums of 1 to that order. Visibility is the F-weighted
-        fraction of free rays from the level-L points, applied to the
-        extrapolated unoccluded value so it stays within [0, G].
-        """
+    def _c4(self, a, b):
+        """C4 for canonical pairs (a, b): source = smaller area (ties: a)."""
         e = self.el
-        pts, nrm, w, f = self._unoccluded(src, dst, level)
-        _, _, w2, f2 = self._unoccluded(src, dst, 2 * level)
-        g_lo = (f * w).sum(1)
-        g_hi = (f2 * w2).sum(1)
-        g = np.maximum((4 * g_hi - g_lo) / 3, 0.0)
-        # visibility: each source point to a receiver point (cycling over the
-        # receiver's own split, real triangles only)
-        P, S = f.shape
-        rp, _ = subtriangle_points(e.tris[dst], max(level, 2))  # (P,2,r,3)
-        rw = e.tri_weight[dst][:, :, None] * np.ones(rp.shape[2])
-        rp = rp.reshape(P, -1, 3)
-        rw = rw.reshape(P, -1)
-        order = np.argsort(-rw, axis=1, kind="stable")
-        nreal = (rw > 0).sum(1)
-        k = np.arange(S)[None, :] % nreal[:, None]
-        q = np.take_along_axis(rp, np.take_along_axis(order, k, 1)[..., None], 1)
-        live = (f > 0) & (w > 0)
-        vis = np.zeros_like(f)
-        if live.any():
-            vis[live] = self.vis.visible(pts[live], nrm[live], q[live],
-                                         np.broadcast_to(e.normal[dst][:, None, :], q.shape)[live])
-        fw = f * w
-        tot = fw.sum(1)
-        frac = np.where(tot > 0, (fw * vis).sum(1) / np.where(tot > 0, tot, 1), 0.0)
-        return g * frac
+        a_src = e.area[a] <= e.area[b]
+        src = np.where(a_src, a, b)
+        dst = np.where(a_src, b, a)
+        out = np.empty(len(a))
+        if MID_KERNEL == "p16":
+            for c in range(0, len(a), _C4_CHUNK):
+                s, d = src[c:c + _C4_CHUNK], dst[c:c + _C4_CHUNK]
+                out[c:c + _C4_CHUNK] = self._area_open[s] * self._area_open[d] * p16_kernel(
+                    e.centroid[s], e.normal[s], self._s[s], e.centroid[d], e.normal[d], self._s[d])
+            return out
+        h = np.sqrt(2.0)
+        for c in range(0, len(a), _C4_CHUNK):
+            s, d = src[c:c + _C4_CHUNK], dst[c:c + _C4_CHUNK]
+            sv = self._s[s]                                        # (P,2,3)
+            pts = e.centroid[s][:, None, :] + h * np.concatenate([sv, -sv], axis=1)
+            out[c:c + _C4_CHUNK] = self._area_open[s] * self.open_frac[d] * c4_factor(pts, e.normal[s], e.tris[d], e.tri_weight[d])
+        return out
 
-    def _point_to_point(self, a, b):
-        e = self.el
-        a, b = np.minimum(a, b), np.maximum(a, b)   # the same ray whichever row asks
-        r = e.centroid[b] - e.centroid[a]
-        d2 = np.einsum("ij,ij->i", r, r)
-        ca = np.einsum("ij,ij->i", r, e.normal[a])
-        cb = -np.einsum("ij,ij->i", r, e.normal[b])
-        k = np.clip(ca, 0, None) * np.clip(cb, 0, None) / (np.pi * d2 * d2)
-        live = k > 0
-        vis = np.zeros(len(a))
-        if live.any():
-            vis[live] = self.vis.visible(e.centroid[a][live], e.normal[a][live],
-                                         e.centroid[b][live], e.normal[b][live])
-        return e.area[a] * e.area[b] * k * vis
+
+def _take(x, r, c):
+    """x[r, c] for a (B,1), (1,m) or (B,m) index array broadcast over the block."""
+    return np.broadcast_to(x[r if x.shape[0] > 1 else 0, c if x.shape[1] > 1 else 0], r.shape)

@@ -92,3 +92,102 @@ def subtriangle_points(tri, level):
     area = 0.5 * np.linalg.norm(np.cross(tri[..., 1, :] - tri[..., 0, :], tri[..., 2, :] - tri[..., 0, :]), axis=-1)
     weights = np.broadcast_to(area[..., None] / (L * L), pts.shape[:-1])
     return pts, weights
+
+
+# ---------------------------------------------------------------- far field
+# Tiered kernels for element pairs that are not in contact. Measured on a
+# 3,322-element Cornell box against a Richardson-extrapolated 6/12-level
+# quadrature (G-weighted relative error | bias), by distance ratio
+# d / (diam_i + diam_j):
+#   ratio     point kernel       T2 (below)          C4 (below)
+#   [1.5,2)   1.2e-2 | +7e-3     8.7e-4 | -5.5e-4    1.2e-4 | +1.4e-5
+#   [2,3)     6.3e-3 | +1e-3     4.7e-4 | -3.6e-4    3.6e-5 | +6e-6
+#   [3,4)     3.4e-3 | +5e-4     1.8e-4 | -1.6e-4    1.0e-5 | +5e-7
+#   [4,6)     1.6e-3 | +6e-4     6.2e-5 | -5.6e-5    2.4e-6 | +3e-7
+#   [8,12)    5.1e-4 | +4e-4     5.9e-6 | -4.7e-6
+# T2's bias is negative (row sums approach 1 from below, never above).
+
+
+def sigma_vectors(tris, tri_weight, centroid, area):
+    """(n,2,3) in-plane vectors s_k with sum_k s_k s_k^T = the element's covariance.
+
+    The second moment of a triangle about the origin is
+    A/12 (sum_k v_k v_k^T + S S^T), S = sum_k v_k; principal axes scaled by
+    their standard deviations make the sigma points of a degree-3 rule.
+    """
+    n = len(area)
+    M = np.zeros((n, 3, 3))
+    for k in range(tris.shape[1]):
+        v = tris[:, k] - centroid[:, None, :]
+        a = 0.5 * np.linalg.norm(np.cross(v[:, 1] - v[:, 0], v[:, 2] - v[:, 0]), axis=1) * tri_weight[:, k]
+        S = v.sum(1)
+        M += (a / 12)[:, None, None] * (np.einsum("nki,nkj->nij", v, v) + np.einsum("ni,nj->nij", S, S))
+    C = M / area[:, None, None]
+    ev, vec = np.linalg.eigh(C)
+    s1 = vec[:, :, 2] * np.sqrt(np.maximum(ev[:, 2], 0))[:, None]
+    s2 = vec[:, :, 1] * np.sqrt(np.maximum(ev[:, 1], 0))[:, None]
+    return np.stack([s1, s2], axis=1)
+
+
+def t2_kernel(r, na, nb, sa, sb, qa, qb):
+    """Point kernel plus its second-order (covariance) correction, elementwise.
+
+    r: tuple of 3 arrays c_b - c_a; na, nb: tuples of 3 (normals); sa, sb:
+    tuples of 2 sigma vectors, each a tuple of 3; qa, qb: sum |s_k|^2. All
+    broadcastable, any float dtype. Returns <K> over both elements (multiply
+    by A_a A_b), 0 where the centroids face away. Exact up to degree 3 of the
+    kernel's Taylor expansion: the error falls as (diam/d)^4. Written as
+    plain elementwise ufuncs in a fixed order so that the pair (a, b) gives
+    bit-identical values whatever the array shapes (exact reciprocity).
+    """
+    rx, ry, rz = r
+    d2 = rx * rx + ry * ry + rz * rz
+    al = rx * na[0] + ry * na[1] + rz * na[2]
+    be = -(rx * nb[0] + ry * nb[1] + rz * nb[2])
+    inv = 1.0 / d2
+    ca = -4.0 * qa * be
+    cb = -4.0 * qb * al
+    for k in range(2):
+        s = sa[k]
+        ra = rx * s[0] + ry * s[1] + rz * s[2]
+        ga = nb[0] * s[0] + nb[1] * s[1] + nb[2] * s[2]
+        ca = ca + (24.0 * ra * ra * inv) * be + 8.0 * ga * ra
+        s = sb[k]
+        rb = -(rx * s[0] + ry * s[1] + rz * s[2])
+        gb = na[0] * s[0] + na[1] * s[1] + na[2] * s[2]
+        cb = cb + (24.0 * rb * rb * inv) * al + 8.0 * gb * rb
+    k0 = al * be
+    val = (k0 + 0.5 * (al * ca + be * cb) * inv) * (inv * inv) * (1.0 / np.pi)
+    return np.where((al > 0) & (be > 0), np.maximum(val, 0.0), 0.0), d2, al, be
+
+
+def c4_factor(src_pts, src_normal, rec_tris, rec_weight):
+    """Source sigma points (P,4,3) -> receiver triangles (P,2,3,3): mean point factor.
+
+    The receiver is integrated exactly (contour formula, clipped to each
+    point's hemisphere), the source with the 4-point degree-3 rule
+    c +- sqrt(2) s_k: error ~ (diam_src/d)^4 with small constants.
+    """
+    P, S = src_pts.shape[:2]
+    p = np.broadcast_to(src_pts[:, :, None, :], (P, S, 2, 3))
+    nrm = np.broadcast_to(src_normal[:, None, None, :], (P, S, 2, 3))
+    f = point_triangles_factor(p, nrm, np.broadcast_to(rec_tris[:, None], (P, S, 2, 3, 3)))
+    return (f * rec_weight[:, None, :]).sum(-1).mean(-1)
+
+
+def p16_kernel(ca, na, sa, cb, nb, sb):
+    """Mean point kernel over 4 x 4 sigma points (c +- sqrt(2) s_k on each side).
+
+    (P,3) centroids/normals, (P,2,3) sigma vectors. The product of two
+    degree-3 rules: ~4x more accurate than T2 at 1.5-3 diameters, with pure
+    kernel evaluations (no contour), so ~50x cheaper than C4.
+    """
+    h = np.sqrt(2.0)
+    da = h * np.concatenate([sa, -sa], axis=1)          # (P,4,3) offsets on a
+    db = h * np.concatenate([sb, -sb], axis=1)
+    r = (cb - ca)[:, None, None, :] + db[:, None, :, :] - da[:, :, None, :]   # (P,4,4,3)
+    d2 = np.einsum("pijc,pijc->pij", r, r)
+    al = np.einsum("pijc,pc->pij", r, na)
+    be = -np.einsum("pijc,pc->pij", r, nb)
+    k = np.where((al > 0) & (be > 0), al * be / (np.pi * d2 * d2), 0.0)
+    return k.mean((1, 2))

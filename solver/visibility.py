@@ -3,17 +3,25 @@
 Rays are float32 (what Embree takes); a ray from p to q starts `eps` off p's
 surface along its normal and stops `eps` short of q, with eps a fixed fraction
 of the scene diagonal, so results do not depend on the units.
+
+Two entry points:
+- `visible(p, n_p, q, n_q)`: general segments (lights, near-field samples).
+- `segments_free(o, d)`: pre-built float32 segments o -> o + d (t in [0, 1]),
+  single-threaded, for callers that already run one batch per thread (the
+  form-factor blocks): no normalisation, no copies, no thread start-up.
+embreex releases the GIL while tracing, so Python threads scale on the rays.
 """
 from __future__ import annotations
 
 import threading
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
 # Relative ray offset: large enough to clear float32 rounding of coordinates
 # (~6e-8 relative), small enough not to skip real contact geometry.
 RAY_EPS_REL = 2e-5
-_PARALLEL_MIN = 20_000  # below this, one thread beats the thread start-up
+_PARALLEL_MIN = 20_000  # below this, one thread beats handing work to the pool
 
 
 class Visibility:
@@ -27,13 +35,50 @@ class Visibility:
         self.eps = RAY_EPS_REL * self.diagonal
         self.threads = max(1, int(threads))
         self.rays_cast = 0
+        self.trace_seconds = 0.0  # summed over threads (CPU-seconds inside Embree)
+        self._lock = threading.Lock()
+        self._pool = None
         self._scene = rtcore_scene.EmbreeScene()
         self._mesh = TriangleMesh(self._scene, tri)
+
+    # ----------------------------------------------------------- threads
+    def pool(self) -> ThreadPoolExecutor:
+        """A persistent pool of `threads` workers (thread start-up is not free)."""
+        if self._pool is None:
+            self._pool = ThreadPoolExecutor(max_workers=self.threads)
+        return self._pool
+
+    def map(self, fn, items):
+        """fn over items, on the pool when there is more than one thread."""
+        items = list(items)
+        if self.threads == 1 or len(items) <= 1:
+            return [fn(x) for x in items]
+        return list(self.pool().map(fn, items))
+
+    def _count(self, k, seconds):
+        with self._lock:
+            self.rays_cast += k
+            self.trace_seconds += seconds
+
+    # ------------------------------------------------------------- rays
+    def segments_free(self, o: np.ndarray, d: np.ndarray) -> np.ndarray:
+        """True where the segment o -> o + d is free; float32 (k,3) C-contiguous.
+
+        The calling thread traces (no pool): callers parallelise by batch.
+        """
+        import time
+        k = len(o)
+        if k == 0:
+            return np.zeros(0, bool)
+        t0 = time.perf_counter()
+        hit = self._scene.run(o, d, query="OCCLUDED", dists=np.ones(k, np.float32))
+        self._count(k, time.perf_counter() - t0)
+        return np.asarray(hit) != 0  # 0 = occluded, -1 = free
 
     def _run(self, o, d, t):
         return self._scene.run(o, d, query="OCCLUDED", dists=t)
 
-    def visible(self, p, np_, q, nq=None) -> np.ndarray:
+    def visible(self, p, np_, q, nq=None, threads=None) -> np.ndarray:
         """1.0 where the segment p -> q is free, else 0.0; shapes (k,3).
 
         `np_`/`nq` are the surface normals at p and q (offset side); nq=None
@@ -54,23 +99,17 @@ class Visibility:
         tmax = np.where(ok, dist - eps, 0).astype(np.float32)
         o = np.ascontiguousarray(o, np.float32)
         d = np.ascontiguousarray(d, np.float32)
-        self.rays_cast += k
-        if self.threads == 1 or k < _PARALLEL_MIN:
+        threads = self.threads if threads is None else threads
+        import time
+        t0 = time.perf_counter()
+        if threads == 1 or k < _PARALLEL_MIN:
             hit = self._run(o, d, tmax)
         else:
-            parts = np.array_split(np.arange(k), self.threads)
-            out = [None] * len(parts)
-
-            def work(n, idx):
-                out[n] = self._run(o[idx[0]:idx[-1] + 1], d[idx[0]:idx[-1] + 1], tmax[idx[0]:idx[-1] + 1])
-
-            ths = [threading.Thread(target=work, args=(n, idx)) for n, idx in enumerate(parts)]
-            for th in ths:
-                th.start()
-            for th in ths:
-                th.join()
+            bounds = np.linspace(0, k, threads + 1).astype(int)
+            parts = list(zip(bounds[:-1], bounds[1:]))
+            out = list(self.pool().map(lambda ab: self._run(o[ab[0]:ab[1]], d[ab[0]:ab[1]], tmax[ab[0]:ab[1]]), parts))
             hit = np.concatenate(out)
-        vis = (np.asarray(hit) != 0).astype(np.float32)  # 0 = occluded, -1 = free
+        self._count(k, time.perf_counter() - t0)
+        vis = (np.asarray(hit) != 0).astype(np.float32)
         vis[~ok] = 1.0
         return vis
-

@@ -1,0 +1,102 @@
+"""Near-field form factors: pairs closer than a couple of element diameters.
+
+G_ij for such pairs is computed by a rule that depends only on the pair,
+never on which row asked for it: the element with the smaller area (ties:
+smaller index) is the "source", integrated with a midpoint quadrature whose
+order grows as the pair gets closer; the other is the "receiver", integrated
+exactly with Lambert's contour formula (clipped to the source point's
+hemisphere). Visibility is one ray per source quadrature point. These pairs
+are few (about 1% of all pairs on a 5,000-element Cornell box) but carry a
+fifth of every row sum, so they get the expensive treatment.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .geometry import point_triangles_factor, subtriangle_points
+
+# Tiers by distance / (diameter_i + diameter_j): (upper bound, quadrature level).
+# Level L puts L^2 points on each source triangle (and 4 L^2 for the
+# extrapolation partner).
+TIERS = ((0.3, 3), (1.0, 2), (1.5, 1))
+NEAR_RATIO = TIERS[-1][0]
+_CHUNK = 768  # pairs per batch: the level-6 partner makes (P, 72, 2, 4, 3) arrays
+
+
+def facing(el, pts, plane_d, a, b):
+    """Pairs (a, b) where each element has some vertex in front of the other."""
+    eps = 1e-9 * el.diagonal
+    db = np.einsum("pkc,pc->pk", pts[b], el.normal[a]) - plane_d[a][:, None]
+    da = np.einsum("pkc,pc->pk", pts[a], el.normal[b]) - plane_d[b][:, None]
+    return (db.max(1) > eps) & (da.max(1) > eps)
+
+
+def near_G(el, vis, a, b, ratio):
+    """G for pairs (a, b) (already culled to facing pairs), float64."""
+    g = np.zeros(len(a))
+    a_src = (el.area[a] < el.area[b]) | ((el.area[a] == el.area[b]) & (a < b))
+    src = np.where(a_src, a, b)
+    dst = np.where(a_src, b, a)
+    lo = 0.0
+    for hi, level in TIERS:
+        sel = np.flatnonzero((ratio >= lo) & (ratio < hi))
+        lo = hi
+        for c in range(0, len(sel), _CHUNK):
+            s = sel[c:c + _CHUNK]
+            g[s] = _quadrature(el, vis, src[s], dst[s], level)
+    return g
+
+
+def _unoccluded(el, src, dst, level):
+    """Quadrature points, weights and point-to-receiver factors at `level`."""
+    pts, w = subtriangle_points(el.tris[src], level)        # (P,2,s,3), (P,2,s)
+    w = w * el.tri_weight[src][:, :, None]
+    P = len(src)
+    pts = pts.reshape(P, -1, 3)
+    w = w.reshape(P, -1)
+    S = pts.shape[1]
+    nrm = np.broadcast_to(el.normal[src][:, None, :], pts.shape)
+    rec = el.tris[dst]                                       # (P,2,3,3)
+    f = point_triangles_factor(pts[:, :, None, :].repeat(2, 2),
+                               nrm[:, :, None, :].repeat(2, 2),
+                               np.broadcast_to(rec[:, None], (P, S, 2, 3, 3)))
+    f = (f * el.tri_weight[dst][:, None, :]).sum(-1)         # (P,S)
+    return pts, nrm, w, f
+
+
+def _quadrature(el, vis, src, dst, level):
+    """G for pairs (src, dst): Richardson-extrapolated quadrature times visibility.
+
+    The midpoint rule on the source converges as 1/L^2 (slowly next to a
+    shared edge, where the integrand has a log singularity), so levels L
+    and 2L are combined as (4 G_2L - G_L) / 3: on unit squares this gives
+    the catalogue values to 1e-5 where L=8 alone is off by 4e-4, and closed
+    rooms get row sums of 1 to that order. Visibility is the F-weighted
+    fraction of free rays from the level-L points, applied to the
+    extrapolated unoccluded value so it stays within [0, G].
+    """
+    pts, nrm, w, f = _unoccluded(el, src, dst, level)
+    _, _, w2, f2 = _unoccluded(el, src, dst, 2 * level)
+    g_lo = (f * w).sum(1)
+    g_hi = (f2 * w2).sum(1)
+    g = np.maximum((4 * g_hi - g_lo) / 3, 0.0)
+    # visibility: each source point to a receiver point (cycling over the
+    # receiver's own split, real triangles only)
+    P, S = f.shape
+    rp, _ = subtriangle_points(el.tris[dst], max(level, 2))  # (P,2,r,3)
+    rw = el.tri_weight[dst][:, :, None] * np.ones(rp.shape[2])
+    rp = rp.reshape(P, -1, 3)
+    rw = rw.reshape(P, -1)
+    order = np.argsort(-rw, axis=1, kind="stable")
+    nreal = (rw > 0).sum(1)
+    k = np.arange(S)[None, :] % nreal[:, None]
+    q = np.take_along_axis(rp, np.take_along_axis(order, k, 1)[..., None], 1)
+    live = (f > 0) & (w > 0)
+    v = np.zeros_like(f)
+    if live.any():
+        v[live] = vis.visible(pts[live], nrm[live], q[live],
+                              np.broadcast_to(el.normal[dst][:, None, :], q.shape)[live], threads=1)
+    fw = f * w
+    tot = fw.sum(1)
+    frac = np.where(tot > 0, (fw * v).sum(1) / np.where(tot > 0, tot, 1), 0.0)
+    return g * frac
