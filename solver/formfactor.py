@@ -242,7 +242,7 @@ class FormFactors:
                 a, b = a[ok], b[ok]
                 e = self.el
                 ratio = np.linalg.norm(e.centroid[b] - e.centroid[a], axis=1) / (e.diameter[a] + e.diameter[b])
-                flat[nidx[ok]] = near_G(e, self.vis, a, b, ratio)
+                flat[nidx[ok]] = near_G(e, self.vis, a, b, ratio, self._s)
                 self.pairs["near"] += len(a)
         return val
 

@@ -13,11 +13,16 @@ from __future__ import annotations
 
 import numpy as np
 
-from .geometry import point_triangles_factor, subtriangle_points
+from .geometry import clip_triangles, point_polygon_factor, subtriangle_points
 
 # Tiers by distance / (diameter_i + diameter_j): (upper bound, quadrature level).
 # Level L puts L^2 points on each source triangle (and 4 L^2 for the
 # extrapolation partner).
+# Level 0 (available, not used by default) is the 4-point sigma rule on the
+# source (c +- sqrt(2) s_k, degree 3) with the receiver exact: at 1-1.5
+# diameters it is off by 6e-4 (G-weighted, bias +1.3e-4) where level 1 is
+# off by 1.4e-4 (bias -1e-5); with it closed-box row sums went from
+# 1 +- 5e-5 (mean 0.99999) to 1 +- 8e-5 (mean 1.00001) for 10% less time.
 TIERS = ((0.3, 3), (1.0, 2), (1.5, 1))
 NEAR_RATIO = TIERS[-1][0]
 _CHUNK = 768  # pairs per batch: the level-6 partner makes (P, 72, 2, 4, 3) arrays
@@ -31,7 +36,7 @@ def facing(el, pts, plane_d, a, b):
     return (db.max(1) > eps) & (da.max(1) > eps)
 
 
-def near_G(el, vis, a, b, ratio):
+def near_G(el, vis, a, b, ratio, sigma):
     """G for pairs (a, b) (already culled to facing pairs), float64."""
     g = np.zeros(len(a))
     a_src = (el.area[a] < el.area[b]) | ((el.area[a] == el.area[b]) & (a < b))
@@ -43,28 +48,34 @@ def near_G(el, vis, a, b, ratio):
         lo = hi
         for c in range(0, len(sel), _CHUNK):
             s = sel[c:c + _CHUNK]
-            g[s] = _quadrature(el, vis, src[s], dst[s], level)
+            g[s] = _quadrature(el, vis, src[s], dst[s], level, sigma)
     return g
 
 
-def _unoccluded(el, src, dst, level):
-    """Quadrature points, weights and point-to-receiver factors at `level`."""
-    pts, w = subtriangle_points(el.tris[src], level)        # (P,2,s,3), (P,2,s)
-    w = w * el.tri_weight[src][:, :, None]
+def _unoccluded(el, src, dst, level, rec, sigma=None):
+    """Quadrature points, weights and point-to-receiver factors at `level`.
+
+    `rec` (P,2,4,3) is the receiver already clipped to the source's plane:
+    every source point lies in that plane, so one clip per pair serves all
+    of its points (clipping per point was most of the near-field time).
+    """
     P = len(src)
-    pts = pts.reshape(P, -1, 3)
-    w = w.reshape(P, -1)
-    S = pts.shape[1]
+    if level == 0:
+        sv = np.sqrt(2.0) * sigma[src]
+        pts = el.centroid[src][:, None, :] + np.concatenate([sv, -sv], axis=1)   # (P,4,3)
+        w = np.repeat(el.area[src][:, None] / 4, 4, axis=1)
+    else:
+        pts, w = subtriangle_points(el.tris[src], level)    # (P,2,s,3), (P,2,s)
+        w = w * el.tri_weight[src][:, :, None]
+        pts = pts.reshape(P, -1, 3)
+        w = w.reshape(P, -1)
     nrm = np.broadcast_to(el.normal[src][:, None, :], pts.shape)
-    rec = el.tris[dst]                                       # (P,2,3,3)
-    f = point_triangles_factor(pts[:, :, None, :].repeat(2, 2),
-                               nrm[:, :, None, :].repeat(2, 2),
-                               np.broadcast_to(rec[:, None], (P, S, 2, 3, 3)))
+    f = point_polygon_factor(pts[:, :, None, :], nrm[:, :, None, :], rec[:, None])   # (P,S,2)
     f = (f * el.tri_weight[dst][:, None, :]).sum(-1)         # (P,S)
     return pts, nrm, w, f
 
 
-def _quadrature(el, vis, src, dst, level):
+def _quadrature(el, vis, src, dst, level, sigma):
     """G for pairs (src, dst): Richardson-extrapolated quadrature times visibility.
 
     The midpoint rule on the source converges as 1/L^2 (slowly next to a
@@ -75,11 +86,15 @@ def _quadrature(el, vis, src, dst, level):
     fraction of free rays from the level-L points, applied to the
     extrapolated unoccluded value so it stays within [0, G].
     """
-    pts, nrm, w, f = _unoccluded(el, src, dst, level)
-    _, _, w2, f2 = _unoccluded(el, src, dst, 2 * level)
-    g_lo = (f * w).sum(1)
-    g_hi = (f2 * w2).sum(1)
-    g = np.maximum((4 * g_hi - g_lo) / 3, 0.0)
+    c = np.broadcast_to(el.centroid[src][:, None, :], (len(src), 2, 3))
+    nc = np.broadcast_to(el.normal[src][:, None, :], (len(src), 2, 3))
+    rec = clip_triangles(c, nc, el.tris[dst])                # (P,2,4,3)
+    pts, nrm, w, f = _unoccluded(el, src, dst, level, rec, sigma)
+    if level == 0:
+        g = (f * w).sum(1)
+    else:
+        _, _, w2, f2 = _unoccluded(el, src, dst, 2 * level, rec)
+        g = np.maximum((4 * (f2 * w2).sum(1) - (f * w).sum(1)) / 3, 0.0)
     # visibility: each source point to a receiver point (cycling over the
     # receiver's own split, real triangles only)
     P, S = f.shape
