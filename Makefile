@@ -51,3 +51,12 @@ build: venv
 
 clean:
 	rm -rf $(OUT) dist .pytest_cache
+
+# Benchmarks (not part of `make test`): JSON, PNG and markdown tables into
+# benchmarks/out/ (see benchmarks/README.md). BLAS threads fight the ray threads.
+.PHONY: bench
+bench: venv
+	OPENBLAS_NUM_THREADS=1 $(VPY) -m benchmarks.run_methods --out benchmarks/out
+	OPENBLAS_NUM_THREADS=1 $(VPY) -m benchmarks.run_paper --out benchmarks/out
+	OPENBLAS_NUM_THREADS=1 $(VPY) -m benchmarks.run_whatif --out benchmarks/out
+	OPENBLAS_NUM_THREADS=1 $(VPY) -m benchmarks.run_speed --out benchmarks/out

@@ -81,7 +81,7 @@ def child(target, dense_max, repeats):
     out["row_on_demand_rays_per_s"] = (vis.rays_cast - r0) / dt
     if el.n <= dense_max:
         times, rays = [], 0
-        for _ in range(repeats):
+        for _ in range(repeats if el.n <= 6000 else 1):   # one run of the 20k matrix is a minute
             ff = FormFactors(el, vis, cache_memory_mb=0)
             r0 = vis.rays_cast
             t = time.perf_counter()

@@ -179,13 +179,24 @@ class FormFactors:
         # biggest blocks first keeps both threads busy to the end
         blocks.sort(key=lambda b: -(b[1] - b[0]) * (n - b[0]))
 
+        near = []   # near pairs of all blocks, done together: fewer, fuller numpy batches
+
         def work(b):
             lo, hi = b
             ia = np.arange(lo, hi)[:, None]
             ib = np.arange(lo, n)[None, :]
-            G[lo:hi, lo:] = self._pairs(ia, ib, self._f[:, lo:hi, None], self._f[:, None, lo:], ib > ia)
+            G[lo:hi, lo:] = self._pairs(ia, ib, self._f[:, lo:hi, None], self._f[:, None, lo:], ib > ia, near)
 
         self.vis.map(work, blocks)
+        if near:
+            a = np.concatenate([x[0] for x in near])
+            b = np.concatenate([x[1] for x in near])
+            parts = np.array_split(np.arange(len(a)), max(1, min(4 * self.vis.threads, len(a) // 2000)))
+
+            def work_near(idx):
+                G[a[idx], b[idx]] = self._near(a[idx], b[idx])
+
+            self.vis.map(work_near, parts)
         for lo, hi in sorted(blocks):
             G[lo:hi, :lo] = G[:lo, lo:hi].T
             D = G[lo:hi, lo:hi]
@@ -202,7 +213,7 @@ class FormFactors:
             g[:i] = self._pairs(ia, np.array([[i]]), self._f[:, None, :i], self._f[:, i:i + 1, None])[0]
         return g
 
-    def _pairs(self, ia, ib, fa, fb, mask=None):
+    def _pairs(self, ia, ib, fa, fb, mask=None, defer=None):
         """G (float32) for the broadcast pairs ia x ib, all with a < b where mask."""
         cxa, cya, cza, nxa, nya, nza, s1xa, s1ya, s1za, s2xa, s2ya, s2za, qa, Aa, Da = fa[:15]
         cxb, cyb, czb, nxb, nyb, nzb, s1xb, s1yb, s1zb, s2xb, s2yb, s2zb, qb, Ab, Db = fb[:15]
@@ -240,11 +251,17 @@ class FormFactors:
             ok = facing(self.el, self._pts, self._plane_d, a, b)
             if ok.any():
                 a, b = a[ok], b[ok]
-                e = self.el
-                ratio = np.linalg.norm(e.centroid[b] - e.centroid[a], axis=1) / (e.diameter[a] + e.diameter[b])
-                flat[nidx[ok]] = near_G(e, self.vis, a, b, ratio, self._s)
                 self.pairs["near"] += len(a)
+                if defer is not None:   # batched later with every block's near pairs
+                    defer.append((a, b))
+                else:
+                    flat[nidx[ok]] = self._near(a, b)
         return val
+
+    def _near(self, a, b):
+        e = self.el
+        ratio = np.linalg.norm(e.centroid[b] - e.centroid[a], axis=1) / (e.diameter[a] + e.diameter[b])
+        return near_G(e, self.vis, a, b, ratio, self._s)
 
     def _c4(self, a, b):
         """C4 for canonical pairs (a, b): source = smaller area (ties: a)."""

@@ -1,0 +1,102 @@
+"""What the 1-second target needs: whole-matrix sweeps with BLAS (not in the solver).
+
+    OPENBLAS_NUM_THREADS=1 .venv/bin/python -m benchmarks.run_whatif --out benchmarks/out
+
+The solver's methods take one row per step in Python (~0.1-0.3 ms a step
+at 5,000 elements): shooting needs ~3n steps to 1% mean p-error on the
+Cornell box, so its iterations alone exceed the 1 s budget. With the matrix
+in memory a Jacobi or Gauss-Seidel sweep is one matrix product. This
+measures, for the benchmark scenes: elements + BVH + form factors, then
+Jacobi sweeps (float32 matrix, float64 radiosity) and block Gauss-Seidel,
+timed to 10/5/1/0.1% mean p-error against the dense direct solve.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import time
+
+import numpy as np
+
+from solver.error import perror_stats
+from solver.formfactor import FormFactors
+from solver.lights import direct_irradiance
+from solver.methods import exact
+from solver.mesh import build_elements
+from solver.visibility import Visibility
+
+from .common import THRESHOLDS, machine, save
+from .scenes import scene_for
+
+SCENES = {"cornell1300": ("cornell", 1300), "cornell5000": ("cornell", 5000), "room5000": ("room", 5000)}
+
+
+def sweeps(F, rho, E, ref, area, kind, block=256, max_sweeps=60):
+    B = E.copy()
+    t0 = time.perf_counter()
+    out, paused = [], 0.0
+    for k in range(1, max_sweeps + 1):
+        if kind == "jacobi":
+            B = E + rho * (F @ B.astype(np.float32)).astype(np.float64)
+        else:  # block Gauss-Seidel: blocks of rows use the newest values
+            for lo in range(0, len(B), block):
+                hi = lo + block
+                B[lo:hi] = E[lo:hi] + rho[lo:hi] * (F[lo:hi] @ B.astype(np.float32)).astype(np.float64)
+        t = time.perf_counter()
+        elapsed = t - t0 - paused           # p-error bookkeeping is not counted
+        p = perror_stats(B, ref, area)["all"]
+        paused += time.perf_counter() - t
+        out.append({"sweep": k, "seconds": elapsed, **p})
+        if p["mean"] < 1e-4:
+            break
+    return out
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--out", default="benchmarks/out")
+    ap.add_argument("--repeats", type=int, default=3)
+    args = ap.parse_args(argv)
+    res = {"machine": machine(), "scenes": {}}
+    md = ["| scene | elements | elements+BVH+light s | form factors s (median) | method | sweeps / s to "
+          + " / ".join(f"{t:g}" for t in THRESHOLDS) + " (iteration only) | total s to 1% |", "|---" * 7 + "|"]
+    for name, (kind, target) in SCENES.items():
+        arrays, n, _ = scene_for(kind, target)
+        setup, ffs = [], []
+        for _ in range(args.repeats):
+            t = time.perf_counter()
+            a = arrays.validated()
+            el = build_elements(a)
+            vis = Visibility(a.vertices[a.triangles], threads=2)
+            E = el.emission + el.reflectance * direct_irradiance(el, vis, a.lights)
+            t1 = time.perf_counter()
+            G = FormFactors(el, vis, cache_memory_mb=0)._compute_dense()
+            t2 = time.perf_counter()
+            setup.append(t1 - t)
+            ffs.append(t2 - t1)
+        F = (G / el.area[:, None].astype(np.float32)).astype(np.float32)
+        ref = exact(F.astype(np.float64), el.reflectance, E)
+        entry = {"elements": el.n, "setup_s": float(np.median(setup)), "form_factors_s": float(np.median(ffs)),
+                 "form_factors_s_all": ffs}
+        for kind_ in ("jacobi", "block-gs"):
+            h = sweeps(F, el.reflectance, E, ref, el.area, kind_)
+            entry[kind_] = h
+            cells = []
+            for t in THRESHOLDS:
+                hit = next((x for x in h if x["mean"] <= t), None)
+                cells.append("-" if hit is None else f"{hit['sweep']} / {hit['seconds']:.3f}")
+            hit = next((x for x in h if x["mean"] <= 0.01), None)
+            total = None if hit is None else entry["setup_s"] + entry["form_factors_s"] + hit["seconds"]
+            entry[f"{kind_}_total_to_1pct"] = total
+            md.append(f"| {name} | {el.n} | {entry['setup_s']:.3f} | {entry['form_factors_s']:.2f} | {kind_} | "
+                      + " ; ".join(cells) + f" | {'-' if total is None else f'{total:.2f}'} |")
+        res["scenes"][name] = entry
+        print(md[-2], md[-1], sep="\n", flush=True)
+        save(os.path.join(args.out, "whatif.json"), res)
+    with open(os.path.join(args.out, "whatif.md"), "w") as f:
+        f.write("\n".join(md) + "\n")
+    print("\n".join(md))
+
+
+if __name__ == "__main__":
+    main()
