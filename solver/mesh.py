@@ -36,6 +36,11 @@ class Elements:
     tri_element: np.ndarray     # (Ts,)
     corner_element: np.ndarray  # (T,3) front element at each input triangle corner, -1 if none
     input_triangles: np.ndarray  # (T,3) vertex ids of the input triangles
+    source_tri: np.ndarray      # (n,2) input triangle(s) of each element (-1: none)
+    split: np.ndarray           # (T,) k of the k x k split of each input triangle (1: whole face)
+    tri_edge: np.ndarray        # (T,) longest edge of each input triangle
+    two_sided_tri: np.ndarray   # (T,) bool: the triangle's face is two-sided
+    input_vertices: np.ndarray  # (V,3)
     diagonal: float             # scene bounding-box diagonal
     degenerate: int             # input triangles skipped as degenerate
 
@@ -64,7 +69,8 @@ def _split_template(k):
     return bary, corner_sub
 
 
-def build_elements(scene: SceneArrays, max_element_size: float = np.inf) -> Elements:
+def build_elements(scene: SceneArrays, max_element_size: float = np.inf, split=None) -> Elements:
+    """Elements of `scene`; `split` (T,) forces at least that k per input triangle."""
     V, T, tf = scene.vertices, scene.triangles, scene.tri_face
     tri = V[T]                                            # (T,3,3)
     lo, hi = V.min(0), V.max(0)
@@ -78,6 +84,8 @@ def build_elements(scene: SceneArrays, max_element_size: float = np.inf) -> Elem
     k_tri = np.ones(len(T), int)
     if np.isfinite(max_element_size):
         k_tri = np.maximum(1, np.ceil(edge / max_element_size - 1e-9)).astype(int)
+    if split is not None:
+        k_tri = np.maximum(k_tri, np.asarray(split, int))
     tri_count = np.bincount(tf[receiver], minlength=nF)
     face_k = np.zeros(nF, int)
     np.maximum.at(face_k, tf[receiver], k_tri[receiver])
@@ -100,6 +108,8 @@ def build_elements(scene: SceneArrays, max_element_size: float = np.inf) -> Elem
     w_wt[el_of_wt, slot] = 1
     single = w_wt[:, 1] == 0
     w_tris[single, 1] = w_tris[single, 0]
+    w_src = np.full((len(wf), 2), -1)
+    w_src[el_of_wt, slot] = wt
     corner_element = np.full((len(T), 3), -1)
     corner_element[wt] = el_of_wt[:, None]
     w_face = wf
@@ -116,12 +126,15 @@ def build_elements(scene: SceneArrays, max_element_size: float = np.inf) -> Elem
         corner_element[sel] = ids[:, corner_sub]
         s_tris.append(sub.reshape(-1, 3, 3))
         s_face.append(np.repeat(tf[sel], len(bary)))
+        s_src.append(np.repeat(sel, len(bary)))
         n_el += ids.size
     if s_tris:
         s_tris = np.concatenate(s_tris)
         s_face = np.concatenate(s_face)
+        s_src = np.concatenate(s_src)
     else:
-        s_tris, s_face = np.zeros((0, 3, 3)), np.zeros(0, int)
+        s_tris, s_face, s_src = np.zeros((0, 3, 3)), np.zeros(0, int), np.zeros(0, int)
+    src = np.concatenate([w_src, np.stack([s_src, np.full(len(s_src), -1)], axis=1)])
     s_pair = np.stack([s_tris, s_tris], axis=1)
     s_w = np.tile([1.0, 0.0], (len(s_tris), 1))
 
@@ -137,6 +150,7 @@ def build_elements(scene: SceneArrays, max_element_size: float = np.inf) -> Elem
         tris = np.concatenate([tris, bt])
         tri_weight = np.concatenate([tri_weight, tri_weight[two]])
         face = np.concatenate([face, face[two]])
+        src = np.concatenate([src, src[two]])
         back = np.concatenate([back, np.ones(int(two.sum()), bool)])
 
     flat = tris.reshape(-1, 3, 3)
@@ -164,7 +178,9 @@ def build_elements(scene: SceneArrays, max_element_size: float = np.inf) -> Elem
         tri_weight=tri_weight, face=face, back=back,
         reflectance=scene.face_reflectance[face], emission=scene.face_emission[face],
         tri_vertices=tri_vertices, tri_element=tri_element, corner_element=corner_element,
-        input_triangles=T, diagonal=diagonal, degenerate=degenerate)
+        input_triangles=T, source_tri=src, split=np.where(whole[tf], 1, k_tri),
+        tri_edge=edge, two_sided_tri=scene.face_two_sided[tf], input_vertices=V,
+        diagonal=diagonal, degenerate=degenerate)
 
 
 def corner_exitance(result, smooth: bool = True) -> np.ndarray:

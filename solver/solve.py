@@ -22,6 +22,8 @@ from .options import Progress, Result, SolveOptions
 from .scene import SceneArrays, SceneError
 from .visibility import Visibility
 
+# Row sums of F above 1 + this are geometry errors, not quadrature error.
+ROW_SUM_TOL = 1e-3
 
 
 class DenseMatrixRows:
@@ -39,7 +41,7 @@ class DenseMatrixRows:
 
 
 class Solver:
-    def __init__(self, scene: SceneArrays, options: SolveOptions | None = None):
+    def __init__(self, scene: SceneArrays, options: SolveOptions | None = None, split=None):
         self.options = opts = (options or SolveOptions()).validate()
         self._t0 = time.perf_counter()
         self._paused = 0.0
@@ -48,7 +50,7 @@ class Solver:
         self.warnings = list(scene.warnings)
 
         t = time.perf_counter()
-        self.elements = el = build_elements(scene, opts.max_element_size)
+        self.elements = el = build_elements(scene, opts.max_element_size, split)
         self.timings["elements"] = time.perf_counter() - t
         if el.degenerate:
             self.warnings.append(f"{el.degenerate} degenerate triangle(s) skipped (zero area)")
@@ -83,6 +85,8 @@ class Solver:
             self.closed = is_closed(G, el.area)
             if opts.closure_correction and self.closed:
                 G = normalise_closed(G, el.area)
+            else:
+                G = self._cap_row_sums(G)
             self.rows = DenseMatrixRows(np.asarray(G, np.float64), self.ff)
 
         self.reference = None
@@ -103,6 +107,7 @@ class Solver:
         self.step = 0
         self.stop_reason = None
         self._iter_seconds = 0.0
+        self._ff_seconds_before_iterations = self.ff.seconds
         self._steps = None if opts.method == "exact" else methods.make_steps(
             opts.method, self.state, opts.shots_per_session, opts.gathers_per_session)
         self._record("start")
@@ -116,6 +121,22 @@ class Solver:
 
     def _resume(self, _=None):
         self._paused += time.perf_counter() - self._pause_start
+
+    def _cap_row_sums(self, G):
+        """Rows of F must not sum above 1; coincident or overlapping copies of
+        geometry make them (each copy sees the room through the other), and
+        the iteration then diverges. Scale G_ij by c_i c_j, c = min(1, 1/s):
+        symmetric, and every row then sums to <= 1."""
+        s = G.sum(1) / self.elements.area
+        over = s > 1 + ROW_SUM_TOL
+        if not over.any():
+            return G
+        c = np.where(over, 1.0 / np.maximum(s, 1.0), 1.0)
+        self.warnings.append(
+            f"{int(over.sum())} element(s) see more than their whole hemisphere (form-factor "
+            f"row sums up to {s.max():.3f}): coincident or overlapping faces? Their form "
+            "factors were scaled down to sum to 1")
+        return G * c[:, None] * c[None, :]
 
     # --------------------------------------------------------------- exact
     def _check_exact_size(self):
@@ -203,7 +224,8 @@ class Solver:
         st = self.state
         timings = dict(self.timings)
         timings["form_factors"] = self.ff.seconds
-        timings["iterations"] = max(self._iter_seconds - self.ff.seconds, 0.0)
+        ff_during = self.ff.seconds - self._ff_seconds_before_iterations
+        timings["iterations"] = max(self._iter_seconds - ff_during, 0.0)
         timings["total"] = self.elapsed()
         el = self.elements
         stats = {"elements": el.n, "triangles": int(len(el.input_triangles)),
@@ -253,8 +275,11 @@ class Solver:
                 "absolute": e.tolist(), "valid": self.options.method != "overshooting"}
 
 
-def solve(scene: SceneArrays, options: SolveOptions | None = None, callback=None) -> Result:
-    """Bake `scene` with `options`; `callback(Progress)` may return True to cancel."""
-    s = Solver(scene, options)
+def solve(scene: SceneArrays, options: SolveOptions | None = None, callback=None, split=None) -> Result:
+    """Bake `scene` with `options`; `callback(Progress)` may return True to cancel.
+
+    `split` (T,) optionally forces a k x k split per input triangle (adaptive.py).
+    """
+    s = Solver(scene, options, split)
     s.advance(callback=callback)
     return s.result()

@@ -175,3 +175,21 @@ def test_exact_refuses_beyond_the_memory_budget_with_numbers():
     arr = to_arrays(cornell_box(cell_size=0.14))
     with pytest.raises(Exception, match=r"needs about .* MB .* budget of 0.01 MB"):
         solve(arr, SolveOptions(method="exact", memory_budget_mb=0.01))
+
+
+def test_coincident_copies_of_a_room_do_not_diverge():
+    """Two copies of the Cornell box on top of each other (a user's duplicate)."""
+    one = to_arrays(cornell_box(cell_size=0.14))
+    twice = _merge(one, one)
+    res = solve(twice, SolveOptions(method="interleaved", tolerance=1e-4, max_steps=20000))
+    assert res.converged and np.all(np.isfinite(res.radiosity))
+    assert any("coincident or overlapping" in w for w in res.warnings)
+    single = solve(one, SolveOptions(method="interleaved", tolerance=1e-4))
+    assert res.radiosity.max() < 2 * single.radiosity.max()
+
+
+def test_timings_split_form_factors_from_iterations():
+    res = solve(to_arrays(cornell_box(cell_size=0.14)), SolveOptions(method="shooting", tolerance=1e-6))
+    t = res.timings
+    assert t["form_factors"] > 0 and t["iterations"] > 0
+    assert t["form_factors"] + t["iterations"] <= t["total"] + 1e-6
