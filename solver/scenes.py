@@ -92,25 +92,50 @@ def _mesh_from_quads(name, quads, cell_size, **material):
     return SceneObject(name, np.concatenate(verts), np.concatenate(faces), **material)
 
 
-def cornell_box(cell_size: float = 0.05, light_strength: float = 15.0) -> list[SceneObject]:
+def _ceiling_cut_around_light(ceiling_quad, light_quad):
+    """The ceiling as 3 x 3 rectangles whose edges follow the light's outline.
+
+    The light hangs 0.1 mm under the ceiling and emits from both sides (as
+    Cycles' mesh emission does). A ceiling element straddling the light's
+    outline would spread the energy trapped in that gap over its whole area
+    and leak it into the room (measured: the room 40-56% brighter than
+    Cycles); cut along the outline, that energy stays above the light.
+    """
+    c, lq = np.asarray(ceiling_quad), np.asarray(light_quad)
+    xs = np.unique(np.round([c[:, 0].min(), lq[:, 0].min(), lq[:, 0].max(), c[:, 0].max()], 9))
+    ys = np.unique(np.round([c[:, 1].min(), lq[:, 1].min(), lq[:, 1].max(), c[:, 1].max()], 9))
+    z = float(c[:, 2].mean())
+    down = np.cross(c[1] - c[0], c[2] - c[0])[2] < 0
+    quads = []
+    for x0, x1 in zip(xs[:-1], xs[1:]):
+        for y0, y1 in zip(ys[:-1], ys[1:]):
+            q = np.array([(x0, y0, z), (x1, y0, z), (x1, y1, z), (x0, y1, z)])
+            quads.append(q[::-1].copy() if down else q)
+    return quads
+
+
+def cornell_box(cell_size: float = 0.05, light_strength: float = 15.0,
+                cut_ceiling: bool = True) -> list[SceneObject]:
     """The classic Cornell box, in metres, Z up, gridded to about `cell_size`.
 
-    `cell_size=0.05` gives about 1,300 quads, 0.025 about 5,000. The light is a
+    `cell_size=0.05` gives 926 quads, 0.025 gives 3,363. The light is a
     quad 0.1 mm under the ceiling with a black base colour, emitting
-    `light_strength` (Cycles' Emission Strength) in a warm white.
+    `light_strength` (Cycles' Emission Strength) in a warm white. The ceiling
+    is cut along the light's outline (see _ceiling_cut_around_light).
     """
     centre = _to_blender((278.0, 274.4, 279.6))
     objs = []
+    light = _orient(_to_blender(_LIGHT), inward_to=centre)
     for name, quad in _WALLS.items():
         q = _orient(_to_blender(quad), inward_to=centre)
-        objs.append(_mesh_from_quads(name.capitalize(), [q], cell_size, base_color=_WALL_COLOUR[name]))
+        quads = _ceiling_cut_around_light(q, light) if name == "ceiling" and cut_ceiling else [q]
+        objs.append(_mesh_from_quads(name.capitalize(), quads, cell_size, base_color=_WALL_COLOUR[name]))
     for name, block in (("ShortBlock", _SHORT_BLOCK), ("TallBlock", _TALL_BLOCK)):
         faces = [_to_blender(q) for q in block]
         mid = np.concatenate(faces).mean(axis=0)
         mid[2] = np.concatenate(faces)[:, 2].max() / 2
         quads = [_orient(q, outward_from=mid) for q in faces]
         objs.append(_mesh_from_quads(name, quads, cell_size, base_color=_WHITE))
-    light = _orient(_to_blender(_LIGHT), inward_to=centre)
     objs.append(_mesh_from_quads("Light", [light], cell_size, base_color=(0.0, 0.0, 0.0),
                                  emission_color=(1.0, 0.85, 0.6), emission_strength=light_strength))
     return objs
