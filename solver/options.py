@@ -78,6 +78,7 @@ class Result:
     perror: dict | None = None
     ambient: np.ndarray | None = None   # (n,3) display-only correction, when asked for
     error_bound: dict | None = None     # guaranteed bound on |p-error| (see Solver.error_bound)
+    incident: np.ndarray | None = None  # (n,3) irradiance H arriving at each element (W/m^2)
     warnings: list = field(default_factory=list)
 
     @property

@@ -241,8 +241,25 @@ class Solver:
         if self.reference is not None:
             res.perror = perror_stats(st.B, self.reference, el.area)
         res.error_bound = self.error_bound()
+        res.incident = self.incident()
         stats["closed"] = self.closed
         return res
+
+    def incident(self):
+        """Irradiance H arriving at each element: direct light plus F B.
+
+        B = E + rho (H_direct + F B), so H = (B - E) / rho wherever rho > 0;
+        black elements (lamps) need their own row of F. This is the "light
+        only" output: albedo * H / pi is the outgoing radiance without emission.
+        """
+        st = self.state
+        H = np.zeros_like(st.B)
+        ok = st.rho > 0
+        H[ok] = (st.B - self.elements.emission)[ok] / st.rho[ok]
+        for i in np.flatnonzero(~ok.all(1)):
+            h = self.irradiance[i] + (self.rows.row(int(i)) / st.A[i]) @ st.B
+            H[i] = np.where(ok[i], H[i], h)
+        return H
 
     def error_bound(self):
         """A guaranteed bound on |p-error| from what is left to do, or None.

@@ -193,3 +193,19 @@ def test_corner_values_flat_and_smooth(cornell):
     assert np.all(np.isfinite(smooth)) and np.all(smooth >= 0)
     # smoothing is an average: it stays within the range of the flat values
     assert smooth.max() <= flat.max() * (1 + 1e-12) and smooth.min() >= flat.min() - 1e-12
+
+
+def test_incident_light_of_reflectors_and_black_lamps(cornell):
+    s = Solver(cornell, SolveOptions(method="exact"))
+    s.advance()
+    res = s.result()
+    el = res.elements
+    H = res.incident
+    assert np.all(np.isfinite(H)) and np.all(H >= -1e-9)
+    # reflectors: B = E + rho H exactly; the black lamp gets H from its own row
+    assert np.allclose(el.emission + el.reflectance * H, res.radiosity)
+    lamp = np.flatnonzero(el.reflectance.sum(1) == 0)
+    assert len(lamp) > 0
+    G = s.rows.G
+    expected = s.irradiance[lamp] + (G[lamp] / el.area[lamp, None]) @ res.radiosity
+    assert np.allclose(H[lamp], expected)
