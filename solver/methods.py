@@ -131,6 +131,55 @@ def interleaved(st: State, shots_per_session: int, gathers_per_session: int):
             yield "gather"
 
 
+def _log_gain(st, before, floor):
+    """Area-weighted rise of log B: the perceived (relative) improvement."""
+    return float((st.A[:, None] * (np.log(st.B + floor) - np.log(before + floor))).sum())
+
+
+def auto_balance(st: State, shots_per_session: int, gathers_per_session: int):
+    """Interleaving with the session balance chosen on the fly.
+
+    The paper leaves the ratio of shots to gathers open. Each session here
+    measures what a shot and what a gather bought, per step (both cost one
+    row): the area-weighted rise of log B, i.e. of perceived brightness, the
+    quantity p-error measures. The next session's gathers scale by the
+    ratio of the two (within x0.5..x2, between 1 and S), so the balance
+    settles where the last gather is worth the last shot.
+    """
+    S = max(1, shots_per_session)
+    G = max(1, min(gathers_per_session, S))
+    n = len(st.A)
+    can_gather = st.rho.sum(1) > 0
+    st.balance = []
+    while True:
+        floor = 1e-3 * (st.B * st.A[:, None]).sum(0) / st.A.sum()
+        st.ffa[:] = 0.0
+        shooters = []
+        before = st.B.copy()
+        for _ in range(S):
+            i = st.shooter()
+            st.shoot(i)
+            shooters.append(i)
+            yield "shot"
+        shot_gain = _log_gain(st, before, floor) / S
+        covered = st.ffa.copy()
+        covered[shooters] = np.inf
+        covered[~can_gather] = np.inf
+        g = min(G, int(np.isfinite(covered).sum()))
+        if g <= 0:
+            continue
+        picks = np.argpartition(covered, g - 1)[:g] if g < n else np.arange(n)
+        picks = picks[np.argsort(covered[picks], kind="stable")]
+        before = st.B.copy()
+        for r in picks:
+            st.gather(int(r))
+            yield "gather"
+        gather_gain = _log_gain(st, before, floor) / g
+        ratio = gather_gain / shot_gain if shot_gain > 0 else 2.0
+        G = int(np.clip(round(G * np.clip(ratio, 0.5, 2.0)), 1, S))
+        st.balance.append((S, g, shot_gain, gather_gain))
+
+
 def gathering(st: State):
     """Gauss-Seidel sweeps; U holds each element's change at its last update."""
     n = len(st.A)
@@ -164,4 +213,6 @@ def make_steps(method, st: State, shots_per_session=100, gathers_per_session=25)
         return interleaved(st, shots_per_session, gathers_per_session)
     if method == "gathering":
         return gathering(st)
+    if method == "auto":
+        return auto_balance(st, shots_per_session, gathers_per_session)
     raise ValueError(f"{method!r} is not an iterative method")

@@ -6,7 +6,7 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-METHODS = ("interleaved", "shooting", "overshooting", "gathering", "exact")
+METHODS = ("interleaved", "auto", "shooting", "overshooting", "gathering", "exact")
 
 
 @dataclass

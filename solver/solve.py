@@ -277,7 +277,7 @@ class Solver:
             s_max = float((self.rows.G.sum(1) / st.A).max())
             F = self.rows.G / st.A[:, None]
             r = np.abs(st.E + st.rho * (F @ st.B) - st.B).max(0)
-        elif self.options.method in ("shooting", "interleaved", "overshooting"):
+        elif self.options.method in ("shooting", "interleaved", "auto", "overshooting"):
             s_max = 1.0 + 2e-4    # the quadrature's measured row-sum tolerance
             r = rho_max * np.abs(st.U).max(0)
         else:

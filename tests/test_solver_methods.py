@@ -9,7 +9,7 @@ from solver.scenes import closed_box, to_arrays
 
 from solver_helpers import random_dense_system
 
-ALL = ["exact", "gathering", "shooting", "overshooting", "interleaved"]
+ALL = ["exact", "gathering", "shooting", "overshooting", "interleaved", "auto"]
 
 
 @pytest.mark.parametrize("rho", [0.5, 0.9])
@@ -61,7 +61,7 @@ def test_gathering_twice_does_not_take_the_same_energy_twice():
     assert np.allclose(st_.B, once.B)
 
 
-@pytest.mark.parametrize("method", ["gathering", "shooting", "overshooting", "interleaved"])
+@pytest.mark.parametrize("method", ["gathering", "shooting", "overshooting", "interleaved", "auto"])
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_every_method_converges_to_the_exact_solution(method, seed):
     A, F, rho, E = random_dense_system(np.random.default_rng(seed), 30)
@@ -96,3 +96,18 @@ def test_interleaved_without_the_credit_would_overshoot():
         st_.K[:] = 0
         st_.shoot(st_.shooter())
     assert np.any(st_.B > Bstar * (1 + 1e-6))
+
+
+def test_auto_balance_keeps_the_invariant_and_adapts():
+    A, F, rho, E = random_dense_system(np.random.default_rng(11), 40)
+    st_ = methods.State(methods.DenseRows(F, A), A, rho, E)
+    steps = methods.auto_balance(st_, 8, 4)
+    Bstar = methods.exact(F, rho, E)
+    PF = rho[:, None, :] * F[:, :, None]
+    for _ in range(600):
+        next(steps)
+        resid = E + np.einsum("ijc,jc->ic", PF, st_.B) - st_.B
+        assert np.allclose(resid, np.einsum("ijc,jc->ic", PF, st_.U) - st_.K, atol=1e-9)
+        assert np.all(st_.B <= Bstar + 1e-9)
+    gs = [g for _, g, _, _ in st_.balance]
+    assert len(gs) > 5 and all(1 <= g <= 8 for g in gs)
