@@ -24,7 +24,6 @@ class SolveOptions:
     closure_correction: bool = True     # closed rooms: rows of F sum to exactly 1 (closure.py)
     reference: bool = False             # also compute the exact solution and p-error
     ambient: bool = False               # add Cohen's ambient term to the displayed result
-    seed: int = 0                       # sample jitter seed (results are deterministic)
     threads: int = 2                    # ray-tracing threads
     history_limit: int = 2000           # at most this many history rows (evenly strided)
 
