@@ -28,7 +28,15 @@ def principled_material(name, base_color, emission_color=(0, 0, 0), emission_str
 
 
 def add_scene_objects(objects, collection=None):
-    """One mesh object and one material per `solver.scenes.SceneObject`."""
+    """One mesh object and one material per `solver.scenes.SceneObject`.
+
+    Each object gets the custom property ``radiosity_two_sided = False``: the
+    solver's scenes are one-sided by construction (`scenes.to_arrays`). The
+    Cornell room is separate wall planes open at the front, and its blocks have
+    no bottom, so the automatic rule (open surfaces are two-sided) would add a
+    back element to every face, all of them facing the void or the inside of
+    a block where no light arrives: twice the elements for nothing.
+    """
     if collection is None:
         collection = bpy.context.scene.collection
     out = []
@@ -41,6 +49,7 @@ def add_scene_objects(objects, collection=None):
         mesh.materials.append(principled_material(
             so.name, so.base_color, so.emission_color, so.emission_strength))
         obj = bpy.data.objects.new(so.name, mesh)
+        obj["radiosity_two_sided"] = False
         collection.objects.link(obj)
         out.append(obj)
     return out

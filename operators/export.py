@@ -8,26 +8,35 @@ What is read
   nodes). Render-visible means ``hide_render`` is off on the object, on the
   instancer and on at least one of the collections holding it, and the object is
   in the evaluated view layer.
-* Vertices in world space (``matrix_world``); a matrix with a negative
-  determinant (mirroring) reverses the triangle winding so normals keep pointing
-  to the side that Blender shades as the front.
-* Per polygon, the material of its slot:
-
-  - reflectance = Principled BSDF *Base Color* (or Diffuse BSDF *Color*),
-    clamped to [0, 0.999];
-  - emission = *Emission Color* x *Emission Strength* (an Emission shader counts
-    as a black emitter); exitance = pi x strength x colour; emitting faces are
-    two-sided, as Cycles' mesh emission is.
-
-  Fallbacks, each with a warning: a colour input linked to an RGB node uses that
-  node's colour; linked to anything else (textures, ...) it uses the socket's
-  own unlinked value; a material whose surface is not one of the shaders above
-  uses the material's viewport display colour; a polygon with no material uses
-  grey 0.8 (Blender's default surface).
+* Vertices in world space (``matrix_world``, any scale, negative and
+  non-uniform included); a matrix with a negative determinant (mirroring)
+  reverses the triangle winding so normals keep pointing to the side that
+  Blender shades as the front.
+* Triangles of zero area (collinear or repeated vertices) are dropped and
+  counted (``Export.degenerate``); n-gons and concave polygons use Blender's own
+  triangulation; loose edges and vertices have no polygons and are ignored.
+* Materials: see operators/materials.py.
+* Sides (``two_sided``): 'AUTO' makes the faces of open surfaces two-sided (a
+  connected part of a mesh with a boundary edge, e.g. a single plane: both of
+  its sides can be seen) and closed parts one-sided (their inside is never
+  seen, back elements would only cost time); the object custom property
+  ``radiosity_two_sided`` (bool) overrides AUTO per object. 'ALWAYS' / 'NEVER'
+  force all faces. Emitting faces are always two-sided, as Cycles' mesh
+  emission is.
+* Receivers (``receivers``): 'ALL', or 'SELECTED': only selected objects (for an
+  instance: its instancer) get elements; all other render-visible meshes are
+  shadow casters only (``face_receiver`` False: they block light, reflect
+  nothing, are not written). Emitting faces always get elements, since only
+  elements can shoot.
 * Lights in Cycles' units: point and spot ``power`` P watts with colour c give
   ``power = P * c``; a sun's ``strength`` is the irradiance (W/m^2) times colour;
   an area light of power P emits ``P * c`` from its world-space polygon (square,
   rectangle; disk and ellipse as 16-gons) along its local -Z axis.
+* Objects not written back (``ObjectMap.writable`` False, with the reason):
+  instances, non-mesh objects, modifiers that change the topology, and
+  library-linked (read-only) meshes. They still take part in the light transport.
+  Meshes shared by several objects are listed in ``Export.shared`` for the
+  pipeline to refuse or make single-user.
 """
 from __future__ import annotations
 
@@ -39,9 +48,12 @@ import bpy
 import numpy as np
 
 from ..solver.scene import AreaLight, PointLight, SceneArrays, SpotLight, SunLight
+from .materials import read_material
+from .topology import mesh_arrays, open_polygons, same_topology, split_flat
 
-DEFAULT_REFLECTANCE = (0.8, 0.8, 0.8)
 MAX_REFLECTANCE = 0.999
+RECEIVERS = ("ALL", "SELECTED")
+TWO_SIDED = ("AUTO", "ALWAYS", "NEVER")
 DISK_SIDES = 16
 
 _MESHLIKE = {"MESH", "CURVE", "SURFACE", "FONT", "META", "CURVES"}
@@ -67,6 +79,7 @@ class ObjectMap:
     is_instance: bool = False
     writable: bool = True      # can the attribute go onto the original mesh?
     reason: str = ""           # why not, when not writable
+    receiver: bool = True      # gets elements (receivers = SELECTED: only selected objects)
 
 
 @dataclass
@@ -75,103 +88,20 @@ class Export:
     objects: list = field(default_factory=list)     # ObjectMap per exported object
     warnings: list = field(default_factory=list)
     seconds: float = 0.0
+    degenerate: int = 0                              # zero-area triangles skipped here
+    shared: dict = field(default_factory=dict)       # mesh -> objects sharing it (written ones)
 
     @property
     def stats(self) -> dict:
+        a = self.arrays
         return {
             "objects": len(self.objects),
-            "triangles": int(len(self.arrays.triangles)),
-            "faces": int(self.arrays.n_faces),
-            "lights": len(self.arrays.lights),
+            "triangles": int(len(a.triangles)),
+            "faces": int(a.n_faces),
+            "two_sided_faces": int(np.count_nonzero(a.face_two_sided)),
+            "receiver_faces": int(np.count_nonzero(a.face_receiver)),
+            "lights": len(a.lights),
         }
-
-
-# --------------------------------------------------------------------------- materials
-
-def _socket(node, *names):
-    for n in names:
-        s = node.inputs.get(n)
-        if s is not None:
-            return s
-    return None
-
-
-def _colour(socket, what, warn):
-    """RGB of a colour socket; linked inputs fall back as documented above."""
-    if socket is None:
-        return None
-    if socket.is_linked:
-        link = socket.links[0]
-        src = link.from_node
-        if src.type == "RGB":
-            return tuple(src.outputs[0].default_value[:3])
-        warn(f"{what} is linked to a {src.bl_idname} node: using the socket's own value "
-             f"{tuple(round(v, 3) for v in socket.default_value[:3])}")
-    return tuple(socket.default_value[:3])
-
-
-def _value(socket, what, warn):
-    if socket is None:
-        return 0.0
-    if socket.is_linked:
-        src = socket.links[0].from_node
-        if src.type == "VALUE":
-            return float(src.outputs[0].default_value)
-        warn(f"{what} is linked to a {src.bl_idname} node: using the socket's own value "
-             f"{socket.default_value:.3g}")
-    return float(socket.default_value)
-
-
-def _surface_shader(tree):
-    outs = [n for n in tree.nodes if n.type == "OUTPUT_MATERIAL"]
-    if not outs:
-        return None
-    active = [n for n in outs if n.is_active_output] or outs
-    # Prefer the output that Cycles uses.
-    for n in active + outs:
-        if n.target in {"ALL", "CYCLES"}:
-            out = n
-            break
-    else:
-        out = active[0]
-    surf = out.inputs.get("Surface")
-    if surf is None or not surf.is_linked:
-        return None
-    node = surf.links[0].from_node
-    while node.type == "REROUTE" and node.inputs[0].is_linked:
-        node = node.inputs[0].links[0].from_node
-    return node
-
-
-def read_material(mat, warn):
-    """(reflectance (3,), emission radiance (3,) = strength x colour) of a material."""
-    if mat is None:
-        return np.array(DEFAULT_REFLECTANCE), np.zeros(3)
-    name = f"material {mat.name!r}"
-    tree = mat.node_tree
-    node = _surface_shader(tree) if tree is not None else None
-    if node is None:
-        warn(f"{name} has no surface shader: using its viewport colour")
-        return np.array(mat.diffuse_color[:3], float), np.zeros(3)
-    if node.type == "BSDF_PRINCIPLED":
-        rho = _colour(_socket(node, "Base Color"), f"{name} Base Color", warn)
-        ecol = _colour(_socket(node, "Emission Color", "Emission"), f"{name} Emission Color", warn)
-        estr = _value(_socket(node, "Emission Strength"), f"{name} Emission Strength", warn)
-        for extra in ("Metallic", "Transmission Weight", "Transmission"):
-            s = _socket(node, extra)
-            if s is not None and not s.is_linked and s.default_value > 0:
-                warn(f"{name} has {extra} {s.default_value:.3g}: treated as diffuse")
-                break
-        return np.array(rho, float), np.asarray(ecol, float) * estr
-    if node.type == "BSDF_DIFFUSE":
-        rho = _colour(_socket(node, "Color"), f"{name} Color", warn)
-        return np.array(rho, float), np.zeros(3)
-    if node.type == "EMISSION":
-        ecol = _colour(_socket(node, "Color"), f"{name} Emission Color", warn)
-        estr = _value(_socket(node, "Strength"), f"{name} Emission Strength", warn)
-        return np.zeros(3), np.asarray(ecol, float) * estr
-    warn(f"{name}: cannot read a {node.bl_idname} surface; using its viewport colour")
-    return np.array(mat.diffuse_color[:3], float), np.zeros(3)
 
 
 # --------------------------------------------------------------------------- visibility
@@ -187,53 +117,6 @@ def _render_visible(obj) -> bool:
     if any(c.name == BAKE_OUTPUT_COLLECTION for c in cols):
         return False
     return not cols or any(not c.hide_render for c in cols)
-
-
-# --------------------------------------------------------------------------- meshes
-
-def _mesh_arrays(mesh):
-    """Float32/int32 buffers of one mesh (loop triangles computed here)."""
-    mesh.calc_loop_triangles()
-    nv, nt, np_ = len(mesh.vertices), len(mesh.loop_triangles), len(mesh.polygons)
-    co = np.empty(nv * 3, np.float32)
-    mesh.vertices.foreach_get("co", co)
-    tv = np.empty(nt * 3, np.int32)
-    mesh.loop_triangles.foreach_get("vertices", tv)
-    tl = np.empty(nt * 3, np.int32)
-    mesh.loop_triangles.foreach_get("loops", tl)
-    tp = np.empty(nt, np.int32)
-    mesh.loop_triangles.foreach_get("polygon_index", tp)
-    mi = np.empty(np_, np.int32)
-    mesh.polygons.foreach_get("material_index", mi)
-    ls = np.empty(np_, np.int32)
-    mesh.polygons.foreach_get("loop_start", ls)
-    sm = np.empty(np_, bool)
-    mesh.polygons.foreach_get("use_smooth", sm)
-    return co.reshape(nv, 3), tv.reshape(nt, 3), tl.reshape(nt, 3), tp, mi, ls, sm, len(mesh.loops)
-
-
-def _split_flat(co, tv, tp, smooth_poly):
-    """Give the triangles of flat-shaded polygons vertices of their own.
-
-    The solver smooths over elements that share an input vertex; Blender's
-    flat shading (the default, e.g. a cube) means the polygon's colour should
-    not bleed over its edges, so only smooth-shaded polygons share vertices."""
-    flat = ~smooth_poly[tp]
-    if not flat.any():
-        return co, tv
-    key = np.stack([np.repeat(tp[flat], 3), tv[flat].reshape(-1)], 1)
-    uniq, inv = np.unique(key, axis=0, return_inverse=True)
-    tv = tv.copy()
-    tv[flat] = len(co) + inv.reshape(-1, 3)
-    return np.concatenate([co, co[uniq[:, 1]]]), tv
-
-
-def _same_topology(orig_mesh, n_loops, loop_start) -> bool:
-    if orig_mesh is None or len(orig_mesh.loops) != n_loops or len(orig_mesh.polygons) != len(loop_start):
-        return False
-    ls = np.empty(len(orig_mesh.polygons), np.int32)
-    orig_mesh.polygons.foreach_get("loop_start", ls)
-    return bool(np.array_equal(ls, loop_start))
 
 
 # --------------------------------------------------------------------------- lights
@@ -274,8 +157,35 @@ def _light(obj, matrix, warn):
 
 # --------------------------------------------------------------------------- export
 
-def export_scene(depsgraph=None, *, require_light: bool = True) -> Export:
+def _sides(ob, mode, n_poly, topo):
+    """(P,) bool two-sided per polygon of one object, before the emitter rule."""
+    if mode == "ALWAYS":
+        return np.ones(n_poly, bool)
+    if mode == "NEVER":
+        return np.zeros(n_poly, bool)
+    override = ob.original.get("radiosity_two_sided")
+    if override is not None:
+        return np.full(n_poly, bool(override))
+    return open_polygons(topo["ls"], topo["loop_vert"], len(topo["co"]))
+
+
+def _read_only(orig, orig_mesh):
+    for idb in (orig, orig_mesh):
+        lib = getattr(idb, "library", None)
+        if lib is not None:
+            return f"it is linked from library {lib.filepath!r} (read-only)"
+        if idb is not None and not getattr(idb, "is_editable", True):
+            return f"{idb.name!r} is not editable (linked data)"
+    return ""
+
+
+def export_scene(depsgraph=None, *, require_light: bool = True, receivers: str = "ALL",
+                 two_sided: str = "AUTO") -> Export:
     """Read the evaluated scene into SceneArrays plus the write-back mapping."""
+    if receivers not in RECEIVERS:
+        raise ExportError(f"receivers must be one of {', '.join(RECEIVERS)}, got {receivers!r}")
+    if two_sided not in TWO_SIDED:
+        raise ExportError(f"two_sided must be one of {', '.join(TWO_SIDED)}, got {two_sided!r}")
     t0 = time.perf_counter()
     if depsgraph is None:
         depsgraph = bpy.context.evaluated_depsgraph_get()
@@ -295,11 +205,11 @@ def export_scene(depsgraph=None, *, require_light: bool = True) -> Export:
             mat_cache[key] = read_material(None if mat is None else mat.original, warn)
         return mat_cache[key]
 
-    verts, tris, tri_face, rho, emis = [], [], [], [], []
+    verts, tris, tri_face, rho, emis, sides, recv = [], [], [], [], [], [], []
     maps: list[ObjectMap] = []
     lights = []
     voff = foff = toff = 0
-    mesh_users: dict = {}
+    degenerate = 0
 
     for inst in depsgraph.object_instances:
         ob = inst.object
@@ -320,9 +230,10 @@ def export_scene(depsgraph=None, *, require_light: bool = True) -> Export:
         if mesh is None:
             continue
         try:
-            co, tv, tl, tp, mi, ls, smooth_poly, n_loops = _mesh_arrays(mesh)
+            topo = mesh_arrays(mesh)
         finally:
             ob.to_mesh_clear()
+        co, tv, tl, tp, mi, ls = (topo[k] for k in ("co", "tv", "tl", "tp", "mi", "ls"))
         if len(tv) == 0:
             continue
         m = np.array(matrix, float)
@@ -330,77 +241,103 @@ def export_scene(depsgraph=None, *, require_light: bool = True) -> Export:
         if np.linalg.det(m[:3, :3]) < 0:
             tv = tv[:, [0, 2, 1]]
             tl = tl[:, [0, 2, 1]]
-        # Drop degenerate triangles (zero area): they carry no energy.
+        # Drop degenerate triangles (zero area: collinear or repeated vertices):
+        # they carry no energy and have no normal.
         p = wco[tv]
         area2 = np.linalg.norm(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]), axis=1)
         scale = max(float(np.ptp(wco, axis=0).max()), 1e-30)
         keep = area2 > 1e-12 * scale * scale
         if not keep.all():
-            warn(f"object {ob.original.name!r}: {int((~keep).sum())} degenerate triangle(s) ignored")
+            degenerate += int((~keep).sum())
+            warn(f"object {ob.original.name!r}: {int((~keep).sum())} degenerate triangle(s) "
+                 "(zero area) skipped")
             tv, tl, tp = tv[keep], tl[keep], tp[keep]
         if len(tv) == 0:
             continue
-        wco, tv = _split_flat(wco, tv, tp, smooth_poly)
+        wco, tv = split_flat(wco, tv, tp, topo["smooth"])
 
-        slots = ob.material_slots
-        mats = [s.material for s in slots]
-        if not mats:
-            mats = [None]
+        mats = [s.material for s in ob.material_slots] or [None]
         table = [material(mt) for mt in mats]
         slot = np.clip(mi, 0, len(mats) - 1)
         f_rho = np.array([t[0] for t in table])[slot]
         f_em = np.array([t[1] for t in table])[slot]
 
         orig = ob.original
+        chooser = inst.parent.original if inst.is_instance and inst.parent else orig
+        receiver = receivers == "ALL" or chooser.select_get()
         orig_mesh = orig.data if orig.type == "MESH" else None
         writable, reason = True, ""
-        if inst.is_instance:
+        if not receiver:
+            writable, reason = False, "not a receiver (receivers = SELECTED)"
+        elif inst.is_instance:
             writable, reason = False, "it is an instance (write-back goes to real objects only)"
         elif orig_mesh is None:
             writable, reason = False, f"it is a {orig.type.lower()}, not a mesh"
-        elif not _same_topology(orig_mesh, n_loops, ls):
-            writable, reason = False, "its modifiers change the topology"
-        if writable:
-            prev = mesh_users.setdefault(orig_mesh.name, orig.name)
-            if prev != orig.name:
-                writable = False
-                reason = f"it shares mesh {orig_mesh.name!r} with {prev!r}"
+        elif not same_topology(orig_mesh, topo["n_loops"], ls):
+            writable, reason = False, "its modifiers change the topology (use bake to new meshes)"
+        else:
+            reason = _read_only(orig, orig_mesh)
+            writable = not reason
 
         verts.append(wco)
         tris.append(tv.astype(np.int64) + voff)
         tri_face.append(tp.astype(np.int64) + foff)
         rho.append(f_rho)
         emis.append(f_em)
+        sides.append(_sides(ob, two_sided, len(mi), topo))
+        recv.append(np.full(len(mi), receiver))
         maps.append(ObjectMap(
             name=orig.name, mesh_name=orig_mesh.name if orig_mesh is not None else "",
             tri_start=toff, tri_count=len(tv), face_start=foff, face_count=len(mi),
-            loops=tl.astype(np.int64), n_loops=n_loops,
+            loops=tl.astype(np.int64), n_loops=topo["n_loops"],
             material_names=[mt.original.name if mt is not None else "" for mt in mats],
             face_slot=slot.astype(np.int64), is_instance=bool(inst.is_instance),
-            writable=writable, reason=reason))
+            writable=writable, reason=reason, receiver=bool(receiver)))
         voff += len(wco)
         foff += len(mi)
         toff += len(tv)
 
     if not maps:
+        hidden = sum(o.type in _MESHLIKE for o in depsgraph.scene.original.objects)
+        if hidden:
+            raise ExportError(f"nothing to bake: all {hidden} mesh object(s) are hidden "
+                              "(disabled in renders or viewport, or only in hidden collections)")
         raise ExportError("nothing to bake: the scene has no render-visible mesh objects")
+    if not any(om.receiver for om in maps):
+        raise ExportError("nothing to bake: receivers = SELECTED but no render-visible mesh is selected")
 
     face_rho = np.concatenate(rho)
     if face_rho.max() > MAX_REFLECTANCE or face_rho.min() < 0:
         warn(f"reflectance clamped to [0, {MAX_REFLECTANCE}]")
     face_rho = np.clip(face_rho, 0.0, MAX_REFLECTANCE)
     face_rad = np.maximum(np.concatenate(emis), 0.0)
+    emitting = face_rad.max(axis=1) > 0
     arrays = SceneArrays(
         vertices=np.concatenate(verts),
         triangles=np.concatenate(tris),
         tri_face=np.concatenate(tri_face),
         face_reflectance=face_rho,
         face_emission=math.pi * face_rad,
-        face_two_sided=face_rad.max(axis=1) > 0,
-        face_receiver=np.ones(len(face_rho), bool),
+        face_two_sided=np.concatenate(sides) | emitting,
+        # Only elements shoot: an emitter outside the receivers still gets elements.
+        face_receiver=np.concatenate(recv) | emitting,
         lights=lights,
         warnings=list(warnings),
     )
     if require_light and not arrays.has_light():
         raise ExportError("no light: no emissive material and no light with power in the scene")
-    return Export(arrays, maps, warnings, time.perf_counter() - t0)
+    return Export(arrays, maps, warnings, time.perf_counter() - t0, degenerate=degenerate,
+                  shared=_shared_meshes(maps))
+
+
+def _shared_meshes(maps) -> dict:
+    """{mesh name: [object names]} for meshes that get written and have several object users.
+
+    Every user of a mesh shows the one attribute written to it, although each is
+    lit differently: the pipeline refuses, or makes the written ones single-user."""
+    written = {om.mesh_name for om in maps if om.writable}
+    users: dict = {}
+    for ob in bpy.data.objects:
+        if ob.type == "MESH" and ob.data is not None and ob.data.name in written and ob.data.library is None:
+            users.setdefault(ob.data.name, []).append(ob.name)
+    return {k: sorted(v) for k, v in users.items() if len(v) > 1}
