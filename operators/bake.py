@@ -1,4 +1,11 @@
-"""The bake operator, ``bpy.ops.radiosity.bake()`` (blocking; progress lines in background)."""
+"""The bake operator ``bpy.ops.radiosity.bake()`` and ``radiosity.stop``.
+
+Called from Python or in ``--background`` (execute), it runs to completion and
+prints progress lines. Invoked from the UI (the panel's button), it runs
+modally: a timer gives the solver 0.1 s slices (live.py), colours are written
+at most every 0.5 s, Esc or Stop ends it with the partial result kept; it
+returns FINISHED either way, so the whole bake is one undo step.
+"""
 
 import bpy
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, StringProperty
@@ -8,6 +15,9 @@ from ..solver.scene import SceneError
 from .export import ExportError
 from .pipeline import BakeSettings, ProgressPrinter, run_bake, write_report
 from .writeback import WritebackError
+from . import live
+
+BAKE_ERRORS = (ExportError, WritebackError, SceneError, ValueError, OSError, MemoryError)
 
 _D = BakeSettings()
 
@@ -46,39 +56,63 @@ class RADIOSITY_OT_bake(bpy.types.Operator):
     reference: BoolProperty(name="Reference", default=_D.reference,
                             description="Also compute the exact solution and the p-error history")
     report_path: StringProperty(name="Report", default="", subtype="FILE_PATH",
-                           description="Write a JSON report here (empty: none)")
+                           description="Write a JSON report here (empty: none; blocking bake only)")
+    receivers: EnumProperty(
+        name="Receivers", default="ALL",
+        items=[("ALL", "All", "Every render-visible mesh receives light"),
+               ("SELECTED", "Selected", "Only selected objects receive; the rest still cast shadows")])
 
     def settings(self) -> BakeSettings:
-        return BakeSettings(
+        kw = dict(
             method=self.method, shots_per_session=self.shots_per_session,
             gathers_per_session=self.gathers_per_session, max_steps=self.max_steps,
             tolerance=self.tolerance, time_limit=self.time_limit,
             max_element_size=self.max_element_size, attribute=self.attribute,
             smooth=self.smooth, to_new_meshes=self.to_new_meshes, reference=self.reference)
+        if "receivers" in BakeSettings.__dataclass_fields__:   # added by the pipeline's owner
+            kw["receivers"] = self.receivers
+        return BakeSettings(**kw)
 
+    def _refusal(self, context):
+        if not self.attribute.strip():
+            return "the attribute name is empty"
+        if live.ACTIVE.get(context.scene.name) is not None:
+            return "a radiosity bake is already running (Stop it first)"
+        edit = live.edit_mode_objects(context.scene)
+        if edit:    # writing now would be lost when Edit Mode writes the mesh back
+            return "leave Edit Mode first: " + ", ".join(edit)
+        return None
+
+    # ------------------------------------------------------------ blocking
     def execute(self, context):
+        why = self._refusal(context)
+        if why:
+            self.report({"ERROR"}, why)
+            return {"CANCELLED"}
         background = bpy.app.background
         printer = ProgressPrinter(enabled=background)
         wm = context.window_manager
 
         def progress(p):
             printer(p)
-            if not background:     # blocking for now: the cursor's progress number only
+            if not background:     # blocking: the cursor's progress number only
                 wm.progress_update(int(100 * (1.0 - min(1.0, max(0.0, p.unshot)))))
             return False
 
         if not background:
             wm.progress_begin(0, 100)
+        settings = self.settings()
         try:
-            outcome = run_bake(self.settings(), context.evaluated_depsgraph_get(), progress)
+            outcome = run_bake(settings, context.evaluated_depsgraph_get(), progress)
             if self.report_path:
                 write_report(bpy.path.abspath(self.report_path), outcome.report)
-        except (ExportError, WritebackError, SceneError, ValueError, OSError) as e:
+        except BAKE_ERRORS as e:
             self.report({"ERROR"}, str(e))
             return {"CANCELLED"}
         finally:
             if not background:
                 wm.progress_end()
+        live.adopt(context.scene, settings, outcome)
         for w in outcome.warnings:
             self.report({"WARNING"}, w)
         r = outcome.report
@@ -86,8 +120,96 @@ class RADIOSITY_OT_bake(bpy.types.Operator):
                               f"{r['timings']['total']:.2f} s, {r['result']['stop_reason']}")
         return {"FINISHED"}
 
+    # ------------------------------------------------------------ modal
+    def invoke(self, context, event):
+        if bpy.app.background or context.window is None:
+            return self.execute(context)    # no event loop: run to completion
+        why = self._refusal(context)
+        if why:
+            self.report({"ERROR"}, why)
+            return {"CANCELLED"}
+        self._live = live.LiveBake(context, self.settings())
+        self._started = False
+        live.ACTIVE[context.scene.name] = self._live
+        wm = context.window_manager
+        self._timer = wm.event_timer_add(0.01, window=context.window)
+        wm.modal_handler_add(self)
+        wm.progress_begin(0, 1000)
+        _status(context, "Radiosity: exporting and computing form factors...")
+        return {"RUNNING_MODAL"}
 
-classes = (RADIOSITY_OT_bake,)
+    def modal(self, context, event):
+        lb = self._live
+        if event.type == "ESC" and event.value == "PRESS":
+            lb.stop_requested = True
+        if event.type != "TIMER" or event.timer != getattr(self, "_timer", None):
+            return {"PASS_THROUGH"}
+        try:
+            if not self._started:
+                lb.start(context.evaluated_depsgraph_get())
+                self._started = True
+                done = False
+            elif lb.stop_requested:
+                lb.cancel()
+                done = True
+            else:
+                done = lb.step()
+            if done:
+                lb.finish()
+        except BAKE_ERRORS as e:
+            self._end(context)
+            self.report({"ERROR"}, str(e))
+            return {"CANCELLED"}
+        context.window_manager.progress_update(int(1000 * context.scene.radiosity_stats.progress))
+        _status(context, lb.progress_line().replace("radiosity: ", "Radiosity: ") + "  (Esc to stop)")
+        _redraw(context)
+        if not done:
+            return {"RUNNING_MODAL"}
+        self._end(context)
+        for w in lb.warnings:
+            self.report({"WARNING"}, w)
+        st = context.scene.radiosity_stats
+        self.report({"INFO"}, f"Radiosity: {st.elements} elements, {st.seconds:.2f} s, {st.stop_reason}")
+        return {"FINISHED"}
+
+    def _end(self, context):
+        wm = context.window_manager
+        if getattr(self, "_timer", None) is not None:
+            wm.event_timer_remove(self._timer)
+            self._timer = None
+        wm.progress_end()
+        live.ACTIVE.pop(context.scene.name, None)
+        _status(context, None)
+        _redraw(context)
+
+
+def _status(context, text):
+    if context.workspace is not None:
+        context.workspace.status_text_set(text)
+
+
+def _redraw(context):
+    screen = context.screen
+    for area in (screen.areas if screen is not None else ()):
+        if area.type == "VIEW_3D":
+            area.tag_redraw()
+
+
+class RADIOSITY_OT_stop(bpy.types.Operator):
+    """Stop the running bake, keeping its partial result"""
+    bl_idname = "radiosity.stop"
+    bl_label = "Stop"
+
+    @classmethod
+    def poll(cls, context):
+        return context.scene is not None and live.ACTIVE.get(context.scene.name) is not None
+
+    def execute(self, context):
+        live.ACTIVE[context.scene.name].stop_requested = True
+        return {"FINISHED"}
+
+
+classes = (RADIOSITY_OT_bake, RADIOSITY_OT_stop)
 
 
 def register():

@@ -1,0 +1,101 @@
+"""Clear: remove only what the add-on wrote.
+
+Every attribute the add-on writes is listed in the mesh's custom property
+`radiosity_written` (a JSON list: ID properties round-trip strings safely), so a
+user's own colour attributes, even one named like ours, that we never touched
+survive. Objects we generated (bake to new meshes) carry `radiosity_generated`.
+"""
+from __future__ import annotations
+
+import json
+
+import bpy
+
+from .export import BAKE_OUTPUT_COLLECTION
+
+RECORD = "radiosity_written"
+GENERATED = "radiosity_generated"
+
+
+def written_names(mesh):
+    try:
+        return list(json.loads(mesh.get(RECORD, "[]")))
+    except (TypeError, ValueError):
+        return []
+
+
+def record_written(mesh, name):
+    names = written_names(mesh)
+    if name not in names:
+        names.append(name)
+        mesh[RECORD] = json.dumps(names)
+
+
+def clear_scene(scene):
+    """Remove our attributes from the scene's meshes and our generated objects.
+
+    Returns (attributes removed, objects removed)."""
+    n_attr = n_obj = 0
+    for ob in list(scene.objects):
+        if ob.get(GENERATED):
+            mesh = ob.data
+            bpy.data.objects.remove(ob)
+            if mesh is not None and mesh.users == 0:
+                bpy.data.meshes.remove(mesh)
+            n_obj += 1
+    coll = bpy.data.collections.get(BAKE_OUTPUT_COLLECTION)
+    if coll is not None and not coll.objects and not coll.children:
+        bpy.data.collections.remove(coll)
+    seen = set()
+    for ob in scene.objects:
+        mesh = ob.data if ob.type == "MESH" else None
+        if mesh is None or mesh.name in seen or RECORD not in mesh:
+            continue
+        seen.add(mesh.name)
+        for name in written_names(mesh):
+            attr = mesh.color_attributes.get(name)
+            if attr is not None:
+                mesh.color_attributes.remove(attr)
+                n_attr += 1
+        del mesh[RECORD]
+        mesh.update()
+    return n_attr, n_obj
+
+
+class RADIOSITY_OT_clear(bpy.types.Operator):
+    """Remove the colour attributes and objects the radiosity bake and its views wrote"""
+    bl_idname = "radiosity.clear"
+    bl_label = "Clear Radiosity"
+    bl_options = {"REGISTER", "UNDO"}
+
+    @classmethod
+    def poll(cls, context):
+        from .live import ACTIVE
+        return context.scene is not None and ACTIVE.get(context.scene.name) is None
+
+    def execute(self, context):
+        from . import live
+        edit = live.edit_mode_objects(context.scene)
+        if edit:
+            self.report({"ERROR"}, "leave Edit Mode first: " + ", ".join(edit))
+            return {"CANCELLED"}
+        n_attr, n_obj = clear_scene(context.scene)
+        live.SESSIONS.pop(context.scene.name, None)
+        st = getattr(context.scene, "radiosity_stats", None)
+        if st is not None:
+            st.stop_reason = ""
+        self.report({"INFO"}, f"Radiosity: removed {n_attr} attribute(s), {n_obj} object(s)")
+        return {"FINISHED"}
+
+
+classes = (RADIOSITY_OT_clear,)
+
+
+def register():
+    for c in classes:
+        bpy.utils.register_class(c)
+
+
+def unregister():
+    for c in reversed(classes):
+        bpy.utils.unregister_class(c)
