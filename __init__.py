@@ -7,16 +7,19 @@ module level, so ``import interleaved_radiosity.solver`` works without ``bpy``.
 _cli_handle = None
 
 
+def _modules():
+    """Registration order: properties before the operators and panels that use them."""
+    from .operators import bake, clear, convergence, reference, views
+    from .ui import panel, props
+    return (props, bake, clear, reference, views, convergence, panel)
+
+
 def register():
     global _cli_handle
     import bpy
 
-    from .operators import bake
-    from .ui import panel, props
-
-    bake.register()
-    props.register()
-    panel.register()
+    for m in _modules():
+        m.register()
     if hasattr(bpy.utils, "register_cli_command") and _cli_handle is None:
         from .operators import cli
 
@@ -27,12 +30,9 @@ def unregister():
     global _cli_handle
     import bpy
 
-    from .operators import bake
-    from .ui import panel, props
-
     if _cli_handle is not None and hasattr(bpy.utils, "unregister_cli_command"):
         bpy.utils.unregister_cli_command(_cli_handle)
         _cli_handle = None
-    panel.unregister()
-    props.unregister()
-    bake.unregister()
+
+    for m in reversed(_modules()):
+        m.unregister()
