@@ -43,6 +43,13 @@ def _nonneg_int(s):
     return v
 
 
+def _positive_float(s):
+    v = float(s)
+    if not (v > 0) or math.isinf(v):
+        raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {s}")
+    return v
+
+
 def _nonneg_float(s):
     v = float(s)
     if not (v >= 0) or math.isnan(v):
@@ -64,6 +71,15 @@ def _add_solver_args(p, reference_default=False):
                    help="seconds of iteration (0 = none)")
     g.add_argument("--max-element-size", type=_nonneg_float, default=0.0, metavar="M",
                    help="longest element edge in scene units (0 = faces as they are)")
+    g.add_argument("--memory-budget", dest="memory_budget_mb", type=_positive_float,
+                   default=d.memory_budget_mb, metavar="MB",
+                   help="refuse an exact solve or --reference that needs more memory than this")
+    g.add_argument("--receivers", type=str.upper, choices=("ALL", "SELECTED"), default=d.receivers,
+                   help="SELECTED: only objects selected in the file get light; the rest cast shadows")
+    g.add_argument("--two-sided", type=str.upper, choices=("AUTO", "ALWAYS", "NEVER"), default=d.two_sided,
+                   help="AUTO: open surfaces (with boundary edges) two-sided, closed meshes one-sided")
+    g.add_argument("--single-user", action="store_true",
+                   help="objects sharing a mesh each get their own copy before writing")
     g.add_argument("--attribute", default=d.attribute, metavar="NAME")
     g.add_argument("--flat", action="store_true", help="one colour per element (default: smooth)")
     g.add_argument("--to-new-meshes", action="store_true",
@@ -87,7 +103,7 @@ def build_parser(prog="python -m interleaved_radiosity"):
     _add_solver_args(b)
     d = sub.add_parser("demo", help="bake the built-in Cornell box, render it, plot convergence")
     d.add_argument("--out-dir", default="out", metavar="DIR")
-    d.add_argument("--cell-size", type=float, default=0.05, metavar="M",
+    d.add_argument("--cell-size", type=_positive_float, default=0.05, metavar="M",
                    help="grid size of the Cornell box quads in metres")
     d.add_argument("--resolution", type=_positive_int, default=400)
     d.add_argument("--samples", type=_positive_int, default=16, help="Cycles samples of the PNG render")
@@ -103,13 +119,14 @@ def settings_from_args(a):
         gathers_per_session=a.gathers_per_session, max_steps=a.max_steps,
         tolerance=a.tolerance, time_limit=a.time_limit, max_element_size=a.max_element_size,
         attribute=a.attribute, smooth=not a.flat, to_new_meshes=a.to_new_meshes,
-        reference=a.reference)
-    try:
-        s.solve_options()
-    except ValueError as e:
-        raise CLIError(str(e)) from None
+        reference=a.reference, memory_budget_mb=a.memory_budget_mb, receivers=a.receivers,
+        two_sided=a.two_sided, single_user=a.single_user)
     if not s.attribute.strip():
         raise CLIError("--attribute must not be empty")
+    try:
+        s.validate()
+    except ValueError as e:
+        raise CLIError(str(e)) from None
     return s
 
 
@@ -178,6 +195,8 @@ def cmd_bake(a):
         outcome = run_bake(settings, callback=ProgressPrinter(stream=sys.stdout))
     except (ExportError, WritebackError, SceneError, ValueError) as e:
         raise CLIError(f"{a.input}: {_one_line(e)}") from None
+    except MemoryError:
+        raise CLIError(f"{a.input}: out of memory (lower --memory-budget or raise --max-element-size)") from None
     try:
         _save_outputs(a.out, a.report, outcome.report)
     except Exception as e:
@@ -201,8 +220,14 @@ def cmd_demo(a):
         raise CLIError(f"--out-dir {a.out_dir}: not writable")
     if not (a.cell_size > 0):
         raise CLIError("--cell-size must be > 0")
+    from .export import ExportError
+    from .writeback import WritebackError
+    from ..solver.scene import SceneError
     build.new_cornell_scene(a.cell_size)
-    outcome = run_bake(settings, callback=ProgressPrinter(stream=sys.stdout))
+    try:
+        outcome = run_bake(settings, callback=ProgressPrinter(stream=sys.stdout))
+    except (ExportError, WritebackError, SceneError, ValueError) as e:
+        raise CLIError(f"demo: {_one_line(e)}") from None
     report = outcome.report
     blend = os.path.join(out_dir, "cornell_box.blend")
     atomic_write(blend, lambda tmp: bpy.ops.wm.save_as_mainfile(filepath=tmp, copy=True, check_existing=False),

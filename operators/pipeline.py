@@ -33,6 +33,10 @@ class BakeSettings:
     to_new_meshes: bool = False
     reference: bool = False
     threads: int = 2
+    memory_budget_mb: float = 8192.0   # refuse an exact solve / reference that needs more
+    receivers: str = "ALL"             # ALL | SELECTED (others: shadow casters only)
+    two_sided: str = "AUTO"            # AUTO (open surfaces) | ALWAYS | NEVER; emitters always
+    single_user: bool = False          # linked duplicates: give each written object its own mesh
 
     def solve_options(self) -> SolveOptions:
         return SolveOptions(
@@ -45,7 +49,25 @@ class BakeSettings:
             max_element_size=float(self.max_element_size) if self.max_element_size > 0 else math.inf,
             reference=bool(self.reference),
             threads=int(self.threads),
+            memory_budget_mb=float(self.memory_budget_mb),
         ).validate()
+
+    def validate(self) -> "BakeSettings":
+        """Raise ValueError naming the first bad setting."""
+        from .export import RECEIVERS, TWO_SIDED
+        self.solve_options()
+        if self.receivers not in RECEIVERS:
+            raise ValueError(f"receivers must be one of {', '.join(RECEIVERS)}, got {self.receivers!r}")
+        if self.two_sided not in TWO_SIDED:
+            raise ValueError(f"two_sided must be one of {', '.join(TWO_SIDED)}, got {self.two_sided!r}")
+        if not str(self.attribute).strip():
+            raise ValueError("attribute name must not be empty")
+        return self
+
+
+class BakeCancelled(writeback.WritebackError):
+    """The callback asked to stop: nothing was written (a WritebackError so that
+    callers that already catch it report it instead of crashing)."""
 
 
 @dataclass
@@ -87,25 +109,89 @@ def _finite(x):
     return x
 
 
+def leave_edit_mode():
+    """Leave Edit Mode (edits are flushed to the mesh, not lost) on every object in it.
+
+    Write-back goes to the object's mesh; while in Edit Mode Blender keeps the
+    edits elsewhere (BMesh) and would overwrite the mesh, dropping the new
+    attribute, on leaving. Returns the names of the objects that were in Edit Mode."""
+    import bpy
+    vl = bpy.context.view_layer
+    editing = [o for o in vl.objects if o.mode == "EDIT"]
+    if not editing:
+        return []
+    active = vl.objects.active
+    try:
+        vl.objects.active = editing[0]
+        bpy.ops.object.mode_set(mode="OBJECT")
+    except (RuntimeError, ReferenceError) as e:
+        raise export_mod.ExportError(f"cannot leave Edit Mode on {editing[0].name!r} ({e}): "
+                                     "leave Edit Mode and bake again") from None
+    finally:
+        if active is not None and active.name in vl.objects:
+            vl.objects.active = active
+    still = [o.name for o in editing if o.mode == "EDIT"]
+    if still:
+        raise export_mod.ExportError(f"objects {', '.join(still)} are still in Edit Mode: "
+                                     "leave Edit Mode and bake again")
+    return [o.name for o in editing]
+
+
+def _single_user_plan(ex, planned):
+    """Objects that get their own mesh copy.
+
+    When every user of a shared mesh is written, the first keeps the original
+    mesh and the others get copies. When some users are not written (hidden,
+    not receivers, instances' sources), every written one gets a copy and the
+    others keep the original mesh untouched."""
+    names = {p.object_name for p in planned}
+    out = []
+    for mesh, users in ex.shared.items():
+        written = [u for u in users if u in names]
+        out += written[1:] if len(written) == len(users) else written
+    return sorted(out)
+
+
 def run_bake(settings: BakeSettings, depsgraph=None, callback=None) -> BakeOutcome:
-    """Bake the active scene. Raises ExportError / WritebackError / SceneError / ValueError."""
+    """Bake the active scene. Raises ExportError / WritebackError (BakeCancelled) /
+    SceneError / ValueError; on any of them the scene is as it was (apart from
+    leaving Edit Mode, which keeps the edits)."""
+    import bpy
     from ..solver.solve import solve     # imported late: the solver may be absent at register time
 
     t0 = time.perf_counter()
+    settings.validate()
     options = settings.solve_options()
-    ex = export_mod.export_scene(depsgraph)
+    left_edit = leave_edit_mode()
+    if left_edit or depsgraph is None:
+        depsgraph = bpy.context.evaluated_depsgraph_get()   # sees the flushed edits
+    ex = export_mod.export_scene(depsgraph, receivers=settings.receivers, two_sided=settings.two_sided)
+    if ex.shared and not settings.to_new_meshes and not settings.single_user:
+        desc = "; ".join(f"mesh {m!r} is shared by {', '.join(repr(o) for o in objs)}"
+                         for m, objs in sorted(ex.shared.items()))
+        raise export_mod.ExportError(
+            f"linked duplicates: {desc}; they are lit differently but a mesh holds one attribute: "
+            "bake with single_user=True (--single-user) to give each its own mesh, or bake to new meshes")
     t_export = time.perf_counter() - t0
     result = solve(ex.arrays, options, callback)
+    if result.stop_reason == "cancelled":
+        steps = result.history[-1]["step"] if result.history else 0
+        raise BakeCancelled(f"bake cancelled at step {steps}: nothing written")
     t1 = time.perf_counter()
+    notes = [f"left Edit Mode on {', '.join(left_edit)} (edits kept)"] if left_edit else []
     if settings.to_new_meshes:
         plans = writeback.plan_new_meshes(ex, result, settings.smooth)
-        skipped = []
+        skipped, single = [], []
         written = writeback.apply_new_meshes(plans, settings.attribute)
     else:
         planned, skipped = writeback.plan_corner_colours(ex, result, settings.smooth)
-        written = writeback.apply_corner_colours(planned, settings.attribute)
+        single = _single_user_plan(ex, planned) if settings.single_user else []
+        written = writeback.apply_corner_colours(planned, settings.attribute, set(single))
+        if single:
+            notes.append(f"made single-user (own copy of the mesh): {', '.join(single)}")
     t_write = time.perf_counter() - t1
-    warnings = list(ex.warnings) + [f"not written: {s}" for s in skipped] + list(getattr(result, "warnings", []))
+    warnings = (list(ex.warnings) + [f"not written: {s}" for s in skipped]
+                + list(getattr(result, "warnings", [])) + notes)
     total = time.perf_counter() - t0
     st = dict(result.timings)
     timings = {
@@ -132,7 +218,10 @@ def run_bake(settings: BakeSettings, depsgraph=None, callback=None) -> BakeOutco
         "scene": {
             **ex.stats,
             "elements": int(result.elements.n),
+            "degenerate_triangles": ex.degenerate + int(result.stats.get("degenerate_triangles", 0)),
             "written": written,
+            "single_user": single,
+            "left_edit_mode": left_edit,
             "warnings": warnings,
         },
         "settings": asdict(settings),

@@ -5,8 +5,15 @@ emitter with a black base colour therefore stores Emission Strength x Emission
 Color, and a closed box of reflectance rho whose faces all emit S stores
 S / (1 - rho).
 
-Everything is computed first (`plan_*`), then written (`apply`), so a failure
-never leaves half the objects baked.
+Everything is computed first (`plan_*`), then written (`apply_*`). The writes
+are a transaction: if anything fails or is interrupted part-way, what was
+already changed is put back (attribute values, the active colour attribute,
+meshes made single-user, the previous bake-to-new-meshes copies), so the scene
+is either fully baked or as it was.
+
+Two-sided faces have a front and a back element; the attribute stores the
+front side (the side the polygon's normal points to), since a corner holds
+one colour.
 """
 from __future__ import annotations
 
@@ -44,6 +51,8 @@ def plan_corner_colours(export, result, smooth: bool = True):
     _check_finite(ce)
     planned, skipped = [], []
     for om in export.objects:
+        if not om.receiver:          # receivers = SELECTED: not asked for, not a warning
+            continue
         if not om.writable:
             skipped.append(f"{om.name}: {om.reason}")
             continue
@@ -72,20 +81,66 @@ def _ensure_attribute(mesh, name):
     return attr
 
 
-def apply_corner_colours(planned, name="Radiosity"):
-    """Write the planned colours; all lookups are checked before the first write."""
+def _snapshot(mesh, name):
+    """What writing attribute `name` onto `mesh` changes, to put it back on failure."""
+    attr = mesh.color_attributes.get(name)
+    active = mesh.color_attributes.active_color
+    old = None
+    if attr is not None:
+        buf = np.empty(len(attr.data) * 4, np.float32)
+        attr.data.foreach_get("color", buf)
+        old = (attr.domain, attr.data_type, buf)
+    return mesh, old, active.name if active is not None else None
+
+
+def _restore(mesh, name, old, active_name):
+    attr = mesh.color_attributes.get(name)
+    if attr is not None:
+        mesh.color_attributes.remove(attr)
+    if old is not None:
+        domain, dtype, buf = old
+        attr = mesh.color_attributes.new(name, dtype, domain)
+        attr.data.foreach_set("color", buf)
+    if active_name is not None and active_name in mesh.color_attributes:
+        mesh.color_attributes.active_color = mesh.color_attributes[active_name]
+    mesh.update()
+
+
+def apply_corner_colours(planned, name="Radiosity", single_user=()):
+    """Write the planned colours; all lookups are checked before the first write.
+
+    `single_user`: names of objects that get their own copy of their mesh first
+    (linked duplicates). Returns the names of the objects written."""
     targets = []
     for p in planned:
         obj = bpy.data.objects.get(p.object_name)
         mesh = obj.data if obj is not None and obj.type == "MESH" else None
         if mesh is None or mesh.name != p.mesh_name or len(mesh.loops) * 4 != len(p.colours):
             raise WritebackError(f"object {p.object_name!r} changed since the export; nothing written")
-        targets.append((mesh, p))
-    for mesh, p in targets:
-        attr = _ensure_attribute(mesh, name)
-        attr.data.foreach_set("color", p.colours)
-        mesh.color_attributes.active_color = attr
-        mesh.update()
+        targets.append((obj, p))
+    copies, snaps = [], []
+    try:
+        for obj, p in targets:
+            if obj.name in single_user:
+                orig = obj.data
+                obj.data = orig.copy()
+                copies.append((obj, orig))
+            mesh = obj.data
+            snaps.append(_snapshot(mesh, name))
+            attr = _ensure_attribute(mesh, name)
+            attr.data.foreach_set("color", p.colours)
+            mesh.color_attributes.active_color = attr
+            mesh.update()
+    except BaseException:
+        # Put everything back (interrupts included), newest first.
+        for mesh, old, active in reversed(snaps):
+            _restore(mesh, name, old, active)
+        for obj, orig in reversed(copies):
+            copy = obj.data
+            obj.data = orig
+            if copy.users == 0:
+                bpy.data.meshes.remove(copy)
+        raise
     return [p.object_name for p in planned]
 
 
@@ -114,6 +169,8 @@ def plan_new_meshes(export, result, smooth: bool = True):
     tv_all = np.asarray(el.tri_vertices)
     plans = []
     for k, om in enumerate(export.objects):
+        if not om.receiver:
+            continue
         sel = np.nonzero(front & (tri_obj == k))[0]
         if len(sel) == 0:
             continue
@@ -153,24 +210,9 @@ def plan_new_meshes(export, result, smooth: bool = True):
     return plans
 
 
-def apply_new_meshes(plans, name="Radiosity", collection_name=BAKE_COLLECTION):
-    """Create the copies in a (replaced) collection linked to the active scene."""
-    scene = bpy.context.scene
-    old = bpy.data.collections.get(collection_name)
-    if old is not None:
-        for ob in list(old.objects):
-            mesh = ob.data
-            bpy.data.objects.remove(ob)
-            if mesh is not None and mesh.users == 0:
-                bpy.data.meshes.remove(mesh)
-        coll = old
-    else:
-        coll = bpy.data.collections.new(collection_name)
-    if coll.name not in scene.collection.children:
-        scene.collection.children.link(coll)
-    names = []
-    for p in plans:
-        mesh = bpy.data.meshes.new(f"{p.source}.radiosity")
+def _new_object(p, name):
+    mesh = bpy.data.meshes.new(f"{p.source}.radiosity")
+    try:
         nv, nt = len(p.vertices), len(p.triangles)
         mesh.vertices.add(nv)
         mesh.vertices.foreach_set("co", p.vertices.astype(np.float32).reshape(-1))
@@ -185,7 +227,40 @@ def apply_new_meshes(plans, name="Radiosity", collection_name=BAKE_COLLECTION):
         attr = _ensure_attribute(mesh, name)
         attr.data.foreach_set("color", p.colours)
         mesh.color_attributes.active_color = attr
-        obj = bpy.data.objects.new(f"{p.source}.radiosity", mesh)
+        return bpy.data.objects.new(f"{p.source}.radiosity", mesh)
+    except BaseException:
+        bpy.data.meshes.remove(mesh)
+        raise
+
+
+def apply_new_meshes(plans, name="Radiosity", collection_name=BAKE_COLLECTION):
+    """Create the copies in a (replaced) collection linked to the active scene.
+
+    The new objects are all built before the old copies are removed, so a
+    failure leaves the previous bake in place."""
+    scene = bpy.context.scene
+    made = []
+    try:
+        for p in plans:
+            made.append(_new_object(p, name))
+    except BaseException:
+        for obj in made:
+            mesh = obj.data
+            bpy.data.objects.remove(obj)
+            bpy.data.meshes.remove(mesh)
+        raise
+    old = bpy.data.collections.get(collection_name)
+    if old is not None:
+        for ob in list(old.objects):
+            mesh = ob.data
+            bpy.data.objects.remove(ob)
+            if mesh is not None and mesh.users == 0:
+                bpy.data.meshes.remove(mesh)
+        coll = old
+    else:
+        coll = bpy.data.collections.new(collection_name)
+    if coll.name not in scene.collection.children:
+        scene.collection.children.link(coll)
+    for obj in made:
         coll.objects.link(obj)
-        names.append(obj.name)
-    return names
+    return [obj.name for obj in made]
