@@ -152,7 +152,7 @@ def _single_user_plan(ex, planned):
     return sorted(out)
 
 
-def run_bake(settings: BakeSettings, depsgraph=None, callback=None) -> BakeOutcome:
+def run_bake(settings: BakeSettings, depsgraph=None, callback=None, write_only=None) -> BakeOutcome:
     """Bake the active scene. Raises ExportError / WritebackError (BakeCancelled) /
     SceneError / ValueError; on any of them the scene is as it was (apart from
     leaving Edit Mode, which keeps the edits)."""
@@ -166,6 +166,12 @@ def run_bake(settings: BakeSettings, depsgraph=None, callback=None) -> BakeOutco
     if left_edit or depsgraph is None:
         depsgraph = bpy.context.evaluated_depsgraph_get()   # sees the flushed edits
     ex = export_mod.export_scene(depsgraph, receivers=settings.receivers, two_sided=settings.two_sided)
+    if write_only is not None:
+        # Subset bake (operators/bake_record.py): every object takes part in the
+        # light transport, only the named ones are written; the rest keep their bake.
+        for om in ex.objects:
+            if om.writable and om.name not in write_only:
+                om.writable, om.reason = False, "not in the baked subset (keeps its previous bake)"
     if ex.shared and not settings.to_new_meshes and not settings.single_user:
         desc = "; ".join(f"mesh {m!r} is shared by {', '.join(repr(o) for o in objs)}"
                          for m, objs in sorted(ex.shared.items()))
