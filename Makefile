@@ -60,3 +60,10 @@ bench: venv
 	OPENBLAS_NUM_THREADS=1 $(VPY) -m benchmarks.run_paper --out benchmarks/out
 	OPENBLAS_NUM_THREADS=1 $(VPY) -m benchmarks.run_whatif --out benchmarks/out
 	OPENBLAS_NUM_THREADS=1 $(VPY) -m benchmarks.run_speed --out benchmarks/out
+
+# Per-platform extension zips (windows-x64, macos-arm64, macos-x64, linux-x64) into
+# dist/, each bundling its embreex wheels for Python 3.11 and 3.13 (downloaded
+# once into wheels/, gitignored); numpy is Blender's own. scripts/build_extension.py.
+.PHONY: package
+package: venv
+	$(VPY) scripts/build_extension.py --output-dir dist --wheel-cache wheels
