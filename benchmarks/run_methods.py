@@ -47,12 +47,12 @@ def plot(scene, runs, path):
     for r in runs:
         h = r["history"]
         steps = [x["step"] for x in h]
-        secs = [x["seconds"] for x in h]
+        secs = [x["seconds"] - r["setup_seconds"] for x in h]   # setup varies with machine load
         line, = ax[0].semilogy(steps, [x["all_mean"] for x in h], label=r["label"])
         ax[0].semilogy(steps, [x["all_p95"] for x in h], ls=":", color=line.get_color())
         ax[1].semilogy(secs, [x["all_mean"] for x in h], color=line.get_color())
         ax[1].semilogy(secs, [x["all_p95"] for x in h], ls=":", color=line.get_color())
-    for a, xl in zip(ax, ("steps (shots + gathers)", "seconds since start (everything included)")):
+    for a, xl in zip(ax, ("steps (shots + gathers)", "iteration seconds (setup in the table)")):
         a.set_xlabel(xl)
         a.set_ylabel("p-error (solid: area-weighted mean, dotted: p95)")
         a.axhline(0.01, color="k", lw=0.5)
@@ -69,7 +69,19 @@ def main(argv=None):
     ap = argparse.ArgumentParser()
     ap.add_argument("--out", default="benchmarks/out")
     ap.add_argument("--scenes", default=",".join(SCENES))
+    ap.add_argument("--plot-only", action="store_true", help="redraw from methods.json")
     args = ap.parse_args(argv)
+    if args.plot_only:
+        with open(os.path.join(args.out, "methods.json")) as f:
+            import json
+            result = json.load(f)
+        md = []
+        for name, sc in result["scenes"].items():
+            plot(name, sc["runs"], os.path.join(args.out, f"perror_{name}.png"))
+            md.append(table(name, sc["runs"]))
+        with open(os.path.join(args.out, "methods.md"), "w") as f:
+            f.write("".join(md))
+        return
     os.makedirs(args.out, exist_ok=True)
     result = {"machine": machine(), "scenes": {}}
     md = []
