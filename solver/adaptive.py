@@ -10,8 +10,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from .geometry import point_triangles_factor
 from .options import SolveOptions
 from .solve import solve
+from .visibility import Visibility
 
 LUMA = np.array([0.2126, 0.7152, 0.0722])  # Rec. 709 weights: contrast as a viewer sees it
 
@@ -49,6 +51,56 @@ def vertex_contrast(elements, B) -> np.ndarray:
     floor = 1e-3 * max(float((H * el.area).sum() / el.area.sum()), 1e-300)
     step = (vmax - vmin) / (vmax + vmin + floor)
     np.maximum.at(out, owner, step[vid])
+    return out
+
+
+def isolated(elements) -> np.ndarray:
+    """Front elements with no neighbour in the same plane orientation (a block's
+    face as one element): vertex contrast cannot see inside them."""
+    el = elements
+    tv = el.tri_vertices.reshape(-1, 3)
+    owner = np.repeat(el.tri_element, 3)
+    q = np.round(tv / (1e-7 * el.diagonal)).astype(np.int64)
+    nq = np.round(el.normal[owner] * 8).astype(np.int64)
+    _, vid = np.unique(np.concatenate([q, nq], axis=1), axis=0, return_inverse=True)
+    vid = vid.reshape(-1)
+    # distinct owners per vertex key: count via unique (vertex, owner) pairs
+    pairs = np.unique(np.stack([vid, owner], axis=1), axis=0)
+    owners_at = np.bincount(pairs[:, 0])
+    shared = np.zeros(el.n, bool)
+    np.logical_or.at(shared, pairs[:, 1], owners_at[pairs[:, 0]] > 1)
+    return ~shared & ~el.back
+
+
+def interior_contrast(elements, B, vis, which) -> np.ndarray:
+    """Relative spread of irradiance over points near each element's corners.
+
+    A gather at a few points per element (Lambert's formula to every other
+    element, one shadow ray each): costly, so only for `which`.
+    """
+    el = elements
+    out = np.zeros(el.n)
+    rho_y = el.reflectance @ LUMA
+    Bl = B @ LUMA
+    tris_all = el.tris                                      # (n,2,3,3)
+    wts = el.tri_weight
+    for i in np.flatnonzero(which):
+        corners = el.tris[i][wts[i] > 0].reshape(-1, 3)
+        pts = 0.75 * corners + 0.25 * el.centroid[i]
+        H = np.zeros(len(pts))
+        for k, p in enumerate(pts):
+            m = len(tris_all)
+            f = point_triangles_factor(np.broadcast_to(p, (m, 2, 3)),
+                                       np.broadcast_to(el.normal[i], (m, 2, 3)), tris_all)
+            f = (f * wts).sum(1)
+            facing = (el.centroid - p) @ el.normal[i] > 0
+            facing &= np.einsum("ij,ij->i", p - el.centroid, el.normal) > 0
+            live = np.flatnonzero((f > 0) & facing & (Bl > 0))
+            v = vis.visible(np.broadcast_to(p, (len(live), 3)), np.broadcast_to(el.normal[i], (len(live), 3)),
+                            el.centroid[live], el.normal[live])
+            H[k] = (f[live] * v * Bl[live]).sum()
+        if rho_y[i] > 0 and H.max() > 0:
+            out[i] = (H.max() - H.min()) / (H.max() + H.min())
     return out
 
 
@@ -92,6 +144,7 @@ def solve_adaptive(scene, options: SolveOptions, levels: int = 3, threshold: flo
     """
     scene = scene.validated()
     split = None
+    vis = None
     levels_done = []
     res = None
     for level in range(levels + 1):
@@ -101,8 +154,13 @@ def solve_adaptive(scene, options: SolveOptions, levels: int = 3, threshold: flo
         if res.stop_reason == "cancelled" or level == levels:
             break
         el = res.elements
-        split = next_split(el, vertex_contrast(el, res.radiosity), threshold,
-                           min_element_size, max_elements)
+        contrast = vertex_contrast(el, res.radiosity)
+        lone = isolated(el)
+        if lone.any():
+            if vis is None:
+                vis = Visibility(scene.vertices[scene.triangles], threads=options.threads)
+            contrast = np.maximum(contrast, interior_contrast(el, res.radiosity, vis, lone))
+        split = next_split(el, contrast, threshold, min_element_size, max_elements)
         if split is None:
             break
     res.stats["adaptive"] = levels_done
@@ -178,4 +236,5 @@ def error_on(coarse, fine) -> dict:
     return {"perror": float((p.mean(1) * a).sum() / a.sum()), "l1": float(l1.mean())}
 
 
-__all__ = ["vertex_contrast", "next_split", "solve_adaptive", "locate", "error_on"]
+__all__ = ["vertex_contrast", "next_split", "solve_adaptive", "locate", "error_on", "isolated",
+           "interior_contrast"]
