@@ -144,10 +144,9 @@ def _single_user_plan(ex, planned):
     mesh and the others get copies. When some users are not written (hidden,
     not receivers, instances' sources), every written one gets a copy and the
     others keep the original mesh untouched."""
-    names = {p.object_name for p in planned}
     out = []
     for mesh, users in ex.shared.items():
-        written = [u for u in users if u in names]
+        written = [p.object_name for p in planned if p.object_name in users]   # export order
         out += written[1:] if len(written) == len(users) else written
     return sorted(out)
 
