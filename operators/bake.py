@@ -7,6 +7,8 @@ at most every 0.5 s, Esc or Stop ends it with the partial result kept; it
 returns FINISHED either way, so the whole bake is one undo step.
 """
 
+import sys
+
 import bpy
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, StringProperty
 
@@ -90,7 +92,7 @@ class RADIOSITY_OT_bake(bpy.types.Operator):
             self.report({"ERROR"}, why)
             return {"CANCELLED"}
         background = bpy.app.background
-        printer = ProgressPrinter(enabled=background)
+        printer = ProgressPrinter(stream=sys.stdout, enabled=background)   # the stream of now, not of import time
         wm = context.window_manager
 
         def progress(p):

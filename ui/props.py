@@ -59,6 +59,11 @@ class RadiositySettings(bpy.types.PropertyGroup):
     def operator_kwargs(self):
         return {k: getattr(self, k) for k in BAKE_KEYS}
 
+    def bake_settings(self, **override) -> BakeSettings:
+        """The pipeline's settings (fields it does not know yet, e.g. receivers, left out)."""
+        kw = {**self.operator_kwargs(), **override}
+        return BakeSettings(**{k: v for k, v in kw.items() if k in BakeSettings.__dataclass_fields__})
+
 
 class RadiosityStats(bpy.types.PropertyGroup):
     """Statistics of the running or last bake (written by operators/live.py)."""

@@ -1,0 +1,229 @@
+"""UI with the bpy wheel: registration, polls, property ranges, the live (modal)
+bake driven tick by tick, Stop, Edit Mode refusal, Clear, statistics."""
+import types
+
+import numpy as np
+import pytest
+
+bpy = pytest.importorskip("bpy")
+
+from blender_helpers import attribute  # noqa: E402
+
+import interleaved_radiosity  # noqa: E402
+from interleaved_radiosity.operators import bake as bake_op  # noqa: E402
+from interleaved_radiosity.operators import build, clear, live  # noqa: E402
+
+CELL = 0.25
+OPS = ("bake", "stop", "clear", "reference", "view", "convergence")
+
+
+@pytest.fixture
+def addon():
+    bpy.ops.wm.read_homefile(use_empty=True)
+    interleaved_radiosity.register()
+    build.new_cornell_scene(CELL)
+    yield bpy.context.scene
+    live.SESSIONS.clear()
+    live.ACTIVE.clear()
+    interleaved_radiosity.unregister()
+    bpy.ops.wm.read_homefile(use_empty=True)
+
+
+def meshes():
+    return [o for o in bpy.context.scene.objects if o.type == "MESH"]
+
+
+def test_register_unregister_register():
+    for _ in range(2):
+        interleaved_radiosity.register()
+        assert hasattr(bpy.types.Scene, "radiosity") and hasattr(bpy.types.Scene, "radiosity_stats")
+        for op in OPS:
+            assert getattr(bpy.ops.radiosity, op).get_rna_type() is not None
+        assert hasattr(bpy.types, "RADIOSITY_PT_bake")
+        interleaved_radiosity.unregister()
+        assert not hasattr(bpy.types.Scene, "radiosity")
+        assert not hasattr(bpy.types, "RADIOSITY_PT_bake")
+        with pytest.raises(Exception):
+            bpy.ops.radiosity.bake.get_rna_type()
+
+
+def test_polls_without_a_bake(addon):
+    assert bpy.ops.radiosity.bake.poll()
+    assert bpy.ops.radiosity.clear.poll()
+    for op in ("stop", "reference", "view", "convergence"):
+        assert not getattr(bpy.ops.radiosity, op).poll(), op
+
+
+def test_property_ranges(addon):
+    rna = bpy.ops.radiosity.bake.get_rna_type().properties
+    assert rna["shots_per_session"].hard_min == 1
+    assert rna["gathers_per_session"].hard_min == 0
+    assert rna["max_steps"].hard_min == 0
+    assert rna["tolerance"].hard_min == 0 and rna["time_limit"].hard_min == 0
+    assert rna["max_element_size"].hard_min == 0
+    assert {i.identifier for i in rna["receivers"].enum_items} == {"ALL", "SELECTED"}
+    s = addon.radiosity
+    s.shots_per_session, s.gathers_per_session, s.tolerance, s.view_scale = 0, -5, -1.0, 0.0
+    assert (s.shots_per_session, s.gathers_per_session, s.tolerance) == (1, 0, 0.0)
+    assert s.view_scale > 0
+    assert set(s.operator_kwargs()) <= set(rna.keys())
+    assert bpy.ops.radiosity.view.get_rna_type().properties["view"].enum_items.keys() == \
+        ["BAKE", "PERROR", "ESTIMATED", "FFA"]
+
+
+def test_empty_attribute_name_refused(addon):
+    with pytest.raises(RuntimeError, match="attribute name is empty"):
+        bpy.ops.radiosity.bake(attribute=" ")
+
+
+# --------------------------------------------------------------------------- modal, driven
+
+class FakeWM:
+    def __init__(self):
+        self.progress = []
+
+    def event_timer_remove(self, t):
+        self.removed = t
+
+    def progress_update(self, v):
+        self.progress.append(v)
+
+    def progress_end(self):
+        self.ended = True
+
+
+class FakeWorkspace:
+    def __init__(self):
+        self.status = []
+
+    def status_text_set(self, text):
+        self.status.append(text)
+
+
+class Driver:
+    """The operator's modal() and _end() on a stand-in `self`: an operator can only
+    be created by Blender's event loop, which the bpy wheel does not run."""
+    modal = bake_op.RADIOSITY_OT_bake.modal
+    _end = bake_op.RADIOSITY_OT_bake._end
+
+    def __init__(self, settings):
+        self._live = live.LiveBake(bpy.context, settings)
+        self._started = False
+        self._timer = object()
+        self.reports = []
+        live.ACTIVE[bpy.context.scene.name] = self._live
+
+    def report(self, kind, msg):
+        self.reports.append((kind, msg))
+
+
+def drive(settings, ticks, stop_with="ESC"):
+    d = Driver(settings)
+    ctx = types.SimpleNamespace(scene=bpy.context.scene, window_manager=FakeWM(),
+                                workspace=FakeWorkspace(), screen=None,
+                                evaluated_depsgraph_get=bpy.context.evaluated_depsgraph_get)
+    timer = types.SimpleNamespace(type="TIMER", value="NOTHING", timer=d._timer)
+    outs = [d.modal(ctx, types.SimpleNamespace(type="MOUSEMOVE", value="NOTHING", timer=None))]
+    for _ in range(ticks):
+        outs.append(d.modal(ctx, timer))
+        if outs[-1] != {"RUNNING_MODAL"}:
+            return d, ctx, outs
+    if stop_with == "ESC":
+        d.modal(ctx, types.SimpleNamespace(type="ESC", value="PRESS", timer=None))
+    else:
+        assert bpy.ops.radiosity.stop.poll()
+        assert bpy.ops.radiosity.stop() == {"FINISHED"}
+    outs.append(d.modal(ctx, timer))
+    return d, ctx, outs
+
+
+def slow_settings(scene):
+    return scene.radiosity.bake_settings(method="shooting", tolerance=1e-12, max_steps=10**9,
+                                         max_element_size=0.1)
+
+
+@pytest.mark.parametrize("stop_with", ["ESC", "STOP"])
+def test_stop_mid_bake_keeps_a_consistent_partial_result(addon, stop_with, monkeypatch):
+    monkeypatch.setattr(live, "SLICE", 0.02)
+    monkeypatch.setattr(live, "WRITE_EVERY", 0.0)       # a live write on every tick
+    d, ctx, outs = drive(slow_settings(addon), ticks=3, stop_with=stop_with)
+    assert outs[0] == {"PASS_THROUGH"} and outs[1:-1] == [{"RUNNING_MODAL"}] * 3
+    assert outs[-1] == {"FINISHED"}                     # FINISHED: one undo step, result kept
+    st = addon.radiosity_stats
+    assert st.stop_reason == "cancelled" and 0 < st.steps and st.unshot > 1e-12
+    assert st.elements > 0 and st.rays > 0 and st.estimated_error > 0
+    assert ctx.workspace.status[-1] is None and ctx.window_manager.ended
+    assert any(s and "Esc to stop" in s for s in ctx.workspace.status)
+    assert addon.name not in live.ACTIVE and not bpy.ops.radiosity.stop.poll()
+    for o in meshes():
+        c = attribute(o)[:, :3]
+        assert np.isfinite(c).all() and (c >= 0).all()
+    # the scene is usable: views of the partial result, then a full bake
+    assert bpy.ops.radiosity.view(view="ESTIMATED") == {"FINISHED"}
+    assert bpy.ops.radiosity.bake(tolerance=1e-3) == {"FINISHED"}
+    assert addon.radiosity_stats.stop_reason == "converged"
+
+
+def test_modal_runs_to_the_end_and_writes_live(addon, monkeypatch):
+    monkeypatch.setattr(live, "SLICE", 0.01)
+    monkeypatch.setattr(live, "WRITE_EVERY", 0.0)
+    writes = []
+    real = live.LiveBake.write
+    monkeypatch.setattr(live.LiveBake, "write", lambda self, res, final: (writes.append(final), real(self, res, final)))
+    d, ctx, outs = drive(addon.radiosity.bake_settings(), ticks=10_000)
+    assert outs[-1] == {"FINISHED"} and addon.radiosity_stats.stop_reason == "converged"
+    assert writes[-1] is True and writes.count(True) == 1
+    assert ctx.window_manager.progress and max(ctx.window_manager.progress) <= 1000
+    assert all("Radiosity" in o.data.color_attributes for o in meshes())
+
+
+def test_background_invoke_blocks_and_prints_progress(addon, capsys):
+    assert bpy.ops.radiosity.bake("INVOKE_DEFAULT", tolerance=1e-3) == {"FINISHED"}
+    assert "radiosity: step" in capsys.readouterr().out
+    assert addon.radiosity_stats.stop_reason == "converged"
+
+
+def test_edit_mode_is_refused_clearly(addon):
+    ob = meshes()[0]
+    bpy.context.view_layer.objects.active = ob
+    bpy.ops.object.mode_set(mode="EDIT")
+    try:
+        with pytest.raises(RuntimeError, match="leave Edit Mode first"):
+            bpy.ops.radiosity.bake()
+        with pytest.raises(RuntimeError, match="leave Edit Mode first"):
+            bpy.ops.radiosity.clear()
+    finally:
+        bpy.ops.object.mode_set(mode="OBJECT")
+    assert bpy.ops.radiosity.bake(tolerance=1e-3) == {"FINISHED"}
+
+
+# --------------------------------------------------------------------------- clear
+
+def test_clear_removes_exactly_what_was_written(addon):
+    originals = meshes()
+    ob = originals[0]
+    mine = ob.data.color_attributes.new("Mine", "BYTE_COLOR", "POINT")
+    ob.data.color_attributes.new("Other GI", "FLOAT_COLOR", "CORNER")     # a name we never write
+    before = {o.name: set(o.data.color_attributes.keys()) for o in meshes()}
+    assert bpy.ops.radiosity.bake(tolerance=1e-3, attribute="GI") == {"FINISHED"}
+    assert bpy.ops.radiosity.view(view="FFA") == {"FINISHED"}
+    assert bpy.ops.radiosity.bake(tolerance=1e-3, to_new_meshes=True) == {"FINISHED"}
+    generated = [o.name for o in bpy.context.scene.objects if o.get(clear.GENERATED)]
+    assert generated
+    for o in originals:
+        assert "GI" in o.data.color_attributes and "GI ffa" in o.data.color_attributes
+    assert bpy.ops.radiosity.clear() == {"FINISHED"}
+    assert not [o for o in bpy.context.scene.objects if o.name in generated]
+    assert {o.name: set(o.data.color_attributes.keys()) for o in meshes()} == before
+    assert all(clear.RECORD not in o.data for o in meshes())
+    assert ob.data.color_attributes["Mine"] == mine
+    assert not bpy.ops.radiosity.view.poll()       # the session went with the bake
+
+
+def test_record_is_per_mesh_and_deduplicated(addon):
+    m = meshes()[0].data
+    for name in ("A", "B", "A"):
+        clear.record_written(m, name)
+    assert clear.written_names(m) == ["A", "B"]
+    m[clear.RECORD] = "not json"
+    assert clear.written_names(m) == []
