@@ -1,0 +1,132 @@
+"""Bake what changed: subset bakes keep the other objects' results, light from
+the whole scene, and leave a record on the objects that a saved .blend keeps."""
+import json
+
+import numpy as np
+import pytest
+
+bpy = pytest.importorskip("bpy")
+
+from blender_helpers import area_mean, attribute  # noqa: E402
+
+import interleaved_radiosity  # noqa: E402
+from interleaved_radiosity.operators import bake_record, build, pipeline  # noqa: E402
+
+CELL = 0.3          # coarse Cornell box: a bake takes well under a second
+
+
+def settings(**kw):
+    return pipeline.BakeSettings(tolerance=1e-4, **kw)
+
+
+@pytest.fixture(autouse=True)
+def cornell():
+    build.new_cornell_scene(CELL)
+    yield
+    bpy.ops.wm.read_homefile(use_empty=True)
+
+
+def select_only(*names):
+    for o in bpy.context.scene.objects:
+        o.select_set(o.name in names)
+
+
+def test_reflect_subset_equals_full_bake_and_keeps_the_rest():
+    ctx = bpy.context
+    full = bake_record.bake_subset(ctx, settings())
+    assert sorted(full.written) == sorted(o.name for o in ctx.scene.objects if o.type == "MESH")
+    before = {o.name: attribute(o).copy() for o in ctx.scene.objects if o.type == "MESH"}
+
+    # Change the tall block's colour, bake only it: the others keep their colours
+    # bit for bit, the block gets exactly what a full bake of the changed scene gives.
+    tall = bpy.data.objects["TallBlock"]
+    bsdf = next(n for n in tall.active_material.node_tree.nodes if n.type == "BSDF_PRINCIPLED")
+    bsdf.inputs["Base Color"].default_value = (0.9, 0.1, 0.1, 1.0)
+    select_only("TallBlock")
+    sub = bake_record.bake_subset(ctx, settings(), "SELECTED", others="REFLECT")
+    assert sub.written == ["TallBlock"]
+    for name, c in before.items():
+        if name != "TallBlock":
+            np.testing.assert_array_equal(attribute(bpy.data.objects[name]), c, err_msg=name)
+    assert not np.allclose(attribute(tall), before["TallBlock"])
+    subset_colours = attribute(tall).copy()
+    bake_record.bake_subset(ctx, settings())              # reference: everything, changed scene
+    np.testing.assert_allclose(subset_colours, attribute(tall), rtol=1e-6, atol=1e-7)
+
+    # the report says what was baked and what was kept
+    assert set(sub.report["baked"]) == {"TallBlock"}
+    assert "Floor" in sub.report["kept"]
+    assert sub.report["baked"]["TallBlock"]["others"] == "REFLECT"
+
+
+def test_shadow_only_others_still_block_light():
+    """Others as shadow casters only: the floor under the blocks is shadowed
+    (darker than with the blocks hidden) but gets no bounce from the walls."""
+    ctx = bpy.context
+    select_only("Floor")
+    shadowed = bake_record.bake_subset(ctx, settings(), "SELECTED", others="SHADOW")
+    assert shadowed.written == ["Floor"]
+    assert shadowed.report["settings"]["receivers"] == "SELECTED"
+    floor = bpy.data.objects["Floor"]
+    with_blocks = area_mean(floor, "Radiosity")
+    # the selection was restored after the bake
+    assert [o.name for o in ctx.scene.objects if o.select_get()] == ["Floor"]
+    # reflection off the others missing: darker than the REFLECT bake
+    bake_record.bake_subset(ctx, settings(), "SELECTED", others="REFLECT")
+    assert (area_mean(floor, "Radiosity") > 1.2 * with_blocks).all()
+    for n in ("TallBlock", "ShortBlock"):
+        bpy.data.objects[n].hide_render = True
+    bake_record.bake_subset(ctx, settings(), "SELECTED", others="SHADOW")
+    assert (area_mean(floor, "Radiosity") > 1.01 * with_blocks).all()
+
+
+def test_collection_subset_and_record_survives_save(tmp_path):
+    ctx = bpy.context
+    coll = bpy.data.collections.new("Blocks")
+    ctx.scene.collection.children.link(coll)
+    for n in ("TallBlock", "ShortBlock"):
+        coll.objects.link(bpy.data.objects[n])
+    out = bake_record.bake_subset(ctx, settings(method="gathering"), "COLLECTION", "Blocks",
+                                  output="LIGHT")
+    assert sorted(out.written) == ["ShortBlock", "TallBlock"]
+    assert "Radiosity" not in bpy.data.objects["Floor"].data.color_attributes
+    assert "Radiosity Light" in bpy.data.objects["TallBlock"].data.color_attributes
+    path = tmp_path / "subset.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(path), check_existing=False)
+    bpy.ops.wm.read_homefile(use_empty=True)
+    bpy.ops.wm.open_mainfile(filepath=str(path))
+    recs = dict(bake_record.records(bpy.context.scene))
+    assert sorted(recs) == ["ShortBlock", "TallBlock"]
+    r = recs["TallBlock"]
+    assert r["subset"] == "COLLECTION:Blocks" and r["settings"]["method"] == "gathering"
+    assert r["attributes"] == ["Radiosity", "Radiosity Light"]
+    assert "gathering" in bake_record.describe(r)
+    json.dumps(r)
+
+
+def test_refusals():
+    ctx = bpy.context
+    select_only()
+    with pytest.raises(bake_record.SubsetError, match="nothing selected"):
+        bake_record.bake_subset(ctx, settings(), "SELECTED")
+    with pytest.raises(bake_record.SubsetError, match="collection"):
+        bake_record.bake_subset(ctx, settings(), "COLLECTION", "Nope")
+    select_only("Floor")
+    with pytest.raises(bake_record.SubsetError, match="new meshes"):
+        bake_record.bake_subset(ctx, settings(to_new_meshes=True), "SELECTED")
+
+
+def test_operator_uses_panel_settings(tmp_path):
+    interleaved_radiosity.register()
+    try:
+        ctx = bpy.context
+        ctx.scene.radiosity.method = "shooting"
+        select_only("Back")
+        report = tmp_path / "r.json"
+        assert bpy.ops.radiosity.bake_subset(subset="SELECTED", report_path=str(report)) == {"FINISHED"}
+        rep = json.loads(report.read_text())
+        assert list(rep["baked"]) == ["Back"] and rep["baked"]["Back"]["settings"]["method"] == "shooting"
+        assert bake_record.read_record(bpy.data.objects["Back"])["subset"] == "SELECTED"
+        assert bake_record.read_record(bpy.data.objects["Floor"]) is None
+    finally:
+        interleaved_radiosity.unregister()
