@@ -132,6 +132,8 @@ def settings_from_args(a):
 
 def _writable_target(path, flag):
     d = os.path.dirname(os.path.abspath(path))
+    if os.path.exists(d) and not os.path.isdir(d):
+        raise CLIError(f"{flag} {path}: {d} is not a directory")
     if not os.path.isdir(d):
         raise CLIError(f"{flag} {path}: directory {d} does not exist")
     if not os.access(d, os.W_OK):
