@@ -24,8 +24,8 @@ Export-ready (``<attribute> Export``), from either output ``x`` (linear):
   rounded to 1/255) or ``FLOAT_COLOR`` (``y`` itself, already in [0, 1]). Either
   way the attribute's ``color`` reads linear ``y`` (what glTF's ``COLOR_0``
   holds: linear, normalised); engines that take sRGB vertex colours get the
-  bytes. The export attribute is made active, so glTF (``export_vertex_color=
-  'ACTIVE'``) and FBX pick it up. Every attribute written here is recorded for
+  bytes. The export attribute is made active and the render colour, so glTF
+  (``export_vertex_color='ACTIVE'``; or ``'NAME'`` with its name) and FBX pick it up. Every attribute written here is recorded for
   Clear (operators/clear.py).
 """
 from __future__ import annotations
@@ -158,7 +158,10 @@ def write_export_ready(scene, attribute="Radiosity", output="FULL", fmt="BYTE", 
             attr.data.foreach_set("color", y.astype(np.float32).reshape(-1))
         record_written(mesh, target)
         if make_active:
+            # glTF's 'ACTIVE' reads the *render* colour (the camera icon), the
+            # viewport the active one: set both.
             mesh.color_attributes.active_color = attr
+            mesh.color_attributes.render_color_index = mesh.color_attributes.find(target)
         mesh.update()
     return [m.name for m in meshes]
 
