@@ -15,7 +15,7 @@ from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, St
 from ..solver.options import METHODS
 from ..solver.scene import SceneError
 from .export import ExportError
-from .pipeline import BakeSettings, ProgressPrinter, run_bake, write_report
+from .pipeline import BakeSettings, ProgressPrinter, leave_edit_mode, run_bake, write_report
 from .writeback import WritebackError
 from . import live
 
@@ -64,25 +64,24 @@ class RADIOSITY_OT_bake(bpy.types.Operator):
         items=[("ALL", "All", "Every render-visible mesh receives light"),
                ("SELECTED", "Selected", "Only selected objects receive; the rest still cast shadows")])
 
+    two_sided: EnumProperty(
+        name="Two-Sided", default="AUTO",
+        items=[("AUTO", "Auto", "Open surfaces (with boundary edges) two-sided, closed meshes one-sided"),
+               ("ALWAYS", "Always", "Every face receives on both sides"),
+               ("NEVER", "Never", "Only the front side (emitters are always two-sided)")])
+    single_user: BoolProperty(name="Single User", default=False,
+                              description="Linked duplicates: give each written object its own mesh")
+
     def settings(self) -> BakeSettings:
-        kw = dict(
-            method=self.method, shots_per_session=self.shots_per_session,
-            gathers_per_session=self.gathers_per_session, max_steps=self.max_steps,
-            tolerance=self.tolerance, time_limit=self.time_limit,
-            max_element_size=self.max_element_size, attribute=self.attribute,
-            smooth=self.smooth, to_new_meshes=self.to_new_meshes, reference=self.reference)
-        if "receivers" in BakeSettings.__dataclass_fields__:   # added by the pipeline's owner
-            kw["receivers"] = self.receivers
-        return BakeSettings(**kw)
+        known = BakeSettings.__dataclass_fields__      # the pipeline's own list of settings
+        return BakeSettings(**{k: getattr(self, k) for k in self.__annotations__
+                               if k in known and k != "report_path"})
 
     def _refusal(self, context):
         if not self.attribute.strip():
             return "the attribute name is empty"
         if live.ACTIVE.get(context.scene.name) is not None:
             return "a radiosity bake is already running (Stop it first)"
-        edit = live.edit_mode_objects(context.scene)
-        if edit:    # writing now would be lost when Edit Mode writes the mesh back
-            return "leave Edit Mode first: " + ", ".join(edit)
         return None
 
     # ------------------------------------------------------------ blocking
@@ -130,6 +129,14 @@ class RADIOSITY_OT_bake(bpy.types.Operator):
         if why:
             self.report({"ERROR"}, why)
             return {"CANCELLED"}
+        try:
+            # as run_bake does: an attribute written in Edit Mode would be lost on leaving it
+            left = leave_edit_mode()
+        except ExportError as e:
+            self.report({"ERROR"}, str(e))
+            return {"CANCELLED"}
+        if left:
+            self.report({"INFO"}, f"left Edit Mode on {', '.join(left)} (edits kept)")
         self._live = live.LiveBake(context, self.settings())
         self._started = False
         live.ACTIVE[context.scene.name] = self._live

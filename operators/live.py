@@ -59,10 +59,10 @@ def edit_mode_objects(scene):
 
 
 def export_kwargs(settings):
-    """`receivers` goes to the exporter only once it supports it (owned elsewhere)."""
+    """The exporter options pipeline.run_bake passes too (those the exporter has)."""
     params = inspect.signature(export_mod.export_scene).parameters
-    rec = getattr(settings, "receivers", None)
-    return {"receivers": rec} if rec is not None and "receivers" in params else {}
+    return {k: getattr(settings, k) for k in ("receivers", "two_sided")
+            if k in params and hasattr(settings, k)}
 
 
 def mean_estimated(result):
@@ -92,11 +92,19 @@ class LiveBake:
     # ------------------------------------------------------------- stages
     def start(self, depsgraph):
         """Export and build the solver (elements, BVH, form factors): the one long
-        blocking stage; the solver cannot be sliced before its matrix exists."""
+        blocking stage; the solver cannot be sliced before its matrix exists.
+        Same checks as pipeline.run_bake (the blocking path)."""
         from ..solver.solve import Solver
-        self.export = export_mod.export_scene(depsgraph, **export_kwargs(self.settings))
+        s = self.settings
+        s.validate()
+        self.export = ex = export_mod.export_scene(depsgraph, **export_kwargs(s))
+        if getattr(ex, "shared", None) and not s.to_new_meshes and not getattr(s, "single_user", False):
+            desc = "; ".join(f"mesh {m!r} is shared by {', '.join(map(repr, objs))}"
+                             for m, objs in sorted(ex.shared.items()))
+            raise export_mod.ExportError(f"linked duplicates: {desc}; bake with Single User "
+                                         "or to new meshes")
         self.t_export = time.perf_counter() - self.t0
-        self.solver = Solver(self.export.arrays, self.settings.solve_options())
+        self.solver = Solver(ex.arrays, s.solve_options())
         self.update_stats(self.solver.result())
 
     def step(self, seconds=SLICE):
@@ -146,14 +154,20 @@ class LiveBake:
                     record_written(ob.data, s.attribute)
             return
         planned, skipped = writeback.plan_corner_colours(self.export, res, s.smooth)
+        single = set()
+        if getattr(s, "single_user", False) and getattr(self.export, "shared", None):
+            if not final:
+                return        # linked duplicates get their mesh copies once, at the end
+            from .pipeline import _single_user_plan
+            single = set(_single_user_plan(self.export, planned))
         ready, later = [], []
         for p in planned:
             ob = bpy.data.objects.get(p.object_name)
             (later if ob is not None and ob.mode == "EDIT" else ready).append(p)
         if ready:
-            writeback.apply_corner_colours(ready, s.attribute)
+            writeback.apply_corner_colours(ready, s.attribute, single)
             for p in ready:
-                record_written(bpy.data.meshes[p.mesh_name], s.attribute)
+                record_written(bpy.data.objects[p.object_name].data, s.attribute)
         if final:
             self.written = [p.object_name for p in ready]
             self.deferred = [p.object_name for p in later]
@@ -236,7 +250,7 @@ def adopt(scene, settings, outcome):
     st.progress = 1.0
 
 
-def defer_write(planned, attribute):
+def defer_write(planned, attribute, register=None):
     """Meshes in Edit Mode would lose an attribute written now (leaving Edit Mode
     rewrites the mesh from its edit copy): write once they are back in Object Mode."""
     pending = list(planned)
@@ -249,10 +263,11 @@ def defer_write(planned, attribute):
             elif ob.mode != "EDIT":
                 try:
                     writeback.apply_corner_colours([p], attribute)
-                    record_written(bpy.data.meshes[p.mesh_name], attribute)
+                    record_written(ob.data, attribute)
                 except (writeback.WritebackError, KeyError) as e:
                     print(f"radiosity: {p.object_name} not written: {e}")
                 pending.remove(p)
         return 0.5 if pending else None
 
-    bpy.app.timers.register(tick, first_interval=0.5)
+    (register or bpy.app.timers.register)(tick, first_interval=0.5)
+    return tick

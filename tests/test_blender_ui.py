@@ -183,18 +183,33 @@ def test_background_invoke_blocks_and_prints_progress(addon, capsys):
     assert addon.radiosity_stats.stop_reason == "converged"
 
 
-def test_edit_mode_is_refused_clearly(addon):
+def test_edit_mode(addon, monkeypatch):
+    """Bake leaves Edit Mode first (edits kept, as the pipeline does); Clear and the
+    views refuse; a mesh that enters Edit Mode mid-bake is written once it leaves."""
     ob = meshes()[0]
     bpy.context.view_layer.objects.active = ob
     bpy.ops.object.mode_set(mode="EDIT")
-    try:
-        with pytest.raises(RuntimeError, match="leave Edit Mode first"):
-            bpy.ops.radiosity.bake()
-        with pytest.raises(RuntimeError, match="leave Edit Mode first"):
-            bpy.ops.radiosity.clear()
-    finally:
-        bpy.ops.object.mode_set(mode="OBJECT")
+    with pytest.raises(RuntimeError, match="leave Edit Mode first"):
+        bpy.ops.radiosity.clear()
     assert bpy.ops.radiosity.bake(tolerance=1e-3) == {"FINISHED"}
+    assert ob.mode == "OBJECT" and "Radiosity" in ob.data.color_attributes
+    bpy.ops.object.mode_set(mode="EDIT")
+    with pytest.raises(RuntimeError, match="leave Edit Mode first"):
+        bpy.ops.radiosity.view(view="FFA")
+    # mid-bake: the final write to the mesh in Edit Mode is deferred
+    ticks, real = [], live.defer_write
+    monkeypatch.setattr(live, "defer_write", lambda planned, name: real(
+        planned, name, register=lambda f, first_interval: ticks.append(f)))
+    d, ctx, outs = drive(addon.radiosity.bake_settings(attribute="Later"), ticks=10_000)
+    assert outs[-1] == {"FINISHED"} and len(ticks) == 1
+    assert any("Edit Mode" in m for _, m in d.reports)
+    assert ticks[0]() == 0.5                          # still in Edit Mode: try again later
+    bpy.ops.object.mode_set(mode="OBJECT")
+    assert "Later" not in ob.data.color_attributes
+    assert ticks[0]() is None                         # written, timer ends
+    assert "Later" in ob.data.color_attributes
+    assert "Later" in clear.written_names(ob.data)
+    assert all("Later" in o.data.color_attributes for o in meshes())
 
 
 # --------------------------------------------------------------------------- clear
@@ -227,3 +242,67 @@ def test_record_is_per_mesh_and_deduplicated(addon):
     assert clear.written_names(m) == ["A", "B"]
     m[clear.RECORD] = "not json"
     assert clear.written_names(m) == []
+
+
+# --------------------------------------------------------------------------- panel draw
+
+class FakeLayout:
+    """Records what a panel draws and checks each property and operator exists (the
+    bpy wheel draws no UI, so this is how a draw() runs at all)."""
+
+    def __init__(self, log):
+        self.log = log
+
+    def __getattr__(self, name):
+        if name in ("row", "column", "box", "split", "column_flow"):
+            return lambda *a, **k: FakeLayout(self.log)
+        if name == "prop":
+            def prop(data, key, **k):
+                assert key in data.bl_rna.properties, key
+                self.log.append(("prop", key))
+            return prop
+        if name == "operator":
+            def operator(idname, **k):
+                mod, op = idname.split(".")
+                assert getattr(getattr(bpy.ops, mod), op).get_rna_type() is not None, idname
+                self.log.append(("operator", idname))
+                return types.SimpleNamespace()
+            return operator
+        if name in ("label", "separator", "progress"):
+            return lambda *a, **k: self.log.append((name, k.get("text")))
+        return None
+
+    def __setattr__(self, name, value):
+        object.__setattr__(self, name, value)
+
+
+def draw_all(scene):
+    from interleaved_radiosity.ui import panel
+    log = []
+    ctx = types.SimpleNamespace(scene=scene)
+    for cls in panel.classes:
+        if hasattr(cls, "poll") and not cls.poll(ctx):
+            continue
+        cls.draw(types.SimpleNamespace(layout=FakeLayout(log)), ctx)
+    return log
+
+
+def test_panel_draws_every_setting_and_button(addon):
+    log = draw_all(addon)
+    props = {k for kind, k in log if kind == "prop"}
+    from interleaved_radiosity.ui.props import BAKE_KEYS
+    assert set(BAKE_KEYS) <= props
+    ops = {k for kind, k in log if kind == "operator"}
+    assert {"radiosity.bake", "radiosity.clear", "radiosity.reference", "radiosity.view",
+            "radiosity.convergence"} <= ops
+    assert bpy.ops.radiosity.bake(tolerance=1e-3) == {"FINISHED"}
+    labels = " ".join(t or "" for kind, t in draw_all(addon) if kind == "label")
+    for word in ("Elements", "Triangles", "Steps", "shots", "gathers", "Rays", "Seconds",
+                 "Unshot", "Estimated error", "p-error", "under-lit", "over-lit"):
+        assert word in labels, word
+    live.ACTIVE[addon.name] = object()         # while baking: Stop instead of Bake
+    try:
+        ops = {k for kind, k in draw_all(addon) if kind == "operator"}
+        assert "radiosity.stop" in ops and "radiosity.bake" not in ops
+    finally:
+        live.ACTIVE.clear()

@@ -37,6 +37,8 @@ class RADIOSITY_PT_bake(_Base, bpy.types.Panel):
         col.prop(s, "smooth")
         col.prop(s, "to_new_meshes")
         col.prop(s, "receivers", expand=True)
+        col.prop(s, "two_sided")
+        col.prop(s, "single_user")
         col.prop(s, "reference")
 
         row = layout.row(align=True)
@@ -104,7 +106,32 @@ class RADIOSITY_PT_views(_Base, bpy.types.Panel):
         layout.operator("radiosity.convergence", icon="GRAPH")
 
 
-classes = (RADIOSITY_PT_bake, RADIOSITY_PT_stats, RADIOSITY_PT_views)
+class RADIOSITY_PT_more(_Base, bpy.types.Panel):
+    """Subset bakes, their records, and shipping the bake (operators owned by
+    bake_record.py and shipping.py; drawn here so the tab holds everything)."""
+    bl_label = "Subset and Shipping"
+    bl_parent_id = "RADIOSITY_PT_bake"
+    bl_options = {"DEFAULT_CLOSED"}
+
+    def draw(self, context):
+        from ..operators import bake_record
+        layout = self.layout
+        col = layout.column(align=True)
+        for op, icon in (("radiosity.bake_subset", "RESTRICT_SELECT_OFF"),
+                         ("radiosity.write_light", "LIGHT"),
+                         ("radiosity.export_ready", "EXPORT")):
+            if hasattr(bpy.types, op.replace("radiosity.", "RADIOSITY_OT_")):
+                col.operator(op, icon=icon)
+        recs = bake_record.records(context.scene)
+        if recs:
+            box = layout.box().column(align=True)
+            for name, rec in recs[:12]:
+                box.label(text=f"{name}: {bake_record.describe(rec)}")
+            if len(recs) > 12:
+                box.label(text=f"... and {len(recs) - 12} more")
+
+
+classes = (RADIOSITY_PT_bake, RADIOSITY_PT_stats, RADIOSITY_PT_views, RADIOSITY_PT_more)
 
 
 def register():

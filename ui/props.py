@@ -18,7 +18,7 @@ RECEIVERS = [("ALL", "All", "Every render-visible mesh receives light"),
 # Keys passed on to radiosity.bake (the view options below are not bake settings).
 BAKE_KEYS = ("method", "shots_per_session", "gathers_per_session", "max_steps", "tolerance",
              "time_limit", "max_element_size", "attribute", "smooth", "to_new_meshes",
-             "reference", "receivers")
+             "reference", "receivers", "two_sided", "single_user")
 
 
 class RadiositySettings(bpy.types.PropertyGroup):
@@ -46,6 +46,13 @@ class RadiositySettings(bpy.types.PropertyGroup):
     reference: BoolProperty(name="Reference", default=_D.reference,
                             description="Also compute the exact solution: true p-error while baking")
     receivers: EnumProperty(name="Receivers", default="ALL", items=RECEIVERS)
+    two_sided: EnumProperty(
+        name="Two-Sided", default="AUTO",
+        items=[("AUTO", "Auto", "Open surfaces (with boundary edges) two-sided, closed meshes one-sided"),
+               ("ALWAYS", "Always", "Every face receives on both sides"),
+               ("NEVER", "Never", "Only the front side (emitters are always two-sided)")])
+    single_user: BoolProperty(name="Single User", default=False,
+                              description="Linked duplicates: give each written object its own mesh")
 
     # --- error views (views.py)
     view_channel: EnumProperty(name="Channel", default="ALL",
