@@ -9,9 +9,9 @@ _cli_handle = None
 
 def _modules():
     """Registration order: properties before the operators and panels that use them."""
-    from .operators import bake, clear, convergence, reference, views
+    from .operators import bake, bake_record, clear, convergence, reference, shipping, views
     from .ui import panel, props
-    return (props, bake, clear, reference, views, convergence, panel)
+    return (props, bake, bake_record, shipping, clear, reference, views, convergence, panel)
 
 
 def register():
