@@ -29,7 +29,7 @@ from collections import OrderedDict
 import numpy as np
 
 from .geometry import c4_factor, p16_kernel, sigma_vectors, t2_kernel
-from .nearfield import NEAR_RATIO, facing, near_G
+from .nearfield import NEAR_RATIO, facing, near_G, outlines
 
 MID_RATIO = 3.0          # below: the mid kernel; at and above: T2
 MID_KERNEL = "p16"       # "p16" (16 sigma-point pairs) or "c4" (4 points to an exact contour)
@@ -89,6 +89,7 @@ class FormFactors:
                   (s ** 2).sum((1, 2)), e.area * self.open_frac, e.diameter]
         self._f = np.ascontiguousarray(np.array(fields, np.float32))  # (16, n)
         self._pts = e.tris.reshape(n, 6, 3)
+        self._outline = outlines(e) if n else None
 
     def _cover(self, s):
         """Open fraction and ray origin of each element, for mid and far pairs.
@@ -261,7 +262,7 @@ class FormFactors:
     def _near(self, a, b):
         e = self.el
         ratio = np.linalg.norm(e.centroid[b] - e.centroid[a], axis=1) / (e.diameter[a] + e.diameter[b])
-        return near_G(e, self.vis, a, b, ratio, self._s)
+        return near_G(e, self.vis, a, b, ratio, self._s, self._outline)
 
     def _c4(self, a, b):
         """C4 for canonical pairs (a, b): source = smaller area (ties: a)."""

@@ -36,7 +36,30 @@ def facing(el, pts, plane_d, a, b):
     return (db.max(1) > eps) & (da.max(1) > eps)
 
 
-def near_G(el, vis, a, b, ratio, sigma):
+def outlines(el):
+    """(n,4,3) each element as one polygon, and where that is valid.
+
+    A two-triangle element (a quad) becomes its 4-vertex outline: the
+    contour formula then walks 4 edges instead of 2 x 4, halving the
+    near-field work. One-triangle elements repeat a vertex (a zero edge adds
+    nothing). Elements whose triangles share no edge keep the two-triangle path.
+    """
+    t0, t1 = el.tris[:, 0], el.tris[:, 1]
+    eq = np.all(t1[:, :, None, :] == t0[:, None, :, :], axis=-1)    # (n,3,3): t1[k] == t0[l]
+    in0 = eq.any(2)                                                # t1 vertex k shared
+    sh0 = eq.any(1)                                                # t0 vertex l shared
+    two = el.tri_weight[:, 1] > 0
+    ok = ~two | ((in0.sum(1) == 2) & (sh0.sum(1) == 2))
+    k = np.argmin(in0, axis=1)                                     # t1's own vertex
+    l0 = np.argmin(sh0, axis=1)                                    # t0's own vertex
+    r = np.arange(el.n)
+    x = t1[r, k]
+    quad = np.stack([t0[r, l0], t0[r, (l0 + 1) % 3], x, t0[r, (l0 + 2) % 3]], axis=1)
+    single = np.stack([t0[:, 0], t0[:, 1], t0[:, 2], t0[:, 2]], axis=1)
+    return np.where(two[:, None, None], quad, single), ok
+
+
+def near_G(el, vis, a, b, ratio, sigma, outline=None):
     """G for pairs (a, b) (already culled to facing pairs), float64."""
     g = np.zeros(len(a))
     a_src = (el.area[a] < el.area[b]) | ((el.area[a] == el.area[b]) & (a < b))
@@ -48,11 +71,11 @@ def near_G(el, vis, a, b, ratio, sigma):
         lo = hi
         for c in range(0, len(sel), _CHUNK):
             s = sel[c:c + _CHUNK]
-            g[s] = _quadrature(el, vis, src[s], dst[s], level, sigma)
+            g[s] = _quadrature(el, vis, src[s], dst[s], level, sigma, outline)
     return g
 
 
-def _unoccluded(el, src, dst, level, rec, sigma=None):
+def _unoccluded(el, src, dst, level, rec, sigma=None, rw=None):
     """Quadrature points, weights and point-to-receiver factors at `level`.
 
     `rec` (P,2,4,3) is the receiver already clipped to the source's plane:
@@ -71,11 +94,26 @@ def _unoccluded(el, src, dst, level, rec, sigma=None):
         w = w.reshape(P, -1)
     nrm = np.broadcast_to(el.normal[src][:, None, :], pts.shape)
     f = point_polygon_factor(pts[:, :, None, :], nrm[:, :, None, :], rec[:, None])   # (P,S,2)
-    f = (f * el.tri_weight[dst][:, None, :]).sum(-1)         # (P,S)
+    f = (f * rw[:, None, :]).sum(-1)                         # (P,S)
     return pts, nrm, w, f
 
 
-def _quadrature(el, vis, src, dst, level, sigma):
+def _receivers(el, src, dst, outline):
+    """Receiver polygons (P,K,4,3) and weights (P,K), clipped to the source plane.
+
+    Every source point lies in that plane, so one clip per pair serves all
+    of its points. A quad receiver wholly in front (the usual case) is one
+    4-vertex polygon; otherwise its triangles are clipped one by one.
+    """
+    tri = el.tris[dst]
+    if outline is not None:   # the caller checked: every receiver here is a quad wholly in front
+        return outline[0][dst][:, None], np.ones((len(dst), 1))
+    c = np.broadcast_to(el.centroid[src][:, None, :], (len(src), 2, 3))
+    nc = np.broadcast_to(el.normal[src][:, None, :], (len(src), 2, 3))
+    return clip_triangles(c, nc, tri), el.tri_weight[dst]
+
+
+def _quadrature(el, vis, src, dst, level, sigma, outline=None):
     """G for pairs (src, dst): Richardson-extrapolated quadrature times visibility.
 
     The midpoint rule on the source converges as 1/L^2 (slowly next to a
@@ -86,14 +124,25 @@ def _quadrature(el, vis, src, dst, level, sigma):
     fraction of free rays from the level-L points, applied to the
     extrapolated unoccluded value so it stays within [0, G].
     """
-    c = np.broadcast_to(el.centroid[src][:, None, :], (len(src), 2, 3))
-    nc = np.broadcast_to(el.normal[src][:, None, :], (len(src), 2, 3))
-    rec = clip_triangles(c, nc, el.tris[dst])                # (P,2,4,3)
-    pts, nrm, w, f = _unoccluded(el, src, dst, level, rec, sigma)
+    if outline is not None:   # split into quads wholly in front and the rest
+        poly, ok = outline
+        d = np.einsum("pkc,pc->pk", el.tris[dst].reshape(len(dst), 6, 3) - el.centroid[src][:, None, :],
+                      el.normal[src])
+        whole = ok[dst] & (d.min(1) >= -1e-12 * el.diagonal)
+        if whole.any() and not whole.all():
+            out = np.empty(len(src))
+            for m, o in ((whole, outline), (~whole, None)):
+                i = np.flatnonzero(m)
+                out[i] = _quadrature(el, vis, src[i], dst[i], level, sigma, o)
+            return out
+        if not whole.all():
+            outline = None
+    rec, rw = _receivers(el, src, dst, outline)
+    pts, nrm, w, f = _unoccluded(el, src, dst, level, rec, sigma, rw)
     if level == 0:
         g = (f * w).sum(1)
     else:
-        _, _, w2, f2 = _unoccluded(el, src, dst, 2 * level, rec)
+        _, _, w2, f2 = _unoccluded(el, src, dst, 2 * level, rec, rw=rw)
         g = np.maximum((4 * (f2 * w2).sum(1) - (f * w).sum(1)) / 3, 0.0)
     # visibility: each source point to a receiver point (cycling over the
     # receiver's own split, real triangles only)
