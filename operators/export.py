@@ -132,6 +132,11 @@ def _light(obj, matrix, warn):
     if kind == "POINT":
         return PointLight(pos, data.energy * colour, float(data.shadow_soft_size))
     if kind == "SPOT":
+        sx, sy = np.linalg.norm(m[:3, 0]), np.linalg.norm(m[:3, 1])
+        if not math.isclose(sx, sy, rel_tol=1e-3):
+            # Cycles scales the cone with the object (scaled_axis_u/v in its spot kernel).
+            warn(f"spot light {obj.name!r}: non-uniform scale makes Cycles' cone elliptical; "
+                 "treated as circular")
         return SpotLight(pos, down, data.energy * colour, float(data.spot_size),
                          float(data.spot_blend), float(data.shadow_soft_size))
     if kind == "SUN":

@@ -280,3 +280,22 @@ def test_textured_plane_bakes_with_the_average_and_reports_it():
     assert any("average colour" in w for w in out.report["scene"]["warnings"])
     check_finite_attribute(plane)
     np.testing.assert_allclose(out.export.arrays.face_reflectance, 0.5, atol=1e-6)
+
+
+CUBE_QUADS = [(0, 1, 2, 3), (4, 7, 6, 5), (0, 4, 5, 1), (1, 5, 6, 2), (2, 6, 7, 3), (3, 7, 4, 0)]
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.lists(st.booleans(), min_size=6, max_size=6), st.permutations(range(16)))
+def test_open_parts_found_by_boundary_edges(keep_first, perm):
+    """Two cubes in one mesh; faces removed from the first make (only) it open."""
+    from interleaved_radiosity.operators.topology import open_polygons
+    first = [q for q, k in zip(CUBE_QUADS, keep_first) if k]
+    second = [tuple(v + 8 for v in q) for q in CUBE_QUADS]
+    polys = first + second
+    relabel = np.array(perm)                      # vertex numbering must not matter
+    loop_vert = relabel[np.concatenate(polys)]
+    loop_start = np.arange(0, 4 * len(polys), 4)
+    got = open_polygons(loop_start, loop_vert, 16)
+    expect = [len(first) < 6] * len(first) + [False] * 6
+    assert got.tolist() == expect
