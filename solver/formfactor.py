@@ -198,10 +198,13 @@ class FormFactors:
                 G[a[idx], b[idx]] = self._near(a[idx], b[idx])
 
             self.vis.map(work_near, parts)
-        for lo, hi in sorted(blocks):
+        def mirror(b):   # blocks write disjoint rows; numpy copies release the GIL
+            lo, hi = b
             G[lo:hi, :lo] = G[:lo, lo:hi].T
             D = G[lo:hi, lo:hi]
             D += D.T.copy()
+
+        self.vis.map(mirror, blocks)
         return G
 
     def _row(self, i):
