@@ -10,7 +10,7 @@ bpy = pytest.importorskip("bpy")
 from blender_helpers import area_mean, attribute  # noqa: E402
 
 import interleaved_radiosity  # noqa: E402
-from interleaved_radiosity.operators import bake_record, build, pipeline  # noqa: E402
+from interleaved_radiosity.operators import bake_record, build, live, pipeline  # noqa: E402
 
 CELL = 0.3          # coarse Cornell box: a bake takes well under a second
 
@@ -23,6 +23,7 @@ def settings(**kw):
 def cornell():
     build.new_cornell_scene(CELL)
     yield
+    live.SESSIONS.clear()        # the subset bake keeps its result for the views: not for other tests
     bpy.ops.wm.read_homefile(use_empty=True)
 
 
