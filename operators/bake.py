@@ -221,11 +221,24 @@ class RADIOSITY_OT_stop(bpy.types.Operator):
 classes = (RADIOSITY_OT_bake, RADIOSITY_OT_stop)
 
 
+@bpy.app.handlers.persistent
+def _forget_sessions(*_):
+    """Another file: the last bake's elements belong to the old one (scene names repeat)."""
+    for lb in list(live.ACTIVE.values()):
+        lb.stop_requested = True
+    live.ACTIVE.clear()
+    live.SESSIONS.clear()
+
+
 def register():
     for c in classes:
         bpy.utils.register_class(c)
+    if _forget_sessions not in bpy.app.handlers.load_pre:
+        bpy.app.handlers.load_pre.append(_forget_sessions)
 
 
 def unregister():
+    if _forget_sessions in bpy.app.handlers.load_pre:
+        bpy.app.handlers.load_pre.remove(_forget_sessions)
     for c in reversed(classes):
         bpy.utils.unregister_class(c)

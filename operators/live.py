@@ -110,12 +110,15 @@ class LiveBake:
     def step(self, seconds=SLICE):
         """Advance one slice; write colours at a bounded rate. True when done."""
         done = self.solver.advance(seconds)
-        res = self.solver.result()
-        self.update_stats(res)
         now = time.perf_counter()
         if not done and now - self.last_write >= WRITE_EVERY:
+            # Solver.result() copies and bounds the error (a dense matvec): only when writing
             self.last_write = now
+            res = self.solver.result()
+            self.update_stats(res)
             self.write(res, final=False)
+        elif not done:
+            self.update_stats(None)
         return done
 
     def run_blocking(self, depsgraph, every=1.0):
@@ -176,15 +179,32 @@ class LiveBake:
             self.skipped = skipped
 
     # ------------------------------------------------------------- statistics
-    def update_stats(self, res):
+    def update_stats(self, res=None):
+        """From a Result, or (res None, between writes) from the solver's live state:
+        O(n), no copies."""
         st = getattr(self.scene, "radiosity_stats", None)
-        unshot = float(self.solver.state.unshot_fraction())
-        est = mean_estimated(res)
-        pe = res.perror["all"]["mean"] if res.perror else None
+        sv = self.solver
+        unshot = float(sv.state.unshot_fraction())
+        if res is None:
+            from ..solver.error import estimated_perror
+            el = sv.elements
+            stats = {"elements": el.n, "triangles": int(len(el.input_triangles)), "steps": sv.step,
+                     "shots": sv.state.shots, "gathers": sv.state.gathers,
+                     "rays": sv.visibility.rays_cast}
+            est_el = estimated_perror(sv.state.B, sv.state.U, el.area, el.reflectance)
+            est = float((el.area / el.area.sum()) @ est_el.mean(1))
+            pe, stop = None, sv.stop_reason or "running"
+            h = sv.history[-1] if sv.history else {}
+            if h.get("perror") and h.get("step") == sv.step:
+                pe = h["perror"]["all"]["mean"]
+        else:
+            stats, stop = res.stats, res.stop_reason
+            est = mean_estimated(res)
+            pe = res.perror["all"]["mean"] if res.perror else None
         secs = time.perf_counter() - self.t0
         r = self.run
-        if not r.steps or r.steps[-1] != res.stats["steps"]:
-            r.steps.append(res.stats["steps"])
+        if not r.steps or r.steps[-1] != stats["steps"]:
+            r.steps.append(stats["steps"])
             r.seconds.append(secs)
             r.unshot.append(unshot)
             r.estimated.append(est)
@@ -192,17 +212,17 @@ class LiveBake:
         if st is None:
             return
         for k in ("elements", "triangles", "steps", "shots", "gathers"):
-            setattr(st, k, int(res.stats.get(k, 0)))
-        st.rays = float(res.stats.get("rays", 0))
+            setattr(st, k, int(stats.get(k, 0)))
+        st.rays = float(stats.get("rays", 0))
         st.seconds = secs
         st.unshot = unshot
         st.estimated_error = est
         st.has_perror = pe is not None
         st.perror = pe if pe is not None else 0.0
-        st.stop_reason = res.stop_reason
+        st.stop_reason = stop
         tol = max(self.settings.tolerance, 1e-12)
         # progress: unshot falls geometrically, so log scale gives an even bar
-        st.progress = 1.0 if res.stop_reason != "running" else float(np.clip(
+        st.progress = 1.0 if stop != "running" else float(np.clip(
             math.log(max(unshot, 1e-300)) / math.log(tol) if unshot < 1 else 0.0, 0.0, 1.0))
 
     def progress_line(self):

@@ -20,6 +20,7 @@ OPS = ("bake", "stop", "clear", "reference", "view", "convergence")
 @pytest.fixture
 def addon():
     bpy.ops.wm.read_homefile(use_empty=True)
+    live.SESSIONS.clear()
     interleaved_radiosity.register()
     build.new_cornell_scene(CELL)
     yield bpy.context.scene
@@ -233,6 +234,19 @@ def test_clear_removes_exactly_what_was_written(addon):
     assert all(clear.RECORD not in o.data for o in meshes())
     assert ob.data.color_attributes["Mine"] == mine
     assert not bpy.ops.radiosity.view.poll()       # the session went with the bake
+
+
+def test_loading_a_file_forgets_the_session(addon, tmp_path):
+    assert bpy.ops.radiosity.bake(tolerance=1e-3) == {"FINISHED"}
+    assert bpy.ops.radiosity.view.poll()
+    path = str(tmp_path / "baked.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=path)
+    bpy.ops.wm.open_mainfile(filepath=path)
+    assert not live.SESSIONS and not bpy.ops.radiosity.view.poll()
+    ob = [o for o in bpy.context.scene.objects if o.type == "MESH"][0]
+    assert "Radiosity" in clear.written_names(ob.data)      # the record is saved with the file
+    assert bpy.ops.radiosity.clear() == {"FINISHED"}
+    assert "Radiosity" not in ob.data.color_attributes
 
 
 def test_record_is_per_mesh_and_deduplicated(addon):
