@@ -35,6 +35,9 @@ def clear_scene(scene):
     """Remove our attributes from the scene's meshes and our generated objects.
 
     Returns (attributes removed, objects removed)."""
+    from . import bake_record, display
+    display.clear_display(scene)     # the render hookup shows our attributes: it goes with them
+    bake_record.forget(scene)        # and the records of what was baked how
     n_attr = n_obj = 0
     for ob in list(scene.objects):
         if ob.get(GENERATED):
