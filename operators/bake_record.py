@@ -65,6 +65,13 @@ def describe(rec):
             else f"{when}  {s.get('method', '?')}  {sub}{other}")
 
 
+def forget(scene):
+    """Drop the records (Clear removes the attributes they describe)."""
+    for ob in scene.objects:
+        if RECORD in ob:
+            del ob[RECORD]
+
+
 def subset_names(scene, subset="ALL", collection=""):
     """Object names to bake, or None for all."""
     if subset == "ALL":

@@ -185,3 +185,20 @@ def test_output_panel_draws_in_the_radiosity_tab():
                 "export_format", "export_exposure", "tone"} <= props
     finally:
         interleaved_radiosity.unregister()
+
+
+def test_clear_removes_hookup_records_and_outputs():
+    from interleaved_radiosity.operators import bake_record, clear
+    build.new_cornell_scene(0.3)
+    scene = bpy.context.scene
+    mats = {m.name: snapshot(m) for m in bpy.data.materials}
+    bake_record.bake_subset(bpy.context, pipeline.BakeSettings(tolerance=1e-3), output="LIGHT")
+    shipping.write_export_ready(scene)
+    display.show_render(bpy.context, "Radiosity", "FULL", 0.0, "Standard")
+    assert bake_record.records(scene)
+    clear.clear_scene(scene)
+    assert {m.name: snapshot(m) for m in bpy.data.materials} == mats
+    assert not bake_record.records(scene)
+    for o in scene.objects:
+        if o.type == "MESH":
+            assert not o.data.color_attributes, o.name
