@@ -81,9 +81,14 @@ def test_blender_lights_agree_with_cycles(kind):
     """Blender lights in Cycles' units: the Cornell box lit by a point or an area light.
 
     Measured: point within 3.2%, area within 4% per object and channel.
-    (Spot and sun agree in scale, but their sharp cone and shadow edges on
-    0.1 m elements differ by up to 20-30% on single objects, so they are not
-    compared here.)
+    Spot: Cycles' cone (kernel/light/spot.h: smoothstep((cos - cos_half) /
+    ((1 - cos_half) x blend)), intensity P / 4 pi at radius 0) is the formula
+    solver/lights.py uses. Measured at 0.1 m: a 70 degree cone with blend 0.3
+    within 7% per object; a sharp 40 degree cone (blend 0) within 14%, and which
+    object is over or under changes with the mesh (tall block +13% at 0.1 m,
+    -13% at 0.05 m; short block -13% -> -1%): the cone edge crossing elements,
+    i.e. discretisation, not the formula. Not compared here for that reason.
+    The sun is compared on a finer mesh below.
     """
     objs = build.new_cornell_scene(0.1)
     bpy.data.objects.remove(bpy.data.objects["Light"])
@@ -103,3 +108,27 @@ def test_blender_lights_agree_with_cycles(kind):
         ours, ref = area_mean(o, "Radiosity"), area_mean(o, "Cycles")
         rel = ours / ref - 1
         assert np.all(np.abs(rel) < TOLERANCE), f"{o.name}: ours {ours} cycles {ref}"
+
+
+def test_sun_agrees_with_cycles_on_a_finer_mesh():
+    """A sun shining in through the open front, Cycles angle 0 (a parallel light, as ours).
+
+    Measured: cell 0.05 m within 3.1% on every object; at 0.1 m the back wall is
+    21% over, because the shadow line of the ceiling's front edge crosses its
+    elements (discretisation: the gap shrinks to 2% at 0.05 m). With Blender's
+    default sun angle (0.53 degrees) Cycles is 3-6% darker on the directly lit
+    floor and back wall (same at 256 samples); the solver ignores the angle.
+    """
+    import math
+    build.new_cornell_scene(0.05)
+    bpy.data.objects.remove(bpy.data.objects["Light"])
+    objs = [o for o in bpy.context.scene.objects if o.type == "MESH"]
+    bpy.ops.object.light_add(type="SUN", rotation=(math.radians(60), 0, 0))
+    sun = bpy.context.object
+    sun.data.energy, sun.data.angle = 2.0, 0.0
+    pipeline.run_bake(pipeline.BakeSettings(method="interleaved", tolerance=1e-5))
+    cycles_bake(objs)
+    for o in objs:
+        ours, ref = area_mean(o, "Radiosity"), area_mean(o, "Cycles")
+        rel = ours / ref - 1
+        assert np.all(np.abs(rel) < 0.05), f"{o.name}: ours {ours} cycles {ref}"
