@@ -321,3 +321,24 @@ def test_memory_budget_fails_early_with_numbers():
     assert pipeline.BakeSettings(memory_budget_mb=123.0).solve_options().memory_budget_mb == 123.0
     with pytest.raises(ValueError, match="memory_budget_mb"):
         pipeline.BakeSettings(memory_budget_mb=0).validate()
+
+
+def test_collection_instances_bake_to_new_meshes_each_lit_its_own_way():
+    coll = bpy.data.collections.new("Src")
+    bpy.context.scene.collection.children.link(coll)
+    mesh = bpy.data.meshes.new("Quad")
+    mesh.from_pydata(QUAD, [], [(0, 1, 2, 3)])
+    mesh.materials.append(grey())
+    coll.objects.link(bpy.data.objects.new("Quad", mesh))
+    inst = bpy.data.objects.new("Inst", None)
+    inst.instance_type, inst.instance_collection = "COLLECTION", coll
+    inst.location = (5, 0, 0)                          # far from the lamp
+    bpy.context.scene.collection.objects.link(inst)
+    point_light((0.5, 0.5, 1.0))
+    bpy.context.view_layer.update()
+    out = pipeline.run_bake(pipeline.BakeSettings(method="exact"))
+    assert out.written == ["Quad"] and any("instance" in w for w in out.warnings)
+    out = pipeline.run_bake(pipeline.BakeSettings(method="exact", to_new_meshes=True))
+    assert len(out.written) == 2
+    a, b = (attribute(bpy.data.objects[n])[:, :3].mean() for n in out.written)
+    assert max(a, b) > 10 * min(a, b) > 0
