@@ -11,7 +11,6 @@ from __future__ import annotations
 import dataclasses
 
 import bpy
-import numpy as np
 
 CONFIRM_ELEMENTS = 2000      # above this, ask before spending the memory and time
 FLOPS = 5e9                  # LU speed assumed for the time estimate (2 cores, numpy BLAS)
