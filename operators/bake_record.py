@@ -144,25 +144,34 @@ def bake_subset(context, settings, subset="ALL", collection="", others="REFLECT"
     if output == "LIGHT" and not settings.to_new_meshes:
         shipping.write_light_only(scene, outcome.export, outcome.result, settings.attribute, settings.smooth)
         written_attrs.append(shipping.light_name(settings.attribute))
+    rec = record_bake(outcome.written, settings, outcome.result, subset, collection, others, output,
+                      written_attrs)
+    done = set(outcome.written)
+    outcome.report["baked"] = {n: rec for n in outcome.written}
+    outcome.report["kept"] = sorted(n for n, _ in records(scene) if n not in done)
+    return outcome
+
+
+def record_bake(names, settings, result, subset="ALL", collection="", others="REFLECT", output="FULL",
+                attributes=None):
+    """Store the record on the objects `names` (also for other bake paths, e.g.
+    the main Bake: call it with the written objects). Returns the record."""
     rec = {
         "time": time.strftime("%Y-%m-%dT%H:%M:%S"),
         "settings": asdict(settings),
         "subset": subset if subset != "COLLECTION" else f"COLLECTION:{collection}",
         "others": others,
         "output": output,
-        "attributes": written_attrs,
-        "elements": int(outcome.result.elements.n),
-        "stop_reason": outcome.result.stop_reason,
+        "attributes": list(attributes or [settings.attribute]),
+        "elements": int(result.elements.n),
+        "stop_reason": result.stop_reason,
     }
     text = json.dumps(rec, sort_keys=True)
-    for name in outcome.written:
+    for name in names:
         ob = bpy.data.objects.get(name)
         if ob is not None:
             ob[RECORD] = text
-    done = set(outcome.written)
-    outcome.report["baked"] = {n: rec for n in outcome.written}
-    outcome.report["kept"] = sorted(n for n, _ in records(scene) if n not in done)
-    return outcome
+    return rec
 
 
 def settings_from_scene(scene):

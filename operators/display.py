@@ -124,7 +124,7 @@ def _albedo_input(nt):
 
 def hook_material(mat, group):
     """Add our group + active output to `mat` (again: replaced). Never edits the user's nodes."""
-    if mat.node_tree is None:
+    if mat.node_tree is None:      # Blender < 5: materials without nodes
         mat.use_nodes = True
     unhook_material(mat)
     nt = mat.node_tree
