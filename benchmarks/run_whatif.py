@@ -58,26 +58,28 @@ def main(argv=None):
     ap.add_argument("--repeats", type=int, default=3)
     args = ap.parse_args(argv)
     res = {"machine": machine(), "scenes": {}}
-    md = ["| scene | elements | elements+BVH+light s | form factors s (median) | method | sweeps / s to "
+    md = ["| scene | elements | elements+BVH+light s | form factors s (median; CPU-s of both threads) | method | sweeps / s to "
           + " / ".join(f"{t:g}" for t in THRESHOLDS) + " (iteration only) | total s to 1% |", "|---" * 7 + "|"]
     for name, (kind, target) in SCENES.items():
         arrays, n, _ = scene_for(kind, target)
-        setup, ffs = [], []
+        setup, ffs, cpus = [], [], []
         for _ in range(args.repeats):
             t = time.perf_counter()
             a = arrays.validated()
             el = build_elements(a)
             vis = Visibility(a.vertices[a.triangles], threads=2)
             E = el.emission + el.reflectance * direct_irradiance(el, vis, a.lights)
-            t1 = time.perf_counter()
+            t1, c1 = time.perf_counter(), time.process_time()
             G = FormFactors(el, vis, cache_memory_mb=0)._compute_dense()
-            t2 = time.perf_counter()
+            t2, c2 = time.perf_counter(), time.process_time()
             setup.append(t1 - t)
             ffs.append(t2 - t1)
+            cpus.append(c2 - c1)
         F = (G / el.area[:, None].astype(np.float32)).astype(np.float32)
         ref = exact(F.astype(np.float64), el.reflectance, E)
         entry = {"elements": el.n, "setup_s": float(np.median(setup)), "form_factors_s": float(np.median(ffs)),
-                 "form_factors_s_all": ffs}
+                 "form_factors_s_all": ffs, "form_factors_cpu_s": float(np.median(cpus)),
+                 "load_avg_1m": os.getloadavg()[0]}
         for kind_ in ("jacobi", "block-gs"):
             h = sweeps(F, el.reflectance, E, ref, el.area, kind_)
             entry[kind_] = h
@@ -88,7 +90,7 @@ def main(argv=None):
             hit = next((x for x in h if x["mean"] <= 0.01), None)
             total = None if hit is None else entry["setup_s"] + entry["form_factors_s"] + hit["seconds"]
             entry[f"{kind_}_total_to_1pct"] = total
-            md.append(f"| {name} | {el.n} | {entry['setup_s']:.3f} | {entry['form_factors_s']:.2f} | {kind_} | "
+            md.append(f"| {name} | {el.n} | {entry['setup_s']:.3f} | {entry['form_factors_s']:.2f} ({entry['form_factors_cpu_s']:.2f} CPU-s, load {entry['load_avg_1m']:.1f}) | {kind_} | "
                       + " ; ".join(cells) + f" | {'-' if total is None else f'{total:.2f}'} |")
         res["scenes"][name] = entry
         print(md[-2], md[-1], sep="\n", flush=True)
