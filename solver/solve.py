@@ -197,9 +197,11 @@ class Solver:
                 self.stop_reason = "time_limit"
             if self.stop_reason:
                 break
-            last_kind = next(self._steps)
-            self.step += 1
-            if self.step % self._stride == 0:
+            out = next(self._steps)
+            last_kind, count = (out, 1) if isinstance(out, str) else out
+            before = self.step
+            self.step += count
+            if self.step // self._stride != before // self._stride:
                 self._record(last_kind)
             if callback is not None:
                 prog = Progress(self.step, last_kind, self.elapsed(), self.state.unshot_fraction(), self.state.B)

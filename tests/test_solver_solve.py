@@ -209,3 +209,11 @@ def test_incident_light_of_reflectors_and_black_lamps(cornell):
     G = s.rows.G
     expected = s.irradiance[lamp] + (G[lamp] / el.area[lamp, None]) @ res.radiosity
     assert np.allclose(H[lamp], expected)
+
+
+@pytest.mark.parametrize("cache_mb", [0, 1024])
+def test_gathering_row_by_row_and_by_blocks_reach_the_exact_solution(cornell, cache_mb):
+    res = solve(cornell, SolveOptions(method="gathering", tolerance=1e-9, reference=True,
+                                      cache_memory_mb=cache_mb))
+    assert res.converged and res.perror["all"]["max"] < 1e-6
+    assert res.stats["gathers"] == res.stats["steps"]
