@@ -22,7 +22,13 @@ patch 0.05 m / far ratio 3: 1,512 patches, 5.6M near pairs, mean p-error
 per patch and the same uniform-source sweep the error stays (2.7% at 1,248
 elements), so it is the assumption, not the kernel: a far patch seen
 partly in shadow (or a patch straddling a shadow edge) is not a uniform
-source for every receiver. Next step: visibility-weighted B_P per
+source for every receiver. Diagnosed at 1,248 elements (patch 0.1 m): far
+patches carry 7.7% of a gather, and one gather over B* is off by +0.37% of
+the total (signed: too much light; same with the exact fine F summed per
+patch), which multiple bounces amplify by ~1/(1 - rho). A first-moment
+term (kernel gradient x the B-weighted offset along the patch axes) did not
+reduce it (tried: 5.37% instead of 5.34% at 5k), so the variation is not
+linear across patches (shadow edges, partly hidden patches). Next step: visibility-weighted B_P per
 receiver cluster (hierarchical radiosity with links refined on
 B-variation x F), or patches split along shadow edges.
 """
