@@ -1,4 +1,4 @@
-"""What the 1-second target needs: whole-matrix sweeps with BLAS (not in the solver).
+"""What the 1-second target needs: whole-matrix sweeps (solver/sweeps.py, not wired into solve.py).
 
     OPENBLAS_NUM_THREADS=1 .venv/bin/python -m benchmarks.run_whatif --out benchmarks/out
 
@@ -21,8 +21,9 @@ import numpy as np
 from solver.error import perror_stats
 from solver.formfactor import FormFactors
 from solver.lights import direct_irradiance
-from solver.methods import exact
+from solver.methods import State, exact
 from solver.mesh import build_elements
+from solver.sweeps import BLOCK_ROWS, block_gauss_seidel, jacobi
 from solver.visibility import Visibility
 
 from .common import THRESHOLDS, machine, save
@@ -31,20 +32,20 @@ from .scenes import scene_for
 SCENES = {"cornell1300": ("cornell", 1300), "cornell5000": ("cornell", 5000), "room5000": ("room", 5000)}
 
 
-def sweeps(F, rho, E, ref, area, kind, block=256, max_sweeps=60):
-    B = E.copy()
+def sweeps(G, rho, E, ref, area, kind, max_sweeps=60):
+    """Sweeps of solver/sweeps.py, p-error after each (its bookkeeping not timed)."""
+    st = State(None, area, rho, E)
+    n = len(area)
+    steps = jacobi(st, G) if kind == "jacobi" else block_gauss_seidel(st, G)
+    per_sweep = 1 if kind == "jacobi" else -(-n // BLOCK_ROWS)
     t0 = time.perf_counter()
     out, paused = [], 0.0
     for k in range(1, max_sweeps + 1):
-        if kind == "jacobi":
-            B = E + rho * (F @ B.astype(np.float32)).astype(np.float64)
-        else:  # block Gauss-Seidel: blocks of rows use the newest values
-            for lo in range(0, len(B), block):
-                hi = lo + block
-                B[lo:hi] = E[lo:hi] + rho[lo:hi] * (F[lo:hi] @ B.astype(np.float32)).astype(np.float64)
+        for _ in range(per_sweep):
+            next(steps)
         t = time.perf_counter()
         elapsed = t - t0 - paused           # p-error bookkeeping is not counted
-        p = perror_stats(B, ref, area)["all"]
+        p = perror_stats(st.B, ref, area)["all"]
         paused += time.perf_counter() - t
         out.append({"sweep": k, "seconds": elapsed, **p})
         if p["mean"] < 1e-4:
@@ -75,13 +76,12 @@ def main(argv=None):
             setup.append(t1 - t)
             ffs.append(t2 - t1)
             cpus.append(c2 - c1)
-        F = (G / el.area[:, None].astype(np.float32)).astype(np.float32)
-        ref = exact(F.astype(np.float64), el.reflectance, E)
+        ref = exact(G.astype(np.float64) / el.area[:, None], el.reflectance, E)
         entry = {"elements": el.n, "setup_s": float(np.median(setup)), "form_factors_s": float(np.median(ffs)),
                  "form_factors_s_all": ffs, "form_factors_cpu_s": float(np.median(cpus)),
                  "load_avg_1m": os.getloadavg()[0]}
         for kind_ in ("jacobi", "block-gs"):
-            h = sweeps(F, el.reflectance, E, ref, el.area, kind_)
+            h = sweeps(G, el.reflectance, E, ref, el.area, kind_)
             entry[kind_] = h
             cells = []
             for t in THRESHOLDS:
