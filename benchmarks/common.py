@@ -21,6 +21,7 @@ METHODS = [  # (label, method, S, G)
     ("interleaved S=100 G=100", "interleaved", 100, 100),
     ("interleaved S=400 G=100", "interleaved", 400, 100),
     ("interleaved S=25 G=25", "interleaved", 25, 25),
+    ("auto (session balance)", "auto", 100, 25),
 ]
 
 

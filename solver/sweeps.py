@@ -4,9 +4,9 @@ methods.gathering takes one row per step in Python (0.1-0.3 ms a step at
 5,000 elements, and ~4n steps to 1% mean p-error on the Cornell box); here
 one step updates a block of rows with one matrix product, so a sweep of
 5,000 rows is ~20 BLAS calls: 1% in 5 sweeps, ~0.08 s, measured by
-benchmarks/run_whatif.py. Not wired into solve.py (not this module's file):
-`make_steps("sweep", ...)` would return `block_gauss_seidel(st, G)` with G
-the dense matrix solve.py already builds when it fits.
+benchmarks/run_whatif.py. Since commit 5473c3f methods.gathering does the
+same block update itself when the whole matrix is in memory; this module
+stays as the what-if's reference (and Jacobi, one product per sweep).
 
 Same bookkeeping as methods.gathering: U holds each element's change at
 its last update, so `State.unshot_fraction()` measures what the last sweep
