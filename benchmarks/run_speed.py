@@ -28,17 +28,29 @@ SIZES = (1000, 5000, 20000, 50000)
 
 
 def raw_embree(vis, el, k, threads, rng):
-    """Rays/s on segments between random element-centre pairs (facing pairs only)."""
-    a = rng.integers(0, el.n, 3 * k)
-    b = rng.integers(0, el.n, 3 * k)
-    r = el.centroid[b] - el.centroid[a]
-    ok = (np.einsum("ij,ij->i", r, el.normal[a]) > 0) & (np.einsum("ij,ij->i", r, el.normal[b]) < 0)
-    a, b = a[ok][:k], b[ok][:k]
+    """Rays/s on pre-built segments of the kind the matrix traces.
+
+    Rows of random elements against all columns, in order, facing pairs
+    only, centre to centre: the same ray distribution and coherence as
+    formfactor.py's blocks, so the ratio measures our overhead, not a
+    different workload.
+    """
     p = (el.centroid + vis.eps * el.normal).astype(np.float32)
-    o = np.ascontiguousarray(p[a])
-    d = np.ascontiguousarray(p[b] - o)
-    parts = np.array_split(np.arange(len(a)), threads)
-    chunks = [(np.ascontiguousarray(o[q]), np.ascontiguousarray(d[q])) for q in parts]
+    rows = rng.permutation(el.n)
+    o_l, d_l, total = [], [], 0
+    for i in rows:
+        r = el.centroid - el.centroid[i]
+        ok = (r @ el.normal[i] > 0) & (np.einsum("ij,ij->i", r, el.normal) < 0)
+        j = np.flatnonzero(ok)
+        o_l.append(np.broadcast_to(p[i], (len(j), 3)))
+        d_l.append(p[j] - p[i])
+        total += len(j)
+        if total >= k:
+            break
+    o = np.ascontiguousarray(np.concatenate(o_l)[:k])
+    d = np.ascontiguousarray(np.concatenate(d_l)[:k])
+    bounds = np.linspace(0, len(o), threads + 1).astype(int)
+    chunks = [(np.ascontiguousarray(o[a:b]), np.ascontiguousarray(d[a:b])) for a, b in zip(bounds[:-1], bounds[1:])]
     best = np.inf
     for _ in range(3):
         t = time.perf_counter()
@@ -47,7 +59,7 @@ def raw_embree(vis, el, k, threads, rng):
         else:
             list(vis.pool().map(lambda c: vis.segments_free(*c), chunks))
         best = min(best, time.perf_counter() - t)
-    return len(a) / best
+    return len(o) / best
 
 
 def child(target, dense_max, repeats):
