@@ -15,7 +15,7 @@ from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, St
 from ..solver.options import METHODS
 from ..solver.scene import SceneError
 from .export import ExportError
-from .pipeline import BakeSettings, ProgressPrinter, leave_edit_mode, run_bake, write_report
+from .pipeline import BakeSettings, ProgressPrinter, run_bake, write_report
 from .writeback import WritebackError
 from . import live
 
@@ -129,22 +129,18 @@ class RADIOSITY_OT_bake(bpy.types.Operator):
         if why:
             self.report({"ERROR"}, why)
             return {"CANCELLED"}
-        try:
-            # as run_bake does: an attribute written in Edit Mode would be lost on leaving it
-            left = leave_edit_mode()
-        except ExportError as e:
-            self.report({"ERROR"}, str(e))
-            return {"CANCELLED"}
-        if left:
-            self.report({"INFO"}, f"left Edit Mode on {', '.join(left)} (edits kept)")
-        self._live = live.LiveBake(context, self.settings())
+        # Edit Mode, the checks and the export happen in the first tick (pipeline.prepare)
+        report = bpy.path.abspath(self.report_path) if self.report_path else None
+        self._live = live.LiveBake(context, self.settings(), report_path=report)
         self._started = False
         live.ACTIVE[context.scene.name] = self._live
         wm = context.window_manager
         self._timer = wm.event_timer_add(0.01, window=context.window)
         wm.modal_handler_add(self)
         wm.progress_begin(0, 1000)
-        _status(context, "Radiosity: exporting and computing form factors...")
+        levels = self._live.settings.adaptive_levels
+        _status(context, f"Radiosity: adaptive meshing, {levels} level(s), blocking (no live updates)..."
+                if levels else "Radiosity: exporting and computing form factors...")
         return {"RUNNING_MODAL"}
 
     def modal(self, context, event):
@@ -165,7 +161,7 @@ class RADIOSITY_OT_bake(bpy.types.Operator):
                 done = lb.step()
             if done:
                 lb.finish()
-        except BAKE_ERRORS as e:
+        except BAKE_ERRORS as e:      # BakeCancelled included (a WritebackError): nothing written
             self._end(context)
             self.report({"ERROR"}, str(e))
             return {"CANCELLED"}

@@ -120,8 +120,8 @@ class _Selection:
 
 def bake_subset(context, settings, subset="ALL", collection="", others="REFLECT", output="FULL",
                 callback=None):
-    """Bake (blocking) and record. Returns the pipeline's BakeOutcome, whose report
-    gains "baked" and "kept". Raises what run_bake raises, or SubsetError."""
+    """Bake (blocking); pipeline.finish records the subset. Returns the pipeline's
+    BakeOutcome, whose report gains "kept". Raises what run_bake raises, or SubsetError."""
     from . import live, shipping
     scene = context.scene
     names = subset_names(scene, subset, collection)
@@ -130,32 +130,32 @@ def bake_subset(context, settings, subset="ALL", collection="", others="REFLECT"
                           "(baking to new meshes replaces the whole Radiosity Bake collection)")
     if others not in ("REFLECT", "SHADOW"):
         raise SubsetError(f"others must be REFLECT or SHADOW, got {others!r}")
+    written_attrs = [settings.attribute]
+    if output == "LIGHT" and not settings.to_new_meshes:
+        written_attrs.append(shipping.light_name(settings.attribute))
+    record = dict(subset=subset, collection=collection, others=others, output=output,
+                  attributes=written_attrs)
     if names is None:
-        outcome = pipeline.run_bake(settings, None, callback)
+        outcome = pipeline.run_bake(settings, None, callback, record=record)
     elif others == "SHADOW":
         settings.receivers = "SELECTED"
         with _Selection(scene, context.view_layer, names):
-            outcome = pipeline.run_bake(settings, None, callback)
+            outcome = pipeline.run_bake(settings, None, callback, record=record)
     else:
         settings.receivers = "ALL"
-        outcome = pipeline.run_bake(settings, None, callback, write_only=set(names))
+        outcome = pipeline.run_bake(settings, None, callback, write_only=set(names), record=record)
     live.adopt(scene, settings, outcome)
-    written_attrs = [settings.attribute]
     if output == "LIGHT" and not settings.to_new_meshes:
         shipping.write_light_only(scene, outcome.export, outcome.result, settings.attribute, settings.smooth)
-        written_attrs.append(shipping.light_name(settings.attribute))
-    rec = record_bake(outcome.written, settings, outcome.result, subset, collection, others, output,
-                      written_attrs)
-    done = set(outcome.written)
-    outcome.report["baked"] = {n: rec for n in outcome.written}
+    done = set(outcome.written)      # outcome.report["baked"]: pipeline.finish recorded them
     outcome.report["kept"] = sorted(n for n, _ in records(scene) if n not in done)
     return outcome
 
 
 def record_bake(names, settings, result, subset="ALL", collection="", others="REFLECT", output="FULL",
                 attributes=None):
-    """Store the record on the objects `names` (also for other bake paths, e.g.
-    the main Bake: call it with the written objects). Returns the record."""
+    """Store the record on the objects `names`; pipeline.finish calls it for every
+    bake (blocking, live, subset, CLI). Returns the record."""
     rec = {
         "time": time.strftime("%Y-%m-%dT%H:%M:%S"),
         "settings": asdict(settings),

@@ -1,14 +1,16 @@
-"""A bake in progress, driven in time slices: export -> Solver -> partial writes -> final write.
+"""A bake in progress, driven in time slices: pipeline.prepare -> Solver slices
+(with lightweight colour updates) -> pipeline.finish.
 
-The modal operator (bake.py) calls `step()` from a timer; the blocking path
-calls `run()`. Both end in `finish()`, which writes the final colours, records
-what was written (clear.py removes exactly that) and keeps the last result in
-`SESSIONS` for the error views. Solver state lives here, in Python, never in
-Blender properties (DESIGN.md section 6); only settings and statistics do.
+The modal operator (bake.py) calls `start()` and then `step()` from a timer and
+`finish()` at the end; the write-back, bake record and report are the
+pipeline's, as in the blocking path. `adopt()` does the Blender bookkeeping
+after either path: what was written (clear.py removes exactly that) and the
+last result in `SESSIONS` for the error views. Solver state lives here, in
+Python, never in Blender properties (DESIGN.md section 6); only settings and
+statistics do.
 """
 from __future__ import annotations
 
-import inspect
 import math
 import time
 from dataclasses import dataclass, field
@@ -16,8 +18,7 @@ from dataclasses import dataclass, field
 import bpy
 import numpy as np
 
-from . import export as export_mod
-from . import writeback
+from . import pipeline, writeback
 from .clear import record_written
 
 WRITE_EVERY = 0.5        # seconds between live colour writes: writing costs, the eye needs ~2 Hz
@@ -58,13 +59,6 @@ def edit_mode_objects(scene):
     return [o.name for o in scene.objects if o.type == "MESH" and o.mode == "EDIT"]
 
 
-def export_kwargs(settings):
-    """The exporter options pipeline.run_bake passes too (those the exporter has)."""
-    params = inspect.signature(export_mod.export_scene).parameters
-    return {k: getattr(settings, k) for k in ("receivers", "two_sided")
-            if k in params and hasattr(settings, k)}
-
-
 def mean_estimated(result):
     from ..solver.error import estimated_perror
     el = result.elements
@@ -73,42 +67,52 @@ def mean_estimated(result):
 
 
 class LiveBake:
-    def __init__(self, context, settings, printer=None):
+    """The modal path of one bake: pipeline.prepare, then time slices of the
+    solver, then pipeline.finish (the same write-back, record and report as the
+    blocking path)."""
+
+    def __init__(self, context, settings, report_path=None):
         self.scene = context.scene
         self.settings = settings
-        self.printer = printer        # callable(str) for background progress lines
+        self.report_path = report_path      # absolute path, or None: written by finish()
         self.t0 = time.perf_counter()
+        self.prepared = None
         self.export = None
         self.solver = None
+        self.adaptive_result = None   # adaptive levels run blocking in start(): no slices
+        self.outcome = None
         self.last_write = -math.inf
         self.written = []
         self.warnings = []
         self.stop_requested = False   # set by Esc or radiosity.stop; honoured at the next tick
-        self.deferred = []            # object names in Edit Mode at a write: written on leaving
+        self.deferred = []            # object names in Edit Mode at the final write: written on leaving
         self.run = Run(f"{settings.method}"
                        + (f" S={settings.shots_per_session} G={settings.gathers_per_session}"
                           if settings.method == "interleaved" else ""))
 
+    @property
+    def adaptive(self):
+        return self.settings.adaptive_levels > 0
+
     # ------------------------------------------------------------- stages
     def start(self, depsgraph):
-        """Export and build the solver (elements, BVH, form factors): the one long
-        blocking stage; the solver cannot be sliced before its matrix exists.
-        Same checks as pipeline.run_bake (the blocking path)."""
-        from ..solver.solve import Solver
-        s = self.settings
-        s.validate()
-        self.export = ex = export_mod.export_scene(depsgraph, **export_kwargs(s))
-        if getattr(ex, "shared", None) and not s.to_new_meshes and not getattr(s, "single_user", False):
-            desc = "; ".join(f"mesh {m!r} is shared by {', '.join(map(repr, objs))}"
-                             for m, objs in sorted(ex.shared.items()))
-            raise export_mod.ExportError(f"linked duplicates: {desc}; bake with Single User "
-                                         "or to new meshes")
-        self.t_export = time.perf_counter() - self.t0
-        self.solver = Solver(ex.arrays, s.solve_options())
-        self.update_stats(self.solver.result())
+        """pipeline.prepare: checks, Edit Mode, export and the solver (elements, BVH,
+        form factors): the one long blocking stage, since the solver cannot be
+        sliced before its matrix exists. Adaptive meshing re-meshes between whole
+        solves, so its levels run here, blocking, and the slices are skipped."""
+        self.prepared = prep = pipeline.prepare(self.settings, depsgraph)
+        self.export, self.solver = prep.export, prep.solver
+        self.t_export = prep.t_export
+        if prep.solver is None:
+            self.adaptive_result = pipeline.solve_blocking(prep)
+            self.update_stats(self.adaptive_result)
+        else:
+            self.update_stats(self.solver.result())
 
     def step(self, seconds=SLICE):
         """Advance one slice; write colours at a bounded rate. True when done."""
+        if self.solver is None:
+            return True
         done = self.solver.advance(seconds)
         now = time.perf_counter()
         if not done and now - self.last_write >= WRITE_EVERY:
@@ -121,62 +125,46 @@ class LiveBake:
             self.update_stats(None)
         return done
 
-    def run_blocking(self, depsgraph, every=1.0):
-        self.start(depsgraph)
-        while not self.step(every):
-            pass
-
     def cancel(self):
         if self.solver is not None:
             self.solver.cancel()
 
+    def result(self):
+        return self.adaptive_result if self.solver is None else self.solver.result()
+
     def finish(self):
-        res = self.solver.result()
+        """The final write (pipeline.finish), the session for the views, the report."""
+        res = self.result()
         self.update_stats(res)
         self.write(res, final=True)
-        ses = session(self.scene)
-        ses.export, ses.result, ses.settings = self.export, res, self.settings
-        ses.reference = res.reference
-        ses.runs = (ses.runs + [self.run])[-MAX_RUNS:]
-        self.warnings = (list(self.export.warnings) + list(res.warnings)
-                         + [f"not written yet (in Edit Mode): {n}" for n in self.deferred])
+        adopt(self.scene, self.settings, self.outcome, run=self.run)
+        self.written, self.warnings = self.outcome.written, self.outcome.warnings
+        if self.report_path:
+            pipeline.write_report(self.report_path, self.outcome.report)
         return res
 
     # ------------------------------------------------------------- writing
     def write(self, res, final):
+        """final: pipeline.finish (transactional, single-user, record, report), with
+        meshes that entered Edit Mode mid-bake deferred. Otherwise a lightweight
+        colour update of the meshes written in place (new meshes and mesh copies
+        for linked duplicates are made once, at the end)."""
         s = self.settings
-        if s.to_new_meshes:
-            if not final:
-                return        # new meshes are rebuilt whole: only once, at the end
-            plans = writeback.plan_new_meshes(self.export, res, s.smooth)
-            self.written = writeback.apply_new_meshes(plans, s.attribute)
-            for name in self.written:
-                ob = bpy.data.objects.get(name)
-                if ob is not None:
-                    ob["radiosity_generated"] = True
-                    record_written(ob.data, s.attribute)
+        if final:
+            def defer(later, attribute):
+                self.deferred = [p.object_name for p in later]
+                defer_write(later, attribute)
+            self.outcome = pipeline.finish(self.prepared, res, defer=defer)
             return
-        planned, skipped = writeback.plan_corner_colours(self.export, res, s.smooth)
-        single = set()
-        if getattr(s, "single_user", False) and getattr(self.export, "shared", None):
-            if not final:
-                return        # linked duplicates get their mesh copies once, at the end
-            from .pipeline import _single_user_plan
-            single = set(_single_user_plan(self.export, planned))
-        ready, later = [], []
-        for p in planned:
-            ob = bpy.data.objects.get(p.object_name)
-            (later if ob is not None and ob.mode == "EDIT" else ready).append(p)
+        if s.to_new_meshes or (s.single_user and self.export.shared):
+            return
+        planned, _ = writeback.plan_corner_colours(self.export, res, s.smooth)
+        ready = [p for p in planned
+                 if getattr(bpy.data.objects.get(p.object_name), "mode", "") != "EDIT"]
         if ready:
-            writeback.apply_corner_colours(ready, s.attribute, single)
+            writeback.apply_corner_colours(ready, s.attribute)
             for p in ready:
                 record_written(bpy.data.objects[p.object_name].data, s.attribute)
-        if final:
-            self.written = [p.object_name for p in ready]
-            self.deferred = [p.object_name for p in later]
-            if later:
-                defer_write(later, s.attribute)
-            self.skipped = skipped
 
     # ------------------------------------------------------------- statistics
     def update_stats(self, res=None):
@@ -184,7 +172,10 @@ class LiveBake:
         O(n), no copies."""
         st = getattr(self.scene, "radiosity_stats", None)
         sv = self.solver
-        unshot = float(sv.state.unshot_fraction())
+        if sv is not None:
+            unshot = float(sv.state.unshot_fraction())
+        else:       # adaptive: the last level's Result is all there is
+            unshot = float(res.history[-1]["unshot"]) if res.history else 0.0
         if res is None:
             from ..solver.error import estimated_perror
             el = sv.elements
@@ -231,9 +222,11 @@ class LiveBake:
                 f"unshot {st.unshot:.3e} est. error {st.estimated_error:.3e} at {st.seconds:.1f} s")
 
 
-def adopt(scene, settings, outcome):
-    """Bookkeeping after a blocking bake (pipeline.run_bake): the record for Clear,
-    the session for the views, the panel statistics, the convergence trace."""
+def adopt(scene, settings, outcome, run=None):
+    """Bookkeeping after any bake in Blender: the record for Clear, the session for
+    the views, the convergence trace (`run`: the live bake's own, else built from
+    the history) and, for a blocking bake, the panel statistics (a live bake
+    kept them current itself)."""
     res = outcome.result
     for name in outcome.written:
         ob = bpy.data.objects.get(name)
@@ -241,22 +234,24 @@ def adopt(scene, settings, outcome):
             record_written(ob.data, settings.attribute)
             if settings.to_new_meshes:
                 ob["radiosity_generated"] = True
-    t_export = float(outcome.report["timings"].get("export") or 0.0)
-    run = Run(settings.method)
-    for h in res.history:
-        run.steps.append(int(h["step"]))
-        run.seconds.append(t_export + float(h["seconds"]))
-        run.unshot.append(float(h["unshot"]))
-        run.estimated.append(None)
-        run.perror.append(h["perror"]["all"]["mean"] if h.get("perror") else None)
-    est = mean_estimated(res)
-    if run.estimated:
-        run.estimated[-1] = est
     ses = session(scene)
     ses.export, ses.result, ses.settings, ses.reference = outcome.export, res, settings, res.reference
+    live_run = run is not None
+    if not live_run:
+        t_export = float(outcome.report["timings"].get("export") or 0.0)
+        run = Run(settings.method)
+        for h in res.history:
+            run.steps.append(int(h["step"]))
+            run.seconds.append(t_export + float(h["seconds"]))
+            run.unshot.append(float(h["unshot"]))
+            run.estimated.append(None)
+            run.perror.append(h["perror"]["all"]["mean"] if h.get("perror") else None)
+        est = mean_estimated(res)
+        if run.estimated:
+            run.estimated[-1] = est
     ses.runs = (ses.runs + [run])[-MAX_RUNS:]
     st = getattr(scene, "radiosity_stats", None)
-    if st is None:
+    if st is None or live_run:
         return
     for k in ("elements", "triangles", "steps", "shots", "gathers"):
         setattr(st, k, int(res.stats.get(k, 0)))

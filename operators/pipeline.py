@@ -1,6 +1,8 @@
-"""One bake, start to end: export -> solve -> write back -> report.
+"""One bake, start to end: prepare (export) -> solve -> finish (write back, record, report).
 
-Shared by the operator (operators/bake.py) and the CLI (operators/cli.py).
+Every bake path goes through `prepare` and `finish`: the blocking operator, the
+CLI and subset bakes via `run_bake` (prepare + Solver.advance + finish), the live
+modal bake (operators/live.py) via prepare + time slices + finish.
 """
 from __future__ import annotations
 
@@ -37,6 +39,10 @@ class BakeSettings:
     receivers: str = "ALL"             # ALL | SELECTED (others: shadow casters only)
     two_sided: str = "AUTO"            # AUTO (open surfaces) | ALWAYS | NEVER; emitters always
     single_user: bool = False          # linked duplicates: give each written object its own mesh
+    adaptive_levels: int = 0           # solver.adaptive refinements after the first solve, 0 = off
+    adaptive_threshold: float = 0.2    # split where the relative step of incident light exceeds this
+    min_element_size: float = 0.0      # scene units: adaptive splits stop above this edge length
+    max_elements: int = 20_000         # adaptive element budget (highest contrast split first)
 
     def solve_options(self) -> SolveOptions:
         return SolveOptions(
@@ -62,6 +68,14 @@ class BakeSettings:
             raise ValueError(f"two_sided must be one of {', '.join(TWO_SIDED)}, got {self.two_sided!r}")
         if not str(self.attribute).strip():
             raise ValueError("attribute name must not be empty")
+        if int(self.adaptive_levels) != self.adaptive_levels or self.adaptive_levels < 0:
+            raise ValueError(f"adaptive_levels must be an integer >= 0, got {self.adaptive_levels!r}")
+        if not (0 < self.adaptive_threshold < math.inf):
+            raise ValueError(f"adaptive_threshold must be a finite number > 0, got {self.adaptive_threshold!r}")
+        if not (0 <= self.min_element_size < math.inf):
+            raise ValueError(f"min_element_size must be a finite number >= 0, got {self.min_element_size!r}")
+        if int(self.max_elements) != self.max_elements or self.max_elements < 1:
+            raise ValueError(f"max_elements must be an integer >= 1, got {self.max_elements!r}")
         return self
 
 
@@ -151,12 +165,32 @@ def _single_user_plan(ex, planned):
     return sorted(out)
 
 
-def run_bake(settings: BakeSettings, depsgraph=None, callback=None, write_only=None) -> BakeOutcome:
-    """Bake the active scene. Raises ExportError / WritebackError (BakeCancelled) /
-    SceneError / ValueError; on any of them the scene is as it was (apart from
-    leaving Edit Mode, which keeps the edits)."""
+def _shared_written(ex):
+    """Shared meshes that will be written: after the subset filter, a mesh all of
+    whose users are outside the subset is not written, so it cannot be wrong."""
+    writing = {om.mesh_name for om in ex.objects if om.writable}
+    return {m: users for m, users in ex.shared.items() if m in writing}
+
+
+@dataclass
+class Prepared:
+    """Everything between export and write-back: what both bake paths share."""
+    settings: BakeSettings
+    options: SolveOptions
+    export: object
+    left_edit: list
+    t0: float
+    t_export: float
+    solver: object = None          # solver.solve.Solver; None for adaptive (one solve per level)
+    record: dict = field(default_factory=dict)   # bake_record.record_bake keywords
+
+
+def prepare(settings: BakeSettings, depsgraph=None, write_only=None, record=None) -> Prepared:
+    """Validate, leave Edit Mode, export, apply the subset, refuse linked duplicates
+    and build the solver (elements, BVH, form factors: the long blocking stage).
+    Raises ExportError / SceneError / ValueError with the scene as it was."""
     import bpy
-    from ..solver.solve import solve     # imported late: the solver may be absent at register time
+    from ..solver.solve import Solver    # imported late: the solver may be absent at register time
 
     t0 = time.perf_counter()
     settings.validate()
@@ -171,33 +205,75 @@ def run_bake(settings: BakeSettings, depsgraph=None, callback=None, write_only=N
         for om in ex.objects:
             if om.writable and om.name not in write_only:
                 om.writable, om.reason = False, "not in the baked subset (keeps its previous bake)"
-    if ex.shared and not settings.to_new_meshes and not settings.single_user:
+    shared = _shared_written(ex)
+    if shared and not settings.to_new_meshes and not settings.single_user:
         desc = "; ".join(f"mesh {m!r} is shared by {', '.join(repr(o) for o in objs)}"
-                         for m, objs in sorted(ex.shared.items()))
+                         for m, objs in sorted(shared.items()))
         raise export_mod.ExportError(
             f"linked duplicates: {desc}; they are lit differently but a mesh holds one attribute: "
             "bake with single_user=True (--single-user) to give each its own mesh, or bake to new meshes")
+    ex.shared = shared
     t_export = time.perf_counter() - t0
-    result = solve(ex.arrays, options, callback)
-    if result.stop_reason == "cancelled":
-        steps = result.history[-1]["step"] if result.history else 0
-        raise BakeCancelled(f"bake cancelled at step {steps}: nothing written")
+    solver = None if settings.adaptive_levels > 0 else Solver(ex.arrays, options)
+    return Prepared(settings, options, ex, left_edit, t0, t_export, solver, dict(record or {}))
+
+
+def solve_blocking(prep: Prepared, callback=None):
+    """Run the prepared solve to its end (adaptive: every level) and return its Result."""
+    s = prep.settings
+    if prep.solver is None:
+        from ..solver.adaptive import solve_adaptive
+        return solve_adaptive(prep.export.arrays, prep.options, int(s.adaptive_levels),
+                              float(s.adaptive_threshold), float(s.min_element_size),
+                              int(s.max_elements), callback)
+    prep.solver.advance(callback=callback)
+    return prep.solver.result()
+
+
+def _write(prep: Prepared, result, defer=None):
+    """The transactional write-back. `defer(planned, attribute)` takes the objects
+    in Edit Mode at this moment (the live bake: they entered it mid-bake)."""
+    s, ex = prep.settings, prep.export
+    if s.to_new_meshes:
+        plans = writeback.plan_new_meshes(ex, result, s.smooth)
+        return writeback.apply_new_meshes(plans, s.attribute), [], [], []
+    planned, skipped = writeback.plan_corner_colours(ex, result, s.smooth)
+    single = _single_user_plan(ex, planned) if s.single_user else []
+    later = []
+    if defer is not None:
+        import bpy
+        later = [p for p in planned if getattr(bpy.data.objects.get(p.object_name), "mode", "") == "EDIT"]
+        planned = [p for p in planned if p not in later]
+    written = writeback.apply_corner_colours(planned, s.attribute, set(single))
+    if later:
+        defer(later, s.attribute)
+    return written, skipped, single, [p.object_name for p in later]
+
+
+def finish(prep: Prepared, result, defer=None) -> BakeOutcome:
+    """Write back (a transaction), make single-user, record the bake on the written
+    objects (bake_record), collect the warnings and build the report. A cancelled
+    result is written as it is (the live bake's Stop keeps the partial result);
+    run_bake refuses one before calling this."""
+    from . import bake_record
+    s = prep.settings
     t1 = time.perf_counter()
-    notes = [f"left Edit Mode on {', '.join(left_edit)} (edits kept)"] if left_edit else []
-    if settings.to_new_meshes:
-        plans = writeback.plan_new_meshes(ex, result, settings.smooth)
-        skipped, single = [], []
-        written = writeback.apply_new_meshes(plans, settings.attribute)
-    else:
-        planned, skipped = writeback.plan_corner_colours(ex, result, settings.smooth)
-        single = _single_user_plan(ex, planned) if settings.single_user else []
-        written = writeback.apply_corner_colours(planned, settings.attribute, set(single))
-        if single:
-            notes.append(f"made single-user (own copy of the mesh): {', '.join(single)}")
+    written, skipped, single, deferred = _write(prep, result, defer)
     t_write = time.perf_counter() - t1
-    warnings = (list(ex.warnings) + [f"not written: {s}" for s in skipped]
+    notes = [f"left Edit Mode on {', '.join(prep.left_edit)} (edits kept)"] if prep.left_edit else []
+    if single:
+        notes.append(f"made single-user (own copy of the mesh): {', '.join(single)}")
+    notes += [f"not written yet (in Edit Mode): {n}" for n in deferred]
+    warnings = (list(prep.export.warnings) + [f"not written: {x}" for x in skipped]
                 + list(getattr(result, "warnings", [])) + notes)
-    total = time.perf_counter() - t0
+    record = bake_record.record_bake(written, s, result, **prep.record)
+    report = _report(prep, result, written, single, warnings, t_write)
+    report["baked"] = {n: record for n in written}
+    return BakeOutcome(_finite(report), result, prep.export, written, warnings)
+
+
+def _report(prep, result, written, single, warnings, t_write):
+    ex, t_export = prep.export, prep.t_export
     st = dict(result.timings)
     timings = {
         "export": t_export,
@@ -209,7 +285,7 @@ def run_bake(settings: BakeSettings, depsgraph=None, callback=None, write_only=N
         "reference": st.get("reference"),
         "solve": st.get("total"),
         "writeback": t_write,
-        "total": total,
+        "total": time.perf_counter() - prep.t0,
     }
     history = []
     for h in result.history:
@@ -218,7 +294,7 @@ def run_bake(settings: BakeSettings, depsgraph=None, callback=None, write_only=N
         if h.get("perror") is not None:
             row["perror"] = h["perror"]
         history.append(row)
-    report = {
+    return {
         "schema": REPORT_SCHEMA,
         "scene": {
             **ex.stats,
@@ -226,11 +302,11 @@ def run_bake(settings: BakeSettings, depsgraph=None, callback=None, write_only=N
             "degenerate_triangles": ex.degenerate + int(result.stats.get("degenerate_triangles", 0)),
             "written": written,
             "single_user": single,
-            "left_edit_mode": left_edit,
+            "left_edit_mode": prep.left_edit,
             "warnings": warnings,
         },
-        "settings": asdict(settings),
-        "solver_options": options.as_dict(),
+        "settings": asdict(prep.settings),
+        "solver_options": prep.options.as_dict(),
         "result": {
             "stop_reason": result.stop_reason,
             "steps": int(history[-1]["step"]) if history else 0,
@@ -241,7 +317,19 @@ def run_bake(settings: BakeSettings, depsgraph=None, callback=None, write_only=N
         "timings": timings,
         "history": history,
     }
-    return BakeOutcome(_finite(report), result, ex, written, warnings)
+
+
+def run_bake(settings: BakeSettings, depsgraph=None, callback=None, write_only=None,
+             record=None) -> BakeOutcome:
+    """Bake the active scene, blocking: prepare -> solve -> finish. Raises ExportError /
+    WritebackError (BakeCancelled) / SceneError / ValueError; on any of them the
+    scene is as it was (apart from leaving Edit Mode, which keeps the edits)."""
+    prep = prepare(settings, depsgraph, write_only, record)
+    result = solve_blocking(prep, callback)
+    if result.stop_reason == "cancelled":
+        steps = result.history[-1]["step"] if result.history else 0
+        raise BakeCancelled(f"bake cancelled at step {steps}: nothing written")
+    return finish(prep, result)
 
 
 def atomic_write(path, write, suffix=""):

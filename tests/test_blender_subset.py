@@ -10,7 +10,7 @@ bpy = pytest.importorskip("bpy")
 from blender_helpers import area_mean, attribute  # noqa: E402
 
 import interleaved_radiosity  # noqa: E402
-from interleaved_radiosity.operators import bake_record, build, live, pipeline  # noqa: E402
+from interleaved_radiosity.operators import bake_record, build, export, live, pipeline  # noqa: E402
 
 CELL = 0.3          # coarse Cornell box: a bake takes well under a second
 
@@ -129,5 +129,39 @@ def test_operator_uses_panel_settings(tmp_path):
         assert list(rep["baked"]) == ["Back"] and rep["baked"]["Back"]["settings"]["method"] == "shooting"
         assert bake_record.read_record(bpy.data.objects["Back"])["subset"] == "SELECTED"
         assert bake_record.read_record(bpy.data.objects["Floor"]) is None
+    finally:
+        interleaved_radiosity.unregister()
+
+
+def test_linked_duplicates_outside_the_subset_do_not_block_it():
+    """Only written meshes can be wrong: the refusal runs after the subset filter."""
+    short = bpy.data.objects["ShortBlock"]
+    twin = bpy.data.objects.new("ShortTwin", short.data)       # a linked duplicate, off to the side
+    twin.location = (5.0, 0.0, 0.0)
+    bpy.context.scene.collection.objects.link(twin)
+    bpy.context.view_layer.update()
+    ctx = bpy.context
+    with pytest.raises(export.ExportError, match="linked duplicates"):
+        bake_record.bake_subset(ctx, settings())                  # all: the shared mesh is written
+    select_only("TallBlock")
+    out = bake_record.bake_subset(ctx, settings(), "SELECTED", others="REFLECT")
+    assert out.written == ["TallBlock"] and short.data is twin.data
+    assert "Radiosity" not in short.data.color_attributes
+    select_only("ShortBlock")                                     # its mesh is written: refused
+    with pytest.raises(export.ExportError, match="linked duplicates"):
+        bake_record.bake_subset(ctx, settings(), "SELECTED", others="REFLECT")
+
+
+def test_every_bake_path_leaves_a_record():
+    interleaved_radiosity.register()
+    try:
+        meshes = [o for o in bpy.context.scene.objects if o.type == "MESH"]
+        assert bpy.ops.radiosity.bake(tolerance=1e-3, method="shooting") == {"FINISHED"}
+        for o in meshes:
+            r = bake_record.read_record(o)
+            assert r["subset"] == "ALL" and r["settings"]["method"] == "shooting", o.name
+        out = pipeline.run_bake(settings(method="gathering"))      # the CLI's path
+        assert set(out.report["baked"]) == {o.name for o in meshes}
+        assert all(bake_record.read_record(o)["settings"]["method"] == "gathering" for o in meshes)
     finally:
         interleaved_radiosity.unregister()

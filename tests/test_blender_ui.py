@@ -118,15 +118,17 @@ class Driver:
         self.reports.append((kind, msg))
 
 
-def drive(settings, ticks, stop_with="ESC"):
+def drive(settings, ticks, stop_with="ESC", after_start=None):
     d = Driver(settings)
     ctx = types.SimpleNamespace(scene=bpy.context.scene, window_manager=FakeWM(),
                                 workspace=FakeWorkspace(), screen=None,
                                 evaluated_depsgraph_get=bpy.context.evaluated_depsgraph_get)
     timer = types.SimpleNamespace(type="TIMER", value="NOTHING", timer=d._timer)
     outs = [d.modal(ctx, types.SimpleNamespace(type="MOUSEMOVE", value="NOTHING", timer=None))]
-    for _ in range(ticks):
+    for i in range(ticks):
         outs.append(d.modal(ctx, timer))
+        if i == 0 and after_start is not None:
+            after_start()                    # the first tick prepared the bake (export, solver)
         if outs[-1] != {"RUNNING_MODAL"}:
             return d, ctx, outs
     if stop_with == "ESC":
@@ -178,6 +180,30 @@ def test_modal_runs_to_the_end_and_writes_live(addon, monkeypatch):
     assert all("Radiosity" in o.data.color_attributes for o in meshes())
 
 
+def test_modal_bake_goes_through_the_pipeline(addon, tmp_path, monkeypatch):
+    """The live bake ends in pipeline.finish: bake record on every written object,
+    the report when a path is given."""
+    import json
+    from interleaved_radiosity.operators import bake_record, pipeline
+    monkeypatch.setattr(live, "SLICE", 0.01)
+    finished = []
+    real = pipeline.finish
+    monkeypatch.setattr(pipeline, "finish", lambda *a, **k: finished.append(1) or real(*a, **k))
+    d = Driver(addon.radiosity.bake_settings(method="shooting", tolerance=1e-3))
+    d._live.report_path = str(tmp_path / "live.json")
+    ctx = types.SimpleNamespace(scene=addon, window_manager=FakeWM(), workspace=FakeWorkspace(),
+                                screen=None, evaluated_depsgraph_get=bpy.context.evaluated_depsgraph_get)
+    timer = types.SimpleNamespace(type="TIMER", value="NOTHING", timer=d._timer)
+    for _ in range(10_000):
+        if d.modal(ctx, timer) != {"RUNNING_MODAL"}:
+            break
+    assert finished == [1] and addon.radiosity_stats.stop_reason == "converged"
+    rep = json.loads((tmp_path / "live.json").read_text())
+    assert rep["result"]["stop_reason"] == "converged" and set(rep["baked"]) == {o.name for o in meshes()}
+    for o in meshes():
+        assert bake_record.read_record(o)["settings"]["method"] == "shooting"
+
+
 def test_background_invoke_blocks_and_prints_progress(addon, capsys):
     assert bpy.ops.radiosity.bake("INVOKE_DEFAULT", tolerance=1e-3) == {"FINISHED"}
     assert "radiosity: step" in capsys.readouterr().out
@@ -197,11 +223,13 @@ def test_edit_mode(addon, monkeypatch):
     bpy.ops.object.mode_set(mode="EDIT")
     with pytest.raises(RuntimeError, match="leave Edit Mode first"):
         bpy.ops.radiosity.view(view="FFA")
-    # mid-bake: the final write to the mesh in Edit Mode is deferred
+    # mid-bake: the first tick leaves Edit Mode (pipeline.prepare); the mesh enters
+    # it again during the bake, so the final write to it is deferred
     ticks, real = [], live.defer_write
     monkeypatch.setattr(live, "defer_write", lambda planned, name: real(
         planned, name, register=lambda f, first_interval: ticks.append(f)))
-    d, ctx, outs = drive(addon.radiosity.bake_settings(attribute="Later"), ticks=10_000)
+    d, ctx, outs = drive(addon.radiosity.bake_settings(attribute="Later"), ticks=10_000,
+                         after_start=lambda: (ob.mode == "OBJECT" and bpy.ops.object.mode_set(mode="EDIT")))
     assert outs[-1] == {"FINISHED"} and len(ticks) == 1
     assert any("Edit Mode" in m for _, m in d.reports)
     assert ticks[0]() == 0.5                          # still in Edit Mode: try again later
