@@ -23,7 +23,7 @@ from .scene import SceneArrays, SceneError
 from .visibility import Visibility
 
 # Row sums of F above 1 + this are geometry errors, not quadrature error.
-ROW_SUM_TOL = 1e-3
+ROW_SUM_WARN = 0.02
 
 
 class DenseMatrixRows:
@@ -75,6 +75,7 @@ class Solver:
             self._check_exact_size()
         self.ff = FormFactors(el, self.visibility, opts.cache_memory_mb)
         self.closed = None
+        self.rows_capped = 0
         self.rows = self.ff
         n = el.n
         # The whole matrix, when it fits, is the fastest route for every
@@ -123,20 +124,29 @@ class Solver:
         self._paused += time.perf_counter() - self._pause_start
 
     def _cap_row_sums(self, G):
-        """Rows of F must not sum above 1; coincident or overlapping copies of
-        geometry make them (each copy sees the room through the other), and
-        the iteration then diverges. Scale G_ij by c_i c_j, c = min(1, 1/s):
-        symmetric, and every row then sums to <= 1."""
+        """Rows of F must not sum above 1, or the iteration can diverge.
+
+        Quadrature next to contact (floor elements half under a block) gives
+        row sums up to ~1.006 (measured, 5,000-element Cornell box);
+        coincident or overlapping copies of geometry give up to 2 (each copy
+        sees the room through the other). Scale G_ij by c_i c_j with
+        c = min(1, 1/s), in place: symmetric, and every row then sums to
+        <= 1. Only the second case is worth a warning.
+        """
         s = G.sum(1) / self.elements.area
-        over = s > 1 + ROW_SUM_TOL
+        over = s > 1.0
+        self.rows_capped = int(over.sum())
         if not over.any():
             return G
         c = np.where(over, 1.0 / np.maximum(s, 1.0), 1.0)
-        self.warnings.append(
-            f"{int(over.sum())} element(s) see more than their whole hemisphere (form-factor "
-            f"row sums up to {s.max():.3f}): coincident or overlapping faces? Their form "
-            "factors were scaled down to sum to 1")
-        return G * c[:, None] * c[None, :]
+        G *= c[:, None]
+        G *= c[None, :]
+        if s.max() > 1 + ROW_SUM_WARN:
+            self.warnings.append(
+                f"{int((s > 1 + ROW_SUM_WARN).sum())} element(s) see more than their whole "
+                f"hemisphere (form-factor row sums up to {s.max():.3f}): coincident or "
+                "overlapping faces? Their form factors were scaled down to sum to 1")
+        return G
 
     # --------------------------------------------------------------- exact
     def _check_exact_size(self):
@@ -245,6 +255,7 @@ class Solver:
         res.error_bound = self.error_bound()
         res.incident = self.incident()
         stats["closed"] = self.closed
+        stats["rows_capped"] = self.rows_capped
         return res
 
     def incident(self):
