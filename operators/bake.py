@@ -10,10 +10,10 @@ returns FINISHED either way, so the whole bake is one undo step.
 import sys
 
 import bpy
-from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, StringProperty
+from bpy.props import StringProperty
 
-from ..solver.options import METHODS
 from ..solver.scene import SceneError
+from .bake_props import settings_of, with_bake_properties
 from .export import ExportError
 from .pipeline import BakeSettings, ProgressPrinter, run_bake, write_report
 from .writeback import WritebackError
@@ -21,61 +21,19 @@ from . import live
 
 BAKE_ERRORS = (ExportError, WritebackError, SceneError, ValueError, OSError, MemoryError)
 
-_D = BakeSettings()
 
-_METHOD_HELP = {
-    "interleaved": "Sessions of S shots then G gathers (the paper's method)",
-    "shooting": "Progressive refinement (Southwell)",
-    "overshooting": "Shooting with overshooting (Feda & Purgathofer)",
-    "gathering": "Gauss-Seidel sweeps",
-    "exact": "Dense direct solve (small scenes)",
-}
-
-
+@with_bake_properties      # the bake settings: the same table as the panel's Scene.radiosity
 class RADIOSITY_OT_bake(bpy.types.Operator):
     """Bake diffuse radiosity of the scene into a colour attribute"""
     bl_idname = "radiosity.bake"
     bl_label = "Bake Radiosity"
     bl_options = {"REGISTER", "UNDO"}
 
-    method: EnumProperty(
-        name="Method", default=_D.method,
-        items=[(m, m.capitalize(), _METHOD_HELP.get(m, m)) for m in METHODS])
-    shots_per_session: IntProperty(name="Shots per Session", default=_D.shots_per_session, min=1)
-    gathers_per_session: IntProperty(name="Gathers per Session", default=_D.gathers_per_session, min=0)
-    max_steps: IntProperty(name="Max Steps", default=_D.max_steps, min=0)
-    tolerance: FloatProperty(name="Tolerance", default=_D.tolerance, min=0.0, precision=6,
-                             description="Stop when unshot energy / emitted energy is below this")
-    time_limit: FloatProperty(name="Time Limit", default=_D.time_limit, min=0.0, unit="TIME_ABSOLUTE",
-                              description="Seconds of iteration, 0 = no limit")
-    max_element_size: FloatProperty(name="Max Element Size", default=_D.max_element_size, min=0.0,
-                                    unit="LENGTH", description="Longest element edge, 0 = no subdivision")
-    attribute: StringProperty(name="Attribute", default=_D.attribute)
-    smooth: BoolProperty(name="Smooth", default=_D.smooth,
-                         description="Area-weighted average at vertices (off: flat per element)")
-    to_new_meshes: BoolProperty(name="Bake to New Meshes", default=_D.to_new_meshes,
-                                description="Write element-level copies into the 'Radiosity Bake' collection")
-    reference: BoolProperty(name="Reference", default=_D.reference,
-                            description="Also compute the exact solution and the p-error history")
     report_path: StringProperty(name="Report", default="", subtype="FILE_PATH",
-                           description="Write a JSON report here (empty: none; blocking bake only)")
-    receivers: EnumProperty(
-        name="Receivers", default="ALL",
-        items=[("ALL", "All", "Every render-visible mesh receives light"),
-               ("SELECTED", "Selected", "Only selected objects receive; the rest still cast shadows")])
-
-    two_sided: EnumProperty(
-        name="Two-Sided", default="AUTO",
-        items=[("AUTO", "Auto", "Open surfaces (with boundary edges) two-sided, closed meshes one-sided"),
-               ("ALWAYS", "Always", "Every face receives on both sides"),
-               ("NEVER", "Never", "Only the front side (emitters are always two-sided)")])
-    single_user: BoolProperty(name="Single User", default=False,
-                              description="Linked duplicates: give each written object its own mesh")
+                                description="Write the JSON report here when the bake ends (empty: none)")
 
     def settings(self) -> BakeSettings:
-        known = BakeSettings.__dataclass_fields__      # the pipeline's own list of settings
-        return BakeSettings(**{k: getattr(self, k) for k in self.__annotations__
-                               if k in known and k != "report_path"})
+        return settings_of(self)
 
     def _refusal(self, context):
         if not self.attribute.strip():

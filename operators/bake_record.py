@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import json
 import time
-from dataclasses import asdict, fields
+from dataclasses import asdict
 
 import bpy
 
@@ -176,12 +176,8 @@ def record_bake(names, settings, result, subset="ALL", collection="", others="RE
 
 def settings_from_scene(scene):
     """BakeSettings from the panel's settings (Scene.radiosity), defaults where absent."""
-    kw = {}
     s = getattr(scene, "radiosity", None)
-    if s is not None and hasattr(s, "operator_kwargs"):
-        kw = s.operator_kwargs()
-    allowed = {f.name for f in fields(pipeline.BakeSettings)}
-    return pipeline.BakeSettings(**{k: v for k, v in kw.items() if k in allowed})
+    return s.bake_settings() if s is not None else pipeline.BakeSettings()
 
 
 class RADIOSITY_OT_bake_subset(bpy.types.Operator):

@@ -72,6 +72,20 @@ def test_property_ranges(addon):
         ["BAKE", "PERROR", "ESTIMATED", "FFA"]
 
 
+def test_operator_and_panel_settings_are_one_definition(addon):
+    from interleaved_radiosity.ui.props import BAKE_KEYS
+    op = bpy.ops.radiosity.bake.get_rna_type().properties
+    sc = addon.radiosity.bl_rna.properties
+    for k in BAKE_KEYS:
+        a, b = op[k], sc[k]
+        assert (a.type, a.name, a.description) == (b.type, b.name, b.description), k
+        for attr in ("default", "hard_min", "hard_max", "soft_min", "soft_max", "subtype", "unit"):
+            assert getattr(a, attr, None) == getattr(b, attr, None), (k, attr)
+        if a.type == "ENUM":
+            assert [(i.identifier, i.name, i.description) for i in a.enum_items] == \
+                [(i.identifier, i.name, i.description) for i in b.enum_items], k
+
+
 def test_empty_attribute_name_refused(addon):
     with pytest.raises(RuntimeError, match="attribute name is empty"):
         bpy.ops.radiosity.bake(attribute=" ")

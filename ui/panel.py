@@ -1,5 +1,6 @@
 """Sidebar panel (3D View > Sidebar > Radiosity): settings, Bake / Stop / Clear,
-Compute Reference, live statistics, error views with their legend."""
+Compute Reference, live statistics, error views with their legend. Subset bakes,
+shipping and the bake records are in the See and Ship sub-panel (panel_output.py)."""
 import bpy
 
 from ..operators import live
@@ -28,6 +29,11 @@ class RADIOSITY_PT_bake(_Base, bpy.types.Panel):
             col.prop(s, "shots_per_session", text="Shots / Session")
             col.prop(s, "gathers_per_session", text="Gathers / Session")
         col.prop(s, "max_element_size")
+        col.prop(s, "adaptive_levels")
+        sub = col.column()
+        sub.enabled = s.adaptive_levels > 0     # shown greyed: the limits are there to find
+        for k in ("adaptive_threshold", "min_element_size", "max_elements"):
+            sub.prop(s, k)
         col.separator()
         col.prop(s, "tolerance")
         col.prop(s, "max_steps")
@@ -106,32 +112,7 @@ class RADIOSITY_PT_views(_Base, bpy.types.Panel):
         layout.operator("radiosity.convergence", icon="GRAPH")
 
 
-class RADIOSITY_PT_more(_Base, bpy.types.Panel):
-    """Subset bakes, their records, and shipping the bake (operators owned by
-    bake_record.py and shipping.py; drawn here so the tab holds everything)."""
-    bl_label = "Subset and Shipping"
-    bl_parent_id = "RADIOSITY_PT_bake"
-    bl_options = {"DEFAULT_CLOSED"}
-
-    def draw(self, context):
-        from ..operators import bake_record
-        layout = self.layout
-        col = layout.column(align=True)
-        for op, icon in (("radiosity.bake_subset", "RESTRICT_SELECT_OFF"),
-                         ("radiosity.write_light", "LIGHT"),
-                         ("radiosity.export_ready", "EXPORT")):
-            if hasattr(bpy.types, op.replace("radiosity.", "RADIOSITY_OT_")):
-                col.operator(op, icon=icon)
-        recs = bake_record.records(context.scene)
-        if recs:
-            box = layout.box().column(align=True)
-            for name, rec in recs[:12]:
-                box.label(text=f"{name}: {bake_record.describe(rec)}")
-            if len(recs) > 12:
-                box.label(text=f"... and {len(recs) - 12} more")
-
-
-classes = (RADIOSITY_PT_bake, RADIOSITY_PT_stats, RADIOSITY_PT_views, RADIOSITY_PT_more)
+classes = (RADIOSITY_PT_bake, RADIOSITY_PT_stats, RADIOSITY_PT_views)
 
 
 def register():
