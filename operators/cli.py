@@ -71,6 +71,15 @@ def _add_solver_args(p, reference_default=False):
                    help="seconds of iteration (0 = none)")
     g.add_argument("--max-element-size", type=_nonneg_float, default=0.0, metavar="M",
                    help="longest element edge in scene units (0 = faces as they are)")
+    g.add_argument("--adaptive-levels", type=_nonneg_int, default=d.adaptive_levels, metavar="N",
+                   help="adaptive meshing: refine where the light changes fast and solve again, N times "
+                        "(0 = off)")
+    g.add_argument("--adaptive-threshold", type=_positive_float, default=d.adaptive_threshold, metavar="X",
+                   help="split elements whose relative step of incident light to a neighbour exceeds X")
+    g.add_argument("--min-element-size", type=_nonneg_float, default=d.min_element_size, metavar="M",
+                   help="adaptive splits stop at this edge length (scene units)")
+    g.add_argument("--max-elements", type=_positive_int, default=d.max_elements, metavar="N",
+                   help="adaptive element budget")
     g.add_argument("--memory-budget", dest="memory_budget_mb", type=_positive_float,
                    default=d.memory_budget_mb, metavar="MB",
                    help="refuse an exact solve or --reference that needs more memory than this")
@@ -120,7 +129,9 @@ def settings_from_args(a):
         tolerance=a.tolerance, time_limit=a.time_limit, max_element_size=a.max_element_size,
         attribute=a.attribute, smooth=not a.flat, to_new_meshes=a.to_new_meshes,
         reference=a.reference, memory_budget_mb=a.memory_budget_mb, receivers=a.receivers,
-        two_sided=a.two_sided, single_user=a.single_user)
+        two_sided=a.two_sided, single_user=a.single_user, adaptive_levels=a.adaptive_levels,
+        adaptive_threshold=a.adaptive_threshold, min_element_size=a.min_element_size,
+        max_elements=a.max_elements)
     if not s.attribute.strip():
         raise CLIError("--attribute must not be empty")
     try:

@@ -31,7 +31,8 @@ def compute_reference(ses):
     from ..solver.error import perror_stats
     from ..solver.solve import Solver
     opts = dataclasses.replace(ses.settings.solve_options(), method="exact", reference=False)
-    s = Solver(ses.export.arrays, opts)
+    # the bake's own split: an adaptive bake refined some triangles beyond max_element_size
+    s = Solver(ses.export.arrays, opts, split=getattr(ses.result.elements, "split", None))
     if s.elements.n != ses.result.elements.n:
         raise ValueError("the scene's elements changed since the bake: bake again")
     s.advance()

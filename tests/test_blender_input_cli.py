@@ -57,6 +57,13 @@ def fails(capsys, argv, needle, outdir=None):
     (["--attribute", " "], "--attribute"),
     (["--single-user=yes"], "--single-user"),
     (["--frobnicate"], "unrecognized"),
+    (["--adaptive-levels", "-1"], "non-negative"),
+    (["--adaptive-levels", "1.5"], "--adaptive-levels"),
+    (["--adaptive-threshold", "0"], "> 0"),
+    (["--adaptive-threshold", "inf"], "> 0"),
+    (["--min-element-size", "-1"], ">= 0"),
+    (["--min-element-size", "inf"], "min_element_size"),
+    (["--max-elements", "0"], "positive"),
 ])
 def test_bad_flag_values(capsys, cornell, tmp_path, args, needle):
     fails(capsys, ["bake", cornell, "--out", tmp_path / "o.blend", *args], needle, tmp_path)
@@ -157,3 +164,23 @@ def test_new_flags_in_a_real_process(tmp_path):
     r = run_cli("bake", src, "--out", tmp_path / "p.blend", "--memory-budget", "-1")
     assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1
     assert not (tmp_path / "p.blend").exists()
+
+
+def test_adaptive_levels_refine_and_write_finite_values(capsys, cornell, tmp_path):
+    import json
+    import numpy as np
+    from blender_helpers import attribute
+    reps = {}
+    for levels in (0, 1):
+        out, rep = tmp_path / f"a{levels}.blend", tmp_path / f"a{levels}.json"
+        assert cli.main(["bake", str(cornell), "--out", str(out), "--report", str(rep), "--tolerance", "1e-3",
+                         "--adaptive-levels", str(levels)]) == 0, capsys.readouterr().err
+        reps[levels] = json.loads(rep.read_text())
+    assert reps[1]["scene"]["elements"] > reps[0]["scene"]["elements"]
+    assert [lv["level"] for lv in reps[1]["result"]["stats"]["adaptive"]] == [0, 1]
+    assert reps[1]["settings"]["adaptive_levels"] == 1
+    bpy.ops.wm.open_mainfile(filepath=str(tmp_path / "a1.blend"), load_ui=False)
+    for o in bpy.context.scene.objects:
+        if o.type == "MESH":
+            c = attribute(o)[:, :3]
+            assert np.isfinite(c).all() and (c >= 0).all(), o.name

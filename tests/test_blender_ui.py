@@ -362,3 +362,16 @@ def test_panel_draws_every_setting_and_button(addon):
         assert "radiosity.stop" in ops and "radiosity.bake" not in ops
     finally:
         live.ACTIVE.clear()
+
+
+def test_adaptive_live_bake_and_its_reference(addon):
+    """Adaptive levels run blocking in the first tick; the reference uses their elements."""
+    d, ctx, outs = drive(addon.radiosity.bake_settings(method="shooting", tolerance=1e-3, adaptive_levels=1),
+                         ticks=100)
+    assert outs[-1] == {"FINISHED"} and addon.radiosity_stats.stop_reason == "converged"
+    n = addon.radiosity_stats.elements
+    assert n > live.SESSIONS[addon.name].export.stats["faces"]
+    assert bpy.ops.radiosity.reference() == {"FINISHED"}
+    assert addon.radiosity_stats.has_perror and addon.radiosity_stats.perror < 0.05
+    for o in meshes():
+        assert np.isfinite(attribute(o)).all()
