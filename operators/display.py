@@ -25,6 +25,8 @@ import json
 
 import bpy
 
+from .reporting import run_and_report
+
 GROUP = "Radiosity Display"
 NODE = "Radiosity Display"              # our nodes' name prefix in the user's trees
 MAT_PROP = "radiosity_display"          # material: JSON list of previously active outputs
@@ -258,13 +260,8 @@ class RADIOSITY_OT_show_viewport(bpy.types.Operator):
     def execute(self, context):
         from .shipping import source_name
         attribute, mode, _, _ = _settings(context)
-        try:
-            names = show_viewport(context, source_name(attribute, mode))
-        except ValueError as e:
-            self.report({"ERROR"}, str(e))
-            return {"CANCELLED"}
-        self.report({"INFO"}, f"Radiosity: Solid shading shows the bake on {len(names)} object(s)")
-        return {"FINISHED"}
+        return run_and_report(self, lambda: show_viewport(context, source_name(attribute, mode)),
+                              lambda names: f"Radiosity: Solid shading shows the bake on {len(names)} object(s)")
 
 
 class RADIOSITY_OT_show_render(bpy.types.Operator):
@@ -275,13 +272,8 @@ class RADIOSITY_OT_show_render(bpy.types.Operator):
 
     def execute(self, context):
         attribute, mode, stops, vt = _settings(context)
-        try:
-            mats = show_render(context, attribute, mode, stops, vt)
-        except ValueError as e:
-            self.report({"ERROR"}, str(e))
-            return {"CANCELLED"}
-        self.report({"INFO"}, f"Radiosity: display hooked into {len(mats)} material(s)")
-        return {"FINISHED"}
+        return run_and_report(self, lambda: show_render(context, attribute, mode, stops, vt),
+                              lambda mats: f"Radiosity: display hooked into {len(mats)} material(s)")
 
 
 class RADIOSITY_OT_clear_display(bpy.types.Operator):

@@ -36,6 +36,7 @@ import bpy
 import numpy as np
 
 from .clear import record_written, written_names
+from .reporting import run_and_report
 
 TONES = [("NONE", "None (Clamp)", "y = clamp(x): values above 1 clip"),
          ("REINHARD", "Reinhard", "y = x / (1 + x): never clips, compresses highlights"),
@@ -219,13 +220,9 @@ class RADIOSITY_OT_write_light(bpy.types.Operator):
 
     def execute(self, context):
         from .writeback import WritebackError
-        try:
-            names = write_light_from_session(context.scene)
-        except (ValueError, WritebackError) as e:
-            self.report({"ERROR"}, str(e))
-            return {"CANCELLED"}
-        self.report({"INFO"}, f"Radiosity: light only written on {len(names)} object(s)")
-        return {"FINISHED"}
+        return run_and_report(self, lambda: write_light_from_session(context.scene),
+                              lambda names: f"Radiosity: light only written on {len(names)} object(s)",
+                              (ValueError, WritebackError))
 
 
 class RADIOSITY_OT_export_ready(bpy.types.Operator):
@@ -244,14 +241,10 @@ class RADIOSITY_OT_export_ready(bpy.types.Operator):
 
     def execute(self, context):
         attribute = self.attribute or getattr(getattr(context.scene, "radiosity", None), "attribute", "Radiosity")
-        try:
-            names = write_export_ready(context.scene, attribute, self.output, self.format,
-                                       self.exposure, self.tone)
-        except ValueError as e:
-            self.report({"ERROR"}, str(e))
-            return {"CANCELLED"}
-        self.report({"INFO"}, f"Radiosity: {export_name(attribute)!r} ({self.format}) on {len(names)} mesh(es)")
-        return {"FINISHED"}
+        return run_and_report(
+            self, lambda: write_export_ready(context.scene, attribute, self.output, self.format,
+                                             self.exposure, self.tone),
+            lambda names: f"Radiosity: {export_name(attribute)!r} ({self.format}) on {len(names)} mesh(es)")
 
 
 classes = (RADIOSITY_OT_write_light, RADIOSITY_OT_export_ready)
