@@ -5,7 +5,6 @@ The operator (bake.py, ``radiosity.bake``) and the panel's ``Scene.radiosity``
 names, enum items, defaults (from pipeline.BakeSettings) and ranges cannot drift
 apart. ``BAKE_KEYS`` are the names; each is a pipeline.BakeSettings field.
 """
-import bpy
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, StringProperty
 
 from ..solver.options import METHODS
