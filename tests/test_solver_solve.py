@@ -24,7 +24,7 @@ def test_max_steps_stops_and_says_so(cornell):
 
 
 def test_time_limit_stops(cornell):
-    res = solve(cornell, SolveOptions(method="gathering", time_limit=0.005, tolerance=0))
+    res = solve(cornell, SolveOptions(method="shooting", time_limit=0.005, tolerance=0, max_steps=10**9))
     assert res.stop_reason == "time_limit"
 
 
