@@ -90,6 +90,7 @@ class FormFactors:
         self._f = np.ascontiguousarray(np.array(fields, np.float32))  # (16, n)
         self._pts = e.tris.reshape(n, 6, 3)
         self._outline = outlines(e) if n else None
+        self._plane_d = np.einsum("ij,ij->i", e.normal, e.centroid)
 
     def _cover(self, s):
         """Open fraction and ray origin of each element, for mid and far pairs.
@@ -118,7 +119,6 @@ class FormFactors:
         origin = pts[np.arange(n), first]
         # ray end points: eps off each surface, world space (what Embree holds)
         self._rp = np.ascontiguousarray((origin + vis.eps * e.normal).astype(np.float32))
-        self._plane_d = np.einsum("ij,ij->i", e.normal, e.centroid)
 
     # ------------------------------------------------------------ public
     def fits_dense(self) -> bool:
@@ -244,7 +244,7 @@ class FormFactors:
             mid = (d2 < np.float32(MID_RATIO ** 2) * span2).reshape(-1)[idx]
             m = np.flatnonzero(mid & free)
             if len(m):
-                flat[idx[m]] = self._c4(a[m], b[m])
+                flat[idx[m]] = self._mid(a[m], b[m])
             nmid = int(mid.sum())
             self.pairs["far"] += len(idx) - nmid
             self.pairs["mid"] += nmid
@@ -267,8 +267,8 @@ class FormFactors:
         ratio = np.linalg.norm(e.centroid[b] - e.centroid[a], axis=1) / (e.diameter[a] + e.diameter[b])
         return near_G(e, self.vis, a, b, ratio, self._s, self._outline)
 
-    def _c4(self, a, b):
-        """C4 for canonical pairs (a, b): source = smaller area (ties: a)."""
+    def _mid(self, a, b):
+        """Mid-tier G for canonical pairs (a, b): source = smaller area (ties: a)."""
         e = self.el
         a_src = e.area[a] <= e.area[b]
         src = np.where(a_src, a, b)
