@@ -16,7 +16,7 @@ CLOSED_TOL = 1e-3
 
 
 def row_sums(G, area):
-    return G.sum(1) / area
+    return G.sum(1, dtype=np.float64) / area
 
 
 def is_closed(G, area, tol=CLOSED_TOL) -> bool:

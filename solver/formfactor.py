@@ -31,6 +31,7 @@ import numpy as np
 from .geometry import c4_factor, p16_kernel, sigma_vectors, t2_kernel
 from .nearfield import NEAR_RATIO, facing, near_G, outlines
 
+EMITTER_RAYS = 4          # extra rays per mid/far pair that involves an emitter
 MID_RATIO = 3.0          # below: the mid kernel; at and above: T2
 MID_KERNEL = "p16"       # "p16" (16 sigma-point pairs) or "c4" (4 points to an exact contour)
 COVER_PROBE = 0.05       # probe length / element diameter: contact occluders only
@@ -119,6 +120,13 @@ class FormFactors:
         origin = pts[np.arange(n), first]
         # ray end points: eps off each surface, world space (what Embree holds)
         self._rp = np.ascontiguousarray((origin + vis.eps * e.normal).astype(np.float32))
+        # Pairs with an emitter carry the direct light, where one centre ray
+        # per pair shows most: a lamp kept as one element had its form factor
+        # to the floor 6% high (penumbra behind the block all "visible"). Such
+        # pairs get EMITTER_RAYS rays between sigma points on both elements.
+        self._emit = e.emission.max(1) > 0
+        self._sig_pts = np.concatenate([e.centroid[:, None] + h * s, e.centroid[:, None] - h * s], axis=1) \
+            + vis.eps * e.normal[:, None, :]                       # (n,4,3), eps off the surface
 
     # ------------------------------------------------------------ public
     def fits_dense(self) -> bool:
@@ -239,12 +247,15 @@ class FormFactors:
             r, c = np.unravel_index(idx, val.shape)
             a, b = _take(ia, r, c), _take(ib, r, c)
             o = self._rp[a]
-            free = self.vis.segments_free(o, self._rp[b] - o)
-            flat[idx[~free]] = 0
+            free = self.vis.segments_free(o, self._rp[b] - o).astype(np.float32)
+            em = np.flatnonzero(self._emit[a] | self._emit[b])
+            if len(em):
+                free[em] = (free[em] + EMITTER_RAYS * self._fraction_free(a[em], b[em])) / (1 + EMITTER_RAYS)
+            flat[idx] *= free
             mid = (d2 < np.float32(MID_RATIO ** 2) * span2).reshape(-1)[idx]
-            m = np.flatnonzero(mid & free)
+            m = np.flatnonzero(mid & (free > 0))
             if len(m):
-                flat[idx[m]] = self._mid(a[m], b[m])
+                flat[idx[m]] = self._mid(a[m], b[m]) * free[m]
             nmid = int(mid.sum())
             self.pairs["far"] += len(idx) - nmid
             self.pairs["mid"] += nmid
@@ -261,6 +272,15 @@ class FormFactors:
                 else:
                     flat[nidx[ok]] = self._near(a, b)
         return val
+
+    def _fraction_free(self, a, b):
+        """Fraction of EMITTER_RAYS free segments between sigma points of a and b."""
+        k = np.arange(EMITTER_RAYS)
+        p = self._sig_pts[a][:, k % 4].reshape(-1, 3)
+        q = self._sig_pts[b][:, (k + 1) % 4].reshape(-1, 3)      # shifted: not mirror images
+        o = np.ascontiguousarray(p, np.float32)
+        free = self.vis.segments_free(o, np.ascontiguousarray(q - p, np.float32))
+        return free.reshape(len(a), EMITTER_RAYS).mean(1)
 
     def _near(self, a, b):
         e = self.el

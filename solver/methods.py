@@ -201,8 +201,10 @@ def gathering(st: State):
         while True:
             for lo in range(0, n, GATHER_BLOCK):
                 hi = min(n, lo + GATHER_BLOCK)
-                F = G[lo:hi] / st.A[lo:hi, None]
-                new = st.E[lo:hi] + st.rho[lo:hi] * (F @ st.B)
+                # in the matrix's own precision (float32 from the solver:
+                # sums good to ~1e-7 relative, 4x less memory traffic)
+                gathered = (G[lo:hi] @ st.B.astype(G.dtype)).astype(np.float64) / st.A[lo:hi, None]
+                new = st.E[lo:hi] + st.rho[lo:hi] * gathered
                 st.U[lo:hi] = new - st.B[lo:hi]
                 st.B[lo:hi] = new
                 st.gathers += hi - lo

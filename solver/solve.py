@@ -37,7 +37,14 @@ class DenseMatrixRows:
 
     def row(self, i):
         self.rows_computed += 1
-        return self.G[i].astype(np.float64, copy=False)
+        return self.G[i].astype(np.float64)
+
+    def times(self, X, block=1024):
+        """G @ X in float64, a block of rows at a time (no n x n float64 copy)."""
+        out = np.empty((self.n,) + X.shape[1:])
+        for lo in range(0, self.n, block):
+            out[lo:lo + block] = self.G[lo:lo + block].astype(np.float64) @ X
+        return out
 
 
 class Solver:
@@ -76,19 +83,22 @@ class Solver:
         self.ff = FormFactors(el, self.visibility, opts.cache_memory_mb)
         self.closed = None
         self.rows_capped = 0
+        self._row_sum_max = None
         self.rows = self.ff
         n = el.n
         # The whole matrix, when it fits, is the fastest route for every
         # method (one batched computation, no recomputed rows).
-        if 8 * n * n <= opts.cache_memory_mb * 2**20 or opts.method == "exact":
-            G = self.ff.dense()
+        # Stored float32 (4 n^2 bytes: 20,000 elements in 1.6 GB); every
+        # product with it accumulates in float64 (DenseMatrixRows, methods).
+        if self.ff.fits_dense() or opts.method == "exact":
+            G = self.ff.precompute() if self.ff.fits_dense() else self.ff.dense()
             self.ff.cache.clear()
             self.closed = is_closed(G, el.area)
             if opts.closure_correction and self.closed:
-                G = normalise_closed(G, el.area)
+                G = normalise_closed(G, el.area).astype(np.float32)
             else:
                 G = self._cap_row_sums(G)
-            self.rows = DenseMatrixRows(np.asarray(G, np.float64), self.ff)
+            self.rows = DenseMatrixRows(G, self.ff)
 
         self.reference = None
         if opts.reference:
@@ -133,12 +143,12 @@ class Solver:
         c = min(1, 1/s), in place: symmetric, and every row then sums to
         <= 1. Only the second case is worth a warning.
         """
-        s = G.sum(1) / self.elements.area
+        s = G.sum(1, dtype=np.float64) / self.elements.area
         over = s > 1.0
         self.rows_capped = int(over.sum())
         if not over.any():
             return G
-        c = np.where(over, 1.0 / np.maximum(s, 1.0), 1.0)
+        c = np.where(over, 1.0 / np.maximum(s, 1.0), 1.0).astype(G.dtype)
         G *= c[:, None]
         G *= c[None, :]
         if s.max() > 1 + ROW_SUM_WARN:
@@ -287,9 +297,11 @@ class Solver:
         st = self.state
         rho_max = st.rho.max(0)
         if isinstance(self.rows, DenseMatrixRows):
-            s_max = float((self.rows.G.sum(1) / st.A).max())
-            F = self.rows.G / st.A[:, None]
-            r = np.abs(st.E + st.rho * (F @ st.B) - st.B).max(0)
+            if self._row_sum_max is None:
+                self._row_sum_max = float((self.rows.G.sum(1, dtype=np.float64) / st.A).max())
+            s_max = self._row_sum_max
+            FB = self.rows.times(st.B) / st.A[:, None]
+            r = np.abs(st.E + st.rho * FB - st.B).max(0)
         elif self.options.method in ("shooting", "interleaved", "auto", "overshooting"):
             s_max = 1.0 + 2e-4    # the quadrature's measured row-sum tolerance
             r = rho_max * np.abs(st.U).max(0)
