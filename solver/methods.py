@@ -239,5 +239,12 @@ def make_steps(method, st: State, shots_per_session=100, gathers_per_session=25)
     if method == "gathering":
         return gathering(st)
     if method == "auto":
+        # With the whole matrix in memory, block Gauss-Seidel reaches 1% in a
+        # fraction of the progressive methods' time (benchmarks/README.md);
+        # without it, interleaving with the measured balance.
+        if getattr(st.rows, "G", None) is not None:
+            st.auto_choice = "gathering"
+            return gathering(st)
+        st.auto_choice = "auto_balance"
         return auto_balance(st, shots_per_session, gathers_per_session)
     raise ValueError(f"{method!r} is not an iterative method")

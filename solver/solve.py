@@ -266,6 +266,8 @@ class Solver:
         res.incident = self.incident()
         stats["closed"] = self.closed
         stats["rows_capped"] = self.rows_capped
+        if self.options.method == "auto":
+            stats["auto_choice"] = getattr(st, "auto_choice", None)
         return res
 
     def incident(self):

@@ -98,6 +98,16 @@ def test_interleaved_without_the_credit_would_overshoot():
     assert np.any(st_.B > Bstar * (1 + 1e-6))
 
 
+def test_auto_picks_gathering_with_the_whole_matrix_and_balances_without():
+    arr = to_arrays(closed_box(cells=3, reflectance=0.5), two_sided_emitters=False)
+    with_matrix = solve(arr, SolveOptions(method="auto", tolerance=1e-6))
+    rows_only = solve(arr, SolveOptions(method="auto", tolerance=1e-6, cache_memory_mb=0))
+    assert with_matrix.stats["auto_choice"] == "gathering"
+    assert rows_only.stats["auto_choice"] == "auto_balance"
+    assert with_matrix.converged and rows_only.converged
+    assert np.allclose(with_matrix.radiosity, rows_only.radiosity, rtol=1e-4)
+
+
 def test_auto_balance_keeps_the_invariant_and_adapts():
     A, F, rho, E = random_dense_system(np.random.default_rng(11), 40)
     st_ = methods.State(methods.DenseRows(F, A), A, rho, E)
