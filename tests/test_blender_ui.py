@@ -375,3 +375,27 @@ def test_adaptive_live_bake_and_its_reference(addon):
     assert addon.radiosity_stats.has_perror and addon.radiosity_stats.perror < 0.05
     for o in meshes():
         assert np.isfinite(attribute(o)).all()
+
+
+def test_file_saved_while_a_bake_runs(addon, tmp_path, monkeypatch):
+    """Saving mid-bake stores a consistent partial result; the bake goes on."""
+    monkeypatch.setattr(live, "SLICE", 0.02)
+    monkeypatch.setattr(live, "WRITE_EVERY", 0.0)
+    d = Driver(slow_settings(addon))
+    ctx = types.SimpleNamespace(scene=addon, window_manager=FakeWM(), workspace=FakeWorkspace(),
+                                screen=None, evaluated_depsgraph_get=bpy.context.evaluated_depsgraph_get)
+    timer = types.SimpleNamespace(type="TIMER", value="NOTHING", timer=d._timer)
+    d.modal(ctx, types.SimpleNamespace(type="MOUSEMOVE", value="NOTHING", timer=None))
+    for _ in range(3):
+        assert d.modal(ctx, timer) == {"RUNNING_MODAL"}
+    path = str(tmp_path / "mid_bake.blend")
+    assert bpy.ops.wm.save_as_mainfile(filepath=path, copy=True) == {"FINISHED"}
+    assert d.modal(ctx, timer) == {"RUNNING_MODAL"}          # still baking after the save
+    d.modal(ctx, types.SimpleNamespace(type="ESC", value="PRESS", timer=None))
+    assert d.modal(ctx, timer) == {"FINISHED"}
+    bpy.ops.wm.open_mainfile(filepath=path)
+    saved = [o for o in bpy.context.scene.objects if o.type == "MESH"]
+    assert saved
+    for o in saved:
+        c = attribute(o)[:, :3]
+        assert np.isfinite(c).all() and (c >= 0).all()
