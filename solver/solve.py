@@ -207,13 +207,17 @@ class Solver:
             self._record("solve")
             return True
         t_slice = time.perf_counter()
+        paused_before = self._paused
+
+        def worked():   # this slice's seconds, without the paused p-error bookkeeping
+            return time.perf_counter() - t_slice - (self._paused - paused_before)
         last_kind = "start"
         while True:
             if self.state.unshot_fraction() <= opts.tolerance:
                 self.stop_reason = "converged"
             elif self.step >= opts.max_steps:
                 self.stop_reason = "max_steps"
-            elif self._iter_seconds + (time.perf_counter() - t_slice) >= opts.time_limit:
+            elif self._iter_seconds + worked() >= opts.time_limit:
                 self.stop_reason = "time_limit"
             if self.stop_reason:
                 break
@@ -228,9 +232,9 @@ class Solver:
                 if callback(prog):
                     self.stop_reason = "cancelled"
                     break
-            if time.perf_counter() - t_slice >= seconds:
+            if worked() >= seconds:
                 break
-        self._iter_seconds += time.perf_counter() - t_slice
+        self._iter_seconds += worked()
         if self.stop_reason and self.history[-1]["step"] != self.step:
             self._record(last_kind)
         return self.done()

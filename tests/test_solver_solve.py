@@ -217,3 +217,11 @@ def test_gathering_row_by_row_and_by_blocks_reach_the_exact_solution(cornell, ca
                                       cache_memory_mb=cache_mb))
     assert res.converged and res.perror["all"]["max"] < 1e-6
     assert res.stats["gathers"] == res.stats["steps"]
+
+
+def test_iteration_seconds_exclude_the_perror_bookkeeping(cornell):
+    res = solve(cornell, SolveOptions(method="shooting", tolerance=1e-5, reference=True,
+                                      history_limit=100_000))
+    t = res.timings
+    assert t["iterations"] + t["form_factors"] <= t["total"] + 1e-6
+    assert res.history[-1]["seconds"] <= t["total"] + 1e-6
