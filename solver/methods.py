@@ -13,6 +13,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .sweeps import block_gauss_seidel
+
 
 class DenseRows:
     """Rows of a given dense F (tests, the exact solve): G = A_i F_ij."""
@@ -180,35 +182,18 @@ def auto_balance(st: State, shots_per_session: int, gathers_per_session: int):
         st.balance.append((S, g, shot_gain, gather_gain))
 
 
-# Rows per block when the whole matrix is in memory: large enough that one
-# matrix product amortises numpy's overhead, small enough that later blocks
-# still see the fresh values of earlier ones (Gauss-Seidel between blocks).
-GATHER_BLOCK = 256
-
-
 def gathering(st: State):
     """Gauss-Seidel sweeps; U holds each element's change at its last update.
 
     With the whole matrix in memory the sweep goes by blocks of rows (Jacobi
-    inside a block, Gauss-Seidel between blocks): one matrix product per
-    block instead of a Python step per row. A step is still one row: a block
-    yields ("gather", rows).
+    inside a block, Gauss-Seidel between blocks; sweeps.py): one matrix
+    product per block instead of a Python step per row.
     """
     n = len(st.A)
     st.U = st.E.copy()
     G = getattr(st.rows, "G", None)
     if G is not None:
-        while True:
-            for lo in range(0, n, GATHER_BLOCK):
-                hi = min(n, lo + GATHER_BLOCK)
-                # in the matrix's own precision (float32 from the solver:
-                # sums good to ~1e-7 relative, 4x less memory traffic)
-                gathered = (G[lo:hi] @ st.B.astype(G.dtype)).astype(np.float64) / st.A[lo:hi, None]
-                new = st.E[lo:hi] + st.rho[lo:hi] * gathered
-                st.U[lo:hi] = new - st.B[lo:hi]
-                st.B[lo:hi] = new
-                st.gathers += hi - lo
-                yield ("gather", hi - lo)
+        yield from block_gauss_seidel(st, G)
     while True:
         for i in range(n):
             F_ij = st.rows.row(i) / st.A[i]

@@ -4,9 +4,9 @@ methods.gathering takes one row per step in Python (0.1-0.3 ms a step at
 5,000 elements, and ~4n steps to 1% mean p-error on the Cornell box); here
 one step updates a block of rows with one matrix product, so a sweep of
 5,000 rows is ~20 BLAS calls: 1% in 5 sweeps, ~0.08 s, measured by
-benchmarks/run_whatif.py. Since commit 5473c3f methods.gathering does the
-same block update itself when the whole matrix is in memory; this module
-stays as the what-if's reference (and Jacobi, one product per sweep).
+benchmarks/run_whatif.py. methods.gathering runs block_gauss_seidel whenever
+the whole matrix is in memory; Jacobi (one product per sweep) is here for
+the what-if comparison.
 
 Same bookkeeping as methods.gathering: U holds each element's change at
 its last update, so `State.unshot_fraction()` measures what the last sweep
@@ -23,7 +23,7 @@ def block_gauss_seidel(st, G, block: int = BLOCK_ROWS):
     """Generator of steps; each step updates `block` rows with the newest B.
 
     st: methods.State; G: (n,n) symmetric throughput A_i F_ij (float32 or
-    float64). Yields "gather" once per block (st.gathers counts rows).
+    float64). Yields ("gather", rows) once per block: a step is still a row.
     """
     n = len(st.A)
     st.U = st.E.copy()
@@ -37,7 +37,7 @@ def block_gauss_seidel(st, G, block: int = BLOCK_ROWS):
             st.U[lo:hi] = new - st.B[lo:hi]
             st.B[lo:hi] = new
             st.gathers += hi - lo
-            yield "gather"
+            yield ("gather", hi - lo)
 
 
 def jacobi(st, G):
