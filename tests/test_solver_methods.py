@@ -16,8 +16,9 @@ ALL = ["exact", "gathering", "shooting", "overshooting", "interleaved", "auto"]
 @pytest.mark.parametrize("method", ALL)
 def test_furnace(method, rho):
     arr = to_arrays(closed_box(cells=3, reflectance=rho, strength=1.0), two_sided_emitters=False)
+    # closure_correction off: the form factors themselves face the oracle
     res = solve(arr, SolveOptions(method=method, tolerance=1e-6, shots_per_session=20,
-                                  gathers_per_session=10))
+                                  gathers_per_session=10, closure_correction=False))
     assert res.converged
     expected = np.pi * 1.0 / (1 - rho)
     assert np.all(np.abs(res.radiosity / expected - 1) < 0.005)
