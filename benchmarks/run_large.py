@@ -13,7 +13,8 @@ computed afterwards. Seconds are the solver's own clock (everything since
 Solver() was created). Configurations: gathering and auto with the default
 cache_memory_mb (1024: a 20k float32 matrix is 1.6 GB, so it does not fit
 and rows come on demand), and the same with cache_memory_mb=2048 (the matrix
-is built up front). Rows-on-demand runs are capped by --time-limit.
+is built up front), and shooting with the default budget. Runs stop at 1e-6
+unshot or --time-limit seconds of iteration (rows on demand).
 """
 from __future__ import annotations
 
@@ -57,7 +58,7 @@ def main(argv=None):
     ap.add_argument("--target", type=int, default=20000)
     ap.add_argument("--time-limit", type=float, default=120.0, help="cap for rows-on-demand runs (s)")
     ap.add_argument("--snap", type=float, default=0.05)
-    ap.add_argument("--configs", default="gathering:2048,auto:2048,auto:1024")
+    ap.add_argument("--configs", default="gathering:2048,auto:2048,auto:1024,shooting:1024")
     args = ap.parse_args(argv)
     arrays, n, cell = scene_for("cornell", args.target)
     out = {"machine": machine(), "target": args.target, "cell_size": cell, "runs": []}
@@ -77,7 +78,7 @@ def main(argv=None):
     for cfg in args.configs.split(","):
         method, cache = cfg.split(":")
         load0 = os.getloadavg()[0]
-        s, res, snaps = run(arrays, method, float(cache), args.time_limit, args.snap)
+        s, res, snaps = run(arrays, method, float(cache), args.time_limit, args.snap, tolerance=1e-6)
         hist = []
         for sec, step, B in snaps:
             p = perror_stats(B.astype(np.float64), ref, area)["all"]
