@@ -2,6 +2,11 @@
 
     OPENBLAS_NUM_THREADS=1 .venv/bin/python -m benchmarks.run_methods --out benchmarks/out
 
+Repeated runs of a few methods (medians printed and stored under "medians"):
+
+    OPENBLAS_NUM_THREADS=1 .venv/bin/python -m benchmarks.run_methods --out benchmarks/out/repeat \
+        --scenes cornell5000 --methods gathering,"auto (session balance)" --repeats 5
+
 Writes methods.json (every history row), methods.md (the tables) and
 perror_<scene>.png (mean and p95 against steps and against seconds).
 """
@@ -9,6 +14,8 @@ from __future__ import annotations
 
 import argparse
 import os
+
+import numpy as np
 
 import matplotlib
 
@@ -70,6 +77,8 @@ def main(argv=None):
     ap.add_argument("--out", default="benchmarks/out")
     ap.add_argument("--scenes", default=",".join(SCENES))
     ap.add_argument("--plot-only", action="store_true", help="redraw from methods.json")
+    ap.add_argument("--methods", default="", help="comma-separated method labels (default: all of METHODS)")
+    ap.add_argument("--repeats", type=int, default=1, help="run each method this many times (medians printed)")
     args = ap.parse_args(argv)
     if args.plot_only:
         with open(os.path.join(args.out, "methods.json")) as f:
@@ -89,11 +98,25 @@ def main(argv=None):
         kind, target = SCENES[name]
         arrays, n, cell = scene_for(kind, target)
         runs = []
-        for label, method, S, G in METHODS:
-            r, _ = run_method(arrays, method, S, G)
-            r["label"] = label
-            runs.append(r)
-            print(f"{name} {label}: setup {r['setup_seconds']:.2f}s, 1%: {r['reach']['all_mean<=0.01']}", flush=True)
+        wanted = [m for m in METHODS if not args.methods or m[0] in args.methods.split(",")]
+        for label, method, S, G in wanted:
+            for k in range(args.repeats):
+                r, _ = run_method(arrays, method, S, G)
+                r["label"] = label if args.repeats == 1 else f"{label} #{k + 1}"
+                r["load_avg_1m"] = os.getloadavg()[0]
+                runs.append(r)
+                print(f"{name} {r['label']}: setup {r['setup_seconds']:.2f}s, 1%: {r['reach']['all_mean<=0.01']}",
+                      flush=True)
+            if args.repeats > 1:
+                mine = runs[-args.repeats:]
+                hits = [x["reach"]["all_mean<=0.01"] for x in mine]
+                if all(hits):
+                    med = {"total_s_to_1pct": float(np.median([h["seconds"] for h in hits])),
+                           "iter_s_to_1pct": float(np.median([h["iter_seconds"] for h in hits])),
+                           "form_factors_s": float(np.median([x["timings"]["form_factors"] for x in mine])),
+                           "setup_s": float(np.median([x["setup_seconds"] for x in mine]))}
+                    result.setdefault("medians", {}).setdefault(name, {})[label] = med
+                    print(f"{name} {label}: medians of {args.repeats}: {med}", flush=True)
         result["scenes"][name] = {"elements": n, "cell_size": cell, "runs": runs}
         md.append(table(name, runs))
         plot(name, runs, os.path.join(args.out, f"perror_{name}.png"))
