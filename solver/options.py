@@ -18,7 +18,7 @@ class SolveOptions:
     tolerance: float = 1e-4             # stop when unshot energy / emitted energy <= this
     time_limit: float = math.inf        # seconds of iteration
     max_element_size: float = math.inf  # longest element edge, scene units
-    cache_memory_mb: float = 1024.0     # form-factor rows kept in memory; the whole matrix
+    cache_memory_mb: float = 2048.0     # form-factor rows kept in memory; the whole matrix
                                         # is built up front when it fits (fastest route)
     memory_budget_mb: float = 8192.0    # refuse work (exact solve) that needs more than this
     closure_correction: bool = True     # closed rooms: rows of F sum to exactly 1 (closure.py)
