@@ -10,10 +10,10 @@ residual bound is printed). Each configuration runs the public Solver
 without `reference`; the callback snapshots B (float32, paused, so not
 counted) at most every --snap seconds, and p-error of every snapshot is
 computed afterwards. Seconds are the solver's own clock (everything since
-Solver() was created). Configurations: gathering and auto with the default
-cache_memory_mb (1024: a 20k float32 matrix is 1.6 GB, so it does not fit
-and rows come on demand), and the same with cache_memory_mb=2048 (the matrix
-is built up front), and shooting with the default budget. Runs stop at 1e-6
+Solver() was created). Configurations (method:cache_memory_mb): gathering
+and auto at 2048 (the matrix, 1.6 GB at 20k, is built up front; the default
+since commit 6db7920), auto and shooting at 1024 (the old default: the matrix
+does not fit and rows come on demand). Runs stop at 1e-6
 unshot or --time-limit seconds of iteration (rows on demand).
 """
 from __future__ import annotations
