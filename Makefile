@@ -61,6 +61,8 @@ bench: venv
 	OPENBLAS_NUM_THREADS=1 $(VPY) -m benchmarks.run_whatif --out benchmarks/out
 	OPENBLAS_NUM_THREADS=1 $(VPY) -m benchmarks.run_speed --out benchmarks/out
 	OPENBLAS_NUM_THREADS=1 $(VPY) -m benchmarks.run_cycles --out benchmarks/out --cell 0.05
+	OPENBLAS_NUM_THREADS=1 $(VPY) -m benchmarks.run_large --out benchmarks/out
+	OPENBLAS_NUM_THREADS=1 $(VPY) -m benchmarks.run_adaptive --out benchmarks/out
 
 # Per-platform extension zips (windows-x64, macos-arm64, macos-x64, linux-x64) into
 # dist/, each bundling its embreex wheels for Python 3.11 and 3.13 (downloaded
