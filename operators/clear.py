@@ -94,11 +94,5 @@ class RADIOSITY_OT_clear(bpy.types.Operator):
 classes = (RADIOSITY_OT_clear,)
 
 
-def register():
-    for c in classes:
-        bpy.utils.register_class(c)
-
-
-def unregister():
-    for c in reversed(classes):
-        bpy.utils.unregister_class(c)
+# Blender's own helper: registers in order, unregisters in reverse.
+register, unregister = bpy.utils.register_classes_factory(classes)

@@ -115,11 +115,5 @@ class RADIOSITY_PT_views(_Base, bpy.types.Panel):
 classes = (RADIOSITY_PT_bake, RADIOSITY_PT_stats, RADIOSITY_PT_views)
 
 
-def register():
-    for c in classes:
-        bpy.utils.register_class(c)
-
-
-def unregister():
-    for c in reversed(classes):
-        bpy.utils.unregister_class(c)
+# Blender's own helper: registers in order, unregisters in reverse.
+register, unregister = bpy.utils.register_classes_factory(classes)

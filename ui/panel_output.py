@@ -65,11 +65,5 @@ class RADIOSITY_PT_output(bpy.types.Panel):
 classes = (RADIOSITY_PT_output,)
 
 
-def register():
-    for c in classes:
-        bpy.utils.register_class(c)
-
-
-def unregister():
-    for c in reversed(classes):
-        bpy.utils.unregister_class(c)
+# Blender's own helper: registers in order, unregisters in reverse.
+register, unregister = bpy.utils.register_classes_factory(classes)
