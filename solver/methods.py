@@ -108,9 +108,21 @@ def overshooting(st: State):
         yield "shot"
 
 
+def least_covered(st: State, shooters, can_gather, count):
+    """The `count` elements with the smallest covered form factor sum (ffa) this
+    session, least first; shooters and black elements never gather."""
+    covered = st.ffa.copy()
+    covered[shooters] = np.inf
+    covered[~can_gather] = np.inf
+    g = min(count, int(np.isfinite(covered).sum()))
+    if g <= 0:
+        return np.zeros(0, int)
+    picks = np.argpartition(covered, g - 1)[:g] if g < len(covered) else np.arange(len(covered))
+    return picks[np.argsort(covered[picks], kind="stable")]
+
+
 def interleaved(st: State, shots_per_session: int, gathers_per_session: int):
     """Wu & Wang: S shots, then G gathers at the least covered elements."""
-    n = len(st.A)
     can_gather = st.rho.sum(1) > 0
     while True:
         st.ffa[:] = 0.0
@@ -120,15 +132,7 @@ def interleaved(st: State, shots_per_session: int, gathers_per_session: int):
             st.shoot(i)
             shooters.append(i)
             yield "shot"
-        covered = st.ffa.copy()
-        covered[shooters] = np.inf
-        covered[~can_gather] = np.inf
-        g = min(gathers_per_session, int(np.isfinite(covered).sum()))
-        if g <= 0:
-            continue
-        picks = np.argpartition(covered, g - 1)[:g] if g < n else np.arange(n)
-        picks = picks[np.argsort(covered[picks], kind="stable")]
-        for r in picks:
+        for r in least_covered(st, shooters, can_gather, gathers_per_session):
             st.gather(int(r))
             yield "gather"
 
@@ -150,7 +154,6 @@ def auto_balance(st: State, shots_per_session: int, gathers_per_session: int):
     """
     S = max(1, shots_per_session)
     G = max(1, min(gathers_per_session, S))
-    n = len(st.A)
     can_gather = st.rho.sum(1) > 0
     st.balance = []
     while True:
@@ -164,19 +167,14 @@ def auto_balance(st: State, shots_per_session: int, gathers_per_session: int):
             shooters.append(i)
             yield "shot"
         shot_gain = _log_gain(st, before, floor) / S
-        covered = st.ffa.copy()
-        covered[shooters] = np.inf
-        covered[~can_gather] = np.inf
-        g = min(G, int(np.isfinite(covered).sum()))
-        if g <= 0:
+        picks = least_covered(st, shooters, can_gather, G)
+        if len(picks) == 0:
             continue
-        picks = np.argpartition(covered, g - 1)[:g] if g < n else np.arange(n)
-        picks = picks[np.argsort(covered[picks], kind="stable")]
         before = st.B.copy()
         for r in picks:
             st.gather(int(r))
             yield "gather"
-        gather_gain = _log_gain(st, before, floor) / g
+        gather_gain = _log_gain(st, before, floor) / len(picks)
         ratio = gather_gain / shot_gain if shot_gain > 0 else 2.0
         G = int(np.clip(round(G * np.clip(ratio, 0.5, 2.0)), 1, S))
         st.balance.append((S, g, shot_gain, gather_gain))
