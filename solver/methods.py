@@ -177,7 +177,7 @@ def auto_balance(st: State, shots_per_session: int, gathers_per_session: int):
         gather_gain = _log_gain(st, before, floor) / len(picks)
         ratio = gather_gain / shot_gain if shot_gain > 0 else 2.0
         G = int(np.clip(round(G * np.clip(ratio, 0.5, 2.0)), 1, S))
-        st.balance.append((S, g, shot_gain, gather_gain))
+        st.balance.append((S, len(picks), shot_gain, gather_gain))
 
 
 def gathering(st: State):
