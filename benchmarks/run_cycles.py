@@ -25,22 +25,8 @@ SAMPLES = (16, 32, 64, 128, 256, 512, 1024)
 
 
 def _attr(obj, name):
-    a = obj.data.color_attributes[name]
-    buf = np.empty(len(a.data) * 4, np.float32)
-    a.data.foreach_get("color", buf)
-    return buf.reshape(-1, 4)[:, :3].astype(np.float64)
-
-
-def _weights(mesh):
-    mesh.calc_loop_triangles()
-    nt = len(mesh.loop_triangles)
-    loops = np.empty(nt * 3, np.int32)
-    mesh.loop_triangles.foreach_get("loops", loops)
-    area = np.empty(nt, np.float32)
-    mesh.loop_triangles.foreach_get("area", area)
-    w = np.zeros(len(mesh.loops))
-    np.add.at(w, loops, np.repeat(area / 3.0, 3))
-    return w
+    from interleaved_radiosity.operators.oracle import attribute_colours
+    return attribute_colours(obj, name)[:, :3].astype(np.float64)
 
 
 def _face_means(obj, name):
@@ -69,24 +55,9 @@ def gather(objs, name):
 
 
 def cycles_bake(bpy, objs, name, samples):
-    scene = bpy.context.scene
-    scene.render.engine = "CYCLES"
-    c = scene.cycles
-    c.device, c.samples, c.use_adaptive_sampling, c.use_denoising = "CPU", samples, False, False
-    c.max_bounces = c.diffuse_bounces = 64
-    c.glossy_bounces = c.transmission_bounces = c.transparent_max_bounces = 0
-    c.sample_clamp_direct = c.sample_clamp_indirect = 0.0
-    c.seed = samples
-    scene.render.threads_mode, scene.render.threads = "FIXED", 2
-    bpy.ops.object.select_all(action="DESELECT")
-    for o in objs:
-        attr = o.data.color_attributes.new(name, "FLOAT_COLOR", "CORNER")
-        o.data.color_attributes.active_color = attr
-        o.select_set(True)
-    bpy.context.view_layer.objects.active = objs[0]
-    t = time.perf_counter()
-    assert bpy.ops.object.bake(type="COMBINED", target="VERTEX_COLORS") == {"FINISHED"}
-    return time.perf_counter() - t
+    """The shared oracle bake (operators/oracle.py), seeded by the sample count."""
+    from interleaved_radiosity.operators.oracle import cycles_bake as bake
+    return bake(objs, name, samples, seed=samples)
 
 
 def error(x, ref, w):

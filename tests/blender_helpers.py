@@ -31,25 +31,8 @@ def _package_path():
 PACKAGE_DIR = _package_path()
 
 
-def attribute(obj, name="Radiosity"):
-    """(n_loops,4) float32 colours of a corner colour attribute."""
-    attr = obj.data.color_attributes[name]
-    buf = np.empty(len(attr.data) * 4, np.float32)
-    attr.data.foreach_get("color", buf)
-    return buf.reshape(-1, 4)
-
-
-def corner_weights(mesh):
-    """Area/3 of every loop triangle at each of its corners, summed per loop."""
-    mesh.calc_loop_triangles()
-    nt = len(mesh.loop_triangles)
-    loops = np.empty(nt * 3, np.int32)
-    mesh.loop_triangles.foreach_get("loops", loops)
-    area = np.empty(nt, np.float32)
-    mesh.loop_triangles.foreach_get("area", area)
-    w = np.zeros(len(mesh.loops))
-    np.add.at(w, loops, np.repeat(area / 3.0, 3))
-    return w
+from interleaved_radiosity.operators.oracle import attribute_colours as attribute  # noqa: E402
+from interleaved_radiosity.operators.oracle import corner_weights  # noqa: E402,F401
 
 
 def area_mean(obj, name):

@@ -16,7 +16,7 @@ bpy = pytest.importorskip("bpy")
 
 from blender_helpers import area_mean  # noqa: E402
 
-from interleaved_radiosity.operators import build, pipeline  # noqa: E402
+from interleaved_radiosity.operators import build, oracle, pipeline  # noqa: E402
 
 TOLERANCE = 0.08            # relative, per object and channel
 
@@ -29,25 +29,7 @@ def fresh_file():
 
 
 def cycles_bake(objs, name="Cycles", samples=64):
-    scene = bpy.context.scene
-    scene.render.engine = "CYCLES"
-    c = scene.cycles
-    c.device = "CPU"
-    c.samples = samples
-    c.use_adaptive_sampling = False
-    c.use_denoising = False
-    c.max_bounces = c.diffuse_bounces = 64
-    c.glossy_bounces = c.transmission_bounces = c.transparent_max_bounces = 0
-    c.sample_clamp_direct = c.sample_clamp_indirect = 0.0
-    c.seed = 1
-    scene.render.threads_mode, scene.render.threads = "FIXED", 2
-    bpy.ops.object.select_all(action="DESELECT")
-    for o in objs:
-        attr = o.data.color_attributes.new(name, "FLOAT_COLOR", "CORNER")
-        o.data.color_attributes.active_color = attr
-        o.select_set(True)
-    bpy.context.view_layer.objects.active = objs[0]
-    assert bpy.ops.object.bake(type="COMBINED", target="VERTEX_COLORS") == {"FINISHED"}
+    oracle.cycles_bake(objs, name, samples, seed=1)
 
 
 def test_cornell_box_agrees_with_cycles():
