@@ -48,3 +48,34 @@ def run_cli(*args, timeout=300):
         env["PYTHONPATH"] = PACKAGE_DIR + os.pathsep + env.get("PYTHONPATH", "")
     return subprocess.run([sys.executable, "-m", "interleaved_radiosity", *map(str, args)],
                           cwd=REPO, env=env, capture_output=True, text=True, timeout=timeout)
+
+
+class FakeLayout:
+    """Stand-in for a UI layout (the bpy wheel draws no UI, so this is how a
+    panel's draw() runs at all): checks that every property and operator the
+    panel names exists, and logs what it draws. Unknown layout calls fail."""
+
+    def __init__(self, log):
+        self.log = log
+
+    def __getattr__(self, name):
+        import types
+
+        import bpy
+        if name in ("row", "column", "box", "split", "column_flow"):
+            return lambda *a, **k: FakeLayout(self.log)
+        if name == "prop":
+            def prop(data, key, **k):
+                assert key in data.bl_rna.properties, key
+                self.log.append(("prop", key))
+            return prop
+        if name == "operator":
+            def operator(idname, **k):
+                mod, op = idname.split(".")
+                assert getattr(getattr(bpy.ops, mod), op).get_rna_type() is not None, idname
+                self.log.append(("operator", idname))
+                return types.SimpleNamespace()
+            return operator
+        if name in ("label", "separator", "progress"):
+            return lambda *a, **k: self.log.append((name, k.get("text")))
+        return None

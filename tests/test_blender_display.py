@@ -6,6 +6,7 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
+from blender_helpers import FakeLayout  # noqa: E402
 import interleaved_radiosity  # noqa: E402
 from interleaved_radiosity.operators import build, display, live, pipeline, shipping  # noqa: E402
 from interleaved_radiosity.operators.clear import record_written  # noqa: E402
@@ -135,34 +136,6 @@ def test_operators_use_output_settings():
         interleaved_radiosity.unregister()
 
 
-class _Layout:
-    """Stand-in for a UI layout (the bpy wheel draws no UI): checks every
-    property and operator the panel names exists, and logs them."""
-
-    def __init__(self, log):
-        object.__setattr__(self, "log", log)
-
-    def __getattr__(self, name):
-        if name in ("row", "column", "box", "split"):
-            return lambda *a, **k: _Layout(self.log)
-        if name == "prop":
-            def prop(data, key, **k):
-                assert key in data.bl_rna.properties, key
-                self.log.append(("prop", key))
-            return prop
-        if name == "operator":
-            def operator(idname, **k):
-                mod, op = idname.split(".")
-                assert getattr(getattr(bpy.ops, mod), op).get_rna_type() is not None, idname
-                self.log.append(("operator", idname))
-                return type("Op", (), {})()
-            return operator
-        return lambda *a, **k: self.log.append((name, k.get("text")))
-
-    def __setattr__(self, name, value):
-        pass
-
-
 def test_output_panel_draws_in_the_radiosity_tab():
     import types
     from interleaved_radiosity.ui import panel, panel_output
@@ -176,7 +149,7 @@ def test_output_panel_draws_in_the_radiosity_tab():
         log = []
         ctx = types.SimpleNamespace(scene=scene)
         assert cls.poll(ctx)
-        cls.draw(types.SimpleNamespace(layout=_Layout(log)), ctx)
+        cls.draw(types.SimpleNamespace(layout=FakeLayout(log)), ctx)
         ops = {k for kind, k in log if kind == "operator"}
         assert {"radiosity.show_viewport", "radiosity.show_render", "radiosity.clear_display",
                 "radiosity.bake_subset", "radiosity.write_light", "radiosity.export_ready"} <= ops

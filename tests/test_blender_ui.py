@@ -7,7 +7,7 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
-from blender_helpers import attribute  # noqa: E402
+from blender_helpers import FakeLayout, attribute  # noqa: E402
 
 import interleaved_radiosity  # noqa: E402
 from interleaved_radiosity.operators import bake as bake_op  # noqa: E402
@@ -301,35 +301,6 @@ def test_record_is_per_mesh_and_deduplicated(addon):
 
 
 # --------------------------------------------------------------------------- panel draw
-
-class FakeLayout:
-    """Records what a panel draws and checks each property and operator exists (the
-    bpy wheel draws no UI, so this is how a draw() runs at all)."""
-
-    def __init__(self, log):
-        self.log = log
-
-    def __getattr__(self, name):
-        if name in ("row", "column", "box", "split", "column_flow"):
-            return lambda *a, **k: FakeLayout(self.log)
-        if name == "prop":
-            def prop(data, key, **k):
-                assert key in data.bl_rna.properties, key
-                self.log.append(("prop", key))
-            return prop
-        if name == "operator":
-            def operator(idname, **k):
-                mod, op = idname.split(".")
-                assert getattr(getattr(bpy.ops, mod), op).get_rna_type() is not None, idname
-                self.log.append(("operator", idname))
-                return types.SimpleNamespace()
-            return operator
-        if name in ("label", "separator", "progress"):
-            return lambda *a, **k: self.log.append((name, k.get("text")))
-        return None
-
-    def __setattr__(self, name, value):
-        object.__setattr__(self, name, value)
 
 
 def draw_all(scene):
