@@ -82,45 +82,10 @@ def cornell_camera(scene):
     return obj
 
 
-def ceiling_cut_around(ceiling, light, cell_size):
-    """Re-grid an axis-aligned horizontal ceiling so element edges follow the light's outline.
-
-    The Cornell light hangs 0.1 mm under the ceiling and emits from both sides
-    (as Cycles' mesh emission does). A ceiling element that straddles the
-    light's outline would spread the energy trapped in that gap over its whole
-    area, i.e. leak it into the room (measured: the room 40-56% too bright
-    against Cycles). With the ceiling cut along the outline, that energy stays
-    on the elements hidden above the light.
-    """
-    v = np.asarray(ceiling.vertices, float)
-    lv = np.asarray(light.vertices, float)
-    xs = np.unique(np.round([v[:, 0].min(), lv[:, 0].min(), lv[:, 0].max(), v[:, 0].max()], 9))
-    ys = np.unique(np.round([v[:, 1].min(), lv[:, 1].min(), lv[:, 1].max(), v[:, 1].max()], 9))
-    z = float(v[:, 2].mean())
-    f0 = np.asarray(ceiling.faces)[0]
-    p = v[f0]
-    down = np.cross(p[1] - p[0], p[2] - p[0])[2] < 0
-    verts, faces, off = [], [], 0
-    for x0, x1 in zip(xs[:-1], xs[1:]):
-        for y0, y1 in zip(ys[:-1], ys[1:]):
-            q = [(x0, y0, z), (x1, y0, z), (x1, y1, z), (x0, y1, z)]
-            if down:
-                q = q[::-1]
-            pts, f = scenes.grid_quad(q, cell_size)
-            verts.append(pts)
-            faces.append(f + off)
-            off += len(pts)
-    ceiling.vertices = np.concatenate(verts)
-    ceiling.faces = np.concatenate(faces)
-    return ceiling
-
-
 def cornell_objects(cell_size=0.05, light_strength=15.0, cut_ceiling=True):
-    objs = scenes.cornell_box(cell_size, light_strength)
-    if cut_ceiling:
-        by_name = {o.name: o for o in objs}
-        ceiling_cut_around(by_name["Ceiling"], by_name["Light"], cell_size)
-    return objs
+    """solver.scenes.cornell_box: with `cut_ceiling` the ceiling is gridded along the
+    light's outline (the light hangs 0.1 mm under it and emits from both sides)."""
+    return scenes.cornell_box(cell_size, light_strength, cut_ceiling=cut_ceiling)
 
 
 def new_cornell_scene(cell_size=0.05, light_strength=15.0, cut_ceiling=True):
