@@ -110,7 +110,7 @@ class Solver:
                 G = FormFactors(el, self.visibility, cache_memory_mb=0).dense()
             self.reference = self._exact(G)
             self.timings["reference"] = time.perf_counter() - t
-            self._resume(t)
+            self._resume()
 
         self.state = methods.State(self.rows, el.area, el.reflectance, self.initial)
         self.history = []
@@ -130,7 +130,7 @@ class Solver:
     def _pause(self):
         self._pause_start = time.perf_counter()
 
-    def _resume(self, _=None):
+    def _resume(self):
         self._paused += time.perf_counter() - self._pause_start
 
     def _cap_row_sums(self, G):
@@ -176,7 +176,7 @@ class Solver:
     def _record(self, kind):
         st = self.state
         entry = {"step": self.step, "kind": kind, "seconds": self.elapsed(),
-                 "unshot": st.unshot_fraction() if self.options.method != "exact" or kind == "start" else 0.0,
+                 "unshot": st.unshot_fraction(),
                  "shots": st.shots, "gathers": st.gathers, "rays": self.visibility.rays_cast}
         if self.reference is not None:
             self._pause()
