@@ -2,10 +2,7 @@
 import os
 import subprocess
 import sys
-
 import tempfile
-
-import numpy as np
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 

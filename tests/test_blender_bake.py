@@ -8,7 +8,7 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
-from blender_helpers import area_mean, attribute, run_cli  # noqa: E402
+from blender_helpers import attribute, run_cli  # noqa: E402
 
 import interleaved_radiosity  # noqa: E402
 from interleaved_radiosity.operators import build, export, pipeline  # noqa: E402
