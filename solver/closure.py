@@ -16,11 +16,13 @@ CLOSED_TOL = 1e-3
 
 
 def row_sums(G, area):
+    """sum_j F_ij per row, accumulated in float64 (G may be float32)."""
     return G.sum(1, dtype=np.float64) / area
 
 
-def is_closed(G, area, tol=CLOSED_TOL) -> bool:
-    return bool(np.all(np.abs(row_sums(G, area) - 1.0) < tol))
+def is_closed(sums, tol=CLOSED_TOL) -> bool:
+    """`sums` from row_sums: the caller also needs them to cap open scenes' rows."""
+    return bool(np.all(np.abs(sums - 1.0) < tol))
 
 
 def normalise_closed(G, area, iterations=50):

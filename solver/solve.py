@@ -13,7 +13,7 @@ import time
 import numpy as np
 
 from . import methods
-from .closure import is_closed, normalise_closed
+from .closure import is_closed, normalise_closed, row_sums
 from .error import floors, perror_stats
 from .formfactor import FormFactors
 from .lights import direct_irradiance
@@ -83,7 +83,6 @@ class Solver:
         self.ff = FormFactors(el, self.visibility, opts.cache_memory_mb)
         self.closed = None
         self.rows_capped = 0
-        self._row_sum_max = None
         self.rows = self.ff
         n = el.n
         # The whole matrix, when it fits, is the fastest route for every
@@ -93,12 +92,15 @@ class Solver:
         if self.ff.fits_dense() or opts.method == "exact":
             G = self.ff.precompute() if self.ff.fits_dense() else self.ff.dense()
             self.ff.cache.clear()
-            self.closed = is_closed(G, el.area)
+            sums = row_sums(G, el.area)
+            self.closed = is_closed(sums)
             if opts.closure_correction and self.closed:
                 G = normalise_closed(G, el.area).astype(np.float32)
             else:
-                G = self._cap_row_sums(G)
+                G = self._cap_row_sums(G, sums)
             self.rows = DenseMatrixRows(G, self.ff)
+            # s_max of error_bound: the rows as the iteration sees them
+            self._row_sum_max = float(row_sums(G, el.area).max())
 
         self.reference = None
         if opts.reference:
@@ -133,7 +135,7 @@ class Solver:
     def _resume(self):
         self._paused += time.perf_counter() - self._pause_start
 
-    def _cap_row_sums(self, G):
+    def _cap_row_sums(self, G, s):
         """Rows of F must not sum above 1, or the iteration can diverge.
 
         Quadrature next to contact (floor elements half under a block) gives
@@ -141,9 +143,8 @@ class Solver:
         coincident or overlapping copies of geometry give up to 2 (each copy
         sees the room through the other). Scale G_ij by c_i c_j with
         c = min(1, 1/s), in place: symmetric, and every row then sums to
-        <= 1. Only the second case is worth a warning.
+        <= 1. Only the second case is worth a warning. `s`: G's row sums.
         """
-        s = G.sum(1, dtype=np.float64) / self.elements.area
         over = s > 1.0
         self.rows_capped = int(over.sum())
         if not over.any():
@@ -303,8 +304,6 @@ class Solver:
         st = self.state
         rho_max = st.rho.max(0)
         if isinstance(self.rows, DenseMatrixRows):
-            if self._row_sum_max is None:
-                self._row_sum_max = float((self.rows.G.sum(1, dtype=np.float64) / st.A).max())
             s_max = self._row_sum_max
             FB = self.rows.times(st.B) / st.A[:, None]
             r = np.abs(st.E + st.rho * FB - st.B).max(0)
