@@ -59,11 +59,25 @@ def edit_mode_objects(scene):
     return [o.name for o in scene.objects if o.type == "MESH" and o.mode == "EDIT"]
 
 
-def mean_estimated(result):
+def mean_estimated(B, U, elements):
+    """Area-weighted mean of the estimated |p| (solver.error) of radiosity B, unshot U."""
     from ..solver.error import estimated_perror
-    el = result.elements
-    est = estimated_perror(result.radiosity, result.unshot, el.area, el.reflectance)
-    return float((el.area / el.area.sum()) @ est.mean(1))
+    est = estimated_perror(B, U, elements.area, elements.reflectance)
+    return float((elements.area / elements.area.sum()) @ est.mean(1))
+
+
+def set_stats(st, stats, seconds, unshot, estimated, perror, stop_reason, progress):
+    """Fill Scene.radiosity_stats (`stats`: a Result.stats-like dict)."""
+    for k in ("elements", "triangles", "steps", "shots", "gathers"):
+        setattr(st, k, int(stats.get(k, 0)))
+    st.rays = float(stats.get("rays", 0))
+    st.seconds = seconds
+    st.unshot = unshot
+    st.estimated_error = estimated
+    st.has_perror = perror is not None
+    st.perror = perror if perror is not None else 0.0
+    st.stop_reason = stop_reason
+    st.progress = progress
 
 
 class LiveBake:
@@ -177,20 +191,18 @@ class LiveBake:
         else:       # adaptive: the last level's Result is all there is
             unshot = float(res.history[-1]["unshot"]) if res.history else 0.0
         if res is None:
-            from ..solver.error import estimated_perror
             el = sv.elements
             stats = {"elements": el.n, "triangles": int(len(el.input_triangles)), "steps": sv.step,
                      "shots": sv.state.shots, "gathers": sv.state.gathers,
                      "rays": sv.visibility.rays_cast}
-            est_el = estimated_perror(sv.state.B, sv.state.U, el.area, el.reflectance)
-            est = float((el.area / el.area.sum()) @ est_el.mean(1))
+            est = mean_estimated(sv.state.B, sv.state.U, el)
             pe, stop = None, sv.stop_reason or "running"
             h = sv.history[-1] if sv.history else {}
             if h.get("perror") and h.get("step") == sv.step:
                 pe = h["perror"]["all"]["mean"]
         else:
             stats, stop = res.stats, res.stop_reason
-            est = mean_estimated(res)
+            est = mean_estimated(res.radiosity, res.unshot, res.elements)
             pe = res.perror["all"]["mean"] if res.perror else None
         secs = time.perf_counter() - self.t0
         r = self.run
@@ -202,19 +214,11 @@ class LiveBake:
             r.perror.append(pe)
         if st is None:
             return
-        for k in ("elements", "triangles", "steps", "shots", "gathers"):
-            setattr(st, k, int(stats.get(k, 0)))
-        st.rays = float(stats.get("rays", 0))
-        st.seconds = secs
-        st.unshot = unshot
-        st.estimated_error = est
-        st.has_perror = pe is not None
-        st.perror = pe if pe is not None else 0.0
-        st.stop_reason = stop
         tol = max(self.settings.tolerance, 1e-12)
         # progress: unshot falls geometrically, so log scale gives an even bar
-        st.progress = 1.0 if stop != "running" else float(np.clip(
+        progress = 1.0 if stop != "running" else float(np.clip(
             math.log(max(unshot, 1e-300)) / math.log(tol) if unshot < 1 else 0.0, 0.0, 1.0))
+        set_stats(st, stats, secs, unshot, est, pe, stop, progress)
 
     def progress_line(self):
         st = self.scene.radiosity_stats
@@ -246,23 +250,16 @@ def adopt(scene, settings, outcome, run=None):
             run.unshot.append(float(h["unshot"]))
             run.estimated.append(None)
             run.perror.append(h["perror"]["all"]["mean"] if h.get("perror") else None)
-        est = mean_estimated(res)
+        est = mean_estimated(res.radiosity, res.unshot, res.elements)
         if run.estimated:
             run.estimated[-1] = est
     ses.runs = (ses.runs + [run])[-MAX_RUNS:]
     st = getattr(scene, "radiosity_stats", None)
     if st is None or live_run:
         return
-    for k in ("elements", "triangles", "steps", "shots", "gathers"):
-        setattr(st, k, int(res.stats.get(k, 0)))
-    st.rays = float(res.stats.get("rays", 0))
-    st.seconds = float(outcome.report["timings"]["total"])
-    st.unshot = run.unshot[-1] if run.unshot else 0.0
-    st.estimated_error = est
-    st.has_perror = res.perror is not None
-    st.perror = res.perror["all"]["mean"] if res.perror else 0.0
-    st.stop_reason = res.stop_reason
-    st.progress = 1.0
+    set_stats(st, res.stats, float(outcome.report["timings"]["total"]),
+              run.unshot[-1] if run.unshot else 0.0, est,
+              res.perror["all"]["mean"] if res.perror else None, res.stop_reason, 1.0)
 
 
 def defer_write(planned, attribute, register=None):
