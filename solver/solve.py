@@ -29,14 +29,11 @@ ROW_SUM_WARN = 0.02
 class DenseMatrixRows:
     """Rows served from a whole G matrix built up front (it fit the cache budget)."""
 
-    def __init__(self, G, ff):
+    def __init__(self, G):
         self.G = G
-        self.ff = ff
         self.n = len(G)
-        self.rows_computed = 0
 
     def row(self, i):
-        self.rows_computed += 1
         return self.G[i].astype(np.float64)
 
     def times(self, X, block=1024):
@@ -84,7 +81,6 @@ class Solver:
         self.closed = None
         self.rows_capped = 0
         self.rows = self.ff
-        n = el.n
         # The whole matrix, when it fits, is the fastest route for every
         # method (one batched computation, no recomputed rows).
         # Stored float32 (4 n^2 bytes: 20,000 elements in 1.6 GB); every
@@ -98,7 +94,7 @@ class Solver:
                 G = normalise_closed(G, el.area).astype(np.float32)
             else:
                 G = self._cap_row_sums(G, sums)
-            self.rows = DenseMatrixRows(G, self.ff)
+            self.rows = DenseMatrixRows(G)
             # s_max of error_bound: the rows as the iteration sees them
             self._row_sum_max = float(row_sums(G, el.area).max())
 
