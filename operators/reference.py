@@ -58,13 +58,9 @@ class RADIOSITY_OT_reference(bpy.types.Operator):
         n, mb, secs = cost(live.SESSIONS[context.scene.name])
         if n <= CONFIRM_ELEMENTS:
             return self.execute(context)
-        msg = f"{n:,} elements: about {mb:,.0f} MB and {secs:,.0f} s"
-        try:
-            return context.window_manager.invoke_confirm(
-                self, event, title="Compute Reference?", message=msg, confirm_text="Compute")
-        except TypeError:       # Blender before 4.1: no message argument
-            self.report({"WARNING"}, msg)
-            return context.window_manager.invoke_confirm(self, event)
+        return context.window_manager.invoke_confirm(   # title, message: Blender 4.1+
+            self, event, title="Compute Reference?",
+            message=f"{n:,} elements: about {mb:,.0f} MB and {secs:,.0f} s", confirm_text="Compute")
 
     def execute(self, context):
         from ..solver.scene import SceneError

@@ -72,8 +72,7 @@ class RADIOSITY_PT_stats(_Base, bpy.types.Panel):
         st = context.scene.radiosity_stats
         col = self.layout.column(align=True)
         if context.scene.name in live.ACTIVE:
-            col.progress(factor=st.progress, text=f"Baking {100 * st.progress:.0f}%") \
-                if hasattr(col, "progress") else col.label(text=f"Baking {100 * st.progress:.0f}%")
+            col.progress(factor=st.progress, text=f"Baking {100 * st.progress:.0f}%")   # Blender 4.0+
         else:
             col.label(text=f"Stopped: {st.stop_reason}")
         for text in (f"Elements {st.elements:,}   Triangles {st.triangles:,}",
