@@ -108,6 +108,21 @@ def overshooting(st: State):
         yield "shot"
 
 
+def shoot_session(st: State, shots):
+    """A session's shots, each from the largest unshot; returns the shooters.
+
+    ffa restarts at 0 so that it covers this session only (least_covered).
+    """
+    st.ffa[:] = 0.0
+    shooters = []
+    for _ in range(shots):
+        i = st.shooter()
+        st.shoot(i)
+        shooters.append(i)
+        yield "shot"
+    return shooters
+
+
 def least_covered(st: State, shooters, can_gather, count):
     """The `count` elements with the smallest covered form factor sum (ffa) this
     session, least first; shooters and black elements never gather."""
@@ -125,13 +140,7 @@ def interleaved(st: State, shots_per_session: int, gathers_per_session: int):
     """Wu & Wang: S shots, then G gathers at the least covered elements."""
     can_gather = st.rho.sum(1) > 0
     while True:
-        st.ffa[:] = 0.0
-        shooters = []
-        for _ in range(shots_per_session):
-            i = st.shooter()
-            st.shoot(i)
-            shooters.append(i)
-            yield "shot"
+        shooters = yield from shoot_session(st, shots_per_session)
         for r in least_covered(st, shooters, can_gather, gathers_per_session):
             st.gather(int(r))
             yield "gather"
@@ -158,14 +167,8 @@ def auto_balance(st: State, shots_per_session: int, gathers_per_session: int):
     st.balance = []
     while True:
         floor = 1e-3 * (st.B * st.A[:, None]).sum(0) / st.A.sum()
-        st.ffa[:] = 0.0
-        shooters = []
         before = st.B.copy()
-        for _ in range(S):
-            i = st.shooter()
-            st.shoot(i)
-            shooters.append(i)
-            yield "shot"
+        shooters = yield from shoot_session(st, S)
         shot_gain = _log_gain(st, before, floor) / S
         picks = least_covered(st, shooters, can_gather, G)
         if len(picks) == 0:
