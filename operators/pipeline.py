@@ -245,6 +245,13 @@ def _write(prep: Prepared, result, defer=None):
         later = [p for p in planned if getattr(bpy.data.objects.get(p.object_name), "mode", "") == "EDIT"]
         planned = [p for p in planned if p not in later]
     written = writeback.apply_corner_colours(planned, s.attribute, set(single))
+    if single:
+        # The export's map follows the objects to their own meshes, so every later
+        # write from it (error views, light only) finds the mesh it checks for.
+        import bpy
+        for om in ex.objects:
+            if om.name in single:
+                om.mesh_name = bpy.data.objects[om.name].data.name
     if later:
         defer(later, s.attribute)
     return written, skipped, single, [p.object_name for p in later]

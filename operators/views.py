@@ -211,10 +211,6 @@ def write_view(context, view):
     name = view_attribute(ses.settings.attribute, view)
     planned, _ = plan_corner_colours(ses.export, _Shown(ses.result.elements,
                                                         view_values(ses, view, settings)), False)
-    for p in planned:   # linked duplicates made single-user by the bake have a new mesh name
-        ob = bpy.data.objects.get(p.object_name)
-        if ob is not None and ob.type == "MESH" and len(ob.data.loops) * 4 == len(p.colours):
-            p.mesh_name = ob.data.name
     apply_corner_colours(planned, name)
     for p in planned:
         record_written(bpy.data.objects[p.object_name].data, name)

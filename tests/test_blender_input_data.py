@@ -92,6 +92,17 @@ def test_single_user_gives_each_its_own_lighting():
     assert near > 10 * far > 0
 
 
+def test_writes_after_a_single_user_bake_find_the_copies():
+    """Later writes from the bake's export (light only, the error views) go to
+    the single-user copies, not refused as 'changed since the export'."""
+    from interleaved_radiosity.operators import shipping
+    a, b = linked_pair()
+    out = pipeline.run_bake(pipeline.BakeSettings(method="exact", single_user=True))
+    written = shipping.write_light_only(bpy.context.scene, out.export, out.result)
+    assert sorted(written) == ["Far", "Near"]
+    assert attribute(a, "Radiosity Light")[:, :3].mean() > 10 * attribute(b, "Radiosity Light")[:, :3].mean() > 0
+
+
 def test_linked_duplicates_bake_to_new_meshes():
     a, b = linked_pair()
     out = pipeline.run_bake(pipeline.BakeSettings(method="exact", to_new_meshes=True))
