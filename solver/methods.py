@@ -43,6 +43,8 @@ class State:
         self.shots = 0
         self.gathers = 0
         self.emitted = float((self.A[:, None] * self.E).sum()) or 1.0
+        self._total_area = self.A.sum()
+        self._mean_rho = (self.rho * self.A[:, None]).sum(0) / self._total_area
 
     # -- the two operations -------------------------------------------------
     def shoot(self, i, amount=None):
@@ -77,12 +79,12 @@ class State:
     def unshot_fraction(self):
         return float((np.abs(self.U) * self.A[:, None]).sum()) / self.emitted
 
-    def ambient(self):
-        """Cohen et al.'s ambient term per element: rho_i * R * mean unshot."""
-        total_area = self.A.sum()
-        mean_rho = (self.rho * self.A[:, None]).sum(0) / total_area
-        mean_unshot = (self.U * self.A[:, None]).sum(0) / total_area
-        return self.rho * (mean_unshot / (1 - mean_rho))[None, :]
+    def ambient(self, i=None):
+        """Cohen et al.'s ambient term: rho_i * R * mean unshot, for every element
+        (n,3) or for element i alone (3,): overshooting needs one per step."""
+        mean_unshot = (self.U * self.A[:, None]).sum(0) / self._total_area
+        rho = self.rho if i is None else self.rho[i]
+        return rho * (mean_unshot / (1 - self._mean_rho))
 
 
 def shooting(st: State):
@@ -103,7 +105,7 @@ def overshooting(st: State):
     """
     while True:
         i = st.shooter()
-        o = np.clip(st.ambient()[i], 0.0, np.maximum(st.U[i], 0.0))
+        o = np.clip(st.ambient(i), 0.0, np.maximum(st.U[i], 0.0))
         st.shoot(i, st.U[i] + o)
         yield "shot"
 
