@@ -200,9 +200,7 @@ class RADIOSITY_OT_bake_subset(bpy.types.Operator):
         return context.scene is not None and live.ACTIVE.get(context.scene.name) is None
 
     def execute(self, context):
-        from ..solver.scene import SceneError
-        from .export import ExportError
-        from .writeback import WritebackError
+        from .bake import BAKE_ERRORS      # SubsetError is a ValueError: among them
         settings = settings_from_scene(context.scene)
         printer = pipeline.ProgressPrinter(enabled=bpy.app.background)
         try:
@@ -210,7 +208,7 @@ class RADIOSITY_OT_bake_subset(bpy.types.Operator):
                                   self.output, lambda p: bool(printer(p)))
             if self.report_path:
                 pipeline.write_report(bpy.path.abspath(self.report_path), outcome.report)
-        except (SubsetError, ExportError, WritebackError, SceneError, ValueError, OSError, MemoryError) as e:
+        except BAKE_ERRORS as e:
             self.report({"ERROR"}, str(e))
             return {"CANCELLED"}
         for w in outcome.warnings:
