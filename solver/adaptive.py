@@ -18,6 +18,22 @@ from .visibility import Visibility
 LUMA = np.array([0.2126, 0.7152, 0.0722])  # Rec. 709 weights: contrast as a viewer sees it
 
 
+def _corner_keys(el, keep=None):
+    """Every element-triangle corner (of elements in `keep`) as (owner element,
+    vid): vid numbers the distinct (position quantised to 1e-7 of the scene
+    diagonal, plane orientation) keys, so corners of neighbours in the same
+    plane share a vid and a red wall meeting a white floor does not."""
+    tv = el.tri_vertices.reshape(-1, 3)
+    owner = np.repeat(el.tri_element, 3)
+    if keep is not None:
+        sel = keep[owner]
+        tv, owner = tv[sel], owner[sel]
+    q = np.round(tv / (1e-7 * el.diagonal)).astype(np.int64)
+    nq = np.round(el.normal[owner] * 8).astype(np.int64)
+    _, vid = np.unique(np.concatenate([q, nq], axis=1), axis=0, return_inverse=True)
+    return owner, vid.reshape(-1)
+
+
 def vertex_contrast(elements, B) -> np.ndarray:
     """Per element: the largest relative step of incident light to a neighbour.
 
@@ -32,14 +48,7 @@ def vertex_contrast(elements, B) -> np.ndarray:
     rho_y = el.reflectance @ LUMA
     lit = ~el.back & (rho_y > 0)
     H = np.where(lit, ((B - el.emission) @ LUMA) / np.where(rho_y > 0, rho_y, 1), 0.0)
-    tv = el.tri_vertices.reshape(-1, 3)
-    owner = np.repeat(el.tri_element, 3)
-    keep = lit[owner]
-    owner = owner[keep]
-    q = np.round(tv[keep] / (1e-7 * el.diagonal)).astype(np.int64)
-    nq = np.round(el.normal[owner] * 8).astype(np.int64)       # same plane orientation
-    _, vid = np.unique(np.concatenate([q, nq], axis=1), axis=0, return_inverse=True)
-    vid = vid.reshape(-1)
+    owner, vid = _corner_keys(el, lit)
     out = np.zeros(el.n)
     if len(vid) == 0:
         return out
@@ -58,12 +67,7 @@ def isolated(elements) -> np.ndarray:
     """Front elements with no neighbour in the same plane orientation (a block's
     face as one element): vertex contrast cannot see inside them."""
     el = elements
-    tv = el.tri_vertices.reshape(-1, 3)
-    owner = np.repeat(el.tri_element, 3)
-    q = np.round(tv / (1e-7 * el.diagonal)).astype(np.int64)
-    nq = np.round(el.normal[owner] * 8).astype(np.int64)
-    _, vid = np.unique(np.concatenate([q, nq], axis=1), axis=0, return_inverse=True)
-    vid = vid.reshape(-1)
+    owner, vid = _corner_keys(el)
     # distinct owners per vertex key: count via unique (vertex, owner) pairs
     pairs = np.unique(np.stack([vid, owner], axis=1), axis=0)
     owners_at = np.bincount(pairs[:, 0])
