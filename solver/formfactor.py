@@ -9,7 +9,9 @@ that depends only on the pair, so a row computed alone and the same pair
 seen from the other row give bit-identical values. Tiers by the distance
 ratio d / (diam_a + diam_b):
   < 1.5  near field (nearfield.py): Richardson quadrature, several rays;
-  < 3    C4: 4 sigma points on the smaller element, exact contour on the other;
+  < 3    mid kernel (MID_KERNEL): "p16", 16 sigma-point pairs between the two
+         elements; "c4", 4 sigma points on the smaller element to an exact
+         contour on the other, is kept for comparison;
   >= 3   T2: point kernel with its covariance correction, in float32 over
          whole blocks of pairs (the vast majority: ~85% of pairs on a
          5,000-element Cornell box).
