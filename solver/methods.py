@@ -193,10 +193,10 @@ def gathering(st: State):
     product per block instead of a Python step per row.
     """
     n = len(st.A)
-    st.U = st.E.copy()
     G = getattr(st.rows, "G", None)
     if G is not None:
-        yield from block_gauss_seidel(st, G)
+        yield from block_gauss_seidel(st, G)   # endless; it sets U itself
+    st.U = st.E.copy()
     while True:
         for i in range(n):
             F_ij = st.rows.row(i) / st.A[i]
