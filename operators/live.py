@@ -12,6 +12,7 @@ statistics do.
 from __future__ import annotations
 
 import math
+import threading
 import time
 from dataclasses import dataclass, field
 
@@ -110,21 +111,51 @@ class LiveBake:
 
     # ------------------------------------------------------------- stages
     def start(self, depsgraph):
-        """pipeline.prepare: checks, Edit Mode, export and the solver (elements, BVH,
-        form factors): the one long blocking stage, since the solver cannot be
-        sliced before its matrix exists. Adaptive meshing re-meshes between whole
-        solves, so its levels run here, blocking, and the slices are skipped."""
-        self.prepared = prep = pipeline.prepare(self.settings, depsgraph)
-        self.export, self.solver = prep.export, prep.solver
+        """pipeline.prepare (checks, Edit Mode, export: they touch Blender data, so
+        here, on the main thread), then the solver (elements, BVH, form factors,
+        the long stage: pure numpy and Embree, which release the GIL) on a worker
+        thread, so the UI stays responsive while it runs. Adaptive meshing
+        re-meshes between whole solves, so its levels run here, blocking, and
+        the slices are skipped."""
+        self.prepared = prep = pipeline.prepare(self.settings, depsgraph, build_solver=False)
+        self.export = prep.export
         self.t_export = prep.t_export
-        if prep.solver is None:
+        if self.adaptive:
             self.adaptive_result = pipeline.solve_blocking(prep)
             self.update_stats(self.adaptive_result)
-        else:
-            self.update_stats(self.solver.result())
+            return
+        self._built = self._build_error = None
+
+        def build():
+            try:
+                self._built = pipeline.make_solver(prep)
+            except BaseException as e:   # re-raised on the main thread by _adopt_solver
+                self._build_error = e
+
+        self._builder = threading.Thread(target=build, name="radiosity-form-factors", daemon=True)
+        self._builder.start()
+
+    @property
+    def building(self):
+        return self.solver is None and not self.adaptive and self.prepared is not None
+
+    def _adopt_solver(self, wait=None):
+        """Take the worker's solver once it is done (waiting up to `wait` s, None =
+        until done); False while it still runs. Its errors surface here."""
+        self._builder.join(wait)
+        if self._builder.is_alive():
+            return False
+        if self._build_error is not None:
+            raise self._build_error
+        self.solver = self.prepared.solver = self._built
+        self.update_stats(self.solver.result())
+        return True
 
     def step(self, seconds=SLICE):
         """Advance one slice; write colours at a bounded rate. True when done."""
+        if self.building:
+            self._adopt_solver(wait=seconds)
+            return False
         if self.solver is None:
             return True
         done = self.solver.advance(seconds)
@@ -140,6 +171,10 @@ class LiveBake:
         return done
 
     def cancel(self):
+        """Stop at a consistent state: during the form factors that means waiting
+        for them (the solver's first state, direct light only, is the result)."""
+        if self.building:
+            self._adopt_solver()
         if self.solver is not None:
             self.solver.cancel()
 
@@ -221,6 +256,8 @@ class LiveBake:
         set_stats(st, stats, secs, unshot, est, pe, stop, progress)
 
     def progress_line(self):
+        if self.building:
+            return f"radiosity: computing form factors ({time.perf_counter() - self.t0:.1f} s)"
         st = self.scene.radiosity_stats
         return (f"radiosity: step {st.steps} ({st.shots} shots, {st.gathers} gathers) "
                 f"unshot {st.unshot:.3e} est. error {st.estimated_error:.3e} at {st.seconds:.1f} s")

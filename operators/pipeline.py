@@ -185,12 +185,13 @@ class Prepared:
     record: dict = field(default_factory=dict)   # bake_record.record_bake keywords
 
 
-def prepare(settings: BakeSettings, depsgraph=None, write_only=None, record=None) -> Prepared:
+def prepare(settings: BakeSettings, depsgraph=None, write_only=None, record=None,
+            build_solver=True) -> Prepared:
     """Validate, leave Edit Mode, export, apply the subset, refuse linked duplicates
-    and build the solver (elements, BVH, form factors: the long blocking stage).
+    and build the solver (elements, BVH, form factors: the long blocking stage;
+    `build_solver=False` leaves that to make_solver(), e.g. on another thread).
     Raises ExportError / SceneError / ValueError with the scene as it was."""
     import bpy
-    from ..solver.solve import Solver    # imported late: the solver may be absent at register time
 
     t0 = time.perf_counter()
     settings.validate()
@@ -214,8 +215,17 @@ def prepare(settings: BakeSettings, depsgraph=None, write_only=None, record=None
             "bake with single_user=True (--single-user) to give each its own mesh, or bake to new meshes")
     ex.shared = shared
     t_export = time.perf_counter() - t0
-    solver = None if settings.adaptive_levels > 0 else Solver(ex.arrays, options)
-    return Prepared(settings, options, ex, left_edit, t0, t_export, solver, dict(record or {}))
+    prep = Prepared(settings, options, ex, left_edit, t0, t_export, None, dict(record or {}))
+    if build_solver and settings.adaptive_levels <= 0:
+        prep.solver = make_solver(prep)
+    return prep
+
+
+def make_solver(prep: Prepared):
+    """The solver of a prepared bake: numpy and Embree only, no bpy, so it may run
+    on a worker thread while Blender's UI stays responsive."""
+    from ..solver.solve import Solver    # imported late: the solver may be absent at register time
+    return Solver(prep.export.arrays, prep.options)
 
 
 def solve_blocking(prep: Prepared, callback=None):

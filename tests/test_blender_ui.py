@@ -141,8 +141,13 @@ def drive(settings, ticks, stop_with="ESC", after_start=None):
     outs = [d.modal(ctx, types.SimpleNamespace(type="MOUSEMOVE", value="NOTHING", timer=None))]
     for i in range(ticks):
         outs.append(d.modal(ctx, timer))
-        if i == 0 and after_start is not None:
-            after_start()                    # the first tick prepared the bake (export, solver)
+        if i == 0:
+            # the first tick exported; the form factors run on a worker thread,
+            # ticks meanwhile keep the UI live and do no solver work
+            while d._live.building:
+                assert d.modal(ctx, timer) == {"RUNNING_MODAL"}
+            if after_start is not None:
+                after_start()                # the bake is prepared (export, solver)
         if outs[-1] != {"RUNNING_MODAL"}:
             return d, ctx, outs
     if stop_with == "ESC":
@@ -357,6 +362,9 @@ def test_file_saved_while_a_bake_runs(addon, tmp_path, monkeypatch):
                                 screen=None, evaluated_depsgraph_get=bpy.context.evaluated_depsgraph_get)
     timer = types.SimpleNamespace(type="TIMER", value="NOTHING", timer=d._timer)
     d.modal(ctx, types.SimpleNamespace(type="MOUSEMOVE", value="NOTHING", timer=None))
+    assert d.modal(ctx, timer) == {"RUNNING_MODAL"}          # export; form factors start
+    while d._live.building:
+        assert d.modal(ctx, timer) == {"RUNNING_MODAL"}
     for _ in range(3):
         assert d.modal(ctx, timer) == {"RUNNING_MODAL"}
     path = str(tmp_path / "mid_bake.blend")
@@ -368,5 +376,36 @@ def test_file_saved_while_a_bake_runs(addon, tmp_path, monkeypatch):
     saved = [o for o in bpy.context.scene.objects if o.type == "MESH"]
     assert saved
     for o in saved:
+        c = attribute(o)[:, :3]
+        assert np.isfinite(c).all() and (c >= 0).all()
+
+
+def test_form_factors_run_off_the_main_thread(addon, monkeypatch):
+    """Ticks during the form factors return within a slice (the UI stays live); Esc then
+    waits for them and keeps the solver's first state."""
+    import threading
+    gate = threading.Event()
+    real = live.pipeline.make_solver
+
+    def slow(prep):
+        gate.wait(10)
+        return real(prep)
+
+    monkeypatch.setattr(live.pipeline, "make_solver", slow)
+    d = Driver(addon.radiosity.bake_settings())
+    ctx = types.SimpleNamespace(scene=addon, window_manager=FakeWM(), workspace=FakeWorkspace(),
+                                screen=None, evaluated_depsgraph_get=bpy.context.evaluated_depsgraph_get)
+    timer = types.SimpleNamespace(type="TIMER", value="NOTHING", timer=d._timer)
+    d.modal(ctx, types.SimpleNamespace(type="MOUSEMOVE", value="NOTHING", timer=None))
+    assert d.modal(ctx, timer) == {"RUNNING_MODAL"}
+    for _ in range(3):
+        assert d._live.building and d.modal(ctx, timer) == {"RUNNING_MODAL"}
+    assert any(s and "computing form factors" in s for s in ctx.workspace.status)
+    d.modal(ctx, types.SimpleNamespace(type="ESC", value="PRESS", timer=None))
+    gate.set()
+    assert d.modal(ctx, timer) == {"FINISHED"}
+    st = addon.radiosity_stats
+    assert st.stop_reason == "cancelled" and st.elements > 0
+    for o in meshes():
         c = attribute(o)[:, :3]
         assert np.isfinite(c).all() and (c >= 0).all()
