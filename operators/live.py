@@ -264,17 +264,12 @@ class LiveBake:
 
 
 def adopt(scene, settings, outcome, run=None):
-    """Bookkeeping after any bake in Blender: the record for Clear, the session for
-    the views, the convergence trace (`run`: the live bake's own, else built from
-    the history) and, for a blocking bake, the panel statistics (a live bake
-    kept them current itself)."""
+    """Bookkeeping after a bake in this Blender session (pipeline.finish already
+    recorded what it wrote, for Clear): the session for the views, the
+    convergence trace (`run`: the live bake's own, else built from the history)
+    and, for a blocking bake, the panel statistics (a live bake kept them
+    current itself)."""
     res = outcome.result
-    for name in outcome.written:
-        ob = bpy.data.objects.get(name)
-        if ob is not None and ob.type == "MESH":
-            record_written(ob.data, settings.attribute)
-            if settings.to_new_meshes:
-                ob["radiosity_generated"] = True
     ses = session(scene)
     ses.export, ses.result, ses.settings, ses.reference = outcome.export, res, settings, res.reference
     live_run = run is not None

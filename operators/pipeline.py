@@ -267,6 +267,20 @@ def _write(prep: Prepared, result, defer=None):
     return written, skipped, single, [p.object_name for p in later]
 
 
+def _record_for_clear(written, settings):
+    """Mark what this bake wrote (every path: operator, live, CLI), so Clear removes
+    exactly that and the shipping tools find the bake in a reopened file."""
+    import bpy
+
+    from .clear import record_written
+    for name in written:
+        ob = bpy.data.objects.get(name)
+        if ob is not None and ob.type == "MESH":
+            record_written(ob.data, settings.attribute)
+            if settings.to_new_meshes:
+                ob["radiosity_generated"] = True
+
+
 def finish(prep: Prepared, result, defer=None) -> BakeOutcome:
     """Write back (a transaction), make single-user, record the bake on the written
     objects (bake_record), collect the warnings and build the report. A cancelled
@@ -276,6 +290,7 @@ def finish(prep: Prepared, result, defer=None) -> BakeOutcome:
     s = prep.settings
     t1 = time.perf_counter()
     written, skipped, single, deferred = _write(prep, result, defer)
+    _record_for_clear(written, s)
     t_write = time.perf_counter() - t1
     notes = [f"left Edit Mode on {', '.join(prep.left_edit)} (edits kept)"] if prep.left_edit else []
     if single:
