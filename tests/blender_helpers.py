@@ -76,3 +76,20 @@ class FakeLayout:
         if name in ("label", "separator", "progress"):
             return lambda *a, **k: self.log.append((name, k.get("text")))
         return None
+
+
+def scene_meshes():
+    """The active scene's mesh objects."""
+    import bpy
+    return [o for o in bpy.context.scene.objects if o.type == "MESH"]
+
+
+def saved_cornell(tmp_path_factory, cell, folder="scenes"):
+    """The built-in Cornell box at `cell`, saved to a fresh .blend; its path."""
+    import bpy
+
+    from interleaved_radiosity.operators import build
+    path = tmp_path_factory.mktemp(folder) / "cornell.blend"
+    build.new_cornell_scene(cell)
+    bpy.ops.wm.save_as_mainfile(filepath=str(path), check_existing=False)
+    return path

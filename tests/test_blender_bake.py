@@ -8,7 +8,7 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
-from blender_helpers import attribute, run_cli  # noqa: E402
+from blender_helpers import attribute, run_cli, saved_cornell  # noqa: E402
 
 import interleaved_radiosity  # noqa: E402
 from interleaved_radiosity.operators import build, export, pipeline  # noqa: E402
@@ -35,10 +35,7 @@ def addon():
 
 @pytest.fixture(scope="module")
 def cornell_blend(tmp_path_factory):
-    path = tmp_path_factory.mktemp("scenes") / "cornell.blend"
-    build.new_cornell_scene(CELL)
-    bpy.ops.wm.save_as_mainfile(filepath=str(path), check_existing=False)
-    return path
+    return saved_cornell(tmp_path_factory, CELL, "scenes")
 
 
 def _meshes():

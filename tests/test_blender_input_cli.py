@@ -11,7 +11,7 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
-from blender_helpers import run_cli  # noqa: E402
+from blender_helpers import run_cli, saved_cornell  # noqa: E402
 
 from interleaved_radiosity.operators import build, cli  # noqa: E402
 
@@ -27,10 +27,7 @@ def fresh_file():
 
 @pytest.fixture(scope="module")
 def cornell(tmp_path_factory):
-    path = tmp_path_factory.mktemp("in") / "cornell.blend"
-    build.new_cornell_scene(CELL)
-    bpy.ops.wm.save_as_mainfile(filepath=str(path), check_existing=False)
-    return path
+    return saved_cornell(tmp_path_factory, CELL, "in")
 
 
 def fails(capsys, argv, needle, outdir=None):

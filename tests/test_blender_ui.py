@@ -7,7 +7,7 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
-from blender_helpers import FakeLayout, attribute  # noqa: E402
+from blender_helpers import FakeLayout, attribute, scene_meshes as meshes  # noqa: E402
 
 import interleaved_radiosity  # noqa: E402
 from interleaved_radiosity.operators import bake as bake_op  # noqa: E402
@@ -28,10 +28,6 @@ def addon():
     live.ACTIVE.clear()
     interleaved_radiosity.unregister()
     bpy.ops.wm.read_homefile(use_empty=True)
-
-
-def meshes():
-    return [o for o in bpy.context.scene.objects if o.type == "MESH"]
 
 
 def test_register_unregister_register():

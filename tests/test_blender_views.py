@@ -4,7 +4,7 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
-from blender_helpers import attribute  # noqa: E402
+from blender_helpers import attribute, scene_meshes as meshes  # noqa: E402
 
 import interleaved_radiosity  # noqa: E402
 from interleaved_radiosity.operators import build, convergence, live, reference, views  # noqa: E402
@@ -23,10 +23,6 @@ def baked():
     live.SESSIONS.clear()
     interleaved_radiosity.unregister()
     bpy.ops.wm.read_homefile(use_empty=True)
-
-
-def meshes():
-    return [o for o in bpy.context.scene.objects if o.type == "MESH"]
 
 
 def test_signed_colours_convention():
