@@ -21,13 +21,13 @@ venv: deps link
 # Creates .venv when missing; installs from PyPI only what does not import yet.
 deps:
 	@test -x $(VPY) || $(PYTHON) -m venv $(VENV)
-	@$(VPY) -c 'import bpy, embreex, numpy, pytest, hypothesis, matplotlib' 2>/dev/null || { set -e; ver=$$($(VPY) -c 'import sys; print("%d.%d" % sys.version_info[:2])'); \
+	@$(VPY) -c 'import bpy, embreex, numba, numpy, pytest, hypothesis, matplotlib' 2>/dev/null || { set -e; ver=$$($(VPY) -c 'import sys; print("%d.%d" % sys.version_info[:2])'); \
 	case $$ver in \
-	  3.11) bpy='bpy==5.0.1'; numpy='numpy<2' ;; \
-	  3.13) bpy='bpy>=5.1'; numpy='numpy' ;; \
+	  3.11) bpy='bpy==5.0.1'; numpy='numpy<2'; numba='numba==0.61.2' ;; \
+	  3.13) bpy='bpy>=5.1'; numpy='numpy'; numba='numba' ;; \
 	  *) echo "error: bpy wheels need Python 3.11 or 3.13, found $$ver (set PYTHON=...)" >&2; exit 2 ;; \
 	esac; \
-	$(VPY) -m pip install --quiet "$$bpy" embreex "$$numpy" pytest hypothesis matplotlib; }
+	$(VPY) -m pip install --quiet "$$bpy" embreex "$$numpy" "$$numba" pytest hypothesis matplotlib; }
 
 link:
 	@set -e; site=$$($(VPY) -c 'import sysconfig; print(sysconfig.get_paths()["purelib"])'); \

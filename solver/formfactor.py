@@ -30,6 +30,7 @@ from collections import OrderedDict
 
 import numpy as np
 
+from . import jit
 from .geometry import c4_factor, p16_kernel, sigma_vectors, t2_kernel
 from .nearfield import NEAR_RATIO, facing, near_G, outlines
 
@@ -77,6 +78,7 @@ class FormFactors:
         self.cache = OrderedDict()
         self.cache_limit = int(self.budget // max(1, 4 * n))
         self.prefetch = prefetch
+        self.jit = jit.AVAILABLE
         self.rows_computed = 0
         self.seconds = 0.0
         self.pairs = {"near": 0, "mid": 0, "far": 0}
@@ -196,7 +198,10 @@ class FormFactors:
             lo, hi = b
             ia = np.arange(lo, hi)[:, None]
             ib = np.arange(lo, n)[None, :]
-            G[lo:hi, lo:] = self._pairs(ia, ib, self._f[:, lo:hi, None], self._f[:, None, lo:], ib > ia, near)
+            if self.jit:
+                G[lo:hi, lo:] = self._pairs_jit(ia[:, 0], ib[0], near)
+            else:
+                G[lo:hi, lo:] = self._pairs(ia, ib, self._f[:, lo:hi, None], self._f[:, None, lo:], ib > ia, near)
 
         self.vis.map(work, blocks)
         if near:
@@ -221,11 +226,65 @@ class FormFactors:
         g = np.zeros(self.n)
         if i + 1 < self.n:   # pairs (i, j > i): i is the canonical a
             ib = np.arange(i + 1, self.n)[None, :]
-            g[i + 1:] = self._pairs(np.array([[i]]), ib, self._f[:, i:i + 1, None], self._f[:, None, i + 1:])[0]
+            if self.jit:
+                g[i + 1:] = self._pairs_jit(np.array([i]), ib[0])[0]
+            else:
+                g[i + 1:] = self._pairs(np.array([[i]]), ib, self._f[:, i:i + 1, None], self._f[:, None, i + 1:])[0]
         if i > 0:            # pairs (j < i, i): j is the canonical a
             ia = np.arange(i)[None, :]
-            g[:i] = self._pairs(ia, np.array([[i]]), self._f[:, None, :i], self._f[:, i:i + 1, None])[0]
+            if self.jit:
+                g[:i] = self._pairs_jit(ia[0], np.array([i]))[:, 0]
+            else:
+                g[:i] = self._pairs(ia, np.array([[i]]), self._f[:, None, :i], self._f[:, i:i + 1, None])[0]
         return g
+
+    def _pairs_jit(self, rows, cols, defer=None):
+        """`_pairs` for the outer product rows x cols, tiers and rays from one compiled pass."""
+        R, C = len(rows), len(cols)
+        val = np.empty((R, C), np.float32)
+        live = np.empty(R * C, np.int64)
+        mid = np.empty(R * C, np.uint8)
+        near = np.empty(R * C, np.int64)
+        o = np.empty((R * C, 3), np.float32)
+        d = np.empty((R * C, 3), np.float32)
+        nl, nn = jit.classify_pairs(self._f, rows.astype(np.int64), cols.astype(np.int64), self._rp,
+                                    np.float32(NEAR_RATIO ** 2), np.float32(MID_RATIO ** 2),
+                                    val, live, mid, near, o, d)
+        flat = val.reshape(-1)
+        if nl:
+            idx = live[:nl]
+            r, c = np.divmod(idx, C)
+            a, b = rows[r], cols[c]
+            free = self.vis.segments_free(o[:nl], d[:nl]).astype(np.float32)
+            self._finish_live(flat, idx, a, b, free, mid[:nl].astype(bool), mid_done=True)
+        if nn:
+            r, c = np.divmod(near[:nn], C)
+            self._near_pairs(flat, near[:nn], rows[r], cols[c], defer)
+        return val
+
+    def _finish_live(self, flat, idx, a, b, free, mid, mid_done=False):
+        """Scale live pairs by their visibility; emitter pairs get more rays, mid pairs P16."""
+        em = np.flatnonzero(self._emit[a] | self._emit[b])
+        if len(em):
+            free[em] = (free[em] + EMITTER_RAYS * self._fraction_free(a[em], b[em])) / (1 + EMITTER_RAYS)
+        if not mid_done:
+            m = np.flatnonzero(mid & (free > 0))
+            if len(m):
+                flat[idx[m]] = self._mid(a[m], b[m])
+        flat[idx] *= free
+        nmid = int(mid.sum())
+        self.pairs["far"] += len(idx) - nmid
+        self.pairs["mid"] += nmid
+
+    def _near_pairs(self, flat, nidx, a, b, defer):
+        ok = facing(self.el, self._pts, self._plane_d, a, b)
+        if ok.any():
+            a, b = a[ok], b[ok]
+            self.pairs["near"] += len(a)
+            if defer is not None:   # batched later with every block's near pairs
+                defer.append((a, b))
+            else:
+                flat[nidx[ok]] = self._near(a, b)
 
     def _pairs(self, ia, ib, fa, fb, mask=None, defer=None):
         """G (float32) for the broadcast pairs ia x ib, all with a < b where mask."""
@@ -250,29 +309,12 @@ class FormFactors:
             a, b = _take(ia, r, c), _take(ib, r, c)
             o = self._rp[a]
             free = self.vis.segments_free(o, self._rp[b] - o).astype(np.float32)
-            em = np.flatnonzero(self._emit[a] | self._emit[b])
-            if len(em):
-                free[em] = (free[em] + EMITTER_RAYS * self._fraction_free(a[em], b[em])) / (1 + EMITTER_RAYS)
-            flat[idx] *= free
             mid = (d2 < np.float32(MID_RATIO ** 2) * span2).reshape(-1)[idx]
-            m = np.flatnonzero(mid & (free > 0))
-            if len(m):
-                flat[idx[m]] = self._mid(a[m], b[m]) * free[m]
-            nmid = int(mid.sum())
-            self.pairs["far"] += len(idx) - nmid
-            self.pairs["mid"] += nmid
+            self._finish_live(flat, idx, a, b, free, mid)
         nidx = np.flatnonzero(near)
         if len(nidx):
             r, c = np.unravel_index(nidx, val.shape)
-            a, b = _take(ia, r, c), _take(ib, r, c)
-            ok = facing(self.el, self._pts, self._plane_d, a, b)
-            if ok.any():
-                a, b = a[ok], b[ok]
-                self.pairs["near"] += len(a)
-                if defer is not None:   # batched later with every block's near pairs
-                    defer.append((a, b))
-                else:
-                    flat[nidx[ok]] = self._near(a, b)
+            self._near_pairs(flat, nidx, _take(ia, r, c), _take(ib, r, c), defer)
         return val
 
     def _fraction_free(self, a, b):

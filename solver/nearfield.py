@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from . import jit
 from .geometry import clip_triangles, point_polygon_factor, subtriangle_points
 
 # Tiers by distance / (diameter_i + diameter_j): (upper bound, quadrature level).
@@ -93,8 +94,13 @@ def _unoccluded(el, src, dst, level, rec, sigma=None, rw=None):
         pts = pts.reshape(P, -1, 3)
         w = w.reshape(P, -1)
     nrm = np.broadcast_to(el.normal[src][:, None, :], pts.shape)
-    f = point_polygon_factor(pts[:, :, None, :], nrm[:, :, None, :], rec[:, None])   # (P,S,2)
-    f = (f * rw[:, None, :]).sum(-1)                         # (P,S)
+    if jit.AVAILABLE:
+        f = np.empty(pts.shape[:2])
+        jit.point_polygons_factor(np.ascontiguousarray(pts, np.float64), np.ascontiguousarray(el.normal[src]),
+                                  np.ascontiguousarray(rec, np.float64), np.ascontiguousarray(rw, np.float64), f)
+    else:
+        f = point_polygon_factor(pts[:, :, None, :], nrm[:, :, None, :], rec[:, None])   # (P,S,K)
+        f = (f * rw[:, None, :]).sum(-1)                                                 # (P,S)
     return pts, nrm, w, f
 
 

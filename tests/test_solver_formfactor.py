@@ -2,6 +2,7 @@
 import numpy as np
 import pytest
 
+from solver import jit
 from solver.formfactor import FormFactors
 from solver.mesh import build_elements
 from solver.scenes import closed_box, to_arrays
@@ -14,6 +15,15 @@ FLOOR = [(0, 0, 0), (1, 0, 0), (1, 1, 0), (0, 1, 0)]       # faces +z
 WALL = [(0, 0, 0), (0, 0, 1), (1, 0, 1), (1, 0, 0)]        # y = 0, faces +y
 
 
+@pytest.fixture(params=["numba", "numpy"])
+def backend(request, monkeypatch):
+    """Both pair backends face the same oracles (numba compiled kernels, numpy fallback)."""
+    if request.param == "numba":
+        assert jit.AVAILABLE, f"numba did not import ({jit.WHY_NOT}): make venv installs it"
+    monkeypatch.setattr(jit, "AVAILABLE", request.param == "numba")
+    return request.param
+
+
 def _ff(quads, max_size=np.inf):
     arr = quads_to_arrays(quads).validated()
     el = build_elements(arr, max_size)
@@ -23,14 +33,14 @@ def _ff(quads, max_size=np.inf):
 
 
 @pytest.mark.parametrize("max_size", [np.inf, 0.5, 0.26])
-def test_parallel_unit_squares(max_size):
+def test_parallel_unit_squares(max_size, backend):
     el, G = _ff([FLOOR, UNIT_DOWN], max_size)
     F = G[el.face == 0][:, el.face == 1].sum() / el.area[el.face == 0].sum()
     assert F == pytest.approx(0.19982, rel=0.01)
 
 
 @pytest.mark.parametrize("max_size", [np.inf, 0.5, 0.26])
-def test_perpendicular_squares_sharing_an_edge(max_size):
+def test_perpendicular_squares_sharing_an_edge(max_size, backend):
     el, G = _ff([FLOOR, WALL], max_size)
     F = G[el.face == 0][:, el.face == 1].sum() / el.area[el.face == 0].sum()
     assert F == pytest.approx(0.20004, rel=0.01)
@@ -43,7 +53,7 @@ def test_squares_facing_away_see_nothing():
     assert np.all(G == 0)
 
 
-def test_occluder_blocks_the_view():
+def test_occluder_blocks_the_view(backend):
     blocker = [(-1, -1, 0.5), (2, -1, 0.5), (2, 2, 0.5), (-1, 2, 0.5)]  # faces +z, between
     arr = quads_to_arrays([FLOOR, UNIT_DOWN, blocker]).validated()
     arr.face_receiver = np.array([True, True, False])
@@ -53,11 +63,18 @@ def test_occluder_blocks_the_view():
     assert np.all(ff.dense() == 0)
 
 
-@pytest.fixture(scope="module")
-def closed_room():
+@pytest.fixture(scope="module", params=["numba", "numpy"])
+def closed_room(request):
     arr = to_arrays(closed_box(cells=5), two_sided_emitters=False).validated()
     el = build_elements(arr)
-    ff = FormFactors(el, Visibility(arr.vertices[arr.triangles]), cache_memory_mb=0)
+    saved = jit.AVAILABLE
+    jit.AVAILABLE = request.param == "numba" and saved
+    try:
+        ff = FormFactors(el, Visibility(arr.vertices[arr.triangles]), cache_memory_mb=0)
+        ff.dense()     # near field computed under this backend
+    finally:
+        jit.AVAILABLE = saved
+    ff._dense = None   # rows below are computed afresh (ff.jit keeps the backend)
     return el, ff
 
 
@@ -86,3 +103,26 @@ def test_row_cache_respects_its_budget():
     before = ff.rows_computed
     ff.row(el.n - 1)
     assert ff.rows_computed == before  # served from the cache
+
+
+def test_compiled_and_numpy_pairs_agree():
+    """Every tier (near, mid, far, emitter pairs, occluders) in both backends."""
+    from solver.scenes import cornell_box
+    assert jit.AVAILABLE, f"numba did not import ({jit.WHY_NOT}): make venv installs it"
+    arr = to_arrays(cornell_box(cell_size=0.07)).validated()
+    el = build_elements(arr)
+    vis = Visibility(arr.vertices[arr.triangles])
+    out = {}
+    for use in (True, False):
+        saved = jit.AVAILABLE
+        jit.AVAILABLE = use
+        try:
+            ff = FormFactors(el, vis, cache_memory_mb=0)
+            out[use] = ff.dense()
+        finally:
+            jit.AVAILABLE = saved
+        assert min(ff.pairs.values()) > 100, ff.pairs   # every tier exercised
+    a, b = out[True], out[False]
+    assert np.abs(a - b).max() <= 1e-5 * np.abs(b).max()
+    assert np.allclose(a.sum(1) / el.area, b.sum(1) / el.area, rtol=0, atol=1e-5)
+    assert np.array_equal(a, a.T)
