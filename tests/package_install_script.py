@@ -1,22 +1,34 @@
-"""Run in a fresh interpreter by test_blender_package.py: argv = ZIP USER_DIR.
+"""Run in a fresh interpreter by test_blender_package.py: argv = ZIP USER_DIR [NAME==VERSION ...].
 
 Installs the built extension zip into a temporary Blender user folder, bakes a
-small scene through the installed add-on with the *bundled* embreex (any other
-embreex is blocked from importing), uninstalls, and prints 'OK'.
+small scene through the installed add-on with the *bundled* embreex, numba and
+llvmlite (the venv's copies are blocked from importing), checks that the bake
+ran the compiled kernels (the installed `solver.jit` is AVAILABLE, its kernels
+have compiled signatures and their cache files sit in the installed
+extension), uninstalls, and prints 'OK'. Each NAME==VERSION must be the
+version imported (the pins bundled for this Python).
 """
+import glob
+import importlib
 import importlib.machinery
 import os
 import sys
+import time
 
 ZIP, USER = sys.argv[1], os.path.realpath(sys.argv[2])
+EXPECT = dict(a.split("==") for a in sys.argv[3:])
 os.environ["BLENDER_USER_RESOURCES"] = USER     # read when bpy starts: set it first
+os.environ.pop("RADIOSITY_NO_JIT", None)        # the point is the JIT path
+os.environ.pop("NUMBA_DISABLE_JIT", None)
+os.environ.pop("NUMBA_CACHE_DIR", None)         # the cache must land in the installed extension
+BUNDLED = ("embreex", "numba", "llvmlite")
 
 
-class OnlyBundledEmbreex:
-    """The venv has embreex too; a pass must prove the zip's own wheel works."""
+class OnlyBundled:
+    """The venv has embreex, numba and llvmlite too; a pass must prove the zip's own wheels work."""
 
     def find_spec(self, name, path=None, target=None):
-        if name != "embreex" and not name.startswith("embreex."):
+        if name.partition(".")[0] not in BUNDLED:
             return None
         paths = path if path is not None else [
             p for p in sys.path if os.path.realpath(p).startswith(USER)]
@@ -26,7 +38,7 @@ class OnlyBundledEmbreex:
         return spec
 
 
-sys.meta_path.insert(0, OnlyBundledEmbreex())
+sys.meta_path.insert(0, OnlyBundled())
 
 import bpy  # noqa: E402
 
@@ -35,24 +47,44 @@ assert bpy.ops.extensions.package_install_files(
     repo="user_default", filepath=ZIP, enable_on_install=True) == {"FINISHED"}
 assert PKG in bpy.context.preferences.addons, list(bpy.context.preferences.addons.keys())
 assert hasattr(bpy.types.Scene, "radiosity") and hasattr(bpy.ops.radiosity, "bake")
+EXT = os.path.join(USER, "extensions", "user_default", "interleaved_radiosity")
 
-import embreex  # noqa: E402
-assert os.path.realpath(embreex.__file__).startswith(USER), embreex.__file__
-print("embreex from", embreex.__file__)
+for name in BUNDLED:
+    mod = importlib.import_module(name)
+    assert os.path.realpath(mod.__file__).startswith(USER), mod.__file__
+    if name in EXPECT:
+        assert mod.__version__ == EXPECT[name], (name, mod.__version__, EXPECT[name])
+    print(name, getattr(mod, "__version__", "?"), "from", mod.__file__)
 
-build = sys.modules[PKG + ".operators.build"] if PKG + ".operators.build" in sys.modules else \
-    __import__(PKG + ".operators.build", fromlist=["build"])
+jit = importlib.import_module(PKG + ".solver.jit")
+assert jit.AVAILABLE, f"the installed extension's solver.jit fell back to numpy: {jit.WHY_NOT}"
+print("solver.jit backend:", jit.backend())
+assert not glob.glob(os.path.join(EXT, "solver", "__pycache__", "*.nb[ic]")), "the zip shipped a numba cache"
+
+build = importlib.import_module(PKG + ".operators.build")
 bpy.ops.wm.read_homefile(use_empty=True)
 build.new_cornell_scene(0.25)
+t0 = time.perf_counter()
 assert bpy.ops.radiosity.bake(tolerance=1e-3) == {"FINISHED"}
+seconds = time.perf_counter() - t0
 meshes = [o for o in bpy.context.scene.objects if o.type == "MESH"]
 assert meshes and all("Radiosity" in o.data.color_attributes for o in meshes)
-print("baked", bpy.context.scene.radiosity_stats.elements, "elements")
+print("baked", bpy.context.scene.radiosity_stats.elements, f"elements in {seconds:.1f} s (kernels compiled)")
+
+# The bake went through the compiled kernels: they have compiled signatures, and
+# numba's cache (cache=True) was written next to the installed solver.
+kernels = {n: v for n, v in vars(jit).items() if hasattr(v, "py_func") and hasattr(v, "signatures")}
+ran = sorted(n for n, v in kernels.items() if v.signatures)
+assert kernels and ran, f"no compiled kernel of solver.jit ran in the bake: {sorted(kernels)}"
+print("kernels run:", ", ".join(ran))
+cache = glob.glob(os.path.join(EXT, "solver", "__pycache__", "jit.*.nbi"))
+assert cache, "no numba cache in the installed extension's solver/__pycache__"
+print(len(cache), "numba cache index files in the installed extension")
 
 repos = [r.module for r in bpy.context.preferences.extensions.repos]
 assert bpy.ops.extensions.package_uninstall(
     repo_index=repos.index("user_default"), pkg_id="interleaved_radiosity") == {"FINISHED"}
 assert PKG not in bpy.context.preferences.addons
-assert not os.path.exists(os.path.join(USER, "extensions", "user_default", "interleaved_radiosity"))
+assert not os.path.exists(EXT)
 assert not hasattr(bpy.types.Scene, "radiosity")
 print("OK")
