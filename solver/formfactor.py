@@ -34,7 +34,7 @@ from . import jit
 from .geometry import c4_factor, p16_kernel, sigma_vectors, t2_kernel
 from .nearfield import NEAR_RATIO, facing, near_G, outlines
 
-EMITTER_RAYS = 4          # extra rays per mid/far pair that involves an emitter
+EMITTER_RAYS = 4          # extra rays per mid/far pair that involves an emitter (jit.py has 4 built in)
 MID_RATIO = 3.0          # below: the mid kernel; at and above: T2
 MID_KERNEL = "p16"       # "p16" (16 sigma-point pairs) or "c4" (4 points to an exact contour)
 COVER_PROBE = 0.05       # probe length / element diameter: contact occluders only
@@ -78,7 +78,7 @@ class FormFactors:
         self.cache = OrderedDict()
         self.cache_limit = int(self.budget // max(1, 4 * n))
         self.prefetch = prefetch
-        self.jit = jit.AVAILABLE
+        self.jit = jit.AVAILABLE and EMITTER_RAYS == 4
         self.rows_computed = 0
         self.seconds = 0.0
         self.pairs = {"near": 0, "mid": 0, "far": 0}
@@ -199,7 +199,7 @@ class FormFactors:
             ia = np.arange(lo, hi)[:, None]
             ib = np.arange(lo, n)[None, :]
             if self.jit:
-                G[lo:hi, lo:] = self._pairs_jit(ia[:, 0], ib[0], near)
+                self._pairs_jit(ia[:, 0], ib[0], near, out=G[lo:hi, lo:])
             else:
                 G[lo:hi, lo:] = self._pairs(ia, ib, self._f[:, lo:hi, None], self._f[:, None, lo:], ib > ia, near)
 
@@ -215,6 +215,9 @@ class FormFactors:
             self.vis.map(work_near, parts)
         def mirror(b):   # blocks write disjoint rows; numpy copies release the GIL
             lo, hi = b
+            if self.jit:
+                jit.mirror_rows(G, lo, hi)
+                return
             G[lo:hi, :lo] = G[:lo, lo:hi].T
             D = G[lo:hi, lo:hi]
             D += D.T.copy()
@@ -238,28 +241,35 @@ class FormFactors:
                 g[:i] = self._pairs(ia, np.array([[i]]), self._f[:, None, :i], self._f[:, i:i + 1, None])[0]
         return g
 
-    def _pairs_jit(self, rows, cols, defer=None):
-        """`_pairs` for the outer product rows x cols, tiers and rays from one compiled pass."""
+    def _pairs_jit(self, rows, cols, defer=None, out=None):
+        """`_pairs` for rows x cols (cols a contiguous range), tiers and rays from one compiled pass."""
         R, C = len(rows), len(cols)
-        val = np.empty((R, C), np.float32)
+        val = np.empty((R, C), np.float32) if out is None else out
         live = np.empty(R * C, np.int64)
         mid = np.empty(R * C, np.uint8)
         near = np.empty(R * C, np.int64)
         o = np.empty((R * C, 3), np.float32)
         d = np.empty((R * C, 3), np.float32)
-        nl, nn = jit.classify_pairs(self._f, rows.astype(np.int64), cols.astype(np.int64), self._rp,
-                                    np.float32(NEAR_RATIO ** 2), np.float32(MID_RATIO ** 2),
-                                    val, live, mid, near, o, d)
-        flat = val.reshape(-1)
+        ne_max = int(self._emit[rows].sum()) * C + R * int(self._emit[cols].sum())
+        em_k = np.empty(ne_max, np.int64)
+        oe = np.empty((4 * ne_max, 3), np.float32)
+        de = np.empty((4 * ne_max, 3), np.float32)
+        nl, nn, ne = jit.classify_pairs(self._f, rows.astype(np.int64), int(cols[0]), C, self._rp,
+                                        np.float32(NEAR_RATIO ** 2), np.float32(MID_RATIO ** 2),
+                                        val, live, mid, near, o, d, self._emit, self._sig_pts, em_k, oe, de)
         if nl:
-            idx = live[:nl]
-            r, c = np.divmod(idx, C)
-            a, b = rows[r], cols[c]
             free = self.vis.segments_free(o[:nl], d[:nl]).astype(np.float32)
-            self._finish_live(flat, idx, a, b, free, mid[:nl].astype(bool), mid_done=True)
+            free_e = self.vis.segments_free(oe[:4 * ne], de[:4 * ne]).astype(np.float64)
+            jit.apply_visibility(val, live[:nl], free, em_k[:ne], free_e)
+            nmid = int(np.count_nonzero(mid[:nl]))
+            self.pairs["far"] += nl - nmid
+            self.pairs["mid"] += nmid
         if nn:
             r, c = np.divmod(near[:nn], C)
-            self._near_pairs(flat, near[:nn], rows[r], cols[c], defer)
+            if defer is None:
+                self._near_pairs(val.reshape(-1), near[:nn], rows[r], cols[c], None)
+            else:
+                self._near_pairs(None, None, rows[r], cols[c], defer)
         return val
 
     def _finish_live(self, flat, idx, a, b, free, mid, mid_done=False):

@@ -66,75 +66,144 @@ if AVAILABLE:
                     acc += al * be / (np.pi * d2 * d2)
         return acc / 16.0
 
+    @njit(nogil=True, cache=True, error_model="numpy")
+    def _t2_row(f, a, c0, C, near_r2, mid_r2, out, code):
+        """T2 of pairs (a, c0 + c), c < C, all with c0 > a, into out (times A_a A_b); tier into code.
+
+        Branch-free over 1-D slices so that LLVM vectorises it (8 pairs an
+        AVX2 instruction: ~2 ns a pair against ~25 ns written with 2-D
+        indexing and branches). code: 0 no contribution (facing away), 1 far,
+        2 mid, 3 near. Same float32 operation sequence as `geometry.t2_kernel`.
+        """
+        inv_pi = _f32(1.0 / np.pi)
+        c4, c24, c8, half, one, zero = _f32(4.0), _f32(24.0), _f32(8.0), _f32(0.5), _f32(1.0), _f32(0.0)
+        cxa, cya, cza = f[0, a], f[1, a], f[2, a]
+        nxa, nya, nza = f[3, a], f[4, a], f[5, a]
+        s1xa, s1ya, s1za, s2xa, s2ya, s2za = f[6, a], f[7, a], f[8, a], f[9, a], f[10, a], f[11, a]
+        qa, Aa, Da = f[12, a], f[13, a], f[14, a]
+        e = c0 + C
+        X, Y, Z = f[0, c0:e], f[1, c0:e], f[2, c0:e]
+        NX, NY, NZ = f[3, c0:e], f[4, c0:e], f[5, c0:e]
+        S1X, S1Y, S1Z = f[6, c0:e], f[7, c0:e], f[8, c0:e]
+        S2X, S2Y, S2Z = f[9, c0:e], f[10, c0:e], f[11, c0:e]
+        Q, A, D = f[12, c0:e], f[13, c0:e], f[14, c0:e]
+        for c in range(C):
+            rx = X[c] - cxa
+            ry = Y[c] - cya
+            rz = Z[c] - cza
+            nxb, nyb, nzb = NX[c], NY[c], NZ[c]
+            d2 = rx * rx + ry * ry + rz * rz
+            al = rx * nxa + ry * nya + rz * nza
+            be = -(rx * nxb + ry * nyb + rz * nzb)
+            span = Da + D[c]
+            span2 = span * span
+            inv = one / d2
+            ca = -c4 * qa * be
+            cb = -c4 * Q[c] * al
+            ra = rx * s1xa + ry * s1ya + rz * s1za
+            ga = nxb * s1xa + nyb * s1ya + nzb * s1za
+            ca = ca + (c24 * ra * ra * inv) * be + c8 * ga * ra
+            rb = -(rx * S1X[c] + ry * S1Y[c] + rz * S1Z[c])
+            gb = nxa * S1X[c] + nya * S1Y[c] + nza * S1Z[c]
+            cb = cb + (c24 * rb * rb * inv) * al + c8 * gb * rb
+            ra = rx * s2xa + ry * s2ya + rz * s2za
+            ga = nxb * s2xa + nyb * s2ya + nzb * s2za
+            ca = ca + (c24 * ra * ra * inv) * be + c8 * ga * ra
+            rb = -(rx * S2X[c] + ry * S2Y[c] + rz * S2Z[c])
+            gb = nxa * S2X[c] + nya * S2Y[c] + nza * S2Z[c]
+            cb = cb + (c24 * rb * rb * inv) * al + c8 * gb * rb
+            v = (al * be + half * (al * ca + be * cb) * inv) * (inv * inv) * inv_pi
+            v = max(v, zero) * (Aa * A[c])
+            is_near = d2 < near_r2 * span2
+            live = (al > zero) and (be > zero) and not is_near
+            out[c] = v if live else zero
+            tier = _f32(3.0) if is_near else (_f32(2.0) if d2 < mid_r2 * span2 else one)
+            code[c] = tier if (live or is_near) else zero
+
     @njit(nogil=True, cache=True)
-    def classify_pairs(f, rows, cols, rp, near_r2, mid_r2, val, live, mid, near, o, d):
-        """T2 value, tier and ray of each pair (rows[r], cols[c]) with rows[r] < cols[c].
+    def classify_pairs(f, rows, c0, C, rp, near_r2, mid_r2, val, live, mid, near, o, d,
+                       emit, sig, em_k, oe, de):
+        """T2 value, tier and ray of each pair (rows[r], c0 + c) with rows[r] < c0 + c.
 
         f: (15, n) float32 fields (centroid, normal, s1, s2, q, open area,
         diameter); rp: (n, 3) float32 ray end points. Writes val (R, C)
         float32 (A_a A_b <K>, 0 unless live: T2, or P16 for the mid tier,
         where mid[k] = 1); the flat indices r*C + c of live pairs into live,
         and their rays o -> o + d; the flat indices of near pairs into near.
-        Returns (number live, number near).
+        A live pair with an emitter (emit[a] or emit[b]) also gets 4 rays
+        between the sigma points sig (n,4,3) of both (as
+        `FormFactors._fraction_free`): em_k[j] is its index among the live
+        pairs, oe/de[4j:4j+4] its rays.
+        Returns (number live, number near, number of emitter pairs).
         """
-        inv_pi = _f32(1.0 / np.pi)
-        c4, c24, c8, half, one, zero = _f32(4.0), _f32(24.0), _f32(8.0), _f32(0.5), _f32(1.0), _f32(0.0)
-        R, C = len(rows), len(cols)
+        R = len(rows)
+        code = np.zeros(C, np.float32)
+        vrow = np.zeros(C, np.float32)      # contiguous: the T2 loop vectorises
         nl = 0
         nn = 0
+        ne = 0
         for r in range(R):
             a = rows[r]
-            cxa, cya, cza = f[0, a], f[1, a], f[2, a]
-            nxa, nya, nza = f[3, a], f[4, a], f[5, a]
-            qa, Aa, Da = f[12, a], f[13, a], f[14, a]
-            for c in range(C):
-                b = cols[c]
-                if b <= a:
-                    val[r, c] = zero
+            skip = min(C, max(0, a + 1 - c0))      # pairs with b <= a: not canonical here
+            for c in range(skip):
+                vrow[c] = 0
+                code[c] = 0
+            _t2_row(f, a, c0 + skip, C - skip, near_r2, mid_r2, vrow[skip:], code[skip:])
+            val[r, :] = vrow
+            for c in range(skip, C):
+                k = int(code[c])
+                if k == 0:
                     continue
-                rx = f[0, b] - cxa
-                ry = f[1, b] - cya
-                rz = f[2, b] - cza
-                nxb, nyb, nzb = f[3, b], f[4, b], f[5, b]
-                d2 = rx * rx + ry * ry + rz * rz
-                al = rx * nxa + ry * nya + rz * nza
-                be = -(rx * nxb + ry * nyb + rz * nzb)
-                span = Da + f[14, b]
-                span2 = span * span
-                if d2 < near_r2 * span2:
-                    val[r, c] = zero
+                if k == 3:
                     near[nn] = r * C + c
                     nn += 1
                     continue
-                if not (al > zero and be > zero):
-                    val[r, c] = zero
-                    continue
-                inv = one / d2
-                ca = -c4 * qa * be
-                cb = -c4 * f[12, b] * al
-                for k in range(2):
-                    sx, sy, sz = f[6 + 3 * k, a], f[7 + 3 * k, a], f[8 + 3 * k, a]
-                    ra = rx * sx + ry * sy + rz * sz
-                    ga = nxb * sx + nyb * sy + nzb * sz
-                    ca = ca + (c24 * ra * ra * inv) * be + c8 * ga * ra
-                    sx, sy, sz = f[6 + 3 * k, b], f[7 + 3 * k, b], f[8 + 3 * k, b]
-                    rb = -(rx * sx + ry * sy + rz * sz)
-                    gb = nxa * sx + nya * sy + nza * sz
-                    cb = cb + (c24 * rb * rb * inv) * al + c8 * gb * rb
-                v = (al * be + half * (al * ca + be * cb) * inv) * (inv * inv) * inv_pi
-                if v < zero:
-                    v = zero
-                val[r, c] = v * (Aa * f[13, b])
+                b = c0 + c
                 live[nl] = r * C + c
                 mid[nl] = 0
-                if d2 < mid_r2 * span2:
+                if k == 2:
                     mid[nl] = 1
-                    val[r, c] = _p16(f, a, b) * (Aa * f[13, b])
+                    val[r, c] = _p16(f, a, b) * (f[13, a] * f[13, b])
                 for x in range(3):
                     o[nl, x] = rp[a, x]
                     d[nl, x] = rp[b, x] - rp[a, x]
+                if emit[a] or emit[b]:
+                    em_k[ne] = nl
+                    for k in range(4):
+                        q = (k + 1) % 4    # shifted: not mirror images
+                        for x in range(3):
+                            oe[4 * ne + k, x] = sig[a, k, x]
+                            de[4 * ne + k, x] = sig[b, q, x] - sig[a, k, x]
+                    ne += 1
                 nl += 1
-        return nl, nn
+        return nl, nn, ne
+
+    @njit(nogil=True, cache=True)
+    def apply_visibility(val, live, free, em_k, free_e):
+        """val.flat[live[k]] *= visible fraction; emitter pairs average their 1 + 4 rays."""
+        C = val.shape[1]
+        for j in range(len(em_k)):
+            k = em_k[j]
+            s = np.float64(free[k])
+            for m in range(4):
+                s += free_e[4 * j + m]
+            free[k] = s / 5.0
+        for k in range(len(live)):
+            r, c = divmod(live[k], C)
+            val[r, c] *= free[k]
+
+    @njit(nogil=True, cache=True)
+    def mirror_rows(G, lo, hi):
+        """G[lo:hi, :lo] = G[:lo, lo:hi].T and the diagonal block made symmetric, in tiles."""
+        T = 64
+        for j0 in range(0, lo, T):
+            j1 = min(j0 + T, lo)
+            for i in range(lo, hi):
+                for j in range(j0, j1):
+                    G[i, j] = G[j, i]
+        for i in range(lo, hi):
+            for j in range(i + 1, hi):
+                G[j, i] = G[i, j]
 
     @njit(nogil=True, cache=True)
     def point_polygons_factor(pts, nrm, poly, weight, out):
@@ -172,3 +241,68 @@ if AVAILABLE:
                             tot += (cx * nx + cy * ny + cz * nz) / sn * np.arctan2(sn, ux * vx + uy * vy + uz * vz)
                     acc += weight[p, k] * abs(tot) * inv2pi
                 out[p, s] = acc
+
+    @njit(nogil=True, cache=True)
+    def _contour(px, py, pz, nx, ny, nz, poly, weight, p, u):
+        """sum_k weight[p,k] F(point -> poly[p,k]) (see point_polygons_factor)."""
+        K, M = poly.shape[1], poly.shape[2]
+        acc = 0.0
+        for k in range(K):
+            for m in range(M):
+                rx, ry, rz = poly[p, k, m, 0] - px, poly[p, k, m, 1] - py, poly[p, k, m, 2] - pz
+                ln = np.sqrt(rx * rx + ry * ry + rz * rz)
+                if ln == 0.0:
+                    ln = 1.0
+                u[m, 0], u[m, 1], u[m, 2] = rx / ln, ry / ln, rz / ln
+            tot = 0.0
+            for m in range(M):
+                q = m + 1 if m + 1 < M else 0
+                ux, uy, uz = u[m, 0], u[m, 1], u[m, 2]
+                vx, vy, vz = u[q, 0], u[q, 1], u[q, 2]
+                cx = uy * vz - uz * vy
+                cy = uz * vx - ux * vz
+                cz = ux * vy - uy * vx
+                sn = np.sqrt(cx * cx + cy * cy + cz * cz)
+                if sn > 0.0:
+                    tot += (cx * nx + cy * ny + cz * nz) / sn * np.arctan2(sn, ux * vx + uy * vy + uz * vz)
+            acc += weight[p, k] * abs(tot) / (2.0 * np.pi)
+        return acc
+
+    @njit(nogil=True, cache=True)
+    def level_sum(tris, tri_w, nrm, poly, weight, L, out):
+        """out[p] = sum over the level-L midpoints s of the source triangles of w_s F(s -> receiver).
+
+        tris (P,T,3,3) source triangles with weights tri_w (P,T), nrm (P,3);
+        poly/weight the clipped receiver as in point_polygons_factor. The
+        points are those of `geometry.subtriangle_points` (L^2 per triangle,
+        weight area / L^2), generated here instead of stored: the level-2L
+        partner of the Richardson step needs only this sum.
+        """
+        P, T = tris.shape[0], tris.shape[1]
+        u = np.empty((poly.shape[2], 3))
+        nb = L * L
+        bary = np.empty((nb, 2))
+        m = 0
+        for i in range(L):
+            for j in range(L - i):
+                bary[m, 0], bary[m, 1] = (i + 1.0 / 3) / L, (j + 1.0 / 3) / L
+                m += 1
+                if i + j < L - 1:
+                    bary[m, 0], bary[m, 1] = (i + 2.0 / 3) / L, (j + 2.0 / 3) / L
+                    m += 1
+        for p in range(P):
+            acc = 0.0
+            for t in range(T):
+                tw = tri_w[p, t]
+                if tw == 0.0:
+                    continue
+                ax, ay, az = tris[p, t, 0, 0], tris[p, t, 0, 1], tris[p, t, 0, 2]
+                ex, ey, ez = tris[p, t, 1, 0] - ax, tris[p, t, 1, 1] - ay, tris[p, t, 1, 2] - az
+                gx, gy, gz = tris[p, t, 2, 0] - ax, tris[p, t, 2, 1] - ay, tris[p, t, 2, 2] - az
+                cx, cy, cz = ey * gz - ez * gy, ez * gx - ex * gz, ex * gy - ey * gx
+                w = 0.5 * np.sqrt(cx * cx + cy * cy + cz * cz) / nb * tw
+                for s in range(nb):
+                    b1, b2 = bary[s, 0], bary[s, 1]
+                    px, py, pz = ax + b1 * ex + b2 * gx, ay + b1 * ey + b2 * gy, az + b1 * ez + b2 * gz
+                    acc += w * _contour(px, py, pz, nrm[p, 0], nrm[p, 1], nrm[p, 2], poly, weight, p, u)
+            out[p] = acc

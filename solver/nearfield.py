@@ -148,8 +148,15 @@ def _quadrature(el, vis, src, dst, level, sigma, outline=None):
     if level == 0:
         g = (f * w).sum(1)
     else:
-        _, _, w2, f2 = _unoccluded(el, src, dst, 2 * level, rec, rw=rw)
-        g = np.maximum((4 * (f2 * w2).sum(1) - (f * w).sum(1)) / 3, 0.0)
+        if jit.AVAILABLE:
+            g2 = np.empty(len(src))
+            jit.level_sum(np.ascontiguousarray(el.tris[src]), np.ascontiguousarray(el.tri_weight[src]),
+                          np.ascontiguousarray(el.normal[src]), np.ascontiguousarray(rec, np.float64),
+                          np.ascontiguousarray(rw, np.float64), 2 * level, g2)
+        else:
+            _, _, w2, f2 = _unoccluded(el, src, dst, 2 * level, rec, rw=rw)
+            g2 = (f2 * w2).sum(1)
+        g = np.maximum((4 * g2 - (f * w).sum(1)) / 3, 0.0)
     # visibility: each source point to a receiver point (cycling over the
     # receiver's own split, real triangles only)
     P, S = f.shape

@@ -90,13 +90,16 @@ class Solver:
             self.ff.cache.clear()
             sums = row_sums(G, el.area)
             self.closed = is_closed(sums)
+            # s_max of error_bound, the rows as the iteration sees them: the
+            # closure scaling makes every row 1 and the cap leaves rows at most
+            # 1 (rows under 1 only shrink), each up to float32 rounding (~1e-7)
             if opts.closure_correction and self.closed:
                 G = normalise_closed(G, el.area).astype(np.float32)
+                self._row_sum_max = 1.0 + 1e-6
             else:
                 G = self._cap_row_sums(G, sums)
+                self._row_sum_max = float(min(sums.max(), 1.0 + 1e-6))
             self.rows = DenseMatrixRows(G)
-            # s_max of error_bound: the rows as the iteration sees them
-            self._row_sum_max = float(row_sums(G, el.area).max())
 
         self.reference = None
         if opts.reference:
@@ -145,9 +148,10 @@ class Solver:
         self.rows_capped = int(over.sum())
         if not over.any():
             return G
-        c = np.where(over, 1.0 / np.maximum(s, 1.0), 1.0).astype(G.dtype)
-        G *= c[:, None]
-        G *= c[None, :]
+        c = (1.0 / s[over]).astype(G.dtype)
+        idx = np.flatnonzero(over)       # usually a few rows: scale only those rows and columns
+        G[idx] *= c[:, None]
+        G[:, idx] *= c[None, :]
         if s.max() > 1 + ROW_SUM_WARN:
             self.warnings.append(
                 f"{int((s > 1 + ROW_SUM_WARN).sum())} element(s) see more than their whole "
