@@ -21,6 +21,7 @@ from .mesh import build_elements
 from .options import Progress, Result, SolveOptions
 from .scene import SceneArrays, SceneError
 from .visibility import Visibility
+from .vismesh import simplify
 
 # Row sums of F above 1 + this are geometry errors, not quadrature error.
 ROW_SUM_WARN = 0.02
@@ -65,7 +66,8 @@ class Solver:
         V, T = scene.vertices, scene.triangles
         tri = V[T]
         area2 = np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
-        self.visibility = Visibility(tri[area2 > 0], threads=opts.threads)
+        occluders, self.stats_occluders = simplify(tri[area2 > 0])
+        self.visibility = Visibility(occluders, threads=opts.threads)
         self.timings["bvh"] = time.perf_counter() - t
 
         t = time.perf_counter()
@@ -259,7 +261,8 @@ class Solver:
                  "element_triangles": int(len(el.tri_vertices)), "steps": self.step,
                  "shots": st.shots, "gathers": st.gathers, "rays": self.visibility.rays_cast,
                  "rows_computed": self.ff.rows_computed, "rows_cached": len(self.ff.cache),
-                 "degenerate_triangles": el.degenerate}
+                 "degenerate_triangles": el.degenerate,
+                 "occluder_triangles": self.stats_occluders["triangles_out"]}
         res = Result(
             radiosity=st.B.copy(), elements=el, history=list(self.history),
             stop_reason=self.stop_reason or "running", timings=timings, stats=stats,
