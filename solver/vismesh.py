@@ -9,8 +9,13 @@ on such grids: on the 5,188-element Cornell box, occlusion rays ran at
 is exactly its convex hull is traced as the hull's fan instead.
 
 This is exact, not an approximation: a segment meets the union of the patch
-iff it meets the hull, because the two are the same set. "Exactly the hull"
-is checked, not assumed, in the patch's plane:
+iff it meets the hull, because the two are the same set. The one exception
+is a ray through an outline's edge exactly, where Embree's answer depends on
+how the edge is triangulated in either mesh (measured: the 5,188-element
+Cornell box gives the same matrix bit for bit; the furnished room, whose
+furniture stands on the same 0.125 m lattice as the floor elements' centres,
+changes 138 of 12.7 M pairs, each a ray grazing a desk's or a leg's edge).
+"Exactly the hull" is checked, not assumed, in the patch's plane:
   - the triangles' areas sum to the hull's area (relative 1e-7), and
   - with every triangle turned counter-clockwise, no directed edge occurs
     twice (two triangles on the same side of an edge overlap), and
@@ -24,7 +29,7 @@ from __future__ import annotations
 
 import numpy as np
 
-MIN_PATCH = 4            # patches of fewer triangles gain nothing
+MIN_PATCH = 16           # smaller patches: the check costs more than Embree gains (measured)
 AREA_TOL = 1e-7
 _QN = 1e6                # normal quantum (plane key)
 _QX = 1e-7               # position and offset quantum, relative to the scene diagonal
@@ -48,16 +53,14 @@ def simplify(tri: np.ndarray) -> tuple[np.ndarray, dict]:
     nk = nrm * sgn[:, None]
     off = np.einsum("ij,ij->i", nk, tri[:, 0])
     key = np.concatenate([np.rint(nk * _QN), np.rint(off / (_QX * diag))[:, None]], 1).astype(np.int64)
-    _, plane = np.unique(key, axis=0, return_inverse=True)
-    plane = plane.reshape(-1)
+    plane = _row_ids(key)
     counts = np.bincount(plane)
     cand = np.flatnonzero(counts[plane] >= MIN_PATCH)
     if len(cand) == 0:
         return tri, stats
     # vertices by position, so separate objects touching in a plane still join
     vkey = np.rint(tri[cand].reshape(-1, 3) / (_QX * diag)).astype(np.int64)
-    _, vid = np.unique(vkey, axis=0, return_inverse=True)
-    vid = vid.reshape(-1, 3)
+    vid = _row_ids(vkey).reshape(-1, 3)
     comp = _components(vid, plane[cand])
     keep = np.ones(T, bool)
     out = []
@@ -79,6 +82,14 @@ def simplify(tri: np.ndarray) -> tuple[np.ndarray, dict]:
     res = np.concatenate([tri[keep]] + out)
     stats["triangles_out"] = len(res)
     return res, stats
+
+
+def _row_ids(a):
+    """Dense ids of the distinct rows of an int64 array (np.unique(axis=0), faster)."""
+    a = np.ascontiguousarray(a)
+    v = a.view(np.dtype((np.void, a.dtype.itemsize * a.shape[1]))).reshape(-1)
+    _, inv = np.unique(v, return_inverse=True)
+    return inv.reshape(-1)
 
 
 def _components(vid, plane):
@@ -109,13 +120,6 @@ def _hull_fan(tri, vid, area, normal, diag):
     ids, first = np.unique(vid.reshape(-1), return_index=True)
     pts3 = P3[first]
     pts = np.stack([pts3 @ u, pts3 @ v], 1)
-    hull = _monotone_chain(pts)
-    if len(hull) < 3:
-        return None
-    hx, hy = pts[hull, 0], pts[hull, 1]
-    hull_area = 0.5 * abs(np.dot(hx, np.roll(hy, -1)) - np.dot(hy, np.roll(hx, -1)))
-    if abs(area.sum() - hull_area) > AREA_TOL * hull_area:
-        return None
     # directed edges, every triangle counter-clockwise in (u, v)
     loc = np.searchsorted(ids, vid)                      # (m,3) into pts
     a, b, c = pts[loc[:, 0]], pts[loc[:, 1]], pts[loc[:, 2]]
@@ -130,6 +134,14 @@ def _hull_fan(tri, vid, area, normal, diag):
     uu, cnt = np.unique(und, return_counts=True)
     bnd = uu[cnt == 1]
     ends = np.unique(np.concatenate([bnd // m, bnd % m]))
+    # a region lies in the hull of its boundary: only boundary vertices can be corners
+    hull = ends[_monotone_chain(pts[ends])]
+    if len(hull) < 3:
+        return None
+    hx, hy = pts[hull, 0], pts[hull, 1]
+    hull_area = 0.5 * abs(np.dot(hx, np.roll(hy, -1)) - np.dot(hy, np.roll(hx, -1)))
+    if abs(area.sum() - hull_area) > AREA_TOL * hull_area:
+        return None
     if not _on_boundary(pts[ends], pts[hull], 1e-9 * diag):
         return None
     # boundary edges must also not cut across the hull: their midpoints on it too
