@@ -213,11 +213,18 @@ class FormFactors:
                 G[a[idx], b[idx]] = self._near(a[idx], b[idx])
 
             self.vis.map(work_near, parts)
+        if self.jit:
+            T = 256
+            nt = -(-n // T)
+            # tile rows near the top carry the most tiles: split by tile count
+            work_per = np.arange(nt, 0, -1).cumsum()
+            cut = int(np.searchsorted(work_per, work_per[-1] / 2)) + 1 if nt > 1 else nt
+            parts = [(0, cut), (cut, nt)] if self.vis.threads > 1 else [(0, nt)]
+            self.vis.map(lambda p: jit.mirror_tiles(G, p[0], p[1], T), [p for p in parts if p[1] > p[0]])
+            return G
+
         def mirror(b):   # blocks write disjoint rows; numpy copies release the GIL
             lo, hi = b
-            if self.jit:
-                jit.mirror_rows(G, lo, hi)
-                return
             G[lo:hi, :lo] = G[:lo, lo:hi].T
             D = G[lo:hi, lo:hi]
             D += D.T.copy()

@@ -193,17 +193,23 @@ if AVAILABLE:
             val[r, c] *= free[k]
 
     @njit(nogil=True, cache=True)
-    def mirror_rows(G, lo, hi):
-        """G[lo:hi, :lo] = G[:lo, lo:hi].T and the diagonal block made symmetric, in tiles."""
-        T = 64
-        for j0 in range(0, lo, T):
-            j1 = min(j0 + T, lo)
-            for i in range(lo, hi):
-                for j in range(j0, j1):
-                    G[i, j] = G[j, i]
-        for i in range(lo, hi):
-            for j in range(i + 1, hi):
-                G[j, i] = G[i, j]
+    def mirror_tiles(G, t0, t1, T):
+        """Lower triangle from the upper one, for tile rows t0 <= bi < t1 of size T.
+
+        Square tiles keep each pass inside a few hundred pages: row by row,
+        the transpose touched a new page per element (TLB misses made it 1.5 s
+        of the 19,889-element matrix, single-threaded). Tile rows write
+        disjoint columns of the lower triangle, so threads can share G.
+        """
+        n = G.shape[0]
+        for bi in range(t0, t1):
+            i0 = bi * T
+            i1 = min(n, i0 + T)
+            for j0 in range(i0, n, T):
+                j1 = min(n, j0 + T)
+                for i in range(i0, i1):
+                    for j in range(max(j0, i + 1), j1):
+                        G[j, i] = G[i, j]
 
     @njit(nogil=True, cache=True)
     def point_polygons_factor(pts, nrm, poly, weight, out):
