@@ -26,9 +26,10 @@ METHODS = [  # (label, method, S, G)
 
 
 def machine():
+    from solver import jit
     load = os.getloadavg()
     return {"cpus": os.cpu_count(), "python": platform.python_version(), "load_avg_1m": load[0],
-            "OPENBLAS_NUM_THREADS": os.environ.get("OPENBLAS_NUM_THREADS")}
+            "OPENBLAS_NUM_THREADS": os.environ.get("OPENBLAS_NUM_THREADS"), "pair_kernels": jit.backend()}
 
 
 def run_method(arrays, method, S=100, G=25, stop_mean=3e-4, max_steps=80_000, time_limit=90.0, **opt):

@@ -63,8 +63,10 @@ def raw_embree(vis, el, k, threads, rng):
 
 
 def child(target, dense_max, repeats):
+    from solver import jit
     from solver.formfactor import FormFactors
     from solver.mesh import build_elements
+    from solver.vismesh import simplify
     from solver.methods import State
     from solver.visibility import Visibility
 
@@ -74,11 +76,20 @@ def child(target, dense_max, repeats):
     t = time.perf_counter()
     el = build_elements(arrays.validated())
     t_el = time.perf_counter() - t
-    t = time.perf_counter()
     tri = arrays.vertices[arrays.triangles]
-    vis = Visibility(tri, threads=2)
+    t = time.perf_counter()
+    occ, occ_stats = simplify(tri)       # what Solver traces (solver/vismesh.py)
+    t_simplify = time.perf_counter() - t
+    vis = Visibility(occ, threads=2)
     t_bvh = time.perf_counter() - t
-    out = {"target": target, "elements": el.n, "cell_size": cell, "elements_s": t_el, "bvh_s": t_bvh}
+    out = {"target": target, "elements": el.n, "cell_size": cell, "elements_s": t_el, "bvh_s": t_bvh,
+           "simplify_s": t_simplify, "occluders": occ_stats, "jit": jit.backend()}
+    # raw Embree on the input mesh too: the ratio against it includes what
+    # the occlusion mesh saves, the ratio against the traced mesh does not
+    vis_input = Visibility(tri, threads=2)
+    out["raw_embree_input_mesh_rays_per_s_2threads"] = float(np.median(
+        [raw_embree(vis_input, el, 2_000_000, 2, rng) for _ in range(repeats)]))
+    del vis_input
     raw2 = [raw_embree(vis, el, 2_000_000, 2, rng) for _ in range(repeats)]
     out["raw_embree_rays_per_s_1thread"] = raw_embree(vis, el, 1_000_000, 1, rng)
     out["raw_embree_rays_per_s_2threads"] = float(np.median(raw2))
@@ -105,6 +116,7 @@ def child(target, dense_max, repeats):
         out.update({"dense_s": dt, "dense_s_all": times, "dense_rays": rays, "dense_rays_per_s": rays / dt,
                     "raw_embree_rays_per_s_2threads_after": raw_same_run,
                     "dense_fraction_of_raw": rays / dt / np.median(raw2 + [raw_same_run]),
+                    "dense_fraction_of_raw_input_mesh": rays / dt / out["raw_embree_input_mesh_rays_per_s_2threads"],
                     "pairs": ff.pairs, "dense_bytes": G.nbytes})
         ff._dense = G
         st = State(ff, el.area, el.reflectance, np.where(el.emission > 0, el.emission, 0.0) + 0.0)
@@ -151,16 +163,20 @@ def main(argv=None):
         print(json.dumps(r), flush=True)
         save(os.path.join(args.out, "speed.json"), res)
     ok = [r for r in res["sizes"] if "error" not in r]
-    md = ["| elements | BVH s | raw Embree Mrays/s (1 thr / 2 thr) | matrix s (median) | matrix Mrays/s | "
-          "fraction of raw | near / mid / far pairs | row on demand ms | shot / gather with matrix ms | peak RSS MB |",
-          "|---" * 10 + "|"]
+    md = ["| elements | occluder triangles (input) | simplify + BVH s | raw Embree Mrays/s, traced mesh (1 thr / 2 thr) | "
+          "raw, input mesh (2 thr) | matrix s (median) | matrix Mrays/s | fraction of raw (traced / input mesh) | "
+          "near / mid / far pairs | row on demand ms | shot / gather with matrix ms | peak RSS MB |",
+          "|---" * 12 + "|"]
     for r in ok:
         dense = "dense_s" in r
         pairs = r.get("pairs", {})
+        occ = r["occluders"]
         md.append(
-            f"| {r['elements']} | {r['bvh_s']:.3f} | {r['raw_embree_rays_per_s_1thread'] / 1e6:.1f} / "
-            f"{r['raw_embree_rays_per_s_2threads'] / 1e6:.1f} | "
-            + (f"{r['dense_s']:.2f} | {r['dense_rays_per_s'] / 1e6:.1f} | {r['dense_fraction_of_raw']:.2f} | "
+            f"| {r['elements']} | {occ['triangles_out']} ({occ['triangles_in']}) | {r['bvh_s']:.3f} | "
+            f"{r['raw_embree_rays_per_s_1thread'] / 1e6:.1f} / {r['raw_embree_rays_per_s_2threads'] / 1e6:.1f} | "
+            f"{r['raw_embree_input_mesh_rays_per_s_2threads'] / 1e6:.1f} | "
+            + (f"{r['dense_s']:.2f} | {r['dense_rays_per_s'] / 1e6:.1f} | {r['dense_fraction_of_raw']:.2f} / "
+               f"{r['dense_fraction_of_raw_input_mesh']:.2f} | "
                f"{pairs.get('near', 0)} / {pairs.get('mid', 0)} / {pairs.get('far', 0)} | " if dense else "- | - | - | - | ")
             + f"{1e3 * r['row_on_demand_s']:.1f} | "
             + (f"{1e3 * r['shot_dense_s']:.2f} / {1e3 * r['gather_dense_s']:.2f} | " if dense else "- | ")

@@ -83,6 +83,7 @@ class FormFactors:
         self.seconds = 0.0
         self.pairs = {"near": 0, "mid": 0, "far": 0}
         self._dense = None
+        self.G_row_sums = None     # sum_j G_ij (float64) of the last whole matrix, when the kernels give it
         # float32 fields for the far kernel, coordinates centred on the scene
         # so float32 keeps its precision wherever the scene sits
         centre = 0.5 * (e.centroid.min(0) + e.centroid.max(0)) if n else np.zeros(3)
@@ -220,7 +221,10 @@ class FormFactors:
             work_per = np.arange(nt, 0, -1).cumsum()
             cut = int(np.searchsorted(work_per, work_per[-1] / 2)) + 1 if nt > 1 else nt
             parts = [(0, cut), (cut, nt)] if self.vis.threads > 1 else [(0, nt)]
-            self.vis.map(lambda p: jit.mirror_tiles(G, p[0], p[1], T), [p for p in parts if p[1] > p[0]])
+            parts = [p for p in parts if p[1] > p[0]]
+            sums = [np.zeros(n) for _ in parts]
+            self.vis.map(lambda k: jit.mirror_tiles(G, parts[k][0], parts[k][1], T, sums[k]), range(len(parts)))
+            self.G_row_sums = np.sum(sums, axis=0)
             return G
 
         def mirror(b):   # blocks write disjoint rows; numpy copies release the GIL

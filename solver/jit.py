@@ -193,8 +193,11 @@ if AVAILABLE:
             val[r, c] *= free[k]
 
     @njit(nogil=True, cache=True)
-    def mirror_tiles(G, t0, t1, T):
+    def mirror_tiles(G, t0, t1, T, sums):
         """Lower triangle from the upper one, for tile rows t0 <= bi < t1 of size T.
+
+        Adds each pair to sums[i] and sums[j] (float64) on the way: the row
+        sums come for free while the matrix passes through the cache.
 
         Square tiles keep each pass inside a few hundred pages: row by row,
         the transpose touched a new page per element (TLB misses made it 1.5 s
@@ -208,8 +211,13 @@ if AVAILABLE:
             for j0 in range(i0, n, T):
                 j1 = min(n, j0 + T)
                 for i in range(i0, i1):
+                    acc = 0.0
                     for j in range(max(j0, i + 1), j1):
-                        G[j, i] = G[i, j]
+                        v = G[i, j]
+                        G[j, i] = v
+                        acc += v
+                        sums[j] += v
+                    sums[i] += acc
 
     @njit(nogil=True, cache=True)
     def point_polygons_factor(pts, nrm, poly, weight, out):

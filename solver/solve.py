@@ -90,7 +90,7 @@ class Solver:
         if self.ff.fits_dense() or opts.method == "exact":
             G = self.ff.precompute() if self.ff.fits_dense() else self.ff.dense()
             self.ff.cache.clear()
-            sums = row_sums(G, el.area)
+            sums = row_sums(G, el.area) if self.ff.G_row_sums is None else self.ff.G_row_sums / el.area
             self.closed = is_closed(sums)
             # s_max of error_bound, the rows as the iteration sees them: the
             # closure scaling makes every row 1 and the cap leaves rows at most

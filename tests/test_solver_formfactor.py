@@ -126,3 +126,12 @@ def test_compiled_and_numpy_pairs_agree():
     assert np.abs(a - b).max() <= 1e-5 * np.abs(b).max()
     assert np.allclose(a.sum(1) / el.area, b.sum(1) / el.area, rtol=0, atol=1e-5)
     assert np.array_equal(a, a.T)
+
+
+def test_row_sums_from_the_mirror_pass_match_the_matrix():
+    arr = to_arrays(closed_box(cells=6), two_sided_emitters=False).validated()
+    el = build_elements(arr)
+    ff = FormFactors(el, Visibility(arr.vertices[arr.triangles]), cache_memory_mb=0)
+    G = ff._compute_dense()
+    assert ff.G_row_sums is not None      # numba path: the mirror pass sums the rows
+    assert np.allclose(ff.G_row_sums, G.sum(1, dtype=np.float64), rtol=1e-12, atol=0)
