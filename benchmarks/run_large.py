@@ -59,22 +59,35 @@ def main(argv=None):
     ap.add_argument("--time-limit", type=float, default=120.0, help="cap for rows-on-demand runs (s)")
     ap.add_argument("--snap", type=float, default=0.05)
     ap.add_argument("--configs", default="gathering:2048,auto:2048,auto:1024,shooting:1024")
+    ap.add_argument("--reference-out", help="compute the reference only, save it here (.npz) and stop")
+    ap.add_argument("--reference-in", help="load the reference from here instead of computing it")
+    ap.add_argument("--tag", default="", help="suffix of the output JSON name")
     args = ap.parse_args(argv)
     arrays, n, cell = scene_for("cornell", args.target)
     out = {"machine": machine(), "target": args.target, "cell_size": cell, "runs": []}
-    # reference: block GS on the in-memory matrix to 1e-7 unshot (not timed for the table)
-    t = time.perf_counter()
-    s_ref, r_ref, _ = run(arrays, "gathering", max(2048.0, 4 * 1.2 * n * n / 2**20), np.inf, np.inf, tolerance=1e-7,
-                          max_steps=60 * n)
-    ref = r_ref.radiosity
-    area = r_ref.elements.area
-    out["reference"] = {"elements": r_ref.stats["elements"], "steps": r_ref.stats["steps"],
-                        "sweeps": r_ref.stats["steps"] / r_ref.stats["elements"],
-                        "stop": r_ref.stop_reason, "wall_s": time.perf_counter() - t, "timings": r_ref.timings,
-                        "error_bound": {k: v for k, v in (r_ref.error_bound or {}).items() if k != "absolute"},
-                        "load_avg_1m_after": os.getloadavg()[0]}
-    print("reference", out["reference"], flush=True)
-    del s_ref
+    if args.reference_in:
+        z = np.load(args.reference_in, allow_pickle=True)
+        ref, area = z["radiosity"], z["area"]
+        out["reference"] = dict(z["meta"].item(), file=args.reference_in)
+    else:
+        # reference: block GS on the float32 matrix in memory to 1e-7 unshot (not timed for the table)
+        t = time.perf_counter()
+        s_ref, r_ref, _ = run(arrays, "gathering", max(2048.0, 4 * 1.2 * n * n / 2**20), np.inf, np.inf,
+                              tolerance=1e-7, max_steps=60 * n)
+        ref = r_ref.radiosity
+        area = r_ref.elements.area
+        out["reference"] = {"elements": r_ref.stats["elements"], "steps": r_ref.stats["steps"],
+                            "sweeps": r_ref.stats["steps"] / r_ref.stats["elements"],
+                            "stop": r_ref.stop_reason, "wall_s": time.perf_counter() - t, "timings": r_ref.timings,
+                            "error_bound": {k: v for k, v in (r_ref.error_bound or {}).items() if k != "absolute"},
+                            "peak_rss_mb_process": __import__("resource").getrusage(
+                                __import__("resource").RUSAGE_SELF).ru_maxrss / 1024,
+                            "load_avg_1m_after": os.getloadavg()[0]}
+        print("reference", out["reference"], flush=True)
+        del s_ref
+        if args.reference_out:
+            np.savez(args.reference_out, radiosity=ref, area=area, meta=np.array(out["reference"], dtype=object))
+            return
     for cfg in args.configs.split(","):
         method, cache = cfg.split(":")
         load0 = os.getloadavg()[0]
@@ -99,7 +112,7 @@ def main(argv=None):
               f"elements {tm['elements']:.2f} bvh {tm['bvh']:.2f} light {tm['direct_light']:.2f} "
               f"ff {tm['form_factors']:.2f} iter {tm['iterations']:.2f} total {tm['total']:.2f}; "
               f"10%: {reach['mean<=0.1']} 1%: {reach['mean<=0.01']} final mean {hist[-1]['mean']:.4f}", flush=True)
-        save(os.path.join(args.out, f"large{args.target}.json"), out)
+        save(os.path.join(args.out, f"large{args.target}{args.tag}.json"), out)
         del s, res, snaps
 
 

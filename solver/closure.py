@@ -25,13 +25,22 @@ def is_closed(sums, tol=CLOSED_TOL) -> bool:
     return bool(np.all(np.abs(sums - 1.0) < tol))
 
 
-def normalise_closed(G, area, iterations=50):
-    """Symmetric (Sinkhorn-style) scaling so that sum_j G_ij = A_i; returns a new G."""
-    G = np.asarray(G, np.float64)
-    d = np.ones(len(area))
+def normalise_closed(G, area, iterations=50, block=1024):
+    """Symmetric (Sinkhorn-style) scaling so that sum_j G_ij = A_i, in place.
+
+    G (float32 or float64) is scaled in place, with the products accumulated
+    in float64 a block of rows at a time: no float64 copy of a float32
+    matrix (6.4 GB at 28,000 elements). Returns G.
+    """
+    n = len(area)
+    d = np.ones(n)
     for _ in range(iterations):
-        s = G @ d
+        s = np.empty(n)
+        for lo in range(0, n, block):
+            s[lo:lo + block] = G[lo:lo + block].astype(np.float64) @ d
         d = np.sqrt(d * area / s)
         if np.max(np.abs(d * s / area - 1)) < 1e-13:
             break
-    return G * d[:, None] * d[None, :]
+    G *= d[:, None].astype(G.dtype)
+    G *= d[None, :].astype(G.dtype)
+    return G

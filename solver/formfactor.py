@@ -33,6 +33,7 @@ import numpy as np
 from . import jit
 from .geometry import c4_factor, p16_kernel, sigma_vectors, t2_kernel
 from .nearfield import NEAR_RATIO, facing, near_G, outlines
+from .packed import TILE, PackedMatrix, packed_bytes
 
 EMITTER_RAYS = 4          # extra rays per mid/far pair that involves an emitter (jit.py has 4 built in)
 MID_RATIO = 3.0          # below: the mid kernel; at and above: T2
@@ -136,6 +137,40 @@ class FormFactors:
     # ------------------------------------------------------------ public
     def fits_dense(self) -> bool:
         return 4 * self.n * self.n <= self.budget
+
+    def fits_packed(self) -> bool:
+        """The float16 upper-triangle tiles (packed.py) fit the budget."""
+        return packed_bytes(self.n) <= self.budget
+
+    def packed(self) -> PackedMatrix:
+        """The whole matrix as float16 tiles of its upper triangle (packed.py)."""
+        t0 = time.perf_counter()
+        n, T = self.n, TILE
+        P = PackedMatrix(n, self.el.area, T)
+        P.map = self.vis.map
+        work = [(r0, c0) for r0 in range(0, n, T) for c0 in range(r0, n, 2 * T)]
+        near = []
+
+        def block(w):
+            r0, c0 = w
+            rows = np.arange(r0, min(n, r0 + T))
+            cols = np.arange(c0, min(n, c0 + 2 * T))
+            if self.jit:
+                buf = self._pairs_jit(rows, cols, near)
+            else:
+                ia, ib = rows[:, None], cols[None, :]
+                buf = self._pairs(ia, ib, self._f[:, rows, None], self._f[:, None, cols], ib > ia, near)
+            P.put_block(r0, c0, buf.astype(np.float32, copy=False))
+
+        self.vis.map(block, work)
+        if near:
+            a = np.concatenate([x[0] for x in near])
+            b = np.concatenate([x[1] for x in near])
+            parts = np.array_split(np.arange(len(a)), max(1, min(4 * self.vis.threads, len(a) // 2000)))
+            self.vis.map(lambda idx: P.put_pairs(a[idx], b[idx], self._near(a[idx], b[idx])), parts)
+        self.rows_computed += n
+        self.seconds += time.perf_counter() - t0
+        return P
 
     def row(self, i: int) -> np.ndarray:
         """G_i. as float64 (n,)."""

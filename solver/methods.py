@@ -196,6 +196,8 @@ def gathering(st: State):
     G = getattr(st.rows, "G", None)
     if G is not None:
         yield from block_gauss_seidel(st, G)   # endless; it sets U itself
+    if hasattr(st.rows, "gauss_seidel"):       # float16 tiles (packed.py)
+        yield from st.rows.gauss_seidel(st)
     st.U = st.E.copy()
     while True:
         for i in range(n):
@@ -230,7 +232,7 @@ def make_steps(method, st: State, shots_per_session=100, gathers_per_session=25)
         # With the whole matrix in memory, block Gauss-Seidel reaches 1% in a
         # fraction of the progressive methods' time (benchmarks/README.md);
         # without it, interleaving with the measured balance.
-        if getattr(st.rows, "G", None) is not None:
+        if getattr(st.rows, "G", None) is not None or hasattr(st.rows, "gauss_seidel"):
             st.auto_choice = "gathering"
             return gathering(st)
         st.auto_choice = "auto_balance"

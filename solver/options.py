@@ -18,8 +18,10 @@ class SolveOptions:
     tolerance: float = 1e-4             # stop when unshot energy / emitted energy <= this
     time_limit: float = math.inf        # seconds of iteration
     max_element_size: float = math.inf  # longest element edge, scene units
-    cache_memory_mb: float = 2048.0     # form-factor rows kept in memory; the whole matrix
-                                        # is built up front when it fits (fastest route)
+    cache_memory_mb: float = 3072.0     # memory for the form-factor matrix: built whole up front
+                                        # as float32 when 4 n^2 bytes fit (~28,000 elements),
+                                        # else as float16 upper-triangle tiles (~n^2 bytes,
+                                        # ~55,000), else rows on demand in an LRU cache
     memory_budget_mb: float = 8192.0    # refuse work (exact solve) that needs more than this
     closure_correction: bool = True     # closed rooms: rows of F sum to exactly 1 (closure.py)
     reference: bool = False             # also compute the exact solution and p-error

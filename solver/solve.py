@@ -96,12 +96,28 @@ class Solver:
             # closure scaling makes every row 1 and the cap leaves rows at most
             # 1 (rows under 1 only shrink), each up to float32 rounding (~1e-7)
             if opts.closure_correction and self.closed:
-                G = normalise_closed(G, el.area).astype(np.float32)
+                G = normalise_closed(G, el.area)       # in place, float32
                 self._row_sum_max = 1.0 + 1e-6
             else:
                 G = self._cap_row_sums(G, sums)
                 self._row_sum_max = float(min(sums.max(), 1.0 + 1e-6))
             self.rows = DenseMatrixRows(G)
+        elif self.ff.fits_packed():
+            # too big for float32, small enough as float16 tiles of the upper triangle
+            P = self.ff.packed()
+            sums = P.row_sums(el.area)
+            self.closed = is_closed(sums)
+            if opts.closure_correction and self.closed:
+                P.normalise_closed(el.area)
+                self._row_sum_max = 1.0 + 1e-6
+            else:
+                c = self._cap_factors(sums)
+                if c is not None:
+                    P.w = c
+                self._row_sum_max = float(min(sums.max(), 1.0 + 1e-6))
+            if P.clipped:
+                self.warnings.append(f"{P.clipped} form factor(s) above the float16 range were clipped")
+            self.rows = P
 
         self.reference = None
         if opts.reference:
@@ -146,20 +162,26 @@ class Solver:
         c = min(1, 1/s), in place: symmetric, and every row then sums to
         <= 1. Only the second case is worth a warning. `s`: G's row sums.
         """
+        c = self._cap_factors(s)
+        if c is None:
+            return G
+        idx = np.flatnonzero(c < 1)      # usually a few rows: scale only those rows and columns
+        G[idx] *= c[idx, None].astype(G.dtype)
+        G[:, idx] *= c[None, idx].astype(G.dtype)
+        return G
+
+    def _cap_factors(self, s):
+        """c = min(1, 1/s) (None when no row is over 1); warns on coincident geometry."""
         over = s > 1.0
         self.rows_capped = int(over.sum())
         if not over.any():
-            return G
-        c = (1.0 / s[over]).astype(G.dtype)
-        idx = np.flatnonzero(over)       # usually a few rows: scale only those rows and columns
-        G[idx] *= c[:, None]
-        G[:, idx] *= c[None, :]
+            return None
         if s.max() > 1 + ROW_SUM_WARN:
             self.warnings.append(
                 f"{int((s > 1 + ROW_SUM_WARN).sum())} element(s) see more than their whole "
                 f"hemisphere (form-factor row sums up to {s.max():.3f}): coincident or "
                 "overlapping faces? Their form factors were scaled down to sum to 1")
-        return G
+        return np.where(over, 1.0 / np.maximum(s, 1.0), 1.0)
 
     # --------------------------------------------------------------- exact
     def _check_exact_size(self):
@@ -306,7 +328,7 @@ class Solver:
         """
         st = self.state
         rho_max = st.rho.max(0)
-        if isinstance(self.rows, DenseMatrixRows):
+        if hasattr(self.rows, "times"):      # the whole matrix, float32 or float16 tiles
             s_max = self._row_sum_max
             FB = self.rows.times(st.B) / st.A[:, None]
             r = np.abs(st.E + st.rho * FB - st.B).max(0)
