@@ -62,6 +62,9 @@ bench: venv
 	OPENBLAS_NUM_THREADS=1 $(VPY) -m benchmarks.run_speed --out benchmarks/out
 	OPENBLAS_NUM_THREADS=1 $(VPY) -m benchmarks.run_cycles --out benchmarks/out --cell 0.05
 	OPENBLAS_NUM_THREADS=1 $(VPY) -m benchmarks.run_large --out benchmarks/out
+	# ~50,000 elements: the float32 reference needs ~10 GB and its own process
+	OPENBLAS_NUM_THREADS=1 $(VPY) -m benchmarks.run_large --out benchmarks/out --target 50000 --reference-out benchmarks/out/ref50000.npz
+	OPENBLAS_NUM_THREADS=1 $(VPY) -m benchmarks.run_large --out benchmarks/out --target 50000 --reference-in benchmarks/out/ref50000.npz --configs gathering:3072 --snap 0.5
 	OPENBLAS_NUM_THREADS=1 $(VPY) -m benchmarks.run_adaptive --out benchmarks/out
 
 # Per-platform extension zips (windows-x64, macos-arm64, macos-x64, linux-x64) into

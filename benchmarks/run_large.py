@@ -10,11 +10,14 @@ residual bound is printed). Each configuration runs the public Solver
 without `reference`; the callback snapshots B (float32, paused, so not
 counted) at most every --snap seconds, and p-error of every snapshot is
 computed afterwards. Seconds are the solver's own clock (everything since
-Solver() was created). Configurations (method:cache_memory_mb): gathering
-and auto at 2048 (the matrix, 1.6 GB at 20k, is built up front; the default
-since commit 6db7920), auto and shooting at 1024 (the old default: the matrix
-does not fit and rows come on demand). Runs stop at 1e-6
-unshot or --time-limit seconds of iteration (rows on demand).
+Solver() was created). Configurations (method:cache_memory_mb) at 20k:
+gathering and auto at 3072 (the default: the float32 matrix, 1.6 GB, built
+up front), gathering at 1024 (the float32 matrix does not fit, the float16
+tiles of packed.py, 0.8 GB, do), auto at 256 (nothing fits: rows on demand).
+At 50k (--target 50000) the float32 reference needs ~10 GB, so it runs in
+its own process (--reference-out, then --reference-in) and the timed run is
+the default budget (float16 tiles, 2.5 GB). Runs stop at 1e-6 unshot or
+--time-limit seconds of iteration (rows on demand).
 """
 from __future__ import annotations
 
@@ -58,7 +61,7 @@ def main(argv=None):
     ap.add_argument("--target", type=int, default=20000)
     ap.add_argument("--time-limit", type=float, default=120.0, help="cap for rows-on-demand runs (s)")
     ap.add_argument("--snap", type=float, default=0.05)
-    ap.add_argument("--configs", default="gathering:2048,auto:2048,auto:1024,shooting:1024")
+    ap.add_argument("--configs", default="gathering:3072,auto:3072,gathering:1024,auto:256")
     ap.add_argument("--reference-out", help="compute the reference only, save it here (.npz) and stop")
     ap.add_argument("--reference-in", help="load the reference from here instead of computing it")
     ap.add_argument("--tag", default="", help="suffix of the output JSON name")
