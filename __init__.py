@@ -25,6 +25,26 @@ def register():
         from .operators import cli
 
         _cli_handle = bpy.utils.register_cli_command("radiosity", cli.blender_command)
+    if not bpy.app.background:
+        _warm_up_kernels()
+
+
+def _warm_up_kernels():
+    """Load (or, once per install, compile) the numba kernels off the UI thread.
+
+    Otherwise the first bake of a session waits for them: ~0.2 s to load,
+    ~1.5 s the first time after installing. A failure only costs that wait.
+    """
+    import threading
+
+    def run():
+        try:
+            from .solver import jit
+            jit.warm_up()
+        except Exception as exc:   # the bake reports real problems itself
+            print(f"Interleaved Radiosity: kernel warm-up skipped ({type(exc).__name__}: {exc})")
+
+    threading.Thread(target=run, name="radiosity-warm-up", daemon=True).start()
 
 
 def unregister():

@@ -77,6 +77,12 @@ def main(argv=None):
 
     from interleaved_radiosity.operators import build, pipeline
     objs = build.new_cornell_scene(args.cell)
+    # the first bake of a session also loads the compiled kernels (numba's
+    # cache) once; the second is what every later bake costs. Cycles is
+    # timed warm as well (its reference bake runs first).
+    t = time.perf_counter()
+    out = pipeline.run_bake(pipeline.BakeSettings(method="gathering", tolerance=1e-6, smooth=False))
+    ours_first_s = time.perf_counter() - t
     t = time.perf_counter()
     out = pipeline.run_bake(pipeline.BakeSettings(method="gathering", tolerance=1e-6, smooth=False))
     ours_s = time.perf_counter() - t
@@ -84,7 +90,8 @@ def main(argv=None):
     ref, w = gather(objs, "Ref")
     ours, _ = gather(objs, "Radiosity")
     res = {"machine": machine(), "cell": args.cell, "elements": out.result.stats["elements"],
-           "polygons": int(len(w)), "ours_seconds": ours_s, "ours_error": error(ours, ref, w),
+           "polygons": int(len(w)), "ours_seconds": ours_s, "ours_seconds_first_bake": ours_first_s,
+           "ours_error": error(ours, ref, w),
            "reference_samples": args.reference_samples, "reference_seconds": t_ref, "cycles": []}
     for s in map(int, args.samples.split(",")):
         dt = cycles_bake(bpy, objs, f"C{s}", s)
@@ -102,7 +109,8 @@ def main(argv=None):
     md = [f"Cornell box, cell {args.cell} m: {res['elements']} elements, {res['polygons']} polygons (error per polygon, area-weighted); "
           f"reference Cycles {args.reference_samples} samples ({t_ref:.1f} s).", "",
           "| bake | seconds | error vs reference |", "|---|---|---|",
-          f"| ours (gathering, converged, export + solve + write-back) | {ours_s:.2f} | {e_ours:.4f} |"]
+          f"| ours (gathering, converged, export + solve + write-back; first bake of the session "
+          f"{ours_first_s:.2f} s) | {ours_s:.2f} | {e_ours:.4f} |"]
     md += [f"| Cycles {c['samples']} samples | {c['seconds']:.2f} | {c['error']:.4f} |" for c in cyc]
     reached = "not reached" if hit is None else f"{hit['seconds']:.2f}"
     md += ["", f"Cycles seconds to our bake's error: {reached} (1/sqrt(samples) extrapolation: "

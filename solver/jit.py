@@ -10,8 +10,14 @@ visibility pool's two threads run it side by side as they run Embree.
 The arithmetic is the same float32 sequence as `geometry.t2_kernel` (no
 fastmath, so no reassociation or fused multiply-adds: every pair gets the
 same bits however the loop is vectorised), which keeps G exactly symmetric
-between a row computed alone and the whole matrix. The two backends agree
-to float32 rounding, not bit for bit (tested).
+between a row computed alone and the whole matrix. Against the numpy path
+the far tier is bit for bit the same; the mid (P16, float64 from the
+float32 fields) and near tiers (sums in another order) differ by ~1e-8
+relative (tested within 1e-5).
+
+Kernels are cached on disk (numba's cache=True, next to this file): a
+fresh install compiles them once (~1.5 s), a new process loads them
+(~0.2 s); `warm_up()` does that ahead of the first bake.
 
 RADIOSITY_NO_JIT=1 in the environment forces the numpy path.
 """
@@ -35,6 +41,23 @@ except Exception as exc:            # not installed, or built for another numpy
 
 def backend() -> str:
     return f"numba {numba.__version__}" if AVAILABLE else "numpy"
+
+
+def warm_up():
+    """Compile or load every kernel on a tiny problem (the add-on runs this on a thread)."""
+    if not AVAILABLE:
+        return
+    from .formfactor import FormFactors
+    from .mesh import build_elements
+    from .scenes import cornell_box, to_arrays
+    from .visibility import Visibility
+    arr = to_arrays(cornell_box(cell_size=0.1)).validated()    # 272 elements: every tier
+    el = build_elements(arr)
+    vis = Visibility(arr.vertices[arr.triangles], threads=1)
+    ff = FormFactors(el, vis, cache_memory_mb=0)
+    G = ff._compute_dense()
+    ff.row(0)                                   # rows: contiguous outputs
+    ff._pairs_jit(np.arange(8, 16), np.arange(8, el.n), [], out=G[8:16, 8:])   # blocks: strided ones
 
 
 if AVAILABLE:

@@ -1,15 +1,17 @@
 """The form-factor matrix as float16 tiles of its upper triangle: 50,000 elements in 2.5 GB.
 
-Above ~23,000 elements the float32 n x n matrix no longer fits the default
-budget (4 n^2 bytes: 10 GB at 50,000), and rows on demand are far too slow
-for the iterative methods (one row is one 50,000-ray pass). G is symmetric,
+Above ~28,000 elements the float32 n x n matrix no longer fits the default
+3 GB budget (4 n^2 bytes: 10 GB at 50,000), and rows on demand are far too
+slow for the iterative methods (one row is one 50,000-ray pass; at 20,000
+elements they did not reach 10% in 120 s). G is symmetric,
 so the upper triangle suffices, and it is stored in T x T tiles as float16
 of the scaled values
 
     v_ij = S G_ij / sqrt(A_i A_j) = S sqrt(F_ij F_ji)  <=  S,
 
-which keeps every entry of a row in float16's normal range whatever the
-element sizes (G itself spans 1e-12..1e-2 on a fine mesh), at a relative
+which keeps the entries in float16's normal range whatever the element
+sizes (G = A_i F_ij itself, with A ~1e-4 m^2 at 50,000 elements of the
+Cornell box, lies mostly below float16's smallest normal, 6e-5), at a relative
 rounding of 2^-11 per entry, unbiased (round to nearest even). The row sums,
 the cap and the closure scaling are kept as a float64 scale vector w:
 G'_ij = w_i w_j G_ij, never rewritten into the tiles.
@@ -68,9 +70,10 @@ class PackedMatrix:
         I = r0 // T
         v = G * (SCALE / self.sqrtA[r0:r0 + R])[:, None].astype(np.float32)
         v *= (1.0 / self.sqrtA[c0:c0 + C]).astype(np.float32)[None, :]
-        over = v > F16_MAX
-        if over.any():
-            self.clipped += int(over.sum())
+        over = int(np.count_nonzero(v > F16_MAX))
+        if over:
+            with self._lock:
+                self.clipped += over
             np.minimum(v, F16_MAX, out=v)
         v16 = v.astype(np.float16)
         for k in range(0, C, T):

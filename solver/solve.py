@@ -165,9 +165,13 @@ class Solver:
         c = self._cap_factors(s)
         if c is None:
             return G
-        idx = np.flatnonzero(c < 1)      # usually a few rows: scale only those rows and columns
-        G[idx] *= c[idx, None].astype(G.dtype)
-        G[:, idx] *= c[None, idx].astype(G.dtype)
+        idx = np.flatnonzero(c < 1)
+        if 8 * len(idx) < len(c):        # a few rows (the Cornell box: 76 of 5,188): only those
+            G[idx] *= c[idx, None].astype(G.dtype)
+            G[:, idx] *= c[None, idx].astype(G.dtype)
+        else:                            # many (the furnished room: 1,977 of 5,044): two plain passes
+            G *= c[:, None].astype(G.dtype)
+            G *= c[None, :].astype(G.dtype)
         return G
 
     def _cap_factors(self, s):

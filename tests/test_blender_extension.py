@@ -38,3 +38,17 @@ def test_build_packs_the_addon_only(tmp_path):
     for required in ("blender_manifest.toml", "__init__.py", "operators/bake.py", "solver/scene.py"):
         assert required in names
     assert not [n for n in names if n.startswith((".venv/", "tests/", ".git/", ".hypothesis/", "out/"))]
+
+
+def test_kernel_warm_up_thread_loads_the_compiled_kernels():
+    """register() in a UI session starts it; here it is started directly and joined."""
+    import threading
+
+    import interleaved_radiosity
+    from interleaved_radiosity.solver import jit
+    assert jit.AVAILABLE, jit.WHY_NOT
+    interleaved_radiosity._warm_up_kernels()
+    t = next(t for t in threading.enumerate() if t.name == "radiosity-warm-up")
+    t.join(timeout=120)
+    assert not t.is_alive()
+    assert jit.classify_pairs.signatures and jit.level_sum.signatures

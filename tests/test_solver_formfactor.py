@@ -135,3 +135,15 @@ def test_row_sums_from_the_mirror_pass_match_the_matrix():
     G = ff._compute_dense()
     assert ff.G_row_sums is not None      # numba path: the mirror pass sums the rows
     assert np.allclose(ff.G_row_sums, G.sum(1, dtype=np.float64), rtol=1e-12, atol=0)
+
+
+def test_warm_up_runs_every_kernel_the_matrix_needs():
+    """After warm_up, every compiled kernel the matrix and its rows use has a signature."""
+    assert jit.AVAILABLE, f"numba did not import ({jit.WHY_NOT}): make venv installs it"
+    jit.warm_up()
+    kernels = ["classify_pairs", "apply_visibility", "mirror_tiles", "point_polygons_factor", "level_sum"]
+    missing = [k for k in kernels if not getattr(jit, k).signatures]
+    assert not missing, missing
+    # blocks of the whole matrix write into strided views of it: that layout too
+    layouts = {sig[7].layout for sig in jit.classify_pairs.signatures}
+    assert {"C", "A"} <= layouts, layouts
