@@ -44,7 +44,9 @@ def _warm_up_kernels():
         except Exception as exc:   # the bake reports real problems itself
             print(f"Interleaved Radiosity: kernel warm-up skipped ({type(exc).__name__}: {exc})")
 
-    threading.Thread(target=run, name="radiosity-warm-up", daemon=True).start()
+    t = threading.Thread(target=run, name="radiosity-warm-up", daemon=True)
+    t.start()
+    return t
 
 
 def unregister():

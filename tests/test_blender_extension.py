@@ -47,8 +47,8 @@ def test_kernel_warm_up_thread_loads_the_compiled_kernels():
     import interleaved_radiosity
     from interleaved_radiosity.solver import jit
     assert jit.AVAILABLE, jit.WHY_NOT
-    interleaved_radiosity._warm_up_kernels()
-    t = next(t for t in threading.enumerate() if t.name == "radiosity-warm-up")
+    t = interleaved_radiosity._warm_up_kernels()
+    assert isinstance(t, threading.Thread) and t.name == "radiosity-warm-up"
     t.join(timeout=120)
     assert not t.is_alive()
     assert jit.classify_pairs.signatures and jit.level_sum.signatures
