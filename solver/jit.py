@@ -343,3 +343,82 @@ if AVAILABLE:
                     px, py, pz = ax + b1 * ex + b2 * gx, ay + b1 * ey + b2 * gy, az + b1 * ez + b2 * gz
                     acc += w * _contour(px, py, pz, nrm[p, 0], nrm[p, 1], nrm[p, 2], poly, weight, p, u)
             out[p] = acc
+
+    @njit(nogil=True, cache=True)
+    def _bary(L):
+        """Barycentric (b1, b2) of the L^2 midpoints of `geometry.subtriangle_points`."""
+        out = np.empty((L * L, 2))
+        m = 0
+        for i in range(L):
+            for j in range(L - i):
+                out[m, 0], out[m, 1] = (i + 1.0 / 3) / L, (j + 1.0 / 3) / L
+                m += 1
+                if i + j < L - 1:
+                    out[m, 0], out[m, 1] = (i + 2.0 / 3) / L, (j + 2.0 / 3) / L
+                    m += 1
+        return out
+
+    @njit(nogil=True, cache=True)
+    def near_points(tris_s, tw_s, n_s, poly, pw, tris_r, tw_r, n_r, L, eps, f, w, v, o, d, t, ray_of):
+        """The level-L source points of near pairs: factors, weights and visibility rays.
+
+        Per pair p and source point s (2 L^2 of them, triangle by triangle):
+        f[p,s] the point-to-receiver factor (`_contour`), w[p,s] its weight
+        (area / L^2 x triangle weight). Live points (f, w > 0) get a ray to a
+        receiver point (the receiver's level-max(L,2) midpoints, real
+        triangles only, cycled), both ends eps off their surfaces, as
+        `nearfield._quadrature` builds them for `Visibility.visible`; v[p,s]
+        is 1 where the two ends are closer than 2 eps (no ray needed), else 0
+        until the ray's answer is filled in. Returns the number of rays.
+        """
+        P = tris_s.shape[0]
+        bs = _bary(L)
+        Lr = max(L, 2)
+        br = _bary(Lr)
+        nb, nr = L * L, Lr * Lr
+        S = 2 * nb
+        u = np.empty((poly.shape[2], 3))
+        real = np.empty(2, np.int64)
+        k = 0
+        for p in range(P):
+            nreal = 0
+            for q in range(2):
+                if tw_r[p, q] > 0:
+                    real[nreal] = q
+                    nreal += 1
+            for s in range(S):
+                tri, b = s // nb, s % nb
+                ax, ay, az = tris_s[p, tri, 0, 0], tris_s[p, tri, 0, 1], tris_s[p, tri, 0, 2]
+                ex, ey, ez = tris_s[p, tri, 1, 0] - ax, tris_s[p, tri, 1, 1] - ay, tris_s[p, tri, 1, 2] - az
+                gx, gy, gz = tris_s[p, tri, 2, 0] - ax, tris_s[p, tri, 2, 1] - ay, tris_s[p, tri, 2, 2] - az
+                cx, cy, cz = ey * gz - ez * gy, ez * gx - ex * gz, ex * gy - ey * gx
+                ww = 0.5 * np.sqrt(cx * cx + cy * cy + cz * cz) / nb * tw_s[p, tri]
+                px = ax + bs[b, 0] * ex + bs[b, 1] * gx
+                py = ay + bs[b, 0] * ey + bs[b, 1] * gy
+                pz = az + bs[b, 0] * ez + bs[b, 1] * gz
+                ff = _contour(px, py, pz, n_s[p, 0], n_s[p, 1], n_s[p, 2], poly, pw, p, u)
+                f[p, s] = ff
+                w[p, s] = ww
+                v[p, s] = 0.0
+                if not (ff > 0 and ww > 0) or nreal == 0:
+                    continue
+                j = s % (nreal * nr)
+                rt, rb = real[j // nr], j % nr
+                qx0, qy0, qz0 = tris_r[p, rt, 0, 0], tris_r[p, rt, 0, 1], tris_r[p, rt, 0, 2]
+                qx = qx0 + br[rb, 0] * (tris_r[p, rt, 1, 0] - qx0) + br[rb, 1] * (tris_r[p, rt, 2, 0] - qx0)
+                qy = qy0 + br[rb, 0] * (tris_r[p, rt, 1, 1] - qy0) + br[rb, 1] * (tris_r[p, rt, 2, 1] - qy0)
+                qz = qz0 + br[rb, 0] * (tris_r[p, rt, 1, 2] - qz0) + br[rb, 1] * (tris_r[p, rt, 2, 2] - qz0)
+                ox, oy, oz = px + eps * n_s[p, 0], py + eps * n_s[p, 1], pz + eps * n_s[p, 2]
+                dx = qx + eps * n_r[p, 0] - ox
+                dy = qy + eps * n_r[p, 1] - oy
+                dz = qz + eps * n_r[p, 2] - oz
+                dist = np.sqrt(dx * dx + dy * dy + dz * dz)
+                if dist <= 2 * eps:
+                    v[p, s] = 1.0
+                    continue
+                o[k, 0], o[k, 1], o[k, 2] = ox, oy, oz
+                d[k, 0], d[k, 1], d[k, 2] = dx / dist, dy / dist, dz / dist
+                t[k] = dist - eps
+                ray_of[k] = p * S + s
+                k += 1
+        return k

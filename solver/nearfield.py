@@ -144,19 +144,14 @@ def _quadrature(el, vis, src, dst, level, sigma, outline=None):
         if not whole.all():
             outline = None
     rec, rw = _receivers(el, src, dst, outline)
+    if jit.AVAILABLE and level > 0:
+        return _quadrature_jit(el, vis, src, dst, level, rec, rw)
     pts, nrm, w, f = _unoccluded(el, src, dst, level, rec, sigma, rw)
     if level == 0:
         g = (f * w).sum(1)
     else:
-        if jit.AVAILABLE:
-            g2 = np.empty(len(src))
-            jit.level_sum(np.ascontiguousarray(el.tris[src]), np.ascontiguousarray(el.tri_weight[src]),
-                          np.ascontiguousarray(el.normal[src]), np.ascontiguousarray(rec, np.float64),
-                          np.ascontiguousarray(rw, np.float64), 2 * level, g2)
-        else:
-            _, _, w2, f2 = _unoccluded(el, src, dst, 2 * level, rec, rw=rw)
-            g2 = (f2 * w2).sum(1)
-        g = np.maximum((4 * g2 - (f * w).sum(1)) / 3, 0.0)
+        _, _, w2, f2 = _unoccluded(el, src, dst, 2 * level, rec, rw=rw)
+        g = np.maximum((4 * (f2 * w2).sum(1) - (f * w).sum(1)) / 3, 0.0)
     # visibility: each source point to a receiver point (cycling over the
     # receiver's own split, real triangles only)
     P, S = f.shape
@@ -175,5 +170,34 @@ def _quadrature(el, vis, src, dst, level, sigma, outline=None):
                               np.broadcast_to(el.normal[dst][:, None, :], q.shape)[live], threads=1)
     fw = f * w
     tot = fw.sum(1)
+    frac = np.where(tot > 0, (fw * v).sum(1) / np.where(tot > 0, tot, 1), 0.0)
+    return g * frac
+
+
+def _quadrature_jit(el, vis, src, dst, level, rec, rw):
+    """`_quadrature` with the points, factors and rays from the compiled kernels (jit.py)."""
+    import time
+    P, S = len(src), 2 * level * level
+    ts = np.ascontiguousarray(el.tris[src])
+    tws = np.ascontiguousarray(el.tri_weight[src], np.float64)
+    ns = np.ascontiguousarray(el.normal[src])
+    rec = np.ascontiguousarray(rec, np.float64)
+    rw = np.ascontiguousarray(rw, np.float64)
+    f, w, v = np.empty((P, S)), np.empty((P, S)), np.empty((P, S))
+    o, d = np.empty((P * S, 3), np.float32), np.empty((P * S, 3), np.float32)
+    t, ray_of = np.empty(P * S, np.float32), np.empty(P * S, np.int64)
+    k = jit.near_points(ts, tws, ns, rec, rw, np.ascontiguousarray(el.tris[dst]),
+                        np.ascontiguousarray(el.tri_weight[dst], np.float64), np.ascontiguousarray(el.normal[dst]),
+                        level, float(vis.eps), f, w, v, o, d, t, ray_of)
+    if k:
+        t0 = time.perf_counter()
+        hit = vis._run(o[:k], d[:k], t[:k])
+        vis._count(k, time.perf_counter() - t0)
+        v.reshape(-1)[ray_of[:k]] = np.asarray(hit) != 0       # 0 = occluded, -1 = free
+    g2 = np.empty(P)
+    jit.level_sum(ts, tws, ns, rec, rw, 2 * level, g2)
+    fw = f * w
+    tot = fw.sum(1)
+    g = np.maximum((4 * g2 - tot) / 3, 0.0)
     frac = np.where(tot > 0, (fw * v).sum(1) / np.where(tot > 0, tot, 1), 0.0)
     return g * frac

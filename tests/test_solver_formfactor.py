@@ -141,7 +141,7 @@ def test_warm_up_runs_every_kernel_the_matrix_needs():
     """After warm_up, every compiled kernel the matrix and its rows use has a signature."""
     assert jit.AVAILABLE, f"numba did not import ({jit.WHY_NOT}): make venv installs it"
     jit.warm_up()
-    kernels = ["classify_pairs", "apply_visibility", "mirror_tiles", "point_polygons_factor", "level_sum"]
+    kernels = ["classify_pairs", "apply_visibility", "mirror_tiles", "near_points", "level_sum"]
     missing = [k for k in kernels if not getattr(jit, k).signatures]
     assert not missing, missing
     # blocks of the whole matrix write into strided views of it: that layout too
