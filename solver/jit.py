@@ -243,45 +243,23 @@ if AVAILABLE:
                     sums[i] += acc
 
     @njit(nogil=True, cache=True)
-    def point_polygons_factor(pts, nrm, poly, weight, out):
-        """sum_k weight[p,k] F(pts[p,s] -> poly[p,k]): Lambert's contour formula.
-
-        pts (P,S,3), nrm (P,3), poly (P,K,M,3), weight (P,K), out (P,S);
-        float64, the same formula as `geometry.point_polygon_factor`.
-        """
-        P, S = pts.shape[0], pts.shape[1]
-        K, M = poly.shape[1], poly.shape[2]
-        u = np.empty((M, 3))
-        inv2pi = 1.0 / (2.0 * np.pi)
-        for p in range(P):
-            nx, ny, nz = nrm[p, 0], nrm[p, 1], nrm[p, 2]
-            for s in range(S):
-                px, py, pz = pts[p, s, 0], pts[p, s, 1], pts[p, s, 2]
-                acc = 0.0
-                for k in range(K):
-                    for m in range(M):
-                        rx, ry, rz = poly[p, k, m, 0] - px, poly[p, k, m, 1] - py, poly[p, k, m, 2] - pz
-                        ln = np.sqrt(rx * rx + ry * ry + rz * rz)
-                        if ln == 0.0:
-                            ln = 1.0
-                        u[m, 0], u[m, 1], u[m, 2] = rx / ln, ry / ln, rz / ln
-                    tot = 0.0
-                    for m in range(M):
-                        q = m + 1 if m + 1 < M else 0
-                        ux, uy, uz = u[m, 0], u[m, 1], u[m, 2]
-                        vx, vy, vz = u[q, 0], u[q, 1], u[q, 2]
-                        cx = uy * vz - uz * vy
-                        cy = uz * vx - ux * vz
-                        cz = ux * vy - uy * vx
-                        sn = np.sqrt(cx * cx + cy * cy + cz * cz)
-                        if sn > 0.0:
-                            tot += (cx * nx + cy * ny + cz * nz) / sn * np.arctan2(sn, ux * vx + uy * vy + uz * vz)
-                    acc += weight[p, k] * abs(tot) * inv2pi
-                out[p, s] = acc
+    def _bary(L):
+        """Barycentric (b1, b2) of the L^2 midpoints of `geometry.subtriangle_points`."""
+        out = np.empty((L * L, 2))
+        m = 0
+        for i in range(L):
+            for j in range(L - i):
+                out[m, 0], out[m, 1] = (i + 1.0 / 3) / L, (j + 1.0 / 3) / L
+                m += 1
+                if i + j < L - 1:
+                    out[m, 0], out[m, 1] = (i + 2.0 / 3) / L, (j + 2.0 / 3) / L
+                    m += 1
+        return out
 
     @njit(nogil=True, cache=True)
     def _contour(px, py, pz, nx, ny, nz, poly, weight, p, u):
-        """sum_k weight[p,k] F(point -> poly[p,k]) (see point_polygons_factor)."""
+        """sum_k weight[p,k] F(point -> poly[p,k]): Lambert's contour formula, as
+        `geometry.point_polygon_factor` (float64; u: (M,3) scratch)."""
         K, M = poly.shape[1], poly.shape[2]
         acc = 0.0
         for k in range(K):
@@ -306,6 +284,18 @@ if AVAILABLE:
         return acc
 
     @njit(nogil=True, cache=True)
+    def point_polygons_factor(pts, nrm, poly, weight, out):
+        """out[p,s] = sum_k weight[p,k] F(pts[p,s] -> poly[p,k]) (`_contour` per point).
+
+        pts (P,S,3), nrm (P,3), poly (P,K,M,3), weight (P,K), out (P,S).
+        """
+        u = np.empty((poly.shape[2], 3))
+        for p in range(pts.shape[0]):
+            for s in range(pts.shape[1]):
+                out[p, s] = _contour(pts[p, s, 0], pts[p, s, 1], pts[p, s, 2],
+                                     nrm[p, 0], nrm[p, 1], nrm[p, 2], poly, weight, p, u)
+
+    @njit(nogil=True, cache=True)
     def level_sum(tris, tri_w, nrm, poly, weight, L, out):
         """out[p] = sum over the level-L midpoints s of the source triangles of w_s F(s -> receiver).
 
@@ -318,15 +308,7 @@ if AVAILABLE:
         P, T = tris.shape[0], tris.shape[1]
         u = np.empty((poly.shape[2], 3))
         nb = L * L
-        bary = np.empty((nb, 2))
-        m = 0
-        for i in range(L):
-            for j in range(L - i):
-                bary[m, 0], bary[m, 1] = (i + 1.0 / 3) / L, (j + 1.0 / 3) / L
-                m += 1
-                if i + j < L - 1:
-                    bary[m, 0], bary[m, 1] = (i + 2.0 / 3) / L, (j + 2.0 / 3) / L
-                    m += 1
+        bary = _bary(L)
         for p in range(P):
             acc = 0.0
             for t in range(T):
@@ -343,20 +325,6 @@ if AVAILABLE:
                     px, py, pz = ax + b1 * ex + b2 * gx, ay + b1 * ey + b2 * gy, az + b1 * ez + b2 * gz
                     acc += w * _contour(px, py, pz, nrm[p, 0], nrm[p, 1], nrm[p, 2], poly, weight, p, u)
             out[p] = acc
-
-    @njit(nogil=True, cache=True)
-    def _bary(L):
-        """Barycentric (b1, b2) of the L^2 midpoints of `geometry.subtriangle_points`."""
-        out = np.empty((L * L, 2))
-        m = 0
-        for i in range(L):
-            for j in range(L - i):
-                out[m, 0], out[m, 1] = (i + 1.0 / 3) / L, (j + 1.0 / 3) / L
-                m += 1
-                if i + j < L - 1:
-                    out[m, 0], out[m, 1] = (i + 2.0 / 3) / L, (j + 2.0 / 3) / L
-                    m += 1
-        return out
 
     @njit(nogil=True, cache=True)
     def near_points(tris_s, tw_s, n_s, poly, pw, tris_r, tw_r, n_r, L, eps, f, w, v, o, d, t, ray_of):
