@@ -40,6 +40,7 @@ MID_RATIO = 3.0          # below: the mid kernel; at and above: T2
 MID_KERNEL = "p16"       # "p16" (16 sigma-point pairs) or "c4" (4 points to an exact contour)
 COVER_PROBE = 0.05       # probe length / element diameter: contact occluders only
 BLOCK_PAIRS = 1 << 17    # pairs per block: arrays of 0.5 MB stay in L2
+MIRROR_TILE = 256        # square tiles of the mirror pass (a few hundred pages each)
 _C4_CHUNK = 4096
 
 
@@ -250,7 +251,7 @@ class FormFactors:
 
             self.vis.map(work_near, parts)
         if self.jit:
-            T = 256
+            T = MIRROR_TILE
             nt = -(-n // T)
             # tile rows near the top carry the most tiles: split by tile count
             work_per = np.arange(nt, 0, -1).cumsum()
@@ -318,15 +319,14 @@ class FormFactors:
                 self._near_pairs(None, None, rows[r], cols[c], defer)
         return val
 
-    def _finish_live(self, flat, idx, a, b, free, mid, mid_done=False):
-        """Scale live pairs by their visibility; emitter pairs get more rays, mid pairs P16."""
+    def _finish_live(self, flat, idx, a, b, free, mid):
+        """numpy path: scale live pairs by their visibility; emitter pairs get more rays, mid pairs P16."""
         em = np.flatnonzero(self._emit[a] | self._emit[b])
         if len(em):
             free[em] = (free[em] + EMITTER_RAYS * self._fraction_free(a[em], b[em])) / (1 + EMITTER_RAYS)
-        if not mid_done:
-            m = np.flatnonzero(mid & (free > 0))
-            if len(m):
-                flat[idx[m]] = self._mid(a[m], b[m])
+        m = np.flatnonzero(mid & (free > 0))
+        if len(m):
+            flat[idx[m]] = self._mid(a[m], b[m])
         flat[idx] *= free
         nmid = int(mid.sum())
         self.pairs["far"] += len(idx) - nmid
