@@ -19,9 +19,12 @@ Mid and far pairs get one centre-to-centre ray (float32, built in bulk,
 pairs facing away culled without a ray). See geometry.py for the measured
 error of each kernel.
 
-Speed comes from working on blocks of rows x columns (numpy overhead
-amortised over ~10^5 pairs a call) and running blocks on the visibility
-pool's threads (numpy and Embree both release the GIL).
+Speed comes from working on blocks of rows x columns (~10^5 pairs a call),
+each one compiled pass (jit.py: tiers, kernels, rays; numpy when numba is
+missing) and one Embree call, with blocks run on the visibility pool's
+threads (numba, numpy and Embree all release the GIL). Rays are traced
+against the occlusion mesh (vismesh.py). The whole matrix is float32 n x n,
+or float16 upper-triangle tiles (packed.py) when only those fit.
 """
 from __future__ import annotations
 
