@@ -62,6 +62,17 @@ def warm_up():
 
 if AVAILABLE:
     _f32 = np.float32
+    # numba keys its on-disk cache by source file, but a cached kernel
+    # rebuilds its globals by module name: the same file imported as
+    # `solver.jit` (tests, benchmarks) and as `...interleaved_radiosity.solver.jit`
+    # (Blender, the CLI) would load each other's entries and fail with
+    # "No module named 'solver'" where only one name imports. So each module
+    # name gets its own cache directory (under NUMBA_CACHE_DIR if the user
+    # set one, else next to this file); it is fixed when a kernel is decorated.
+    _cache_dir_before = numba.config.CACHE_DIR
+    numba.config.CACHE_DIR = os.path.join(
+        _cache_dir_before or os.path.join(os.path.dirname(os.path.abspath(__file__)), "__pycache__", "numba"),
+        __name__)
 
     @njit(nogil=True, cache=True)
     def _p16(f, a, b):
@@ -390,3 +401,5 @@ if AVAILABLE:
                 ray_of[k] = p * S + s
                 k += 1
         return k
+
+    numba.config.CACHE_DIR = _cache_dir_before

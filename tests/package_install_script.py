@@ -59,7 +59,8 @@ for name in BUNDLED:
 jit = importlib.import_module(PKG + ".solver.jit")
 assert jit.AVAILABLE, f"the installed extension's solver.jit fell back to numpy: {jit.WHY_NOT}"
 print("solver.jit backend:", jit.backend())
-assert not glob.glob(os.path.join(EXT, "solver", "__pycache__", "*.nb[ic]")), "the zip shipped a numba cache"
+assert not glob.glob(os.path.join(EXT, "solver", "__pycache__", "**", "*.nb[ic]"), recursive=True), \
+    "the zip shipped a numba cache"
 
 build = importlib.import_module(PKG + ".operators.build")
 bpy.ops.wm.read_homefile(use_empty=True)
@@ -77,7 +78,7 @@ kernels = {n: v for n, v in vars(jit).items() if hasattr(v, "py_func") and hasat
 ran = sorted(n for n, v in kernels.items() if v.signatures)
 assert kernels and ran, f"no compiled kernel of solver.jit ran in the bake: {sorted(kernels)}"
 print("kernels run:", ", ".join(ran))
-cache = glob.glob(os.path.join(EXT, "solver", "__pycache__", "jit.*.nbi"))
+cache = glob.glob(os.path.join(EXT, "solver", "__pycache__", "**", "jit.*.nbi"), recursive=True)
 assert cache, "no numba cache in the installed extension's solver/__pycache__"
 print(len(cache), "numba cache index files in the installed extension")
 

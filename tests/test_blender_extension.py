@@ -52,3 +52,18 @@ def test_kernel_warm_up_thread_loads_the_compiled_kernels():
     t.join(timeout=120)
     assert not t.is_alive()
     assert jit.classify_pairs.signatures and jit.level_sum.signatures
+
+
+def test_kernel_cache_works_under_both_import_names(tmp_path):
+    """The same jit.py imported as `solver.jit` (tests) and as the add-on's module (Blender, CLI).
+
+    numba's cache is keyed by file but rebuilds kernels by module name: one
+    shared cache made the add-on fail with "No module named 'solver'" after
+    the tests had run. Each order, each in a fresh process.
+    """
+    as_solver = f"import sys; sys.path.insert(0, {REPO!r}); import solver.jit as j; j.warm_up(); print(j.__name__)"
+    as_addon = "import interleaved_radiosity.solver.jit as j; j.warm_up(); print(j.__name__)"
+    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "NUMBA_CACHE_DIR")}
+    for code in (as_solver, as_addon, as_solver, as_addon):
+        p = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, env=env, capture_output=True, text=True)
+        assert p.returncode == 0, p.stderr[-2000:]
