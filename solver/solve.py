@@ -118,6 +118,12 @@ class Solver:
             if P.clipped:
                 self.warnings.append(f"{P.clipped} form factor(s) above the float16 range were clipped")
             self.rows = P
+        elif el.n > 1:
+            from .packed import packed_bytes
+            self.warnings.append(
+                f"the form-factor matrix of {el.n} elements needs {packed_bytes(el.n) / 2**20:,.0f} MB even as "
+                f"float16 tiles, over cache_memory_mb ({opts.cache_memory_mb:,.0f} MB): rows are computed on "
+                "demand, which is much slower; raise cache_memory_mb or use a larger element size")
 
         self.reference = None
         if opts.reference:
