@@ -11,6 +11,8 @@ fifth of every row sum, so they get the expensive treatment.
 """
 from __future__ import annotations
 
+import time
+
 import numpy as np
 
 from . import jit
@@ -168,15 +170,18 @@ def _quadrature(el, vis, src, dst, level, sigma, outline=None):
     if live.any():
         v[live] = vis.visible(pts[live], nrm[live], q[live],
                               np.broadcast_to(el.normal[dst][:, None, :], q.shape)[live], threads=1)
+    return _visible_share(g, f, w, v)
+
+
+def _visible_share(g, f, w, v):
+    """g times the F-weighted fraction of free rays (v) from the level-L points."""
     fw = f * w
     tot = fw.sum(1)
-    frac = np.where(tot > 0, (fw * v).sum(1) / np.where(tot > 0, tot, 1), 0.0)
-    return g * frac
+    return g * np.where(tot > 0, (fw * v).sum(1) / np.where(tot > 0, tot, 1), 0.0)
 
 
 def _quadrature_jit(el, vis, src, dst, level, rec, rw):
     """`_quadrature` with the points, factors and rays from the compiled kernels (jit.py)."""
-    import time
     P, S = len(src), 2 * level * level
     ts = np.ascontiguousarray(el.tris[src])
     tws = np.ascontiguousarray(el.tri_weight[src], np.float64)
@@ -196,8 +201,5 @@ def _quadrature_jit(el, vis, src, dst, level, rec, rw):
         v.reshape(-1)[ray_of[:k]] = np.asarray(hit) != 0       # 0 = occluded, -1 = free
     g2 = np.empty(P)
     jit.level_sum(ts, tws, ns, rec, rw, 2 * level, g2)
-    fw = f * w
-    tot = fw.sum(1)
-    g = np.maximum((4 * g2 - tot) / 3, 0.0)
-    frac = np.where(tot > 0, (fw * v).sum(1) / np.where(tot > 0, tot, 1), 0.0)
-    return g * frac
+    g = np.maximum((4 * g2 - (f * w).sum(1)) / 3, 0.0)
+    return _visible_share(g, f, w, v)

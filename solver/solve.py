@@ -19,6 +19,7 @@ from .formfactor import FormFactors
 from .lights import direct_irradiance
 from .mesh import build_elements
 from .options import Progress, Result, SolveOptions
+from .packed import packed_bytes
 from .scene import SceneArrays, SceneError
 from .visibility import Visibility
 from .vismesh import simplify
@@ -119,7 +120,6 @@ class Solver:
                 self.warnings.append(f"{P.clipped} form factor(s) above the float16 range were clipped")
             self.rows = P
         elif el.n > 1:
-            from .packed import packed_bytes
             self.warnings.append(
                 f"the form-factor matrix of {el.n} elements needs {packed_bytes(el.n) / 2**20:,.0f} MB even as "
                 f"float16 tiles, over cache_memory_mb ({opts.cache_memory_mb:,.0f} MB): rows are computed on "
