@@ -39,8 +39,8 @@ def _warm_up_kernels():
 
     def run():
         try:
-            from .solver import jit
-            jit.warm_up()
+            from .solver.warm_up import warm_up
+            warm_up()
         except Exception as exc:   # the bake reports real problems itself
             print(f"Interleaved Radiosity: kernel warm-up skipped ({type(exc).__name__}: {exc})")
 

@@ -8,7 +8,7 @@ import time
 
 import numpy as np
 
-from solver import SolveOptions, Solver
+from interleaved_radiosity.solver import SolveOptions, Solver
 
 THRESHOLDS = (0.10, 0.05, 0.01, 0.001)
 CH = ("r", "g", "b", "all")
@@ -26,10 +26,10 @@ METHODS = [  # (label, method, S, G)
 
 
 def machine():
-    from solver import jit
+    from interleaved_radiosity.solver.transport import kernels
     load = os.getloadavg()
     return {"cpus": os.cpu_count(), "python": platform.python_version(), "load_avg_1m": load[0],
-            "OPENBLAS_NUM_THREADS": os.environ.get("OPENBLAS_NUM_THREADS"), "pair_kernels": jit.backend()}
+            "OPENBLAS_NUM_THREADS": os.environ.get("OPENBLAS_NUM_THREADS"), "pair_kernels": kernels.backend()}
 
 
 def run_method(arrays, method, S=100, G=25, stop_mean=3e-4, max_steps=80_000, time_limit=90.0, **opt):

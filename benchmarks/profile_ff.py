@@ -21,11 +21,11 @@ import time
 
 import numpy as np
 
-from solver import jit
-from solver.formfactor import FormFactors
-from solver.mesh import build_elements
-from solver.visibility import Visibility
-from solver.vismesh import simplify
+from interleaved_radiosity.solver.transport import kernels
+from interleaved_radiosity.solver.transport.formfactor import FormFactors
+from interleaved_radiosity.solver.geometry.elements import build_elements
+from interleaved_radiosity.solver.geometry.visibility import Visibility
+from interleaved_radiosity.solver.geometry.occluders import simplify
 
 from .scenes import scene_for
 
@@ -48,7 +48,7 @@ def main(argv=None):
     el = build_elements(arrays.validated())
     tri = arrays.vertices[arrays.triangles]
     occ, stats = simplify(tri)
-    print(f"{el.n} elements; pair kernels: {jit.backend()}; occlusion mesh {stats}")
+    print(f"{el.n} elements; pair kernels: {kernels.backend()}; occlusion mesh {stats}")
 
     vis1 = Visibility(occ, threads=1)
     FormFactors(el, vis1, cache_memory_mb=0)._compute_dense()        # load the kernels first

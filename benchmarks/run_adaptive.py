@@ -18,9 +18,9 @@ import time
 
 import numpy as np
 
-from solver import SolveOptions, solve
-from solver.adaptive import error_on, solve_adaptive
-from solver.scenes import cornell_box, to_arrays
+from interleaved_radiosity.solver import SolveOptions, solve
+from interleaved_radiosity.solver.adaptive import error_on, solve_adaptive
+from interleaved_radiosity.solver.scenes import cornell_box, to_arrays
 
 
 def main(argv=None):

@@ -27,8 +27,8 @@ import time
 
 import numpy as np
 
-from solver import SolveOptions, Solver
-from solver.error import perror_stats
+from interleaved_radiosity.solver import SolveOptions, Solver
+from interleaved_radiosity.solver.iterate.error import perror_stats
 
 from .common import THRESHOLDS, machine, save
 from .scenes import scene_for

@@ -21,8 +21,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from solver import SolveOptions, Solver  # noqa: E402
-from solver.error import perror  # noqa: E402
+from interleaved_radiosity.solver import SolveOptions, Solver  # noqa: E402
+from interleaved_radiosity.solver.iterate.error import perror  # noqa: E402
 
 from .common import machine, save  # noqa: E402
 from .scenes import scene_for  # noqa: E402

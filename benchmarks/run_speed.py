@@ -63,12 +63,12 @@ def raw_embree(vis, el, k, threads, rng):
 
 
 def child(target, dense_max, repeats):
-    from solver import jit
-    from solver.formfactor import FormFactors
-    from solver.mesh import build_elements
-    from solver.vismesh import simplify
-    from solver.methods import State
-    from solver.visibility import Visibility
+    from interleaved_radiosity.solver.transport import kernels
+    from interleaved_radiosity.solver.transport.formfactor import FormFactors
+    from interleaved_radiosity.solver.geometry.elements import build_elements
+    from interleaved_radiosity.solver.geometry.occluders import simplify
+    from interleaved_radiosity.solver.iterate.methods import State
+    from interleaved_radiosity.solver.geometry.visibility import Visibility
 
     from .scenes import scene_for
     rng = np.random.default_rng(0)
@@ -83,7 +83,7 @@ def child(target, dense_max, repeats):
     vis = Visibility(occ, threads=2)
     t_bvh = time.perf_counter() - t
     out = {"target": target, "elements": el.n, "cell_size": cell, "elements_s": t_el, "bvh_s": t_bvh,
-           "simplify_s": t_simplify, "occluders": occ_stats, "jit": jit.backend()}
+           "simplify_s": t_simplify, "occluders": occ_stats, "jit": kernels.backend()}
     # raw Embree on the input mesh too: the ratio against it includes what
     # the occlusion mesh saves, the ratio against the traced mesh does not
     vis_input = Visibility(tri, threads=2)

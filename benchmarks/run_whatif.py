@@ -18,13 +18,13 @@ import time
 
 import numpy as np
 
-from solver.error import perror_stats
-from solver.formfactor import FormFactors
-from solver.lights import direct_irradiance
-from solver.methods import State, exact
-from solver.mesh import build_elements
-from solver.sweeps import BLOCK_ROWS, block_gauss_seidel, jacobi
-from solver.visibility import Visibility
+from interleaved_radiosity.solver.iterate.error import perror_stats
+from interleaved_radiosity.solver.transport.formfactor import FormFactors
+from interleaved_radiosity.solver.transport.direct import direct_irradiance
+from interleaved_radiosity.solver.iterate.methods import State, exact
+from interleaved_radiosity.solver.geometry.elements import build_elements
+from interleaved_radiosity.solver.iterate.sweeps import BLOCK_ROWS, block_gauss_seidel, jacobi
+from interleaved_radiosity.solver.geometry.visibility import Visibility
 
 from .common import THRESHOLDS, machine, save
 from .scenes import scene_for

@@ -8,8 +8,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from solver.mesh import build_elements
-from solver.scenes import SceneObject, _mesh_from_quads, cornell_box, to_arrays
+from interleaved_radiosity.solver.geometry.elements import build_elements
+from interleaved_radiosity.solver.scenes import SceneObject, _mesh_from_quads, cornell_box, to_arrays
 
 _DESK = (0.62, 0.55, 0.45)
 _GREY = (0.45, 0.45, 0.48)

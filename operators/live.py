@@ -62,7 +62,7 @@ def edit_mode_objects(scene):
 
 def mean_estimated(B, U, elements):
     """Area-weighted mean of the estimated |p| (solver.error) of radiosity B, unshot U."""
-    from ..solver.error import estimated_perror
+    from ..solver.iterate.error import estimated_perror
     est = estimated_perror(B, U, elements.area, elements.reflectance)
     return float((elements.area / elements.area.sum()) @ est.mean(1))
 

@@ -28,7 +28,7 @@ def cost(ses):
 
 
 def compute_reference(ses):
-    from ..solver.error import perror_stats
+    from ..solver.iterate.error import perror_stats
     from ..solver.solve import Solver
     opts = dataclasses.replace(ses.settings.solve_options(), method="exact", reference=False)
     # the bake's own split: an adaptive bake refined some triangles beyond max_element_size

@@ -161,7 +161,7 @@ def legend(settings):
 
 def view_values(ses, view, settings):
     """(n,3) display colours per element for `view`, from the session's last result."""
-    from ..solver.error import estimated_perror, perror
+    from ..solver.iterate.error import estimated_perror, perror
     res = ses.result
     el = res.elements
     if view == "PERROR":

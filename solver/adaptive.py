@@ -10,10 +10,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from .geometry import point_triangles_factor
+from .geometry.visibility import Visibility
 from .options import SolveOptions
 from .solve import solve
-from .visibility import Visibility
+from .transport.analytic import point_triangles_factor
 
 LUMA = np.array([0.2126, 0.7152, 0.0722])  # Rec. 709 weights: contrast as a viewer sees it
 

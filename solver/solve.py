@@ -12,38 +12,24 @@ import time
 
 import numpy as np
 
-from . import methods
-from .closure import is_closed, normalise_closed, row_sums
-from .error import floors, perror_stats
-from .formfactor import FormFactors
-from .lights import direct_irradiance
-from .mesh import build_elements
+from .geometry.elements import build_elements
+from .geometry.occluders import simplify
+from .geometry.visibility import Visibility
+from .iterate import methods
+from .iterate.error import floors, perror_stats
 from .options import Progress, Result, SolveOptions
-from .packed import packed_bytes
 from .scene import SceneArrays, SceneError
-from .visibility import Visibility
-from .vismesh import simplify
+from .transport.closure import is_closed
+from .transport.dense import DenseMatrix
+from .transport.direct import direct_irradiance
+from .transport.formfactor import FormFactors
+from .transport.packed import packed_bytes
 
 # Row sums of F above 1 + this are geometry errors, not quadrature error.
 ROW_SUM_WARN = 0.02
-
-
-class DenseMatrixRows:
-    """Rows served from a whole G matrix built up front (it fit the cache budget)."""
-
-    def __init__(self, G):
-        self.G = G
-        self.n = len(G)
-
-    def row(self, i):
-        return self.G[i].astype(np.float64)
-
-    def times(self, X, block=1024):
-        """G @ X in float64, a block of rows at a time (no n x n float64 copy)."""
-        out = np.empty((self.n,) + X.shape[1:])
-        for lo in range(0, self.n, block):
-            out[lo:lo + block] = self.G[lo:lo + block].astype(np.float64) @ X
-        return out
+# The closure scaling makes every row 1 and the cap leaves rows at most 1,
+# each up to float32 rounding (~1e-7): the s_max of error_bound.
+ROW_SUM_ROUNDING = 1e-6
 
 
 class Solver:
@@ -54,89 +40,99 @@ class Solver:
         self.timings = {}
         scene = scene.validated()
         self.warnings = list(scene.warnings)
+        self._build_elements(scene, split)
+        self._build_visibility(scene)
+        self._direct_light(scene)
+        if opts.reference or opts.method == "exact":
+            self._check_exact_size()
+        self.ff = FormFactors(self.elements, self.visibility, opts.cache_memory_mb)
+        self.rows = self._whole_matrix()
+        self.reference = self._reference() if opts.reference else None
+        self._start_iteration()
 
+    # ------------------------------------------------------------- stages
+    def _build_elements(self, scene, split):
         t = time.perf_counter()
-        self.elements = el = build_elements(scene, opts.max_element_size, split)
+        self.elements = el = build_elements(scene, self.options.max_element_size, split)
         self.timings["elements"] = time.perf_counter() - t
         if el.degenerate:
             self.warnings.append(f"{el.degenerate} degenerate triangle(s) skipped (zero area)")
         if el.n == 0:
             raise SceneError("nothing to bake: the scene has no receiving faces with area")
 
+    def _build_visibility(self, scene):
         t = time.perf_counter()
-        V, T = scene.vertices, scene.triangles
-        tri = V[T]
+        tri = scene.vertices[scene.triangles]
         area2 = np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
         occluders, self.stats_occluders = simplify(tri[area2 > 0])
-        self.visibility = Visibility(occluders, threads=opts.threads)
+        self.visibility = Visibility(occluders, threads=self.options.threads)
         self.timings["bvh"] = time.perf_counter() - t
 
+    def _direct_light(self, scene):
         t = time.perf_counter()
+        el = self.elements
         self.irradiance = direct_irradiance(el, self.visibility, scene.lights)
         self.initial = el.emission + el.reflectance * self.irradiance
         self.timings["direct_light"] = time.perf_counter() - t
         if not np.any(self.initial > 0):
             raise SceneError("no light: no face emits and no light reaches any face")
 
-        if opts.reference or opts.method == "exact":
-            self._check_exact_size()
-        self.ff = FormFactors(el, self.visibility, opts.cache_memory_mb)
+    def _whole_matrix(self):
+        """The storage the iteration reads: the whole matrix when it fits (the
+        fastest route for every method: one batched computation, no recomputed
+        rows), as float32 (4 n^2 bytes) or else float16 tiles (packed.py);
+        otherwise the form factors' own rows on demand."""
+        ff, el, opts = self.ff, self.elements, self.options
         self.closed = None
         self.rows_capped = 0
-        self.rows = self.ff
-        # The whole matrix, when it fits, is the fastest route for every
-        # method (one batched computation, no recomputed rows).
-        # Stored float32 (4 n^2 bytes: 20,000 elements in 1.6 GB); every
-        # product with it accumulates in float64 (DenseMatrixRows, methods).
-        if self.ff.fits_dense() or opts.method == "exact":
-            G = self.ff.precompute() if self.ff.fits_dense() else self.ff.dense()
-            self.ff.cache.clear()
-            sums = row_sums(G, el.area) if self.ff.G_row_sums is None else self.ff.G_row_sums / el.area
-            self.closed = is_closed(sums)
-            # s_max of error_bound, the rows as the iteration sees them: the
-            # closure scaling makes every row 1 and the cap leaves rows at most
-            # 1 (rows under 1 only shrink), each up to float32 rounding (~1e-7)
-            if opts.closure_correction and self.closed:
-                G = normalise_closed(G, el.area)       # in place, float32
-                self._row_sum_max = 1.0 + 1e-6
-            else:
-                G = self._cap_row_sums(G, sums)
-                self._row_sum_max = float(min(sums.max(), 1.0 + 1e-6))
-            self.rows = DenseMatrixRows(G)
-        elif self.ff.fits_packed():
-            # too big for float32, small enough as float16 tiles of the upper triangle
-            P = self.ff.packed()
-            sums = P.row_sums(el.area)
-            self.closed = is_closed(sums)
-            if opts.closure_correction and self.closed:
-                P.normalise_closed(el.area)
-                self._row_sum_max = 1.0 + 1e-6
-            else:
-                c = self._cap_factors(sums)
-                if c is not None:
-                    P.w = c
-                self._row_sum_max = float(min(sums.max(), 1.0 + 1e-6))
-            if P.clipped:
-                self.warnings.append(f"{P.clipped} form factor(s) above the float16 range were clipped")
-            self.rows = P
-        elif el.n > 1:
-            self.warnings.append(
-                f"the form-factor matrix of {el.n} elements needs {packed_bytes(el.n) / 2**20:,.0f} MB even as "
-                f"float16 tiles, over cache_memory_mb ({opts.cache_memory_mb:,.0f} MB): rows are computed on "
-                "demand, which is much slower; raise cache_memory_mb or use a larger element size")
+        if ff.fits_dense() or opts.method == "exact":
+            G = ff.precompute() if ff.fits_dense() else ff.dense()
+            ff.release_whole()
+            rows = DenseMatrix(G, ff.G_row_sums)
+        elif ff.fits_packed():
+            rows = ff.packed()
+            if rows.clipped:
+                self.warnings.append(f"{rows.clipped} form factor(s) above the float16 range were clipped")
+        else:
+            if el.n > 1:
+                self.warnings.append(
+                    f"the form-factor matrix of {el.n} elements needs {packed_bytes(el.n) / 2**20:,.0f} MB even "
+                    f"as float16 tiles, over cache_memory_mb ({opts.cache_memory_mb:,.0f} MB): rows are computed "
+                    "on demand, which is much slower; raise cache_memory_mb or use a larger element size")
+            return ff
+        self._close_or_cap(rows)
+        return rows
 
-        self.reference = None
-        if opts.reference:
-            self._pause()
-            t = time.perf_counter()
-            if isinstance(self.rows, DenseMatrixRows):
-                G = self.rows.G
-            else:  # rows computed afresh, outside the timed bake and its cache
-                G = FormFactors(el, self.visibility, cache_memory_mb=0).dense()
-            self.reference = self._exact(G)
-            self.timings["reference"] = time.perf_counter() - t
-            self._resume()
+    def _close_or_cap(self, rows):
+        """Closed rooms: rows of F made to sum to exactly 1 (closure.py); otherwise
+        rows over 1 capped (_cap_factors). Both keep G symmetric."""
+        area = self.elements.area
+        sums = rows.row_sums(area)
+        self.closed = is_closed(sums)
+        if self.options.closure_correction and self.closed:
+            rows.normalise_closed(area)
+            self._row_sum_max = 1.0 + ROW_SUM_ROUNDING
+        else:
+            c = self._cap_factors(sums)
+            if c is not None:
+                rows.scale_symmetric(c)
+            self._row_sum_max = float(min(sums.max(), 1.0 + ROW_SUM_ROUNDING))
 
+    def _reference(self):
+        """The exact solution of the same discrete system, timed apart from the bake."""
+        self._pause()
+        t = time.perf_counter()
+        if isinstance(self.rows, DenseMatrix):
+            G = self.rows.G
+        else:  # rows computed afresh, outside the timed bake and its cache
+            G = FormFactors(self.elements, self.visibility, cache_memory_mb=0).dense()
+        ref = self._exact(G)
+        self.timings["reference"] = time.perf_counter() - t
+        self._resume()
+        return ref
+
+    def _start_iteration(self):
+        opts, el = self.options, self.elements
         self.state = methods.State(self.rows, el.area, el.reflectance, self.initial)
         self.history = []
         self._stride = 1
@@ -158,30 +154,16 @@ class Solver:
     def _resume(self):
         self._paused += time.perf_counter() - self._pause_start
 
-    def _cap_row_sums(self, G, s):
+    def _cap_factors(self, s):
         """Rows of F must not sum above 1, or the iteration can diverge.
 
         Quadrature next to contact (floor elements half under a block) gives
-        row sums up to ~1.006 (measured, 5,000-element Cornell box);
-        coincident or overlapping copies of geometry give up to 2 (each copy
-        sees the room through the other). Scale G_ij by c_i c_j with
-        c = min(1, 1/s), in place: symmetric, and every row then sums to
-        <= 1. Only the second case is worth a warning. `s`: G's row sums.
+        row sums slightly over 1; coincident or overlapping copies of geometry
+        give up to 2 (each copy sees the room through the other). G_ij is then
+        scaled by c_i c_j with c = min(1, 1/s) (symmetric, and every row then
+        sums to <= 1). Returns c, or None when no row is over 1; only the
+        second case is worth a warning. `s`: the row sums of F.
         """
-        c = self._cap_factors(s)
-        if c is None:
-            return G
-        idx = np.flatnonzero(c < 1)
-        if 8 * len(idx) < len(c):        # a few rows (the Cornell box: 76 of 5,188): only those
-            G[idx] *= c[idx, None].astype(G.dtype)
-            G[:, idx] *= c[None, idx].astype(G.dtype)
-        else:                            # many (the furnished room: 1,977 of 5,044): two plain passes
-            G *= c[:, None].astype(G.dtype)
-            G *= c[None, :].astype(G.dtype)
-        return G
-
-    def _cap_factors(self, s):
-        """c = min(1, 1/s) (None when no row is over 1); warns on coincident geometry."""
         over = s > 1.0
         self.rows_capped = int(over.sum())
         if not over.any():
@@ -292,7 +274,7 @@ class Solver:
         stats = {"elements": el.n, "triangles": int(len(el.input_triangles)),
                  "element_triangles": int(len(el.tri_vertices)), "steps": self.step,
                  "shots": st.shots, "gathers": st.gathers, "rays": self.visibility.rays_cast,
-                 "rows_computed": self.ff.rows_computed, "rows_cached": len(self.ff.cache),
+                 "rows_computed": self.ff.rows_computed, "rows_cached": self.ff.rows_cached,
                  "degenerate_triangles": el.degenerate,
                  "occluder_triangles": self.stats_occluders["triangles_out"]}
         res = Result(
@@ -338,7 +320,7 @@ class Solver:
         """
         st = self.state
         rho_max = st.rho.max(0)
-        if hasattr(self.rows, "times"):      # the whole matrix, float32 or float16 tiles
+        if self.rows.whole:                  # float32 or float16 tiles: r exactly
             s_max = self._row_sum_max
             FB = self.rows.times(st.B) / st.A[:, None]
             r = np.abs(st.E + st.rho * FB - st.B).max(0)

@@ -3,7 +3,7 @@
 Installs the built extension zip into a temporary Blender user folder, bakes a
 small scene through the installed add-on with the *bundled* embreex, numba and
 llvmlite (the venv's copies are blocked from importing), checks that the bake
-ran the compiled kernels (the installed `solver.jit` is AVAILABLE, its kernels
+ran the compiled kernels (the installed `solver.transport.kernels` is AVAILABLE, its kernels
 have compiled signatures and their cache files sit in the installed
 extension), uninstalls, and prints 'OK'. Each NAME==VERSION must be the
 version imported (the pins bundled for this Python).
@@ -56,10 +56,10 @@ for name in BUNDLED:
         assert mod.__version__ == EXPECT[name], (name, mod.__version__, EXPECT[name])
     print(name, getattr(mod, "__version__", "?"), "from", mod.__file__)
 
-jit = importlib.import_module(PKG + ".solver.jit")
-assert jit.AVAILABLE, f"the installed extension's solver.jit fell back to numpy: {jit.WHY_NOT}"
-print("solver.jit backend:", jit.backend())
-assert not glob.glob(os.path.join(EXT, "solver", "__pycache__", "**", "*.nb[ic]"), recursive=True), \
+jit = importlib.import_module(PKG + ".solver.transport.kernels")
+assert jit.AVAILABLE, f"the installed extension's solver.transport.kernels fell back to numpy: {jit.WHY_NOT}"
+print("solver.transport.kernels backend:", jit.backend())
+assert not glob.glob(os.path.join(EXT, "solver", "**", "*.nb[ic]"), recursive=True), \
     "the zip shipped a numba cache"
 
 build = importlib.import_module(PKG + ".operators.build")
@@ -76,10 +76,10 @@ print("baked", bpy.context.scene.radiosity_stats.elements, f"elements in {second
 # numba's cache (cache=True) was written next to the installed solver.
 kernels = {n: v for n, v in vars(jit).items() if hasattr(v, "py_func") and hasattr(v, "signatures")}
 ran = sorted(n for n, v in kernels.items() if v.signatures)
-assert kernels and ran, f"no compiled kernel of solver.jit ran in the bake: {sorted(kernels)}"
+assert kernels and ran, f"no compiled kernel of solver.transport.kernels ran in the bake: {sorted(kernels)}"
 print("kernels run:", ", ".join(ran))
-cache = glob.glob(os.path.join(EXT, "solver", "__pycache__", "**", "jit.*.nbi"), recursive=True)
-assert cache, "no numba cache in the installed extension's solver/__pycache__"
+cache = glob.glob(os.path.join(EXT, "solver", "**", "kernels.*.nbi"), recursive=True)
+assert cache, "no numba cache in the installed extension's solver/transport/__pycache__"
 print(len(cache), "numba cache index files in the installed extension")
 
 repos = [r.module for r in bpy.context.preferences.extensions.repos]

@@ -1,7 +1,7 @@
 """Small scene builders shared by the solver tests (no bpy)."""
 import numpy as np
 
-from solver.scene import SceneArrays
+from interleaved_radiosity.solver.scene import SceneArrays
 
 
 def quads_to_arrays(quads, reflectance=0.5, emission=0.0, two_sided=False):

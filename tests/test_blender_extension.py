@@ -45,25 +45,33 @@ def test_kernel_warm_up_thread_loads_the_compiled_kernels():
     import threading
 
     import interleaved_radiosity
-    from interleaved_radiosity.solver import jit
-    assert jit.AVAILABLE, jit.WHY_NOT
+    from interleaved_radiosity.solver.transport import kernels
+    assert kernels.AVAILABLE, kernels.WHY_NOT
     t = interleaved_radiosity._warm_up_kernels()
     assert isinstance(t, threading.Thread) and t.name == "radiosity-warm-up"
     t.join(timeout=120)
     assert not t.is_alive()
-    assert jit.classify_pairs.signatures and jit.level_sum.signatures
+    assert kernels.classify_pairs.signatures and kernels.level_sum.signatures
 
 
 def test_kernel_cache_works_under_both_import_names(tmp_path):
-    """The same jit.py imported as `solver.jit` (tests) and as the add-on's module (Blender, CLI).
+    """The same kernels.py imported as `interleaved_radiosity...` (the venv, the CLI)
+    and as an installed extension's `bl_ext.<repo>.interleaved_radiosity...`.
 
     numba's cache is keyed by file but rebuilds kernels by module name: one
-    shared cache made the add-on fail with "No module named 'solver'" after
-    the tests had run. Each order, each in a fresh process.
+    shared cache made the add-on fail with "No module named ..." after the
+    tests had run. Each order, each in a fresh process.
     """
-    as_solver = f"import sys; sys.path.insert(0, {REPO!r}); import solver.jit as j; j.warm_up(); print(j.__name__)"
-    as_addon = "import interleaved_radiosity.solver.jit as j; j.warm_up(); print(j.__name__)"
+    ext = tmp_path / "bl_ext" / "user_default"
+    ext.mkdir(parents=True)
+    (tmp_path / "bl_ext" / "__init__.py").write_text("")
+    (ext / "__init__.py").write_text("")
+    (ext / "interleaved_radiosity").symlink_to(REPO)
+    code = ("import sys; sys.path.insert(0, {root!r}); from {pkg}.solver.warm_up import warm_up; warm_up(); "
+            "from {pkg}.solver.transport import kernels as k; assert k.AVAILABLE, k.WHY_NOT; print(k.__name__)")
+    as_venv = code.format(root=str(tmp_path), pkg="interleaved_radiosity")
+    as_addon = code.format(root=str(tmp_path), pkg="bl_ext.user_default.interleaved_radiosity")
     env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "NUMBA_CACHE_DIR")}
-    for code in (as_solver, as_addon, as_solver, as_addon):
+    for code in (as_venv, as_addon, as_venv, as_addon):
         p = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, env=env, capture_output=True, text=True)
         assert p.returncode == 0, p.stderr[-2000:]

@@ -51,7 +51,7 @@ def test_one_zip_per_platform_with_its_wheels(zips):
         assert not [n for n in names if n.endswith((".nbi", ".nbc", ".pyc"))], z
         assert not [n for n in names if n.split("/")[0] in build_extension.SKIP - {"wheels"}], z
         for required in ("blender_manifest.toml", "__init__.py", "operators/bake.py", "ui/panel.py",
-                         "solver/jit.py"):
+                         "solver/transport/kernels.py"):
             assert required in names
         manifest = zipfile.ZipFile(z).read("blender_manifest.toml").decode()
         assert "wheels" in manifest and plat in manifest
@@ -72,5 +72,5 @@ def test_linux_zip_installs_bakes_with_bundled_numba_and_uninstalls(zips, tmp_pa
                         linux, str(user), *pins], capture_output=True, text=True, timeout=600,
                        cwd=str(tmp_path), env=env)
     assert r.returncode == 0 and r.stdout.strip().endswith("OK"), r.stdout[-3000:] + r.stderr[-3000:]
-    assert "solver.jit backend: numba " in r.stdout, r.stdout[-3000:]
+    assert "solver.transport.kernels backend: numba " in r.stdout, r.stdout[-3000:]
     print(r.stdout)

@@ -2,10 +2,10 @@
 import numpy as np
 import pytest
 
-from solver import SolveOptions, solve
-from solver.adaptive import error_on, locate, solve_adaptive, vertex_contrast
-from solver.mesh import build_elements
-from solver.scenes import cornell_box, to_arrays
+from interleaved_radiosity.solver import SolveOptions, solve
+from interleaved_radiosity.solver.adaptive import error_on, locate, solve_adaptive, vertex_contrast
+from interleaved_radiosity.solver.geometry.elements import build_elements
+from interleaved_radiosity.solver.scenes import cornell_box, to_arrays
 
 
 @pytest.fixture(scope="module")

@@ -2,9 +2,9 @@
 import numpy as np
 import pytest
 
-from solver import SolveOptions, solve
-from solver.error import perror_stats
-from solver.scenes import closed_box, cornell_box, to_arrays
+from interleaved_radiosity.solver import SolveOptions, solve
+from interleaved_radiosity.solver.iterate.error import perror_stats
+from interleaved_radiosity.solver.scenes import closed_box, cornell_box, to_arrays
 
 from solver_helpers import quads_to_arrays
 

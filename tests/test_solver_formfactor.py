@@ -2,11 +2,12 @@
 import numpy as np
 import pytest
 
-from solver import jit
-from solver.formfactor import FormFactors
-from solver.mesh import build_elements
-from solver.scenes import closed_box, to_arrays
-from solver.visibility import Visibility
+from interleaved_radiosity.solver.geometry.elements import build_elements
+from interleaved_radiosity.solver.geometry.visibility import Visibility
+from interleaved_radiosity.solver.scenes import closed_box, cornell_box, to_arrays
+from interleaved_radiosity.solver.transport import kernels
+from interleaved_radiosity.solver.transport.formfactor import FormFactors
+from interleaved_radiosity.solver.warm_up import warm_up
 
 from solver_helpers import quads_to_arrays
 
@@ -19,8 +20,8 @@ WALL = [(0, 0, 0), (0, 0, 1), (1, 0, 1), (1, 0, 0)]        # y = 0, faces +y
 def backend(request, monkeypatch):
     """Both pair backends face the same oracles (numba compiled kernels, numpy fallback)."""
     if request.param == "numba":
-        assert jit.AVAILABLE, f"numba did not import ({jit.WHY_NOT}): make venv installs it"
-    monkeypatch.setattr(jit, "AVAILABLE", request.param == "numba")
+        assert kernels.AVAILABLE, f"numba did not import ({kernels.WHY_NOT}): make venv installs it"
+    monkeypatch.setattr(kernels, "AVAILABLE", request.param == "numba")
     return request.param
 
 
@@ -67,13 +68,13 @@ def test_occluder_blocks_the_view(backend):
 def closed_room(request):
     arr = to_arrays(closed_box(cells=5), two_sided_emitters=False).validated()
     el = build_elements(arr)
-    saved = jit.AVAILABLE
-    jit.AVAILABLE = request.param == "numba" and saved
+    saved = kernels.AVAILABLE
+    kernels.AVAILABLE = request.param == "numba" and saved
     try:
         ff = FormFactors(el, Visibility(arr.vertices[arr.triangles]), cache_memory_mb=0)
         ff.dense()     # near field computed under this backend
     finally:
-        jit.AVAILABLE = saved
+        kernels.AVAILABLE = saved
     ff._dense = None   # rows below are computed afresh (ff.jit keeps the backend)
     return el, ff
 
@@ -107,20 +108,19 @@ def test_row_cache_respects_its_budget():
 
 def test_compiled_and_numpy_pairs_agree():
     """Every tier (near, mid, far, emitter pairs, occluders) in both backends."""
-    from solver.scenes import cornell_box
-    assert jit.AVAILABLE, f"numba did not import ({jit.WHY_NOT}): make venv installs it"
+    assert kernels.AVAILABLE, f"numba did not import ({kernels.WHY_NOT}): make venv installs it"
     arr = to_arrays(cornell_box(cell_size=0.07)).validated()
     el = build_elements(arr)
     vis = Visibility(arr.vertices[arr.triangles])
     out = {}
     for use in (True, False):
-        saved = jit.AVAILABLE
-        jit.AVAILABLE = use
+        saved = kernels.AVAILABLE
+        kernels.AVAILABLE = use
         try:
             ff = FormFactors(el, vis, cache_memory_mb=0)
             out[use] = ff.dense()
         finally:
-            jit.AVAILABLE = saved
+            kernels.AVAILABLE = saved
         assert min(ff.pairs.values()) > 100, ff.pairs   # every tier exercised
     a, b = out[True], out[False]
     assert np.abs(a - b).max() <= 1e-5 * np.abs(b).max()
@@ -139,11 +139,11 @@ def test_row_sums_from_the_mirror_pass_match_the_matrix():
 
 def test_warm_up_runs_every_kernel_the_matrix_needs():
     """After warm_up, every compiled kernel the matrix and its rows use has a signature."""
-    assert jit.AVAILABLE, f"numba did not import ({jit.WHY_NOT}): make venv installs it"
-    jit.warm_up()
-    kernels = ["classify_pairs", "apply_visibility", "mirror_tiles", "near_points", "level_sum"]
-    missing = [k for k in kernels if not getattr(jit, k).signatures]
+    assert kernels.AVAILABLE, f"numba did not import ({kernels.WHY_NOT}): make venv installs it"
+    warm_up()
+    names = ["classify_pairs", "apply_visibility", "mirror_tiles", "near_points", "level_sum"]
+    missing = [k for k in names if not getattr(kernels, k).signatures]
     assert not missing, missing
     # blocks of the whole matrix write into strided views of it: that layout too
-    layouts = {sig[7].layout for sig in jit.classify_pairs.signatures}
+    layouts = {sig[7].layout for sig in kernels.classify_pairs.signatures}
     assert {"C", "A"} <= layouts, layouts

@@ -3,9 +3,10 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from solver import SolveOptions, solve
-from solver import methods
-from solver.scenes import closed_box, to_arrays
+from interleaved_radiosity.solver import SolveOptions, solve
+from interleaved_radiosity.solver.iterate import methods
+from interleaved_radiosity.solver.transport.dense import DenseMatrix
+from interleaved_radiosity.solver.scenes import closed_box, to_arrays
 
 from solver_helpers import random_dense_system
 
@@ -25,7 +26,7 @@ def test_furnace(method, rho):
 
 
 def _run_ops(A, F, rho, E, ops):
-    rows = methods.DenseRows(F, A)
+    rows = DenseMatrix.from_factors(F, A)
     st_ = methods.State(rows, A, rho, E)
     PF = rho[:, None, :] * F[:, :, None]  # (n,n,3): (P F)_ij per channel
     pf = lambda x: np.einsum("ijc,jc->ic", PF, x)
@@ -66,7 +67,7 @@ def test_gathering_twice_does_not_take_the_same_energy_twice():
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_every_method_converges_to_the_exact_solution(method, seed):
     A, F, rho, E = random_dense_system(np.random.default_rng(seed), 30)
-    st_ = methods.State(methods.DenseRows(F, A), A, rho, E)
+    st_ = methods.State(DenseMatrix.from_factors(F, A), A, rho, E)
     steps = methods.make_steps(method, st_, shots_per_session=7, gathers_per_session=3)
     Bstar = methods.exact(F, rho, E)
     for _ in range(20000):
@@ -78,7 +79,7 @@ def test_every_method_converges_to_the_exact_solution(method, seed):
 
 def test_interleaved_gathers_the_least_covered_elements():
     A, F, rho, E = random_dense_system(np.random.default_rng(5), 20)
-    st_ = methods.State(methods.DenseRows(F, A), A, rho, E)
+    st_ = methods.State(DenseMatrix.from_factors(F, A), A, rho, E)
     steps = methods.interleaved(st_, 4, 3)
     kinds = [next(steps) for _ in range(7)]
     assert kinds == ["shot"] * 4 + ["gather"] * 3
@@ -88,7 +89,7 @@ def test_interleaved_without_the_credit_would_overshoot():
     """The failure DESIGN.md warns about is real: the credit is what prevents it."""
     A, F, rho, E = random_dense_system(np.random.default_rng(7), 10)
     Bstar = methods.exact(F, rho, E)
-    st_ = methods.State(methods.DenseRows(F, A), A, rho, E)
+    st_ = methods.State(DenseMatrix.from_factors(F, A), A, rho, E)
     for _ in range(3):                     # gather at 1 three times, forgetting K
         g = rho[1] * (F[1] @ st_.U)
         st_.B[1] += g
@@ -111,7 +112,7 @@ def test_auto_picks_gathering_with_the_whole_matrix_and_balances_without():
 
 def test_auto_balance_keeps_the_invariant_and_adapts():
     A, F, rho, E = random_dense_system(np.random.default_rng(11), 40)
-    st_ = methods.State(methods.DenseRows(F, A), A, rho, E)
+    st_ = methods.State(DenseMatrix.from_factors(F, A), A, rho, E)
     steps = methods.auto_balance(st_, 8, 4)
     Bstar = methods.exact(F, rho, E)
     PF = rho[:, None, :] * F[:, :, None]

@@ -2,15 +2,15 @@
 import numpy as np
 import pytest
 
-from solver import SolveOptions, solve
-from solver.error import perror_stats
-from solver.formfactor import FormFactors
-from solver.mesh import build_elements
-from solver.methods import State
-from solver.packed import packed_bytes
-from solver.scenes import closed_box, cornell_box, to_arrays
-from solver.sweeps import block_gauss_seidel
-from solver.visibility import Visibility
+from interleaved_radiosity.solver import SolveOptions, solve
+from interleaved_radiosity.solver.iterate.error import perror_stats
+from interleaved_radiosity.solver.transport.formfactor import FormFactors
+from interleaved_radiosity.solver.geometry.elements import build_elements
+from interleaved_radiosity.solver.iterate.methods import State
+from interleaved_radiosity.solver.transport.packed import packed_bytes
+from interleaved_radiosity.solver.scenes import closed_box, cornell_box, to_arrays
+from interleaved_radiosity.solver.iterate.sweeps import block_gauss_seidel
+from interleaved_radiosity.solver.geometry.visibility import Visibility
 
 
 def _budget_between(n):
@@ -43,7 +43,7 @@ def test_tile_gauss_seidel_matches_the_float32_sweeps(cornell):
     _, el, G, P = cornell
     a = State(None, el.area, el.reflectance, el.emission.copy())
     b = State(None, el.area, el.reflectance, el.emission.copy())
-    ga, gb = block_gauss_seidel(a, G), P.gauss_seidel(b)
+    ga, gb = block_gauss_seidel(a, G), P.sweeps(b)
     for _ in range(40 * -(-el.n // 256)):
         next(ga)
         next(gb)

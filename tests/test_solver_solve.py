@@ -2,10 +2,10 @@
 import numpy as np
 import pytest
 
-from solver import PointLight, SceneError, SolveOptions, Solver, SunLight, AreaLight, solve
-from solver.error import estimated_perror, perror, perror_stats
-from solver.mesh import corner_exitance
-from solver.scenes import cornell_box, to_arrays
+from interleaved_radiosity.solver import PointLight, SceneError, SolveOptions, Solver, SunLight, AreaLight, solve
+from interleaved_radiosity.solver.iterate.error import estimated_perror, perror, perror_stats
+from interleaved_radiosity.solver.geometry.elements import corner_exitance
+from interleaved_radiosity.solver.scenes import cornell_box, to_arrays
 
 from solver_helpers import quads_to_arrays
 

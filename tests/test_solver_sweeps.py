@@ -2,8 +2,8 @@
 import numpy as np
 import pytest
 
-from solver.methods import State, exact
-from solver.sweeps import block_gauss_seidel, jacobi
+from interleaved_radiosity.solver.iterate.methods import State, exact
+from interleaved_radiosity.solver.iterate.sweeps import block_gauss_seidel, jacobi
 
 from solver_helpers import random_dense_system
 

@@ -3,11 +3,11 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from solver.formfactor import FormFactors
-from solver.mesh import build_elements
-from solver.scenes import cornell_box, to_arrays
-from solver.visibility import Visibility
-from solver.vismesh import simplify
+from interleaved_radiosity.solver.transport.formfactor import FormFactors
+from interleaved_radiosity.solver.geometry.elements import build_elements
+from interleaved_radiosity.solver.scenes import cornell_box, to_arrays
+from interleaved_radiosity.solver.geometry.visibility import Visibility
+from interleaved_radiosity.solver.geometry.occluders import simplify
 
 
 def grid(cells, k=6, z=0.0, size=1.0):

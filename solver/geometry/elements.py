@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .scene import SceneArrays
+from ..scene import SceneArrays
 
 # Relative to the scene diagonal squared: triangles smaller than this are
 # degenerate (zero area, collinear or repeated vertices) and get no element.

@@ -15,8 +15,8 @@ import time
 
 import numpy as np
 
-from . import jit
-from .geometry import clip_triangles, point_polygon_factor, subtriangle_points
+from . import kernels
+from .analytic import clip_triangles, point_polygon_factor, subtriangle_points
 
 # Tiers by distance / (diameter_i + diameter_j): (upper bound, quadrature level).
 # Level L puts L^2 points on each source triangle (and 4 L^2 for the
@@ -96,9 +96,9 @@ def _unoccluded(el, src, dst, level, rec, sigma=None, rw=None):
         pts = pts.reshape(P, -1, 3)
         w = w.reshape(P, -1)
     nrm = np.broadcast_to(el.normal[src][:, None, :], pts.shape)
-    if jit.AVAILABLE:
+    if kernels.AVAILABLE:
         f = np.empty(pts.shape[:2])
-        jit.point_polygons_factor(np.ascontiguousarray(pts, np.float64), np.ascontiguousarray(el.normal[src]),
+        kernels.point_polygons_factor(np.ascontiguousarray(pts, np.float64), np.ascontiguousarray(el.normal[src]),
                                   np.ascontiguousarray(rec, np.float64), np.ascontiguousarray(rw, np.float64), f)
     else:
         f = point_polygon_factor(pts[:, :, None, :], nrm[:, :, None, :], rec[:, None])   # (P,S,K)
@@ -146,7 +146,7 @@ def _quadrature(el, vis, src, dst, level, sigma, outline=None):
         if not whole.all():
             outline = None
     rec, rw = _receivers(el, src, dst, outline)
-    if jit.AVAILABLE and level > 0:
+    if kernels.AVAILABLE and level > 0:
         return _quadrature_jit(el, vis, src, dst, level, rec, rw)
     pts, nrm, w, f = _unoccluded(el, src, dst, level, rec, sigma, rw)
     if level == 0:
@@ -181,7 +181,7 @@ def _visible_share(g, f, w, v):
 
 
 def _quadrature_jit(el, vis, src, dst, level, rec, rw):
-    """`_quadrature` with the points, factors and rays from the compiled kernels (jit.py)."""
+    """`_quadrature` with the points, factors and rays from the compiled kernels (kernels.py)."""
     P, S = len(src), 2 * level * level
     ts = np.ascontiguousarray(el.tris[src])
     tws = np.ascontiguousarray(el.tri_weight[src], np.float64)
@@ -191,7 +191,7 @@ def _quadrature_jit(el, vis, src, dst, level, rec, rw):
     f, w, v = np.empty((P, S)), np.empty((P, S)), np.empty((P, S))
     o, d = np.empty((P * S, 3), np.float32), np.empty((P * S, 3), np.float32)
     t, ray_of = np.empty(P * S, np.float32), np.empty(P * S, np.int64)
-    k = jit.near_points(ts, tws, ns, rec, rw, np.ascontiguousarray(el.tris[dst]),
+    k = kernels.near_points(ts, tws, ns, rec, rw, np.ascontiguousarray(el.tris[dst]),
                         np.ascontiguousarray(el.tri_weight[dst], np.float64), np.ascontiguousarray(el.normal[dst]),
                         level, float(vis.eps), f, w, v, o, d, t, ray_of)
     if k:
@@ -200,6 +200,6 @@ def _quadrature_jit(el, vis, src, dst, level, rec, rw):
         vis._count(k, time.perf_counter() - t0)
         v.reshape(-1)[ray_of[:k]] = np.asarray(hit) != 0       # 0 = occluded, -1 = free
     g2 = np.empty(P)
-    jit.level_sum(ts, tws, ns, rec, rw, 2 * level, g2)
+    kernels.level_sum(ts, tws, ns, rec, rw, 2 * level, g2)
     g = np.maximum((4 * g2 - (f * w).sum(1)) / 3, 0.0)
     return _visible_share(g, f, w, v)

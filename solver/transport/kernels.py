@@ -7,7 +7,7 @@ live pair (measured single-threaded on the 5,188-element Cornell box: T2
 block does all three without temporaries. It releases the GIL, so the
 visibility pool's two threads run it side by side as they run Embree.
 
-The arithmetic is the same float32 sequence as `geometry.t2_kernel` (no
+The arithmetic is the same float32 sequence as `analytic.t2_kernel` (no
 fastmath, so no reassociation or fused multiply-adds: every pair gets the
 same bits however the loop is vectorised), which keeps G exactly symmetric
 between a row computed alone and the whole matrix. Against the numpy path
@@ -17,7 +17,7 @@ relative (tested within 1e-5).
 
 Kernels are cached on disk (numba's cache=True, next to this file): a
 fresh install compiles them once (~1.5 s), a new process loads them
-(~0.2 s); `warm_up()` does that ahead of the first bake.
+(~0.2 s); `solver.warm_up` does that ahead of the first bake.
 
 RADIOSITY_NO_JIT=1 in the environment forces the numpy path.
 """
@@ -26,6 +26,8 @@ from __future__ import annotations
 import os
 
 import numpy as np
+
+from .fields import AREA, CX, CY, CZ, DIAM, NX, NY, NZ, Q, S1X, S1Y, S1Z, S2X, S2Y, S2Z
 
 try:
     if os.environ.get("RADIOSITY_NO_JIT"):
@@ -43,30 +45,14 @@ def backend() -> str:
     return f"numba {numba.__version__}" if AVAILABLE else "numpy"
 
 
-def warm_up():
-    """Compile or load every kernel on a tiny problem (the add-on runs this on a thread)."""
-    if not AVAILABLE:
-        return
-    from .formfactor import FormFactors
-    from .mesh import build_elements
-    from .scenes import cornell_box, to_arrays
-    from .visibility import Visibility
-    arr = to_arrays(cornell_box(cell_size=0.1)).validated()    # 272 elements: every tier
-    el = build_elements(arr)
-    vis = Visibility(arr.vertices[arr.triangles], threads=1)
-    ff = FormFactors(el, vis, cache_memory_mb=0)
-    G = ff._compute_dense()
-    ff.row(0)                                   # rows: contiguous outputs
-    ff._pairs_jit(np.arange(8, 16), np.arange(8, el.n), [], out=G[8:16, 8:])   # blocks: strided ones
-
-
 if AVAILABLE:
     _f32 = np.float32
     # numba keys its on-disk cache by source file, but a cached kernel
     # rebuilds its globals by module name: the same file imported as
-    # `solver.jit` (tests, benchmarks) and as `...interleaved_radiosity.solver.jit`
-    # (Blender, the CLI) would load each other's entries and fail with
-    # "No module named 'solver'" where only one name imports. So each module
+    # `interleaved_radiosity.solver.transport.kernels` (the venv, the CLI) and as
+    # `bl_ext.<repo>.interleaved_radiosity.solver.transport.kernels` (an installed
+    # extension) would load each other's entries and fail with "No module named ..."
+    # where only one name imports. So each module
     # name gets its own cache directory (under NUMBA_CACHE_DIR if the user
     # set one, else next to this file); it is fixed when a kernel is decorated.
     _cache_dir_before = numba.config.CACHE_DIR
@@ -76,26 +62,26 @@ if AVAILABLE:
 
     @njit(nogil=True, cache=True)
     def _p16(f, a, b):
-        """`geometry.p16_kernel` for one pair, source = the smaller area (ties: a), float64."""
-        if f[13, b] < f[13, a]:
+        """`analytic.p16_kernel` for one pair, source = the smaller area (ties: a), float64."""
+        if f[AREA, b] < f[AREA, a]:
             a, b = b, a
         h = np.sqrt(2.0)
         acc = 0.0
         for i in range(4):
             sgn_i = 1.0 if i < 2 else -1.0
-            ki = 6 + 3 * (i % 2)
+            ki = S1X + 3 * (i % 2)
             dax = h * sgn_i * np.float64(f[ki, a])
             day = h * sgn_i * np.float64(f[ki + 1, a])
             daz = h * sgn_i * np.float64(f[ki + 2, a])
             for j in range(4):
                 sgn_j = 1.0 if j < 2 else -1.0
-                kj = 6 + 3 * (j % 2)
-                rx = np.float64(f[0, b]) - np.float64(f[0, a]) + h * sgn_j * np.float64(f[kj, b]) - dax
-                ry = np.float64(f[1, b]) - np.float64(f[1, a]) + h * sgn_j * np.float64(f[kj + 1, b]) - day
-                rz = np.float64(f[2, b]) - np.float64(f[2, a]) + h * sgn_j * np.float64(f[kj + 2, b]) - daz
+                kj = S1X + 3 * (j % 2)
+                rx = np.float64(f[CX, b]) - np.float64(f[CX, a]) + h * sgn_j * np.float64(f[kj, b]) - dax
+                ry = np.float64(f[CY, b]) - np.float64(f[CY, a]) + h * sgn_j * np.float64(f[kj + 1, b]) - day
+                rz = np.float64(f[CZ, b]) - np.float64(f[CZ, a]) + h * sgn_j * np.float64(f[kj + 2, b]) - daz
                 d2 = rx * rx + ry * ry + rz * rz
-                al = rx * f[3, a] + ry * f[4, a] + rz * f[5, a]
-                be = -(rx * f[3, b] + ry * f[4, b] + rz * f[5, b])
+                al = rx * f[NX, a] + ry * f[NY, a] + rz * f[NZ, a]
+                be = -(rx * f[NX, b] + ry * f[NY, b] + rz * f[NZ, b])
                 if al > 0.0 and be > 0.0:
                     acc += al * be / (np.pi * d2 * d2)
         return acc / 16.0
@@ -107,47 +93,47 @@ if AVAILABLE:
         Branch-free over 1-D slices so that LLVM vectorises it (8 pairs an
         AVX2 instruction: ~2 ns a pair against ~25 ns written with 2-D
         indexing and branches). code: 0 no contribution (facing away), 1 far,
-        2 mid, 3 near. Same float32 operation sequence as `geometry.t2_kernel`.
+        2 mid, 3 near. Same float32 operation sequence as `analytic.t2_kernel`.
         """
         inv_pi = _f32(1.0 / np.pi)
         c4, c24, c8, half, one, zero = _f32(4.0), _f32(24.0), _f32(8.0), _f32(0.5), _f32(1.0), _f32(0.0)
-        cxa, cya, cza = f[0, a], f[1, a], f[2, a]
-        nxa, nya, nza = f[3, a], f[4, a], f[5, a]
-        s1xa, s1ya, s1za, s2xa, s2ya, s2za = f[6, a], f[7, a], f[8, a], f[9, a], f[10, a], f[11, a]
-        qa, Aa, Da = f[12, a], f[13, a], f[14, a]
+        cxa, cya, cza = f[CX, a], f[CY, a], f[CZ, a]
+        nxa, nya, nza = f[NX, a], f[NY, a], f[NZ, a]
+        s1xa, s1ya, s1za, s2xa, s2ya, s2za = f[S1X, a], f[S1Y, a], f[S1Z, a], f[S2X, a], f[S2Y, a], f[S2Z, a]
+        qa, Aa, Da = f[Q, a], f[AREA, a], f[DIAM, a]
         e = c0 + C
-        X, Y, Z = f[0, c0:e], f[1, c0:e], f[2, c0:e]
-        NX, NY, NZ = f[3, c0:e], f[4, c0:e], f[5, c0:e]
-        S1X, S1Y, S1Z = f[6, c0:e], f[7, c0:e], f[8, c0:e]
-        S2X, S2Y, S2Z = f[9, c0:e], f[10, c0:e], f[11, c0:e]
-        Q, A, D = f[12, c0:e], f[13, c0:e], f[14, c0:e]
+        X, Y, Z = f[CX, c0:e], f[CY, c0:e], f[CZ, c0:e]
+        NX_, NY_, NZ_ = f[NX, c0:e], f[NY, c0:e], f[NZ, c0:e]
+        S1X_, S1Y_, S1Z_ = f[S1X, c0:e], f[S1Y, c0:e], f[S1Z, c0:e]
+        S2X_, S2Y_, S2Z_ = f[S2X, c0:e], f[S2Y, c0:e], f[S2Z, c0:e]
+        Q_, A_, D_ = f[Q, c0:e], f[AREA, c0:e], f[DIAM, c0:e]
         for c in range(C):
             rx = X[c] - cxa
             ry = Y[c] - cya
             rz = Z[c] - cza
-            nxb, nyb, nzb = NX[c], NY[c], NZ[c]
+            nxb, nyb, nzb = NX_[c], NY_[c], NZ_[c]
             d2 = rx * rx + ry * ry + rz * rz
             al = rx * nxa + ry * nya + rz * nza
             be = -(rx * nxb + ry * nyb + rz * nzb)
-            span = Da + D[c]
+            span = Da + D_[c]
             span2 = span * span
             inv = one / d2
             ca = -c4 * qa * be
-            cb = -c4 * Q[c] * al
+            cb = -c4 * Q_[c] * al
             ra = rx * s1xa + ry * s1ya + rz * s1za
             ga = nxb * s1xa + nyb * s1ya + nzb * s1za
             ca = ca + (c24 * ra * ra * inv) * be + c8 * ga * ra
-            rb = -(rx * S1X[c] + ry * S1Y[c] + rz * S1Z[c])
-            gb = nxa * S1X[c] + nya * S1Y[c] + nza * S1Z[c]
+            rb = -(rx * S1X_[c] + ry * S1Y_[c] + rz * S1Z_[c])
+            gb = nxa * S1X_[c] + nya * S1Y_[c] + nza * S1Z_[c]
             cb = cb + (c24 * rb * rb * inv) * al + c8 * gb * rb
             ra = rx * s2xa + ry * s2ya + rz * s2za
             ga = nxb * s2xa + nyb * s2ya + nzb * s2za
             ca = ca + (c24 * ra * ra * inv) * be + c8 * ga * ra
-            rb = -(rx * S2X[c] + ry * S2Y[c] + rz * S2Z[c])
-            gb = nxa * S2X[c] + nya * S2Y[c] + nza * S2Z[c]
+            rb = -(rx * S2X_[c] + ry * S2Y_[c] + rz * S2Z_[c])
+            gb = nxa * S2X_[c] + nya * S2Y_[c] + nza * S2Z_[c]
             cb = cb + (c24 * rb * rb * inv) * al + c8 * gb * rb
             v = (al * be + half * (al * ca + be * cb) * inv) * (inv * inv) * inv_pi
-            v = max(v, zero) * (Aa * A[c])
+            v = max(v, zero) * (Aa * A_[c])
             is_near = d2 < near_r2 * span2
             live = (al > zero) and (be > zero) and not is_near
             out[c] = v if live else zero
@@ -197,7 +183,7 @@ if AVAILABLE:
                 mid[nl] = 0
                 if k == 2:
                     mid[nl] = 1
-                    val[r, c] = _p16(f, a, b) * (f[13, a] * f[13, b])
+                    val[r, c] = _p16(f, a, b) * (f[AREA, a] * f[AREA, b])
                 for x in range(3):
                     o[nl, x] = rp[a, x]
                     d[nl, x] = rp[b, x] - rp[a, x]
@@ -255,7 +241,7 @@ if AVAILABLE:
 
     @njit(nogil=True, cache=True)
     def _bary(L):
-        """Barycentric (b1, b2) of the L^2 midpoints of `geometry.subtriangle_points`."""
+        """Barycentric (b1, b2) of the L^2 midpoints of `analytic.subtriangle_points`."""
         out = np.empty((L * L, 2))
         m = 0
         for i in range(L):
@@ -270,7 +256,7 @@ if AVAILABLE:
     @njit(nogil=True, cache=True)
     def _contour(px, py, pz, nx, ny, nz, poly, weight, p, u):
         """sum_k weight[p,k] F(point -> poly[p,k]): Lambert's contour formula, as
-        `geometry.point_polygon_factor` (float64; u: (M,3) scratch)."""
+        `analytic.point_polygon_factor` (float64; u: (M,3) scratch)."""
         K, M = poly.shape[1], poly.shape[2]
         acc = 0.0
         for k in range(K):
@@ -312,7 +298,7 @@ if AVAILABLE:
 
         tris (P,T,3,3) source triangles with weights tri_w (P,T), nrm (P,3);
         poly/weight the clipped receiver as in point_polygons_factor. The
-        points are those of `geometry.subtriangle_points` (L^2 per triangle,
+        points are those of `analytic.subtriangle_points` (L^2 per triangle,
         weight area / L^2), generated here instead of stored: the level-2L
         partner of the Richardson step needs only this sum.
         """

@@ -161,26 +161,12 @@ def t2_kernel(r, na, nb, sa, sb, qa, qb):
     return np.where((al > 0) & (be > 0), np.maximum(val, 0.0), 0.0), d2, al, be
 
 
-def c4_factor(src_pts, src_normal, rec_tris, rec_weight):
-    """Source sigma points (P,4,3) -> receiver triangles (P,2,3,3): mean point factor.
-
-    The receiver is integrated exactly (contour formula, clipped to each
-    point's hemisphere), the source with the 4-point degree-3 rule
-    c +- sqrt(2) s_k: error ~ (diam_src/d)^4 with small constants.
-    """
-    P, S = src_pts.shape[:2]
-    p = np.broadcast_to(src_pts[:, :, None, :], (P, S, 2, 3))
-    nrm = np.broadcast_to(src_normal[:, None, None, :], (P, S, 2, 3))
-    f = point_triangles_factor(p, nrm, np.broadcast_to(rec_tris[:, None], (P, S, 2, 3, 3)))
-    return (f * rec_weight[:, None, :]).sum(-1).mean(-1)
-
-
 def p16_kernel(ca, na, sa, cb, nb, sb):
     """Mean point kernel over 4 x 4 sigma points (c +- sqrt(2) s_k on each side).
 
     (P,3) centroids/normals, (P,2,3) sigma vectors. The product of two
     degree-3 rules: ~4x more accurate than T2 at 1.5-3 diameters, with pure
-    kernel evaluations (no contour), so ~50x cheaper than C4.
+    kernel evaluations (no contour).
     """
     h = np.sqrt(2.0)
     da = h * np.concatenate([sa, -sa], axis=1)          # (P,4,3) offsets on a

@@ -1,11 +1,12 @@
 """The iterative methods, as generators of steps over a shared state.
 
-Every method works on a `rows` provider with `row(i) -> G_i` (the symmetric
+Every method works on a `rows` storage (rows.py: `row(i) -> G_i`, the symmetric
 throughput A_i F_ij as a float64 vector), the element areas, reflectances and
 initial exitances. Each `next()` performs one step (one row of work) and yields
 its kind. The driver in solve.py decides when to stop.
 
-Bookkeeping (DESIGN.md section 3): B radiosity, U unshot, K credit. After any
+Bookkeeping (docs/solver.md, "Keeping the interleaving exact"): B radiosity,
+U unshot, K credit. After any
 sequence of shots and gathers the true residual E + P F B - B equals
 P F U - K, with 0 <= K <= P F U, so interleaving never double-counts energy.
 """
@@ -13,20 +14,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from .sweeps import block_gauss_seidel
-
-
-class DenseRows:
-    """Rows of a given dense F (tests, the exact solve): G = A_i F_ij."""
-
-    def __init__(self, F, area):
-        self.G = np.asarray(F, float) * np.asarray(area, float)[:, None]
-        self.n = len(area)
-        self.rows_computed = 0
-
-    def row(self, i):
-        self.rows_computed += 1
-        return self.G[i]
 
 
 class State:
@@ -188,16 +175,13 @@ def auto_balance(st: State, shots_per_session: int, gathers_per_session: int):
 def gathering(st: State):
     """Gauss-Seidel sweeps; U holds each element's change at its last update.
 
-    With the whole matrix in memory the sweep goes by blocks of rows (Jacobi
-    inside a block, Gauss-Seidel between blocks; sweeps.py): one matrix
-    product per block instead of a Python step per row.
+    With the whole matrix in memory the storage sweeps by blocks of rows
+    (Jacobi inside a block, Gauss-Seidel between blocks; sweeps.py): one
+    matrix product per block instead of a Python step per row.
     """
     n = len(st.A)
-    G = getattr(st.rows, "G", None)
-    if G is not None:
-        yield from block_gauss_seidel(st, G)   # endless; it sets U itself
-    if hasattr(st.rows, "gauss_seidel"):       # float16 tiles (packed.py)
-        yield from st.rows.gauss_seidel(st)
+    if st.rows.whole:
+        yield from st.rows.sweeps(st)          # endless; it sets U itself
     st.U = st.E.copy()
     while True:
         for i in range(n):
@@ -232,7 +216,7 @@ def make_steps(method, st: State, shots_per_session=100, gathers_per_session=25)
         # With the whole matrix in memory, block Gauss-Seidel reaches 1% in a
         # fraction of the progressive methods' time (benchmarks/README.md);
         # without it, interleaving with the measured balance.
-        if getattr(st.rows, "G", None) is not None or hasattr(st.rows, "gauss_seidel"):
+        if st.rows.whole:
             st.auto_choice = "gathering"
             return gathering(st)
         st.auto_choice = "auto_balance"

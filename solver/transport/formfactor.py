@@ -9,21 +9,19 @@ that depends only on the pair, so a row computed alone and the same pair
 seen from the other row give bit-identical values. Tiers by the distance
 ratio d / (diam_a + diam_b):
   < 1.5  near field (nearfield.py): Richardson quadrature, several rays;
-  < 3    mid kernel (MID_KERNEL): "p16", 16 sigma-point pairs between the two
-         elements; "c4", 4 sigma points on the smaller element to an exact
-         contour on the other, is kept for comparison;
+  < 3    mid kernel P16: 16 sigma-point pairs between the two elements;
   >= 3   T2: point kernel with its covariance correction, in float32 over
          whole blocks of pairs (the vast majority: ~85% of pairs on a
          5,000-element Cornell box).
 Mid and far pairs get one centre-to-centre ray (float32, built in bulk,
-pairs facing away culled without a ray). See geometry.py for the measured
-error of each kernel.
+pairs facing away culled without a ray). See analytic.py for the error of
+each kernel.
 
 Speed comes from working on blocks of rows x columns (~10^5 pairs a call),
-each one compiled pass (jit.py: tiers, kernels, rays; numpy when numba is
+each one compiled pass (kernels.py: tiers, kernels, rays; numpy when numba is
 missing) and one Embree call, with blocks run on the visibility pool's
 threads (numba, numpy and Embree all release the GIL). Rays are traced
-against the occlusion mesh (vismesh.py). The whole matrix is float32 n x n,
+against the occlusion mesh (geometry/occluders.py). The whole matrix is float32 n x n,
 or float16 upper-triangle tiles (packed.py) when only those fit.
 """
 from __future__ import annotations
@@ -33,46 +31,29 @@ from collections import OrderedDict
 
 import numpy as np
 
-from . import jit
-from .geometry import c4_factor, p16_kernel, sigma_vectors, t2_kernel
+from ..iterate.rows import Rows
+from . import fields, kernels
+from .analytic import p16_kernel, sigma_vectors, t2_kernel
 from .nearfield import NEAR_RATIO, facing, near_G, outlines
 from .packed import TILE, PackedMatrix, packed_bytes
 
-EMITTER_RAYS = 4          # extra rays per mid/far pair that involves an emitter (jit.py has 4 built in)
+EMITTER_RAYS = 4          # extra rays per mid/far pair that involves an emitter (kernels.py has 4 built in)
 MID_RATIO = 3.0          # below: the mid kernel; at and above: T2
-MID_KERNEL = "p16"       # "p16" (16 sigma-point pairs) or "c4" (4 points to an exact contour)
 COVER_PROBE = 0.05       # probe length / element diameter: contact occluders only
 BLOCK_PAIRS = 1 << 17    # pairs per block: arrays of 0.5 MB stay in L2
 MIRROR_TILE = 256        # square tiles of the mirror pass (a few hundred pages each)
-_C4_CHUNK = 4096
+_MID_CHUNK = 4096         # pairs per numpy P16 call
 
 
-class _DenseCache:
-    """The whole matrix as the cache: len() and membership like the row cache."""
-
-    def __init__(self, G, owner):
-        self.G = G
-        self.owner = owner
-
-    def clear(self):
-        """The caller took the matrix: free it and stay with rows on demand."""
-        self.owner._dense = None
-        self.owner.cache = OrderedDict()
-        self.owner.prefetch = "never"
-
-    def __len__(self):
-        return len(self.G)
-
-    def __contains__(self, i):
-        return 0 <= i < len(self.G)
-
-
-class FormFactors:
+class FormFactors(Rows):
     """G rows with a cache under `cache_memory_mb`.
 
     prefetch: "auto" computes the whole matrix in blocks on the first row
     request when it fits the budget (every method then reads rows for free),
-    "never" keeps to rows on demand (LRU cache of float32 rows).
+    "never" keeps to rows on demand (LRU cache of float32 rows). The solver
+    takes the whole matrix into its own storage (dense.py, packed.py) when it
+    fits; this class then serves the rows the iteration never reads (incident
+    light at black elements) and the LRU rows when nothing fits.
     """
 
     def __init__(self, elements, visibility, cache_memory_mb: float = 1024.0, prefetch: str = "auto"):
@@ -83,7 +64,7 @@ class FormFactors:
         self.cache = OrderedDict()
         self.cache_limit = int(self.budget // max(1, 4 * n))
         self.prefetch = prefetch
-        self.jit = jit.AVAILABLE and EMITTER_RAYS == 4
+        self.jit = kernels.AVAILABLE and EMITTER_RAYS == 4
         self.rows_computed = 0
         self.seconds = 0.0
         self.pairs = {"near": 0, "mid": 0, "far": 0}
@@ -96,9 +77,7 @@ class FormFactors:
         self._s = s
         self._cover(s)
         self._area_open = e.area * self.open_frac
-        fields = [*(e.centroid - centre).T, *e.normal.T, *s[:, 0].T, *s[:, 1].T,
-                  (s ** 2).sum((1, 2)), e.area * self.open_frac, e.diameter]
-        self._f = np.ascontiguousarray(np.array(fields, np.float32))  # (16, n)
+        self._f = fields.pack(e.centroid - centre, e.normal, s, self._area_open, e.diameter)
         self._pts = e.tris.reshape(n, 6, 3)
         self._outline = outlines(e) if n else None
         self._plane_d = np.einsum("ij,ij->i", e.normal, e.centroid)
@@ -201,7 +180,6 @@ class FormFactors:
         if self._dense is None:
             t0 = time.perf_counter()
             self._dense = self._compute_dense()
-            self.cache = _DenseCache(self._dense, self)
             self.rows_computed += self.n
             self.seconds += time.perf_counter() - t0
         return self._dense
@@ -216,8 +194,23 @@ class FormFactors:
         self.rows_computed += self.n
         if self.fits_dense() and self.budget > 0:
             self._dense = G
-            self.cache = _DenseCache(G, self)
         return G.astype(np.float64)
+
+    def release_whole(self):
+        """The caller took the whole matrix: forget it here and stay with rows on demand."""
+        self._dense = None
+        self.cache = OrderedDict()
+        self.prefetch = "never"
+
+    @property
+    def rows_cached(self) -> int:
+        return self.n if self._dense is not None else len(self.cache)
+
+    def exercise_kernels(self):
+        """Run every compiled kernel once with each output layout (solver.warm_up)."""
+        G = self._compute_dense()
+        self.row(0)                                                     # rows: contiguous outputs
+        self._pairs_jit(np.arange(8, 16), np.arange(8, self.n), [], out=G[8:16, 8:])   # strided ones
 
     # --------------------------------------------------------- internals
     def _compute_dense(self) -> np.ndarray:
@@ -262,7 +255,7 @@ class FormFactors:
             parts = [(0, cut), (cut, nt)] if self.vis.threads > 1 else [(0, nt)]
             parts = [p for p in parts if p[1] > p[0]]
             sums = [np.zeros(n) for _ in parts]
-            self.vis.map(lambda k: jit.mirror_tiles(G, parts[k][0], parts[k][1], T, sums[k]), range(len(parts)))
+            self.vis.map(lambda k: kernels.mirror_tiles(G, parts[k][0], parts[k][1], T, sums[k]), range(len(parts)))
             self.G_row_sums = np.sum(sums, axis=0)
             return G
 
@@ -304,13 +297,13 @@ class FormFactors:
         em_k = np.empty(ne_max, np.int64)
         oe = np.empty((4 * ne_max, 3), np.float32)
         de = np.empty((4 * ne_max, 3), np.float32)
-        nl, nn, ne = jit.classify_pairs(self._f, rows.astype(np.int64), int(cols[0]), C, self._rp,
+        nl, nn, ne = kernels.classify_pairs(self._f, rows.astype(np.int64), int(cols[0]), C, self._rp,
                                         np.float32(NEAR_RATIO ** 2), np.float32(MID_RATIO ** 2),
                                         val, live, mid, near, o, d, self._emit, self._sig_pts, em_k, oe, de)
         if nl:
             free = self.vis.segments_free(o[:nl], d[:nl]).astype(np.float32)
             free_e = self.vis.segments_free(oe[:4 * ne], de[:4 * ne]).astype(np.float64)
-            jit.apply_visibility(val, live[:nl], free, em_k[:ne], free_e)
+            kernels.apply_visibility(val, live[:nl], free, em_k[:ne], free_e)
             nmid = int(np.count_nonzero(mid[:nl]))
             self.pairs["far"] += nl - nmid
             self.pairs["mid"] += nmid
@@ -347,8 +340,9 @@ class FormFactors:
 
     def _pairs(self, ia, ib, fa, fb, mask=None, defer=None):
         """G (float32) for the broadcast pairs ia x ib, all with a < b where mask."""
-        cxa, cya, cza, nxa, nya, nza, s1xa, s1ya, s1za, s2xa, s2ya, s2za, qa, Aa, Da = fa[:15]
-        cxb, cyb, czb, nxb, nyb, nzb, s1xb, s1yb, s1zb, s2xb, s2yb, s2zb, qb, Ab, Db = fb[:15]
+        # the rows in fields.py order
+        cxa, cya, cza, nxa, nya, nza, s1xa, s1ya, s1za, s2xa, s2ya, s2za, qa, Aa, Da = fa
+        cxb, cyb, czb, nxb, nyb, nzb, s1xb, s1yb, s1zb, s2xb, s2yb, s2zb, qb, Ab, Db = fb
         with np.errstate(all="ignore"):  # coincident centroids (two-sided faces): masked below
             val, d2, al, be = t2_kernel((cxb - cxa, cyb - cya, czb - cza), (nxa, nya, nza), (nxb, nyb, nzb),
                                         ((s1xa, s1ya, s1za), (s2xa, s2ya, s2za)),
@@ -397,20 +391,11 @@ class FormFactors:
         src = np.where(a_src, a, b)
         dst = np.where(a_src, b, a)
         out = np.empty(len(a))
-        if MID_KERNEL == "p16":
-            for c in range(0, len(a), _C4_CHUNK):
-                s, d = src[c:c + _C4_CHUNK], dst[c:c + _C4_CHUNK]
-                out[c:c + _C4_CHUNK] = self._area_open[s] * self._area_open[d] * p16_kernel(
-                    e.centroid[s], e.normal[s], self._s[s], e.centroid[d], e.normal[d], self._s[d])
-            return out
-        h = np.sqrt(2.0)
-        for c in range(0, len(a), _C4_CHUNK):
-            s, d = src[c:c + _C4_CHUNK], dst[c:c + _C4_CHUNK]
-            sv = self._s[s]                                        # (P,2,3)
-            pts = e.centroid[s][:, None, :] + h * np.concatenate([sv, -sv], axis=1)
-            out[c:c + _C4_CHUNK] = self._area_open[s] * self.open_frac[d] * c4_factor(pts, e.normal[s], e.tris[d], e.tri_weight[d])
+        for c in range(0, len(a), _MID_CHUNK):
+            s, d = src[c:c + _MID_CHUNK], dst[c:c + _MID_CHUNK]
+            out[c:c + _MID_CHUNK] = self._area_open[s] * self._area_open[d] * p16_kernel(
+                e.centroid[s], e.normal[s], self._s[s], e.centroid[d], e.normal[d], self._s[d])
         return out
-
 
 def _take(x, r, c):
     """x[r, c] for a (B,1), (1,m) or (B,m) index array broadcast over the block."""

@@ -8,8 +8,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .geometry import point_triangles_factor, subtriangle_points
-from .scene import AreaLight, PointLight, SpotLight, SunLight
+from ..scene import AreaLight, PointLight, SpotLight, SunLight
+from .analytic import point_triangles_factor, subtriangle_points
 
 SAMPLE_LEVEL = 2  # 4 points per element triangle
 

@@ -28,6 +28,8 @@ import threading
 
 import numpy as np
 
+from ..iterate.rows import Rows
+
 TILE = 256
 SCALE = 16384.0          # v <= S sqrt(F_ij F_ji): 4x headroom below float16's 65504 for F > 1 (coincident faces)
 F16_MAX = 65504.0
@@ -42,8 +44,10 @@ def packed_bytes(n: int, T: int = TILE) -> int:
     return 2 * T * T * tiles_needed(n, T)
 
 
-class PackedMatrix:
+class PackedMatrix(Rows):
     """Upper-triangle float16 tiles of v; rows and products of G' = W G W (float64 out)."""
+
+    whole = True
 
     def __init__(self, n: int, area: np.ndarray, T: int = TILE):
         self.n, self.T = n, T
@@ -162,6 +166,10 @@ class PackedMatrix:
                 break
         self.w = d
 
+    def scale_symmetric(self, c):
+        """G'_ij *= c_i c_j: the row-sum cap, kept in the scale vector."""
+        self.w = self.w * c
+
     def row_sums(self, area):
         """sum_j F'_ij (from the sums kept while filling, unless w was changed since)."""
         if np.all(self.w == 1):
@@ -169,7 +177,7 @@ class PackedMatrix:
         return self.times(np.ones(self.n)) / np.asarray(area, float)
 
     # ------------------------------------------------------ Gauss-Seidel
-    def gauss_seidel(self, st, pool_map=None):
+    def sweeps(self, st):
         """Generator of block Gauss-Seidel steps on G' (see the module docstring).
 
         Same bookkeeping as sweeps.block_gauss_seidel: U holds each block's

@@ -1,0 +1,1 @@
+"""Iteration: the row protocol, the methods (shooting, gathering, interleaving), sweeps, error measures."""

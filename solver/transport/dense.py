@@ -1,0 +1,67 @@
+"""The whole form-factor matrix in memory as one dense array.
+
+G is float32 from the form-factor pass (4 n^2 bytes: 20,000 elements in
+1.6 GB) or float64 (the exact solve, tests); every product with it
+accumulates in float64. The closure scaling and the row-sum cap rewrite it
+in place, so no second n x n copy is ever made.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ..iterate.rows import Rows
+from ..iterate.sweeps import block_gauss_seidel
+from .closure import normalise_closed, row_sums
+
+
+class DenseMatrix(Rows):
+    whole = True
+
+    def __init__(self, G, sums=None):
+        """`sums`: sum_j G_ij (float64) if the pass that filled G already has them."""
+        self.G = G
+        self.n = len(G)
+        self.rows_computed = 0
+        self._G_sums = sums
+
+    @classmethod
+    def from_factors(cls, F, area):
+        """From a dense F (tests, oracles): G = A_i F_ij in float64."""
+        return cls(np.asarray(F, float) * np.asarray(area, float)[:, None])
+
+    def row(self, i):
+        self.rows_computed += 1
+        return self.G[i].astype(np.float64)
+
+    def times(self, X, block=1024):
+        """G @ X in float64, a block of rows at a time (no n x n float64 copy)."""
+        out = np.empty((self.n,) + X.shape[1:])
+        for lo in range(0, self.n, block):
+            out[lo:lo + block] = self.G[lo:lo + block].astype(np.float64) @ X
+        return out
+
+    def sweeps(self, st):
+        return block_gauss_seidel(st, self.G)
+
+    # -------------------------------------------- closure and the row-sum cap
+    def row_sums(self, area):
+        """sum_j F_ij per row (float64)."""
+        if self._G_sums is not None:
+            return self._G_sums / area
+        return row_sums(self.G, area)
+
+    def normalise_closed(self, area):
+        normalise_closed(self.G, area)
+        self._G_sums = None
+
+    def scale_symmetric(self, c):
+        """G_ij *= c_i c_j in place (c: (n,), most entries 1)."""
+        G = self.G
+        idx = np.flatnonzero(c < 1)
+        if 8 * len(idx) < len(c):        # a few rows (the Cornell box: 76 of 5,188): only those
+            G[idx] *= c[idx, None].astype(G.dtype)
+            G[:, idx] *= c[None, idx].astype(G.dtype)
+        else:                            # many (the furnished room: 1,977 of 5,044): two plain passes
+            G *= c[:, None].astype(G.dtype)
+            G *= c[None, :].astype(G.dtype)
+        self._G_sums = None
