@@ -9,9 +9,10 @@ _cli_handle = None
 
 def _modules():
     """Registration order: properties before the operators and panels that use them."""
-    from .operators import bake, bake_record, clear, convergence, display, reference, shipping, views
+    from .operators.bake import operator, reference, subset
+    from .operators.show import clear, convergence, display, shipping, views
     from .ui import panel, panel_output, props, props_output
-    return (props, props_output, bake, bake_record, shipping, display, clear, reference, views,
+    return (props, props_output, operator, subset, shipping, display, clear, reference, views,
             convergence, panel, panel_output)
 
 

@@ -25,7 +25,7 @@ SAMPLES = (16, 32, 64, 128, 256, 512, 1024)
 
 
 def _attr(obj, name):
-    from interleaved_radiosity.operators.oracle import attribute_colours
+    from interleaved_radiosity.operators.bridge.oracle import attribute_colours
     return attribute_colours(obj, name)[:, :3].astype(np.float64)
 
 
@@ -56,7 +56,7 @@ def gather(objs, name):
 
 def cycles_bake(bpy, objs, name, samples):
     """The shared oracle bake (operators/oracle.py), seeded by the sample count."""
-    from interleaved_radiosity.operators.oracle import cycles_bake as bake
+    from interleaved_radiosity.operators.bridge.oracle import cycles_bake as bake
     return bake(objs, name, samples, seed=samples)
 
 
@@ -75,16 +75,19 @@ def main(argv=None):
     args = ap.parse_args(argv)
     import bpy
 
-    from interleaved_radiosity.operators import build, pipeline
+    from interleaved_radiosity.operators.bake import pipeline
+    from interleaved_radiosity.operators.bake.settings import BakeSettings
+
+    from interleaved_radiosity.operators.bridge import build
     objs = build.new_cornell_scene(args.cell)
     # the first bake of a session also loads the compiled kernels (numba's
     # cache) once; the second is what every later bake costs. Cycles is
     # timed warm as well (its reference bake runs first).
     t = time.perf_counter()
-    out = pipeline.run_bake(pipeline.BakeSettings(method="gathering", tolerance=1e-6, smooth=False))
+    out = pipeline.run_bake(BakeSettings(method="gathering", tolerance=1e-6, smooth=False))
     ours_first_s = time.perf_counter() - t
     t = time.perf_counter()
-    out = pipeline.run_bake(pipeline.BakeSettings(method="gathering", tolerance=1e-6, smooth=False))
+    out = pipeline.run_bake(BakeSettings(method="gathering", tolerance=1e-6, smooth=False))
     ours_s = time.perf_counter() - t
     t_ref = cycles_bake(bpy, objs, "Ref", args.reference_samples)
     ref, w = gather(objs, "Ref")

@@ -15,7 +15,16 @@ import math
 import os
 import sys
 
+import bpy
+
 from ..solver.options import METHODS
+from ..solver.scene import SceneError
+from .bake.pipeline import ProgressPrinter, atomic_write, run_bake, write_report
+from .bake.settings import BakeSettings
+from .bridge import build
+from .bridge.export import ExportError
+from .bridge.writeback import WritebackError
+from .show import views
 
 EXIT_OK, EXIT_USAGE = 0, 2
 
@@ -58,7 +67,6 @@ def _nonneg_float(s):
 
 
 def _add_solver_args(p, reference_default=False):
-    from .pipeline import BakeSettings
     d = BakeSettings()
     g = p.add_argument_group("solver")
     g.add_argument("--method", choices=METHODS, default=d.method)
@@ -122,7 +130,6 @@ def build_parser(prog="python -m interleaved_radiosity"):
 
 
 def settings_from_args(a):
-    from .pipeline import BakeSettings
     s = BakeSettings(
         method=a.method, shots_per_session=a.shots_per_session,
         gathers_per_session=a.gathers_per_session, max_steps=a.max_steps,
@@ -159,9 +166,6 @@ def _one_line(e):
 
 def _save_outputs(blend_path, report_path, report):
     """Write the .blend and the report to temporary files, then move both into place."""
-    import bpy
-    from .pipeline import atomic_write, write_report
-
     def save(tmp):
         bpy.ops.wm.save_as_mainfile(filepath=tmp, copy=True, check_existing=False)
 
@@ -185,12 +189,6 @@ def _summary(report, out=sys.stdout):
 
 
 def cmd_bake(a):
-    import bpy
-    from .export import ExportError
-    from .pipeline import ProgressPrinter, run_bake
-    from .writeback import WritebackError
-    from ..solver.scene import SceneError
-
     settings = settings_from_args(a)
     src = os.path.abspath(a.input)
     if not os.path.isfile(src):
@@ -219,10 +217,6 @@ def cmd_bake(a):
 
 
 def cmd_demo(a):
-    import bpy
-    from . import build, views
-    from .pipeline import ProgressPrinter, atomic_write, run_bake, write_report
-
     settings = settings_from_args(a)
     out_dir = os.path.abspath(a.out_dir)
     try:
@@ -233,9 +227,6 @@ def cmd_demo(a):
         raise CLIError(f"--out-dir {a.out_dir}: not writable")
     if not (a.cell_size > 0):
         raise CLIError("--cell-size must be > 0")
-    from .export import ExportError
-    from .writeback import WritebackError
-    from ..solver.scene import SceneError
     build.new_cornell_scene(a.cell_size)
     try:
         outcome = run_bake(settings, callback=ProgressPrinter(stream=sys.stdout))

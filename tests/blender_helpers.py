@@ -28,8 +28,8 @@ def _package_path():
 PACKAGE_DIR = _package_path()
 
 
-from interleaved_radiosity.operators.oracle import attribute_colours as attribute  # noqa: E402
-from interleaved_radiosity.operators.oracle import corner_weights  # noqa: E402,F401
+from interleaved_radiosity.operators.bridge.oracle import attribute_colours as attribute  # noqa: E402
+from interleaved_radiosity.operators.bridge.oracle import corner_weights  # noqa: E402,F401
 
 
 def area_mean(obj, name):
@@ -88,7 +88,7 @@ def saved_cornell(tmp_path_factory, cell, folder="scenes"):
     """The built-in Cornell box at `cell`, saved to a fresh .blend; its path."""
     import bpy
 
-    from interleaved_radiosity.operators import build
+    from interleaved_radiosity.operators.bridge import build
     path = tmp_path_factory.mktemp(folder) / "cornell.blend"
     build.new_cornell_scene(cell)
     bpy.ops.wm.save_as_mainfile(filepath=str(path), check_existing=False)

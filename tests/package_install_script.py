@@ -62,7 +62,7 @@ print("solver.transport.kernels backend:", jit.backend())
 assert not glob.glob(os.path.join(EXT, "solver", "**", "*.nb[ic]"), recursive=True), \
     "the zip shipped a numba cache"
 
-build = importlib.import_module(PKG + ".operators.build")
+build = importlib.import_module(PKG + ".operators.bridge.build")
 bpy.ops.wm.read_homefile(use_empty=True)
 build.new_cornell_scene(0.25)
 t0 = time.perf_counter()

@@ -11,7 +11,9 @@ bpy = pytest.importorskip("bpy")
 from blender_helpers import attribute, run_cli, saved_cornell  # noqa: E402
 
 import interleaved_radiosity  # noqa: E402
-from interleaved_radiosity.operators import build, export, pipeline  # noqa: E402
+from interleaved_radiosity.operators.bake import pipeline  # noqa: E402
+from interleaved_radiosity.operators.bake.settings import BakeSettings  # noqa: E402
+from interleaved_radiosity.operators.bridge import build, export  # noqa: E402
 from interleaved_radiosity.solver import scenes  # noqa: E402
 
 CELL = 0.15                       # coarse Cornell box: ~100 quads, fast
@@ -153,7 +155,7 @@ def test_export_rejects_empty_and_unlit():
 def test_furnace_stores_s_over_one_minus_rho():
     """Closed box, every face emitting S with reflectance rho: stored S/(1-rho)."""
     build.add_scene_objects(scenes.closed_box(1.0, 3, reflectance=0.5, strength=1.5))
-    pipeline.run_bake(pipeline.BakeSettings(method="gathering", tolerance=1e-7))
+    pipeline.run_bake(BakeSettings(method="gathering", tolerance=1e-7))
     c = attribute(bpy.data.objects["Box"])[:, :3]
     np.testing.assert_allclose(c, 1.5 / (1 - 0.5), rtol=5e-3)
 
@@ -307,7 +309,7 @@ def test_export_collection_instance_is_lit_but_not_written():
     np.testing.assert_allclose(z, 2.0, atol=1e-6)
     n = _normals(ex.arrays)
     assert n[0, 2] > 0 and n[-1, 2] < 0
-    out = pipeline.run_bake(pipeline.BakeSettings(method="exact"))
+    out = pipeline.run_bake(BakeSettings(method="exact"))
     assert out.written == ["Quad"] and any("instance" in w for w in out.warnings)
     # Each quad emits 1 (black would store 1); reflectance 0.5 adds what the other sends.
     c = attribute(bpy.data.objects["Quad"])[:, :3]
@@ -325,7 +327,7 @@ def test_smooth_stays_inside_flat_shaded_polygons():
     bpy.context.view_layer.update()
     ex = export.export_scene()
     assert len(np.unique(ex.arrays.triangles)) == 24          # 6 faces x 4 own corners
-    pipeline.run_bake(pipeline.BakeSettings(method="exact"))
+    pipeline.run_bake(BakeSettings(method="exact"))
     c = attribute(cube)[:, :3]
     poly_loops = [list(p.loop_indices) for p in cube.data.polygons]
     for loops in poly_loops:                                # one element per face: uniform

@@ -8,15 +8,18 @@ bpy = pytest.importorskip("bpy")
 
 from blender_helpers import FakeLayout  # noqa: E402
 import interleaved_radiosity  # noqa: E402
-from interleaved_radiosity.operators import build, display, live, pipeline, shipping  # noqa: E402
-from interleaved_radiosity.operators.clear import record_written  # noqa: E402
+from interleaved_radiosity.operators.bake import live, pipeline, state  # noqa: E402
+from interleaved_radiosity.operators.bake.settings import BakeSettings  # noqa: E402
+from interleaved_radiosity.operators.bridge import build, records  # noqa: E402
+from interleaved_radiosity.operators.show import display, shipping  # noqa: E402
+from interleaved_radiosity.operators.bridge.records import record_written  # noqa: E402
 
 
 @pytest.fixture(autouse=True)
 def fresh():
     bpy.ops.wm.read_homefile(use_empty=True)
     yield
-    live.SESSIONS.clear()
+    state.SESSIONS.clear()
     bpy.ops.wm.read_homefile(use_empty=True)
 
 
@@ -30,7 +33,7 @@ def snapshot(mat):
 
 def test_hookup_is_removed_by_clear_and_leaves_materials_as_they_were():
     build.new_cornell_scene(0.3)
-    s = pipeline.BakeSettings(tolerance=1e-3)
+    s = BakeSettings(tolerance=1e-3)
     live.adopt(bpy.context.scene, s, pipeline.run_bake(s))
     shipping.write_light_from_session(bpy.context.scene)
     scene = bpy.context.scene
@@ -161,17 +164,18 @@ def test_output_panel_draws_in_the_radiosity_tab():
 
 
 def test_clear_removes_hookup_records_and_outputs():
-    from interleaved_radiosity.operators import bake_record, clear
+    from interleaved_radiosity.operators.bake import subset
+    from interleaved_radiosity.operators.show import clear
     build.new_cornell_scene(0.3)
     scene = bpy.context.scene
     mats = {m.name: snapshot(m) for m in bpy.data.materials}
-    bake_record.bake_subset(bpy.context, pipeline.BakeSettings(tolerance=1e-3), output="LIGHT")
+    subset.bake_subset(bpy.context, BakeSettings(tolerance=1e-3), output="LIGHT")
     shipping.write_export_ready(scene)
     display.show_render(bpy.context, "Radiosity", "FULL", 0.0, "Standard")
-    assert bake_record.records(scene)
+    assert records.records(scene)
     clear.clear_scene(scene)
     assert {m.name: snapshot(m) for m in bpy.data.materials} == mats
-    assert not bake_record.records(scene)
+    assert not records.records(scene)
     for o in scene.objects:
         if o.type == "MESH":
             assert not o.data.color_attributes, o.name

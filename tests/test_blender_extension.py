@@ -35,7 +35,7 @@ def test_build_packs_the_addon_only(tmp_path):
     assert r.returncode == 0, r.stdout + r.stderr
     (zpath,) = tmp_path.glob("interleaved_radiosity-*.zip")
     names = zipfile.ZipFile(zpath).namelist()
-    for required in ("blender_manifest.toml", "__init__.py", "operators/bake.py", "solver/scene.py"):
+    for required in ("blender_manifest.toml", "__init__.py", "operators/bake/operator.py", "solver/scene.py"):
         assert required in names
     assert not [n for n in names if n.startswith((".venv/", "tests/", ".git/", ".hypothesis/", "out/"))]
 

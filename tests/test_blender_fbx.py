@@ -7,7 +7,13 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
-from interleaved_radiosity.operators import build, pipeline, shipping  # noqa: E402
+from interleaved_radiosity.operators.bake import pipeline  # noqa: E402
+from interleaved_radiosity.operators.bridge import outputs  # noqa: E402
+from interleaved_radiosity.operators.bake.settings import BakeSettings  # noqa: E402
+
+from interleaved_radiosity.operators.bridge import build  # noqa: E402
+
+from interleaved_radiosity.operators.show import shipping  # noqa: E402
 
 CELL = 0.3
 
@@ -23,10 +29,10 @@ def test_fbx_roundtrip_keeps_the_export_colours(tmp_path, curve):
     bpy.ops.wm.read_homefile(use_empty=True)
     try:
         build.new_cornell_scene(CELL)
-        pipeline.run_bake(pipeline.BakeSettings(tolerance=1e-4))
+        pipeline.run_bake(BakeSettings(tolerance=1e-4))
         written = shipping.write_export_ready(bpy.context.scene, fmt="BYTE", stops=1.0, curve=curve)
         assert written
-        name = shipping.export_name("Radiosity")
+        name = outputs.export_name("Radiosity")
         expected = {o.name: _srgb(o.data.color_attributes[name])
                     for o in bpy.context.scene.objects if o.type == "MESH"}
         assert all(np.ptp(v) > 0.05 for v in expected.values() if len(v) > 8)  # not blank
@@ -49,11 +55,11 @@ def test_fbx_roundtrip_keeps_the_export_colours(tmp_path, curve):
 
 def test_a_pipeline_bake_is_recorded_for_clear():
     """The CLI's path (pipeline.run_bake, no operator): Clear still finds what it wrote."""
-    from interleaved_radiosity.operators import clear
+    from interleaved_radiosity.operators.show import clear
     bpy.ops.wm.read_homefile(use_empty=True)
     try:
         build.new_cornell_scene(CELL)
-        out = pipeline.run_bake(pipeline.BakeSettings(tolerance=1e-3))
+        out = pipeline.run_bake(BakeSettings(tolerance=1e-3))
         meshes = [bpy.data.objects[n].data for n in out.written]
         assert meshes and all("Radiosity" in m.color_attributes for m in meshes)
         n_attr, _ = clear.clear_scene(bpy.context.scene)

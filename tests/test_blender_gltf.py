@@ -13,7 +13,14 @@ bpy = pytest.importorskip("bpy")
 
 from blender_helpers import attribute  # noqa: E402
 
-from interleaved_radiosity.operators import build, live, pipeline, shipping  # noqa: E402
+from interleaved_radiosity.operators.bake import live, pipeline  # noqa: E402
+from interleaved_radiosity.operators.bridge import outputs  # noqa: E402
+from interleaved_radiosity.operators.bake import state  # noqa: E402
+from interleaved_radiosity.operators.bake.settings import BakeSettings  # noqa: E402
+
+from interleaved_radiosity.operators.bridge import build  # noqa: E402
+
+from interleaved_radiosity.operators.show import shipping  # noqa: E402
 
 CELL = 0.3
 # glTF stores COLOR_0 as float or normalised unsigned short/byte: half a step of
@@ -26,12 +33,12 @@ WIDTH = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4}
 @pytest.fixture(scope="module")
 def baked():
     build.new_cornell_scene(CELL)
-    s = pipeline.BakeSettings(tolerance=1e-4)
+    s = BakeSettings(tolerance=1e-4)
     out = pipeline.run_bake(s)
     live.adopt(bpy.context.scene, s, out)
     shipping.write_light_from_session(bpy.context.scene)
     yield out
-    live.SESSIONS.clear()
+    state.SESSIONS.clear()
     bpy.ops.wm.read_homefile(use_empty=True)
 
 
@@ -118,8 +125,8 @@ def test_gltf_roundtrip(baked, tmp_path, fmt, output, curve, stops, ext):
     scene = bpy.context.scene
     names = shipping.write_export_ready(scene, "Radiosity", output, fmt, stops, curve)
     assert sorted(names) == sorted(o.data.name for o in scene.objects if o.type == "MESH")
-    target = shipping.export_name("Radiosity")
-    src = shipping.source_name("Radiosity", output)
+    target = outputs.export_name("Radiosity")
+    src = outputs.source_name("Radiosity", output)
     for mname in names:
         mesh = bpy.data.meshes[mname]
         attr = mesh.color_attributes[target]

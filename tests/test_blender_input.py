@@ -15,7 +15,10 @@ from hypothesis import HealthCheck, given, settings, strategies as st  # noqa: E
 
 from blender_helpers import attribute  # noqa: E402
 
-from interleaved_radiosity.operators import build, export, materials, pipeline  # noqa: E402
+from interleaved_radiosity.operators.bake import pipeline  # noqa: E402
+from interleaved_radiosity.operators.bake.settings import BakeSettings  # noqa: E402
+
+from interleaved_radiosity.operators.bridge import build, export, materials  # noqa: E402
 
 
 @pytest.fixture(autouse=True)
@@ -73,11 +76,11 @@ def test_only_hidden_objects_is_a_clear_error():
 
 def test_empty_scene_and_lights_without_power():
     with pytest.raises(export.ExportError, match="nothing to bake"):
-        pipeline.run_bake(pipeline.BakeSettings())
+        pipeline.run_bake(BakeSettings())
     mesh_object("Floor", [(0, 0, 0), (1, 0, 0), (1, 1, 0), (0, 1, 0)], [(0, 1, 2, 3)])
     point_light(energy=0.0)
     with pytest.raises(export.ExportError, match="no light"):
-        pipeline.run_bake(pipeline.BakeSettings())
+        pipeline.run_bake(BakeSettings())
     assert "Radiosity" not in bpy.data.objects["Floor"].data.color_attributes
 
 
@@ -92,7 +95,7 @@ def test_degenerate_faces_are_skipped_and_counted():
     ex = export.export_scene()
     assert ex.degenerate == 2 and len(ex.arrays.triangles) == 2
     assert any("2 degenerate" in w for w in ex.warnings)
-    out = pipeline.run_bake(pipeline.BakeSettings(method="exact"))
+    out = pipeline.run_bake(BakeSettings(method="exact"))
     assert out.report["scene"]["degenerate_triangles"] == 2
     c = check_finite_attribute(obj)
     assert c[:4, :3].min() > 0          # the good quad is lit; the others store 0
@@ -114,7 +117,7 @@ def test_ngons_concave_nonmanifold_and_loose_parts_bake():
     on_L = a.tri_face == 0
     assert math.isclose(tri_areas(a, on_L).sum(), 3.0, rel_tol=1e-6)
     assert ex.degenerate == 0 and a.n_faces == 4
-    out = pipeline.run_bake(pipeline.BakeSettings(method="exact"))
+    out = pipeline.run_bake(BakeSettings(method="exact"))
     assert out.written == ["Odd"]
     c = check_finite_attribute(obj)
     assert c[:6, :3].min() > 0                                 # every corner of the L is lit
@@ -151,7 +154,7 @@ def test_mirrored_closed_box_furnace():
     (box,) = build.add_scene_objects(scenes.closed_box(1.0, 2, reflectance=0.5, strength=1.0))
     box.scale = (-1.0, 2.0, 0.5)
     bpy.context.view_layer.update()
-    pipeline.run_bake(pipeline.BakeSettings(method="exact"))
+    pipeline.run_bake(BakeSettings(method="exact"))
     np.testing.assert_allclose(attribute(box)[:, :3], 2.0, rtol=5e-3)
 
 
@@ -276,7 +279,7 @@ def test_textured_plane_bakes_with_the_average_and_reports_it():
     _image_texture(mat, img)
     plane = _plane_with(mat)
     point_light((0.5, 0.5, 1.0))
-    out = pipeline.run_bake(pipeline.BakeSettings(method="exact"))
+    out = pipeline.run_bake(BakeSettings(method="exact"))
     assert any("average colour" in w for w in out.report["scene"]["warnings"])
     check_finite_attribute(plane)
     np.testing.assert_allclose(out.export.arrays.face_reflectance, 0.5, atol=1e-6)
@@ -289,7 +292,7 @@ CUBE_QUADS = [(0, 1, 2, 3), (4, 7, 6, 5), (0, 4, 5, 1), (1, 5, 6, 2), (2, 6, 7, 
 @given(st.lists(st.booleans(), min_size=6, max_size=6), st.permutations(range(16)))
 def test_open_parts_found_by_boundary_edges(keep_first, perm):
     """Two cubes in one mesh; faces removed from the first make (only) it open."""
-    from interleaved_radiosity.operators.topology import open_polygons
+    from interleaved_radiosity.operators.bridge.topology import open_polygons
     first = [q for q, k in zip(CUBE_QUADS, keep_first) if k]
     second = [tuple(v + 8 for v in q) for q in CUBE_QUADS]
     polys = first + second

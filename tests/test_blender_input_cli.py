@@ -13,7 +13,9 @@ bpy = pytest.importorskip("bpy")
 
 from blender_helpers import run_cli, saved_cornell  # noqa: E402
 
-from interleaved_radiosity.operators import build, cli  # noqa: E402
+from interleaved_radiosity.operators import cli  # noqa: E402
+
+from interleaved_radiosity.operators.bridge import build  # noqa: E402
 
 CELL = 0.25
 

@@ -10,7 +10,11 @@ from hypothesis import HealthCheck, given, settings, strategies as st  # noqa: E
 from blender_helpers import attribute  # noqa: E402
 from test_blender_input import mesh_object, point_light  # noqa: E402
 
-from interleaved_radiosity.operators import build, export, pipeline, writeback  # noqa: E402
+from interleaved_radiosity.operators.bake import pipeline  # noqa: E402
+from interleaved_radiosity.operators.bridge import outputs  # noqa: E402
+from interleaved_radiosity.operators.bake.settings import BakeSettings  # noqa: E402
+
+from interleaved_radiosity.operators.bridge import build, export, writeback  # noqa: E402
 from interleaved_radiosity.solver.scene import SceneError  # noqa: E402
 
 QUAD = [(0, 0, 0), (1, 0, 0), (1, 1, 0), (0, 1, 0)]
@@ -77,13 +81,13 @@ def same(before, after):
 def test_linked_duplicates_refused_by_default_naming_them():
     linked_pair()
     with pytest.raises(export.ExportError, match=r"'Far', 'Near'.*single_user=True"):
-        pipeline.run_bake(pipeline.BakeSettings(method="exact"))
+        pipeline.run_bake(BakeSettings(method="exact"))
     assert not bpy.data.meshes["Near"].color_attributes
 
 
 def test_single_user_gives_each_its_own_lighting():
     a, b = linked_pair()
-    out = pipeline.run_bake(pipeline.BakeSettings(method="exact", single_user=True))
+    out = pipeline.run_bake(BakeSettings(method="exact", single_user=True))
     assert a.data is not b.data and "Near" in {a.data.name, b.data.name}
     copied = out.report["scene"]["single_user"]
     assert len(copied) == 1 and bpy.data.objects[copied[0]].data.name != "Near"
@@ -95,17 +99,16 @@ def test_single_user_gives_each_its_own_lighting():
 def test_writes_after_a_single_user_bake_find_the_copies():
     """Later writes from the bake's export (light only, the error views) go to
     the single-user copies, not refused as 'changed since the export'."""
-    from interleaved_radiosity.operators import shipping
     a, b = linked_pair()
-    out = pipeline.run_bake(pipeline.BakeSettings(method="exact", single_user=True))
-    written = shipping.write_light_only(bpy.context.scene, out.export, out.result)
+    out = pipeline.run_bake(BakeSettings(method="exact", single_user=True))
+    written = outputs.write_light_only(bpy.context.scene, out.export, out.result)
     assert sorted(written) == ["Far", "Near"]
     assert attribute(a, "Radiosity Light")[:, :3].mean() > 10 * attribute(b, "Radiosity Light")[:, :3].mean() > 0
 
 
 def test_linked_duplicates_bake_to_new_meshes():
     a, b = linked_pair()
-    out = pipeline.run_bake(pipeline.BakeSettings(method="exact", to_new_meshes=True))
+    out = pipeline.run_bake(BakeSettings(method="exact", to_new_meshes=True))
     assert sorted(out.written) == ["Far.radiosity", "Near.radiosity"] and a.data is b.data
     near = attribute(bpy.data.objects["Near.radiosity"])[:, :3].mean()
     far = attribute(bpy.data.objects["Far.radiosity"])[:, :3].mean()
@@ -116,8 +119,8 @@ def test_hidden_user_of_a_shared_mesh_keeps_the_original():
     a, b = linked_pair()
     b.hide_render = True
     with pytest.raises(export.ExportError, match="shared"):
-        pipeline.run_bake(pipeline.BakeSettings(method="exact"))
-    pipeline.run_bake(pipeline.BakeSettings(method="exact", single_user=True))
+        pipeline.run_bake(BakeSettings(method="exact"))
+    pipeline.run_bake(BakeSettings(method="exact", single_user=True))
     assert a.data is not b.data and not b.data.color_attributes and a.data.color_attributes
 
 
@@ -131,11 +134,11 @@ def test_modifiers_written_where_topology_matches():
     sub = bpy.context.object
     sub.modifiers.new("s", "SUBSURF").levels = 1             # new topology
     point_light((1.5, 0, 2))
-    out = pipeline.run_bake(pipeline.BakeSettings(method="exact"))
+    out = pipeline.run_bake(BakeSettings(method="exact"))
     assert out.written == [grid.name]
     assert any(sub.name in w and "topology" in w for w in out.warnings)
     assert attribute(grid)[:, :3].min() > 0
-    out = pipeline.run_bake(pipeline.BakeSettings(method="exact", to_new_meshes=True))
+    out = pipeline.run_bake(BakeSettings(method="exact", to_new_meshes=True))
     assert f"{sub.name}.radiosity" in out.written
 
 
@@ -145,7 +148,7 @@ def test_edit_mode_is_left_and_edits_are_kept():
     bpy.ops.object.mode_set(mode="EDIT")
     bpy.ops.mesh.subdivide()                 # only in the edit mesh until Edit Mode is left
     point_light((0, 0, 5))
-    out = pipeline.run_bake(pipeline.BakeSettings(method="exact"))
+    out = pipeline.run_bake(BakeSettings(method="exact"))
     assert cube.mode == "OBJECT" and len(cube.data.polygons) == 24
     assert out.report["scene"]["left_edit_mode"] == [cube.name]
     assert len(attribute(cube)) == len(cube.data.loops) == 96
@@ -163,7 +166,7 @@ def test_library_linked_object_casts_shadows_but_is_not_written(tmp_path):
     floor = grid_floor(6.0)
     point_light((0, 0, 3))
     bpy.context.view_layer.update()
-    out = pipeline.run_bake(pipeline.BakeSettings(method="exact"))
+    out = pipeline.run_bake(BakeSettings(method="exact"))
     assert out.written == ["Floor"]
     assert any("Shade" in w and "library" in w for w in out.warnings)
     c = attribute(floor)[:, :3]
@@ -187,14 +190,14 @@ def small_room():
 def test_cancel_at_any_step_writes_nothing(k):
     bpy.ops.wm.read_homefile(use_empty=True)
     small_room()
-    pipeline.run_bake(pipeline.BakeSettings(method="shooting", tolerance=1e-2))
+    pipeline.run_bake(BakeSettings(method="shooting", tolerance=1e-2))
     before = snapshot()
 
     def cancel(p):
         return p.step >= k
 
     with pytest.raises(pipeline.BakeCancelled, match="nothing written"):
-        pipeline.run_bake(pipeline.BakeSettings(method="interleaved", tolerance=1e-9, shots_per_session=5,
+        pipeline.run_bake(BakeSettings(method="interleaved", tolerance=1e-9, shots_per_session=5,
                                                 gathers_per_session=2), callback=cancel)
     same(before, snapshot())
 
@@ -202,7 +205,7 @@ def test_cancel_at_any_step_writes_nothing(k):
 @pytest.mark.parametrize("fail_at", [0, 3, 7])
 def test_write_failure_part_way_rolls_back(monkeypatch, fail_at):
     objs = small_room()
-    pipeline.run_bake(pipeline.BakeSettings(method="shooting", tolerance=1e-2))
+    pipeline.run_bake(BakeSettings(method="shooting", tolerance=1e-2))
     # A linked duplicate too, so that a mesh copy has to be undone as well.
     twin = bpy.data.objects.new("Twin", objs[0].data)
     twin.location = (0, 0, -2)
@@ -219,14 +222,14 @@ def test_write_failure_part_way_rolls_back(monkeypatch, fail_at):
 
     monkeypatch.setattr(writeback, "_ensure_attribute", flaky)
     with pytest.raises(KeyboardInterrupt):
-        pipeline.run_bake(pipeline.BakeSettings(method="shooting", tolerance=1e-2, single_user=True,
+        pipeline.run_bake(BakeSettings(method="shooting", tolerance=1e-2, single_user=True,
                                                 attribute="Radiosity"))
     same(before, snapshot())
 
 
 def test_new_meshes_failure_keeps_the_previous_copies(monkeypatch):
     small_room()
-    pipeline.run_bake(pipeline.BakeSettings(method="shooting", tolerance=1e-2, to_new_meshes=True))
+    pipeline.run_bake(BakeSettings(method="shooting", tolerance=1e-2, to_new_meshes=True))
     names = sorted(o.name for o in bpy.data.collections["Radiosity Bake"].objects)
     n_meshes = len(bpy.data.meshes)
     real, calls = writeback._new_object, []
@@ -239,7 +242,7 @@ def test_new_meshes_failure_keeps_the_previous_copies(monkeypatch):
 
     monkeypatch.setattr(writeback, "_new_object", flaky)
     with pytest.raises(RuntimeError):
-        pipeline.run_bake(pipeline.BakeSettings(method="shooting", tolerance=1e-2, to_new_meshes=True))
+        pipeline.run_bake(BakeSettings(method="shooting", tolerance=1e-2, to_new_meshes=True))
     assert sorted(o.name for o in bpy.data.collections["Radiosity Bake"].objects) == names
     assert len(bpy.data.meshes) == n_meshes
 
@@ -257,7 +260,7 @@ def test_selected_receivers_others_cast_shadows_only():
     rec = ex.arrays.face_receiver
     nf = len(floor.data.polygons)
     assert rec[:nf].all() and not rec[nf:].any()
-    out = pipeline.run_bake(pipeline.BakeSettings(method="exact", receivers="SELECTED"))
+    out = pipeline.run_bake(BakeSettings(method="exact", receivers="SELECTED"))
     assert out.written == ["Floor"] and not any("Cube" in w for w in out.warnings)
     assert "Radiosity" not in box.data.color_attributes
     c = attribute(floor)[:, :3]
@@ -265,7 +268,7 @@ def test_selected_receivers_others_cast_shadows_only():
     assert c[(np.abs(xy) < 0.3).all(axis=1)].max() < 0.2 * c.max()    # the box's shadow
     bpy.ops.object.select_all(action="DESELECT")
     with pytest.raises(export.ExportError, match="no render-visible mesh is selected"):
-        pipeline.run_bake(pipeline.BakeSettings(receivers="SELECTED"))
+        pipeline.run_bake(BakeSettings(receivers="SELECTED"))
 
 
 def test_unselected_emitter_still_emits():
@@ -275,7 +278,7 @@ def test_unselected_emitter_still_emits():
     mesh_object("Panel", [(-1, -1, 1), (-1, 1, 1), (1, 1, 1), (1, -1, 1)], [(0, 1, 2, 3)], material=lamp)
     bpy.ops.object.select_all(action="DESELECT")
     floor.select_set(True)
-    out = pipeline.run_bake(pipeline.BakeSettings(method="exact", receivers="SELECTED"))
+    out = pipeline.run_bake(BakeSettings(method="exact", receivers="SELECTED"))
     assert out.written == ["Floor"] and attribute(floor)[:, :3].min() > 0
 
 
@@ -288,7 +291,7 @@ def test_two_sided_auto_always_never():
     faces = {"AUTO": [True] + [False] * 6, "ALWAYS": [True] * 7, "NEVER": [False] * 7}
     for mode, expect in faces.items():
         assert export.export_scene(two_sided=mode).arrays.face_two_sided.tolist() == expect, mode
-    n = {m: pipeline.run_bake(pipeline.BakeSettings(method="exact", two_sided=m)).result.elements.n
+    n = {m: pipeline.run_bake(BakeSettings(method="exact", two_sided=m)).result.elements.n
          for m in ("AUTO", "NEVER")}
     assert n == {"AUTO": 8, "NEVER": 7}
     cube["radiosity_two_sided"] = True                  # per-object override of AUTO
@@ -319,7 +322,7 @@ def test_front_side_is_written_for_two_sided_faces():
     """Lit from below, the plane's front (+Z normal) stores 0; its back is lit."""
     plane = mesh_object("Plane", QUAD, [(0, 1, 2, 3)], material=grey())
     point_light((0.5, 0.5, -1.0))
-    out = pipeline.run_bake(pipeline.BakeSettings(method="exact"))
+    out = pipeline.run_bake(BakeSettings(method="exact"))
     assert out.result.elements.n == 2 and out.result.radiosity.max() > 0
     np.testing.assert_array_equal(attribute(plane)[:, :3], 0.0)
 
@@ -327,11 +330,11 @@ def test_front_side_is_written_for_two_sided_faces():
 def test_memory_budget_fails_early_with_numbers():
     small_room()
     with pytest.raises(SceneError, match=r"needs about [\d.,]+ MB.*budget of 0\.01 MB"):
-        pipeline.run_bake(pipeline.BakeSettings(reference=True, memory_budget_mb=0.01))
+        pipeline.run_bake(BakeSettings(reference=True, memory_budget_mb=0.01))
     assert not any(m.color_attributes for m in bpy.data.meshes)
-    assert pipeline.BakeSettings(memory_budget_mb=123.0).solve_options().memory_budget_mb == 123.0
+    assert BakeSettings(memory_budget_mb=123.0).solve_options().memory_budget_mb == 123.0
     with pytest.raises(ValueError, match="memory_budget_mb"):
-        pipeline.BakeSettings(memory_budget_mb=0).validate()
+        BakeSettings(memory_budget_mb=0).validate()
 
 
 def test_collection_instances_bake_to_new_meshes_each_lit_its_own_way():
@@ -347,9 +350,9 @@ def test_collection_instances_bake_to_new_meshes_each_lit_its_own_way():
     bpy.context.scene.collection.objects.link(inst)
     point_light((0.5, 0.5, 1.0))
     bpy.context.view_layer.update()
-    out = pipeline.run_bake(pipeline.BakeSettings(method="exact"))
+    out = pipeline.run_bake(BakeSettings(method="exact"))
     assert out.written == ["Quad"] and any("instance" in w for w in out.warnings)
-    out = pipeline.run_bake(pipeline.BakeSettings(method="exact", to_new_meshes=True))
+    out = pipeline.run_bake(BakeSettings(method="exact", to_new_meshes=True))
     assert len(out.written) == 2
     a, b = (attribute(bpy.data.objects[n])[:, :3].mean() for n in out.written)
     assert max(a, b) > 10 * min(a, b) > 0

@@ -50,7 +50,7 @@ def test_one_zip_per_platform_with_its_wheels(zips):
         assert not [n for n in names if "numpy" in n.lower()]
         assert not [n for n in names if n.endswith((".nbi", ".nbc", ".pyc"))], z
         assert not [n for n in names if n.split("/")[0] in build_extension.SKIP - {"wheels"}], z
-        for required in ("blender_manifest.toml", "__init__.py", "operators/bake.py", "ui/panel.py",
+        for required in ("blender_manifest.toml", "__init__.py", "operators/bake/operator.py", "ui/panel.py",
                          "solver/transport/kernels.py"):
             assert required in names
         manifest = zipfile.ZipFile(z).read("blender_manifest.toml").decode()

@@ -10,20 +10,22 @@ bpy = pytest.importorskip("bpy")
 from blender_helpers import area_mean, attribute  # noqa: E402
 
 import interleaved_radiosity  # noqa: E402
-from interleaved_radiosity.operators import bake_record, build, export, live, pipeline  # noqa: E402
+from interleaved_radiosity.operators.bake import pipeline, state, subset  # noqa: E402
+from interleaved_radiosity.operators.bake.settings import BakeSettings  # noqa: E402
+from interleaved_radiosity.operators.bridge import build, export, records  # noqa: E402
 
 CELL = 0.3          # coarse Cornell box: a bake takes well under a second
 
 
 def settings(**kw):
-    return pipeline.BakeSettings(tolerance=1e-4, **kw)
+    return BakeSettings(tolerance=1e-4, **kw)
 
 
 @pytest.fixture(autouse=True)
 def cornell():
     build.new_cornell_scene(CELL)
     yield
-    live.SESSIONS.clear()        # the subset bake keeps its result for the views: not for other tests
+    state.SESSIONS.clear()        # the subset bake keeps its result for the views: not for other tests
     bpy.ops.wm.read_homefile(use_empty=True)
 
 
@@ -34,7 +36,7 @@ def select_only(*names):
 
 def test_reflect_subset_equals_full_bake_and_keeps_the_rest():
     ctx = bpy.context
-    full = bake_record.bake_subset(ctx, settings())
+    full = subset.bake_subset(ctx, settings())
     assert sorted(full.written) == sorted(o.name for o in ctx.scene.objects if o.type == "MESH")
     before = {o.name: attribute(o).copy() for o in ctx.scene.objects if o.type == "MESH"}
 
@@ -44,14 +46,14 @@ def test_reflect_subset_equals_full_bake_and_keeps_the_rest():
     bsdf = next(n for n in tall.active_material.node_tree.nodes if n.type == "BSDF_PRINCIPLED")
     bsdf.inputs["Base Color"].default_value = (0.9, 0.1, 0.1, 1.0)
     select_only("TallBlock")
-    sub = bake_record.bake_subset(ctx, settings(), "SELECTED", others="REFLECT")
+    sub = subset.bake_subset(ctx, settings(), "SELECTED", others="REFLECT")
     assert sub.written == ["TallBlock"]
     for name, c in before.items():
         if name != "TallBlock":
             np.testing.assert_array_equal(attribute(bpy.data.objects[name]), c, err_msg=name)
     assert not np.allclose(attribute(tall), before["TallBlock"])
     subset_colours = attribute(tall).copy()
-    bake_record.bake_subset(ctx, settings())              # reference: everything, changed scene
+    subset.bake_subset(ctx, settings())              # reference: everything, changed scene
     np.testing.assert_allclose(subset_colours, attribute(tall), rtol=1e-6, atol=1e-7)
 
     # the report says what was baked and what was kept
@@ -65,7 +67,7 @@ def test_shadow_only_others_still_block_light():
     (darker than with the blocks hidden) but gets no bounce from the walls."""
     ctx = bpy.context
     select_only("Floor")
-    shadowed = bake_record.bake_subset(ctx, settings(), "SELECTED", others="SHADOW")
+    shadowed = subset.bake_subset(ctx, settings(), "SELECTED", others="SHADOW")
     assert shadowed.written == ["Floor"]
     assert shadowed.report["settings"]["receivers"] == "SELECTED"
     floor = bpy.data.objects["Floor"]
@@ -73,11 +75,11 @@ def test_shadow_only_others_still_block_light():
     # the selection was restored after the bake
     assert [o.name for o in ctx.scene.objects if o.select_get()] == ["Floor"]
     # reflection off the others missing: darker than the REFLECT bake
-    bake_record.bake_subset(ctx, settings(), "SELECTED", others="REFLECT")
+    subset.bake_subset(ctx, settings(), "SELECTED", others="REFLECT")
     assert (area_mean(floor, "Radiosity") > 1.2 * with_blocks).all()
     for n in ("TallBlock", "ShortBlock"):
         bpy.data.objects[n].hide_render = True
-    bake_record.bake_subset(ctx, settings(), "SELECTED", others="SHADOW")
+    subset.bake_subset(ctx, settings(), "SELECTED", others="SHADOW")
     assert (area_mean(floor, "Radiosity") > 1.01 * with_blocks).all()
 
 
@@ -87,7 +89,7 @@ def test_collection_subset_and_record_survives_save(tmp_path):
     ctx.scene.collection.children.link(coll)
     for n in ("TallBlock", "ShortBlock"):
         coll.objects.link(bpy.data.objects[n])
-    out = bake_record.bake_subset(ctx, settings(method="gathering"), "COLLECTION", "Blocks",
+    out = subset.bake_subset(ctx, settings(method="gathering"), "COLLECTION", "Blocks",
                                   output="LIGHT")
     assert sorted(out.written) == ["ShortBlock", "TallBlock"]
     assert "Radiosity" not in bpy.data.objects["Floor"].data.color_attributes
@@ -96,25 +98,25 @@ def test_collection_subset_and_record_survives_save(tmp_path):
     bpy.ops.wm.save_as_mainfile(filepath=str(path), check_existing=False)
     bpy.ops.wm.read_homefile(use_empty=True)
     bpy.ops.wm.open_mainfile(filepath=str(path))
-    recs = dict(bake_record.records(bpy.context.scene))
+    recs = dict(records.records(bpy.context.scene))
     assert sorted(recs) == ["ShortBlock", "TallBlock"]
     r = recs["TallBlock"]
     assert r["subset"] == "COLLECTION:Blocks" and r["settings"]["method"] == "gathering"
     assert r["attributes"] == ["Radiosity", "Radiosity Light"]
-    assert "gathering" in bake_record.describe(r)
+    assert "gathering" in records.describe(r)
     json.dumps(r)
 
 
 def test_refusals():
     ctx = bpy.context
     select_only()
-    with pytest.raises(bake_record.SubsetError, match="nothing selected"):
-        bake_record.bake_subset(ctx, settings(), "SELECTED")
-    with pytest.raises(bake_record.SubsetError, match="collection"):
-        bake_record.bake_subset(ctx, settings(), "COLLECTION", "Nope")
+    with pytest.raises(subset.SubsetError, match="nothing selected"):
+        subset.bake_subset(ctx, settings(), "SELECTED")
+    with pytest.raises(subset.SubsetError, match="collection"):
+        subset.bake_subset(ctx, settings(), "COLLECTION", "Nope")
     select_only("Floor")
-    with pytest.raises(bake_record.SubsetError, match="new meshes"):
-        bake_record.bake_subset(ctx, settings(to_new_meshes=True), "SELECTED")
+    with pytest.raises(subset.SubsetError, match="new meshes"):
+        subset.bake_subset(ctx, settings(to_new_meshes=True), "SELECTED")
 
 
 def test_operator_uses_panel_settings(tmp_path):
@@ -127,8 +129,8 @@ def test_operator_uses_panel_settings(tmp_path):
         assert bpy.ops.radiosity.bake_subset(subset="SELECTED", report_path=str(report)) == {"FINISHED"}
         rep = json.loads(report.read_text())
         assert list(rep["baked"]) == ["Back"] and rep["baked"]["Back"]["settings"]["method"] == "shooting"
-        assert bake_record.read_record(bpy.data.objects["Back"])["subset"] == "SELECTED"
-        assert bake_record.read_record(bpy.data.objects["Floor"]) is None
+        assert records.read_record(bpy.data.objects["Back"])["subset"] == "SELECTED"
+        assert records.read_record(bpy.data.objects["Floor"]) is None
     finally:
         interleaved_radiosity.unregister()
 
@@ -142,14 +144,14 @@ def test_linked_duplicates_outside_the_subset_do_not_block_it():
     bpy.context.view_layer.update()
     ctx = bpy.context
     with pytest.raises(export.ExportError, match="linked duplicates"):
-        bake_record.bake_subset(ctx, settings())                  # all: the shared mesh is written
+        subset.bake_subset(ctx, settings())                  # all: the shared mesh is written
     select_only("TallBlock")
-    out = bake_record.bake_subset(ctx, settings(), "SELECTED", others="REFLECT")
+    out = subset.bake_subset(ctx, settings(), "SELECTED", others="REFLECT")
     assert out.written == ["TallBlock"] and short.data is twin.data
     assert "Radiosity" not in short.data.color_attributes
     select_only("ShortBlock")                                     # its mesh is written: refused
     with pytest.raises(export.ExportError, match="linked duplicates"):
-        bake_record.bake_subset(ctx, settings(), "SELECTED", others="REFLECT")
+        subset.bake_subset(ctx, settings(), "SELECTED", others="REFLECT")
 
 
 def test_every_bake_path_leaves_a_record():
@@ -158,10 +160,10 @@ def test_every_bake_path_leaves_a_record():
         meshes = [o for o in bpy.context.scene.objects if o.type == "MESH"]
         assert bpy.ops.radiosity.bake(tolerance=1e-3, method="shooting") == {"FINISHED"}
         for o in meshes:
-            r = bake_record.read_record(o)
+            r = records.read_record(o)
             assert r["subset"] == "ALL" and r["settings"]["method"] == "shooting", o.name
         out = pipeline.run_bake(settings(method="gathering"))      # the CLI's path
         assert set(out.report["baked"]) == {o.name for o in meshes}
-        assert all(bake_record.read_record(o)["settings"]["method"] == "gathering" for o in meshes)
+        assert all(records.read_record(o)["settings"]["method"] == "gathering" for o in meshes)
     finally:
         interleaved_radiosity.unregister()

@@ -10,8 +10,9 @@ bpy = pytest.importorskip("bpy")
 from blender_helpers import FakeLayout, attribute, scene_meshes as meshes  # noqa: E402
 
 import interleaved_radiosity  # noqa: E402
-from interleaved_radiosity.operators import bake as bake_op  # noqa: E402
-from interleaved_radiosity.operators import build, clear, live  # noqa: E402
+from interleaved_radiosity.operators.bake import live, state  # noqa: E402
+from interleaved_radiosity.operators.bake import operator as bake_op  # noqa: E402
+from interleaved_radiosity.operators.bridge import build, records  # noqa: E402
 
 CELL = 0.25
 OPS = ("bake", "stop", "clear", "reference", "view", "convergence")
@@ -20,12 +21,12 @@ OPS = ("bake", "stop", "clear", "reference", "view", "convergence")
 @pytest.fixture
 def addon():
     bpy.ops.wm.read_homefile(use_empty=True)
-    live.SESSIONS.clear()
+    state.SESSIONS.clear()
     interleaved_radiosity.register()
     build.new_cornell_scene(CELL)
     yield bpy.context.scene
-    live.SESSIONS.clear()
-    live.ACTIVE.clear()
+    state.SESSIONS.clear()
+    state.ACTIVE.clear()
     interleaved_radiosity.unregister()
     bpy.ops.wm.read_homefile(use_empty=True)
 
@@ -122,7 +123,7 @@ class Driver:
         self._started = False
         self._timer = object()
         self.reports = []
-        live.ACTIVE[bpy.context.scene.name] = self._live
+        state.ACTIVE[bpy.context.scene.name] = self._live
 
     def report(self, kind, msg):
         self.reports.append((kind, msg))
@@ -172,7 +173,7 @@ def test_stop_mid_bake_keeps_a_consistent_partial_result(addon, stop_with, monke
     assert st.elements > 0 and st.rays > 0 and st.estimated_error > 0
     assert ctx.workspace.status[-1] is None and ctx.window_manager.ended
     assert any(s and "Esc to stop" in s for s in ctx.workspace.status)
-    assert addon.name not in live.ACTIVE and not bpy.ops.radiosity.stop.poll()
+    assert addon.name not in state.ACTIVE and not bpy.ops.radiosity.stop.poll()
     for o in meshes():
         c = attribute(o)[:, :3]
         assert np.isfinite(c).all() and (c >= 0).all()
@@ -199,7 +200,7 @@ def test_modal_bake_goes_through_the_pipeline(addon, tmp_path, monkeypatch):
     """The live bake ends in pipeline.finish: bake record on every written object,
     the report when a path is given."""
     import json
-    from interleaved_radiosity.operators import bake_record, pipeline
+    from interleaved_radiosity.operators.bake import pipeline
     monkeypatch.setattr(live, "SLICE", 0.01)
     finished = []
     real = pipeline.finish
@@ -216,7 +217,7 @@ def test_modal_bake_goes_through_the_pipeline(addon, tmp_path, monkeypatch):
     rep = json.loads((tmp_path / "live.json").read_text())
     assert rep["result"]["stop_reason"] == "converged" and set(rep["baked"]) == {o.name for o in meshes()}
     for o in meshes():
-        assert bake_record.read_record(o)["settings"]["method"] == "shooting"
+        assert records.read_record(o)["settings"]["method"] == "shooting"
 
 
 def test_background_invoke_blocks_and_prints_progress(addon, capsys):
@@ -252,7 +253,7 @@ def test_edit_mode(addon, monkeypatch):
     assert "Later" not in ob.data.color_attributes
     assert ticks[0]() is None                         # written, timer ends
     assert "Later" in ob.data.color_attributes
-    assert "Later" in clear.written_names(ob.data)
+    assert "Later" in records.written_names(ob.data)
     assert all("Later" in o.data.color_attributes for o in meshes())
 
 
@@ -267,14 +268,14 @@ def test_clear_removes_exactly_what_was_written(addon):
     assert bpy.ops.radiosity.bake(tolerance=1e-3, attribute="GI") == {"FINISHED"}
     assert bpy.ops.radiosity.view(view="FFA") == {"FINISHED"}
     assert bpy.ops.radiosity.bake(tolerance=1e-3, to_new_meshes=True) == {"FINISHED"}
-    generated = [o.name for o in bpy.context.scene.objects if o.get(clear.GENERATED)]
+    generated = [o.name for o in bpy.context.scene.objects if o.get(records.GENERATED)]
     assert generated
     for o in originals:
         assert "GI" in o.data.color_attributes and "GI ffa" in o.data.color_attributes
     assert bpy.ops.radiosity.clear() == {"FINISHED"}
     assert not [o for o in bpy.context.scene.objects if o.name in generated]
     assert {o.name: set(o.data.color_attributes.keys()) for o in meshes()} == before
-    assert all(clear.RECORD not in o.data for o in meshes())
+    assert all(records.WRITTEN not in o.data for o in meshes())
     assert ob.data.color_attributes["Mine"] == mine
     assert not bpy.ops.radiosity.view.poll()       # the session went with the bake
 
@@ -285,9 +286,9 @@ def test_loading_a_file_forgets_the_session(addon, tmp_path):
     path = str(tmp_path / "baked.blend")
     bpy.ops.wm.save_as_mainfile(filepath=path)
     bpy.ops.wm.open_mainfile(filepath=path)
-    assert not live.SESSIONS and not bpy.ops.radiosity.view.poll()
+    assert not state.SESSIONS and not bpy.ops.radiosity.view.poll()
     ob = [o for o in bpy.context.scene.objects if o.type == "MESH"][0]
-    assert "Radiosity" in clear.written_names(ob.data)      # the record is saved with the file
+    assert "Radiosity" in records.written_names(ob.data)      # the record is saved with the file
     assert bpy.ops.radiosity.clear() == {"FINISHED"}
     assert "Radiosity" not in ob.data.color_attributes
 
@@ -295,10 +296,10 @@ def test_loading_a_file_forgets_the_session(addon, tmp_path):
 def test_record_is_per_mesh_and_deduplicated(addon):
     m = meshes()[0].data
     for name in ("A", "B", "A"):
-        clear.record_written(m, name)
-    assert clear.written_names(m) == ["A", "B"]
-    m[clear.RECORD] = "not json"
-    assert clear.written_names(m) == []
+        records.record_written(m, name)
+    assert records.written_names(m) == ["A", "B"]
+    m[records.WRITTEN] = "not json"
+    assert records.written_names(m) == []
 
 
 # --------------------------------------------------------------------------- panel draw
@@ -328,12 +329,12 @@ def test_panel_draws_every_setting_and_button(addon):
     for word in ("Elements", "Triangles", "Steps", "shots", "gathers", "Rays", "Seconds",
                  "Unshot", "Estimated error", "p-error", "under-lit", "over-lit"):
         assert word in labels, word
-    live.ACTIVE[addon.name] = object()         # while baking: Stop instead of Bake
+    state.ACTIVE[addon.name] = object()         # while baking: Stop instead of Bake
     try:
         ops = {k for kind, k in draw_all(addon) if kind == "operator"}
         assert "radiosity.stop" in ops and "radiosity.bake" not in ops
     finally:
-        live.ACTIVE.clear()
+        state.ACTIVE.clear()
 
 
 def test_adaptive_live_bake_and_its_reference(addon):
@@ -342,7 +343,7 @@ def test_adaptive_live_bake_and_its_reference(addon):
                          ticks=100)
     assert outs[-1] == {"FINISHED"} and addon.radiosity_stats.stop_reason == "converged"
     n = addon.radiosity_stats.elements
-    assert n > live.SESSIONS[addon.name].export.stats["faces"]
+    assert n > state.SESSIONS[addon.name].export.stats["faces"]
     assert bpy.ops.radiosity.reference() == {"FINISHED"}
     assert addon.radiosity_stats.has_perror and addon.radiosity_stats.perror < 0.05
     for o in meshes():

@@ -7,7 +7,9 @@ bpy = pytest.importorskip("bpy")
 from blender_helpers import attribute, scene_meshes as meshes  # noqa: E402
 
 import interleaved_radiosity  # noqa: E402
-from interleaved_radiosity.operators import build, convergence, live, reference, views  # noqa: E402
+from interleaved_radiosity.operators.bake import reference, state  # noqa: E402
+from interleaved_radiosity.operators.bridge import build  # noqa: E402
+from interleaved_radiosity.operators.show import convergence, views  # noqa: E402
 
 CELL = 0.25
 
@@ -20,7 +22,7 @@ def baked():
     # shooting stopped early: a visibly unconverged result, so every view has structure
     assert bpy.ops.radiosity.bake(method="shooting", max_steps=40, tolerance=0.0) == {"FINISHED"}
     yield bpy.context.scene
-    live.SESSIONS.clear()
+    state.SESSIONS.clear()
     interleaved_radiosity.unregister()
     bpy.ops.wm.read_homefile(use_empty=True)
 
@@ -80,7 +82,7 @@ def test_perror_view_needs_a_reference(baked):
 
 def test_reference_matches_the_bake_when_converged(baked):
     assert bpy.ops.radiosity.bake(method="gathering", tolerance=1e-9) == {"FINISHED"}
-    ses = live.SESSIONS[baked.name]
+    ses = state.SESSIONS[baked.name]
     n, mb, secs = reference.cost(ses)
     assert n == ses.result.elements.n and mb == pytest.approx(3 * 8 * n * n / 2**20) and secs >= 0
     stats = reference.compute_reference(ses)
@@ -96,7 +98,7 @@ def test_reference_with_the_bake_gives_perror_history(baked):
 
 def test_convergence_image_size_and_content(baked):
     assert bpy.ops.radiosity.bake(method="interleaved", tolerance=1e-4, reference=True) == {"FINISHED"}
-    assert len(live.SESSIONS[baked.name].runs) == 2
+    assert len(state.SESSIONS[baked.name].runs) == 2
     assert bpy.ops.radiosity.convergence() == {"FINISHED"}
     img = bpy.data.images[convergence.IMAGE_NAME]
     assert tuple(img.size) == (convergence.WIDTH, convergence.HEIGHT)

@@ -16,7 +16,10 @@ bpy = pytest.importorskip("bpy")
 
 from blender_helpers import area_mean  # noqa: E402
 
-from interleaved_radiosity.operators import build, oracle, pipeline  # noqa: E402
+from interleaved_radiosity.operators.bake import pipeline  # noqa: E402
+from interleaved_radiosity.operators.bake.settings import BakeSettings  # noqa: E402
+
+from interleaved_radiosity.operators.bridge import build, oracle  # noqa: E402
 
 TOLERANCE = 0.08            # relative, per object and channel
 
@@ -34,7 +37,7 @@ def cycles_bake(objs, name="Cycles", samples=64):
 
 def test_cornell_box_agrees_with_cycles():
     objs = build.new_cornell_scene(0.1)          # black world, purely diffuse materials
-    pipeline.run_bake(pipeline.BakeSettings(method="interleaved", tolerance=1e-5))
+    pipeline.run_bake(BakeSettings(method="interleaved", tolerance=1e-5))
     cycles_bake(objs)
     rows = []
     for o in objs:
@@ -51,7 +54,7 @@ def test_furnace_agrees_with_cycles():
     from interleaved_radiosity.solver import scenes
     objs = build.add_scene_objects(scenes.closed_box(1.0, 3, reflectance=0.5, strength=1.0))
     build.black_world(bpy.context.scene)
-    pipeline.run_bake(pipeline.BakeSettings(method="gathering", tolerance=1e-7))
+    pipeline.run_bake(BakeSettings(method="gathering", tolerance=1e-7))
     cycles_bake(objs, samples=32)
     ours, ref = area_mean(objs[0], "Radiosity"), area_mean(objs[0], "Cycles")
     np.testing.assert_allclose(ours, 2.0, rtol=5e-3)
@@ -84,7 +87,7 @@ def test_blender_lights_agree_with_cycles(kind):
         light.data.shape = "RECTANGLE"
         light.data.size, light.data.size_y = 0.13, 0.105
         light.location.z = 0.5
-    pipeline.run_bake(pipeline.BakeSettings(method="interleaved", tolerance=1e-5))
+    pipeline.run_bake(BakeSettings(method="interleaved", tolerance=1e-5))
     cycles_bake(objs)
     for o in objs:
         ours, ref = area_mean(o, "Radiosity"), area_mean(o, "Cycles")
@@ -108,7 +111,7 @@ def test_sun_agrees_with_cycles_on_a_finer_mesh():
     bpy.ops.object.light_add(type="SUN", rotation=(math.radians(60), 0, 0))
     sun = bpy.context.object
     sun.data.energy, sun.data.angle = 2.0, 0.0
-    pipeline.run_bake(pipeline.BakeSettings(method="interleaved", tolerance=1e-5))
+    pipeline.run_bake(BakeSettings(method="interleaved", tolerance=1e-5))
     cycles_bake(objs)
     for o in objs:
         ours, ref = area_mean(o, "Radiosity"), area_mean(o, "Cycles")

@@ -3,8 +3,8 @@ Compute Reference, live statistics, error views with their legend. Subset bakes,
 shipping and the bake records are in the See and Ship sub-panel (panel_output.py)."""
 import bpy
 
-from ..operators import live
-from ..operators.views import legend
+from ..operators.bake import state
+from ..operators.show.views import legend
 
 
 class _Base:
@@ -21,7 +21,7 @@ class RADIOSITY_PT_bake(_Base, bpy.types.Panel):
         layout = self.layout
         layout.use_property_split = True
         layout.use_property_decorate = False
-        running = context.scene.name in live.ACTIVE
+        running = context.scene.name in state.ACTIVE
         col = layout.column()
         col.enabled = not running
         col.prop(s, "method")
@@ -66,12 +66,12 @@ class RADIOSITY_PT_stats(_Base, bpy.types.Panel):
 
     @classmethod
     def poll(cls, context):
-        return bool(context.scene.radiosity_stats.stop_reason) or context.scene.name in live.ACTIVE
+        return bool(context.scene.radiosity_stats.stop_reason) or context.scene.name in state.ACTIVE
 
     def draw(self, context):
         st = context.scene.radiosity_stats
         col = self.layout.column(align=True)
-        if context.scene.name in live.ACTIVE:
+        if context.scene.name in state.ACTIVE:
             col.progress(factor=st.progress, text=f"Baking {100 * st.progress:.0f}%")   # Blender 4.0+
         else:
             col.label(text=f"Stopped: {st.stop_reason}")

@@ -2,7 +2,7 @@
 bake a subset, make it export-ready, and the per-object bake records."""
 import bpy
 
-from ..operators import bake_record
+from ..operators.bridge import records
 
 
 class RADIOSITY_PT_output(bpy.types.Panel):
@@ -53,11 +53,11 @@ class RADIOSITY_PT_output(bpy.types.Panel):
         op = box.operator("radiosity.export_ready", icon="EXPORT")
         op.output, op.format, op.exposure, op.tone = o.output, o.export_format, o.export_exposure, o.tone
 
-        recs = bake_record.records(context.scene)
+        recs = records.records(context.scene)
         col = layout.box().column(align=True)
         col.label(text=f"Baked objects: {len(recs)}", icon="INFO")
         for name, rec in recs[:16]:
-            col.label(text=f"{name}: {bake_record.describe(rec)}")
+            col.label(text=f"{name}: {records.describe(rec)}")
         if len(recs) > 16:
             col.label(text=f"... and {len(recs) - 16} more")
 

@@ -2,13 +2,13 @@
 view options) and Scene.radiosity_stats (the last or running bake's statistics).
 
 Only settings and statistics live here; the solver's state stays in Python
-(operators/live.py), as DESIGN.md section 6 asks.
+(operators/bake/state.py).
 """
 import bpy
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, StringProperty
 
-from ..operators.bake_props import BAKE_KEYS, settings_of, with_bake_properties
-from ..operators.pipeline import BakeSettings
+from ..operators.bake.properties import BAKE_KEYS, settings_of, with_bake_properties
+from ..operators.bake.settings import BakeSettings
 
 __all__ = ("BAKE_KEYS", "RadiositySettings", "RadiosityStats")
 

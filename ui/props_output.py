@@ -1,22 +1,20 @@
 """Scene.radiosity_output: how the bake is shown, shipped and re-baked in parts
-(operators/display.py, shipping.py, bake_record.py). Display settings never
+(operators/show/display.py, show/shipping.py, bake/subset.py). Display settings never
 change the stored (linear) bake."""
 import bpy
 from bpy.props import EnumProperty, FloatProperty, PointerProperty
 
-from ..operators.bake_record import OTHERS, SUBSETS
-from ..operators.display import VIEW_TRANSFORMS
-from ..operators.shipping import FORMATS, OUTPUTS, TONES
+from ..operators.bake.subset import OTHERS, SUBSETS
+from ..operators.show.display import GROUP, VIEW_TRANSFORMS, set_view
+from ..operators.show.shipping import FORMATS, OUTPUTS, TONES
 
 
 def _display_exposure(self, context):
     # live: dragging the slider re-exposes the hooked-up display at once
-    from ..operators.display import set_view
     set_view(context.scene, stops=self.display_exposure)
 
 
 def _view_transform(self, context):
-    from ..operators.display import GROUP, set_view
     if any(ng.name.startswith(GROUP + " (") for ng in bpy.data.node_groups):
         set_view(context.scene, view_transform=self.view_transform)
 

@@ -10,6 +10,8 @@ from __future__ import annotations
 import bpy
 import numpy as np
 
+from ..bake import state
+
 IMAGE_NAME = "Radiosity Convergence"
 WIDTH, HEIGHT = 1000, 420
 
@@ -95,13 +97,11 @@ class RADIOSITY_OT_convergence(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        from . import live
-        ses = live.SESSIONS.get(context.scene.name) if context.scene is not None else None
+        ses = state.SESSIONS.get(context.scene.name) if context.scene is not None else None
         return ses is not None and bool(ses.runs)
 
     def execute(self, context):
-        from . import live
-        img = convergence_image(live.SESSIONS[context.scene.name].runs)
+        img = convergence_image(state.SESSIONS[context.scene.name].runs)
         shown = show_in_image_editor(context, img)
         self.report({"INFO"}, f"Radiosity: image {img.name!r}"
                               + ("" if shown else " (open it in an Image Editor)"))

@@ -1,43 +1,25 @@
 """Clear: remove only what the add-on wrote.
 
-Every attribute the add-on writes is listed in the mesh's custom property
-`radiosity_written` (a JSON list: ID properties round-trip strings safely), so a
-user's own colour attributes, even one named like ours, that we never touched
-survive. Objects we generated (bake to new meshes) carry `radiosity_generated`.
+Every attribute the add-on writes is listed on its mesh, and objects it made
+are tagged (bridge/records.py), so a user's own colour attributes, even one
+named like ours, that we never touched survive.
 """
 from __future__ import annotations
 
-import json
-
 import bpy
 
-from .export import BAKE_OUTPUT_COLLECTION
-
-RECORD = "radiosity_written"
-GENERATED = "radiosity_generated"
-
-
-def written_names(mesh):
-    try:
-        return list(json.loads(mesh.get(RECORD, "[]")))
-    except (TypeError, ValueError):
-        return []
-
-
-def record_written(mesh, name):
-    names = written_names(mesh)
-    if name not in names:
-        names.append(name)
-        mesh[RECORD] = json.dumps(names)
+from ..bake import state
+from ..bridge.export import BAKE_OUTPUT_COLLECTION
+from ..bridge.records import GENERATED, WRITTEN, forget, written_names
+from . import display
 
 
 def clear_scene(scene):
     """Remove our attributes from the scene's meshes and our generated objects.
 
     Returns (attributes removed, objects removed)."""
-    from . import bake_record, display
     display.clear_display(scene)     # the render hookup shows our attributes: it goes with them
-    bake_record.forget(scene)        # and the records of what was baked how
+    forget(scene)                    # and the records of what was baked how
     n_attr = n_obj = 0
     for ob in list(scene.objects):
         if ob.get(GENERATED):
@@ -52,7 +34,7 @@ def clear_scene(scene):
     seen = set()
     for ob in scene.objects:
         mesh = ob.data if ob.type == "MESH" else None
-        if mesh is None or mesh.name in seen or RECORD not in mesh:
+        if mesh is None or mesh.name in seen or WRITTEN not in mesh:
             continue
         seen.add(mesh.name)
         for name in written_names(mesh):
@@ -60,7 +42,7 @@ def clear_scene(scene):
             if attr is not None:
                 mesh.color_attributes.remove(attr)
                 n_attr += 1
-        del mesh[RECORD]
+        del mesh[WRITTEN]
         mesh.update()
     return n_attr, n_obj
 
@@ -73,17 +55,15 @@ class RADIOSITY_OT_clear(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        from .live import ACTIVE
-        return context.scene is not None and ACTIVE.get(context.scene.name) is None
+        return context.scene is not None and state.ACTIVE.get(context.scene.name) is None
 
     def execute(self, context):
-        from . import live
-        edit = live.edit_mode_objects(context.scene)
+        edit = state.edit_mode_objects(context.scene)
         if edit:
             self.report({"ERROR"}, "leave Edit Mode first: " + ", ".join(edit))
             return {"CANCELLED"}
         n_attr, n_obj = clear_scene(context.scene)
-        live.SESSIONS.pop(context.scene.name, None)
+        state.SESSIONS.pop(context.scene.name, None)
         st = getattr(context.scene, "radiosity_stats", None)
         if st is not None:
             st.stop_reason = ""

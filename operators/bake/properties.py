@@ -1,14 +1,15 @@
 """The bake settings as Blender properties, defined once.
 
-The operator (bake.py, ``radiosity.bake``) and the panel's ``Scene.radiosity``
+The operator (operator.py, ``radiosity.bake``) and the panel's ``Scene.radiosity``
 (ui/props.py) both take their bake settings from `bake_properties()`, so the
-names, enum items, defaults (from pipeline.BakeSettings) and ranges cannot drift
-apart. ``BAKE_KEYS`` are the names; each is a pipeline.BakeSettings field.
+names, enum items, defaults (from settings.BakeSettings) and ranges cannot drift
+apart. ``BAKE_KEYS`` are the names; each is a settings.BakeSettings field.
 """
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, StringProperty
 
-from ..solver.options import METHODS
-from .pipeline import BakeSettings
+from ...solver.options import METHODS
+from ..bridge.export import RECEIVER_ITEMS, TWO_SIDED_ITEMS
+from .settings import BakeSettings
 
 METHOD_HELP = {
     "interleaved": "Sessions of S shots then G gathers (the paper's method)",
@@ -17,11 +18,6 @@ METHOD_HELP = {
     "gathering": "Gauss-Seidel sweeps",
     "exact": "Dense direct solve (small scenes)",
 }
-RECEIVERS = [("ALL", "All", "Every render-visible mesh receives light"),
-             ("SELECTED", "Selected", "Only selected objects receive light; the rest still cast shadows")]
-TWO_SIDED = [("AUTO", "Auto", "Open surfaces (with boundary edges) two-sided, closed meshes one-sided"),
-             ("ALWAYS", "Always", "Every face receives on both sides"),
-             ("NEVER", "Never", "Only the front side (emitters are always two-sided)")]
 
 
 def bake_properties() -> dict:
@@ -62,8 +58,8 @@ def bake_properties() -> dict:
                                       description="Write element-level copies into the 'Radiosity Bake' collection"),
         "reference": BoolProperty(name="Reference", default=d.reference,
                                   description="Also compute the exact solution: true p-error while baking"),
-        "receivers": EnumProperty(name="Receivers", default=d.receivers, items=RECEIVERS),
-        "two_sided": EnumProperty(name="Two-Sided", default=d.two_sided, items=TWO_SIDED),
+        "receivers": EnumProperty(name="Receivers", default=d.receivers, items=RECEIVER_ITEMS),
+        "two_sided": EnumProperty(name="Two-Sided", default=d.two_sided, items=TWO_SIDED_ITEMS),
         "single_user": BoolProperty(name="Single User", default=d.single_user,
                                     description="Linked duplicates: give each written object its own mesh"),
     }

@@ -1,4 +1,4 @@
-"""Solver test scenes (solver/scenes.py) -> Blender objects, and the demo camera."""
+"""Built-in scenes (solver/scenes.py) -> Blender objects, and the demo camera."""
 from __future__ import annotations
 
 import math
@@ -6,7 +6,7 @@ import math
 import bpy
 import numpy as np
 
-from ..solver import scenes
+from ...solver import scenes
 
 
 def principled_material(name, base_color, emission_color=(0, 0, 0), emission_strength=0.0):

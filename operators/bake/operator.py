@@ -12,14 +12,10 @@ import sys
 import bpy
 from bpy.props import StringProperty
 
-from ..solver.scene import SceneError
-from .bake_props import settings_of, with_bake_properties
-from .export import ExportError
-from .pipeline import BakeSettings, ProgressPrinter, run_bake, write_report
-from .writeback import WritebackError
-from . import live
-
-BAKE_ERRORS = (ExportError, WritebackError, SceneError, ValueError, OSError, MemoryError)
+from . import live, state
+from .pipeline import BAKE_ERRORS, ProgressPrinter, run_bake, write_report
+from .properties import settings_of, with_bake_properties
+from .settings import BakeSettings
 
 
 @with_bake_properties      # the bake settings: the same table as the panel's Scene.radiosity
@@ -38,7 +34,7 @@ class RADIOSITY_OT_bake(bpy.types.Operator):
     def _refusal(self, context):
         if not self.attribute.strip():
             return "the attribute name is empty"
-        if live.ACTIVE.get(context.scene.name) is not None:
+        if state.ACTIVE.get(context.scene.name) is not None:
             return "a radiosity bake is already running (Stop it first)"
         return None
 
@@ -91,7 +87,7 @@ class RADIOSITY_OT_bake(bpy.types.Operator):
         report = bpy.path.abspath(self.report_path) if self.report_path else None
         self._live = live.LiveBake(context, self.settings(), report_path=report)
         self._started = False
-        live.ACTIVE[context.scene.name] = self._live
+        state.ACTIVE[context.scene.name] = self._live
         wm = context.window_manager
         self._timer = wm.event_timer_add(0.01, window=context.window)
         wm.modal_handler_add(self)
@@ -141,7 +137,7 @@ class RADIOSITY_OT_bake(bpy.types.Operator):
             wm.event_timer_remove(self._timer)
             self._timer = None
         wm.progress_end()
-        live.ACTIVE.pop(context.scene.name, None)
+        state.ACTIVE.pop(context.scene.name, None)
         _status(context, None)
         _redraw(context)
 
@@ -165,10 +161,10 @@ class RADIOSITY_OT_stop(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        return context.scene is not None and live.ACTIVE.get(context.scene.name) is not None
+        return context.scene is not None and state.ACTIVE.get(context.scene.name) is not None
 
     def execute(self, context):
-        live.ACTIVE[context.scene.name].stop_requested = True
+        state.ACTIVE[context.scene.name].stop_requested = True
         return {"FINISHED"}
 
 
@@ -178,10 +174,10 @@ classes = (RADIOSITY_OT_bake, RADIOSITY_OT_stop)
 @bpy.app.handlers.persistent
 def _forget_sessions(*_):
     """Another file: the last bake's elements belong to the old one (scene names repeat)."""
-    for lb in list(live.ACTIVE.values()):
+    for lb in list(state.ACTIVE.values()):
         lb.stop_requested = True
-    live.ACTIVE.clear()
-    live.SESSIONS.clear()
+    state.ACTIVE.clear()
+    state.SESSIONS.clear()
 
 
 def register():

@@ -12,6 +12,11 @@ import dataclasses
 
 import bpy
 
+from ...solver.iterate.error import perror_stats
+from ...solver.scene import SceneError
+from ...solver.solve import Solver
+from . import state
+
 CONFIRM_ELEMENTS = 2000      # above this, ask before spending the memory and time
 FLOPS = 5e9                  # LU speed assumed for the time estimate (2 cores, numpy BLAS)
 
@@ -28,8 +33,6 @@ def cost(ses):
 
 
 def compute_reference(ses):
-    from ..solver.iterate.error import perror_stats
-    from ..solver.solve import Solver
     opts = dataclasses.replace(ses.settings.solve_options(), method="exact", reference=False)
     # the bake's own split: an adaptive bake refined some triangles beyond max_element_size
     s = Solver(ses.export.arrays, opts, split=getattr(ses.result.elements, "split", None))
@@ -50,12 +53,10 @@ class RADIOSITY_OT_reference(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        from .views import _has_session
-        return _has_session(context)
+        return state.has_session(context.scene)
 
     def invoke(self, context, event):
-        from . import live
-        n, mb, secs = cost(live.SESSIONS[context.scene.name])
+        n, mb, secs = cost(state.SESSIONS[context.scene.name])
         if n <= CONFIRM_ELEMENTS:
             return self.execute(context)
         return context.window_manager.invoke_confirm(   # title, message: Blender 4.1+
@@ -63,9 +64,7 @@ class RADIOSITY_OT_reference(bpy.types.Operator):
             message=f"{n:,} elements: about {mb:,.0f} MB and {secs:,.0f} s", confirm_text="Compute")
 
     def execute(self, context):
-        from ..solver.scene import SceneError
-        from . import live
-        ses = live.SESSIONS[context.scene.name]
+        ses = state.SESSIONS[context.scene.name]
         try:
             stats = compute_reference(ses)
         except (SceneError, ValueError, MemoryError) as e:

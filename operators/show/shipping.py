@@ -26,16 +26,17 @@ Export-ready (``<attribute> Export``), from either output ``x`` (linear):
   holds: linear, normalised); engines that take sRGB vertex colours get the
   bytes. The export attribute is made active and the render colour, so glTF
   (``export_vertex_color='ACTIVE'``; or ``'NAME'`` with its name) and FBX pick it up. Every attribute written here is recorded for
-  Clear (operators/clear.py).
+  Clear (show/clear.py).
 """
 from __future__ import annotations
-
-import dataclasses
 
 import bpy
 import numpy as np
 
-from .clear import record_written, written_names
+from ..bake import state
+from ..bridge.outputs import export_name, source_name, write_light_only
+from ..bridge.records import record_written, written_names
+from ..bridge.writeback import WritebackError
 from .reporting import run_and_report
 
 TONES = [("NONE", "None (Clamp)", "y = clamp(x): values above 1 clip"),
@@ -46,18 +47,6 @@ FORMATS = [("BYTE", "8-bit sRGB", "BYTE_COLOR: sRGB-encoded bytes (smallest, wha
 OUTPUTS = [("FULL", "Full Result", "B / pi: outgoing radiance, emission included (Cycles' Combined bake)"),
            ("LIGHT", "Light Only", "H / pi: incident light without the surface's colour and emission; "
                                    "multiply with albedo in the engine")]
-
-
-def light_name(attribute):
-    return f"{attribute} Light"
-
-
-def export_name(attribute):
-    return f"{attribute} Export"
-
-
-def source_name(attribute, output):
-    return light_name(attribute) if output == "LIGHT" else attribute
 
 
 # --------------------------------------------------------------------------- maths
@@ -167,42 +156,9 @@ def write_export_ready(scene, attribute="Radiosity", output="FULL", fmt="BYTE", 
     return [m.name for m in meshes]
 
 
-def light_only_result(result):
-    """The result with H (incident irradiance) in place of B, for the write-back
-    (which stores value / pi at the corners)."""
-    if getattr(result, "incident", None) is None:
-        raise ValueError("this result carries no incident light (bake again)")
-    return dataclasses.replace(result, radiosity=np.asarray(result.incident, float), ambient=None)
-
-
-def write_light_only(scene, export, result, attribute="Radiosity", smooth=True):
-    """Write H / pi as `<attribute> Light` on the objects the export can write.
-
-    The active colour attribute stays what it was (the bake). Returns object names."""
-    from .writeback import apply_corner_colours, plan_corner_colours
-    name = light_name(attribute)
-    planned, _ = plan_corner_colours(export, light_only_result(result), smooth)
-    active = {}
-    for p in planned:
-        mesh = bpy.data.meshes.get(p.mesh_name)
-        if mesh is not None and mesh.color_attributes.active_color is not None:
-            active[p.mesh_name] = mesh.color_attributes.active_color.name
-    written = apply_corner_colours(planned, name)
-    for p in planned:
-        mesh = bpy.data.meshes.get(p.mesh_name)
-        if mesh is None:
-            continue
-        record_written(mesh, name)
-        keep = mesh.color_attributes.get(active.get(p.mesh_name, ""))
-        if keep is not None:
-            mesh.color_attributes.active_color = keep
-    return written
-
-
 def write_light_from_session(scene):
-    """Light-only output from the last bake kept in memory (operators/live.py)."""
-    from . import live
-    ses = live.SESSIONS.get(scene.name)
+    """Light-only output from the last bake kept in memory (bake/state.py)."""
+    ses = state.SESSIONS.get(scene.name)
     if ses is None or ses.result is None or ses.export is None:
         raise ValueError("no bake in memory: bake first (the light-only output needs the solver's result)")
     if getattr(ses.settings, "to_new_meshes", False):
@@ -219,7 +175,6 @@ class RADIOSITY_OT_write_light(bpy.types.Operator):
     bl_options = {"REGISTER", "UNDO"}
 
     def execute(self, context):
-        from .writeback import WritebackError
         return run_and_report(self, lambda: write_light_from_session(context.scene),
                               lambda names: f"Radiosity: light only written on {len(names)} object(s)",
                               (ValueError, WritebackError))

@@ -1,84 +1,28 @@
 """A bake in progress, driven in time slices: pipeline.prepare -> Solver slices
 (with lightweight colour updates) -> pipeline.finish.
 
-The modal operator (bake.py) calls `start()` and then `step()` from a timer and
+The modal operator (operator.py) calls `start()` and then `step()` from a timer and
 `finish()` at the end; the write-back, bake record and report are the
 pipeline's, as in the blocking path. `adopt()` does the Blender bookkeeping
-after either path: what was written (clear.py removes exactly that) and the
-last result in `SESSIONS` for the error views. Solver state lives here, in
-Python, never in Blender properties (DESIGN.md section 6); only settings and
-statistics do.
+after either path: the last result in `state.SESSIONS` for the error views and
+the convergence trace.
 """
 from __future__ import annotations
 
 import math
 import threading
 import time
-from dataclasses import dataclass, field
 
 import bpy
 import numpy as np
 
-from . import pipeline, writeback
-from .clear import record_written
+from ..bridge import writeback
+from ..bridge.records import record_written
+from . import pipeline
+from .state import MAX_RUNS, Run, mean_estimated, session, set_stats
 
 WRITE_EVERY = 0.5        # seconds between live colour writes: writing costs, the eye needs ~2 Hz
 SLICE = 0.1              # seconds of solver work per timer tick: keeps the UI responsive
-
-
-@dataclass
-class Run:
-    """One bake's trace for the convergence plot (one line per run)."""
-    label: str
-    steps: list = field(default_factory=list)
-    seconds: list = field(default_factory=list)
-    unshot: list = field(default_factory=list)
-    estimated: list = field(default_factory=list)   # area-weighted mean estimated |p|
-    perror: list = field(default_factory=list)      # true mean |p| (None without reference)
-
-
-@dataclass
-class Session:
-    """What the views need from the last bake of one scene."""
-    export: object = None
-    result: object = None
-    settings: object = None
-    reference: np.ndarray | None = None   # exact B* of the same elements (reference.py)
-    runs: list = field(default_factory=list)
-
-
-SESSIONS: dict = {}      # scene name -> Session
-ACTIVE: dict = {}        # scene name -> LiveBake running modally (Stop finds it here)
-MAX_RUNS = 8             # convergence plot keeps the last few runs
-
-
-def session(scene) -> Session:
-    return SESSIONS.setdefault(scene.name, Session())
-
-
-def edit_mode_objects(scene):
-    return [o.name for o in scene.objects if o.type == "MESH" and o.mode == "EDIT"]
-
-
-def mean_estimated(B, U, elements):
-    """Area-weighted mean of the estimated |p| (solver.error) of radiosity B, unshot U."""
-    from ..solver.iterate.error import estimated_perror
-    est = estimated_perror(B, U, elements.area, elements.reflectance)
-    return float((elements.area / elements.area.sum()) @ est.mean(1))
-
-
-def set_stats(st, stats, seconds, unshot, estimated, perror, stop_reason, progress):
-    """Fill Scene.radiosity_stats (`stats`: a Result.stats-like dict)."""
-    for k in ("elements", "triangles", "steps", "shots", "gathers"):
-        setattr(st, k, int(stats.get(k, 0)))
-    st.rays = float(stats.get("rays", 0))
-    st.seconds = seconds
-    st.unshot = unshot
-    st.estimated_error = estimated
-    st.has_perror = perror is not None
-    st.perror = perror if perror is not None else 0.0
-    st.stop_reason = stop_reason
-    st.progress = progress
 
 
 class LiveBake:

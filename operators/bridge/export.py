@@ -47,13 +47,18 @@ from dataclasses import dataclass, field
 import bpy
 import numpy as np
 
-from ..solver.scene import AreaLight, PointLight, SceneArrays, SpotLight, SunLight
+from ...solver.scene import AreaLight, PointLight, SceneArrays, SpotLight, SunLight
 from .materials import read_material
 from .topology import mesh_arrays, open_polygons, same_topology, split_flat
 
 MAX_REFLECTANCE = 0.999
-RECEIVERS = ("ALL", "SELECTED")
-TWO_SIDED = ("AUTO", "ALWAYS", "NEVER")
+RECEIVER_ITEMS = [("ALL", "All", "Every render-visible mesh receives light"),
+                  ("SELECTED", "Selected", "Only selected objects receive light; the rest still cast shadows")]
+TWO_SIDED_ITEMS = [("AUTO", "Auto", "Open surfaces (with boundary edges) two-sided, closed meshes one-sided"),
+                  ("ALWAYS", "Always", "Every face receives on both sides"),
+                  ("NEVER", "Never", "Only the front side (emitters are always two-sided)")]
+RECEIVERS = tuple(k for k, _, _ in RECEIVER_ITEMS)
+TWO_SIDED = tuple(k for k, _, _ in TWO_SIDED_ITEMS)
 DISK_SIDES = 16
 
 _MESHLIKE = {"MESH", "CURVE", "SURFACE", "FONT", "META", "CURVES"}

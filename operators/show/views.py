@@ -7,6 +7,11 @@ import math
 import bpy
 import numpy as np
 
+from ...solver.iterate.error import estimated_perror, perror
+from ..bake import state
+from ..bridge.records import record_written
+from ..bridge.writeback import WritebackError, apply_corner_colours, plan_corner_colours
+
 
 def _attribute_material(attribute):
     """Emission shader (strength 1) fed by the colour attribute: renders the bake as is."""
@@ -161,7 +166,6 @@ def legend(settings):
 
 def view_values(ses, view, settings):
     """(n,3) display colours per element for `view`, from the session's last result."""
-    from ..solver.iterate.error import estimated_perror, perror
     res = ses.result
     el = res.elements
     if view == "PERROR":
@@ -201,10 +205,7 @@ def show_solid_attributes(context):
 
 
 def write_view(context, view):
-    from . import live
-    from .clear import record_written
-    from .writeback import apply_corner_colours, plan_corner_colours
-    ses = live.SESSIONS.get(context.scene.name)
+    ses = state.SESSIONS.get(context.scene.name)
     if ses is None or ses.result is None:
         raise ValueError("bake first: the views show the last bake of this session")
     settings = context.scene.radiosity
@@ -220,8 +221,7 @@ def write_view(context, view):
 
 
 def show_bake(context):
-    from . import live
-    ses = live.SESSIONS.get(context.scene.name)
+    ses = state.SESSIONS.get(context.scene.name)
     name = ses.settings.attribute if ses is not None else context.scene.radiosity.attribute
     for ob in context.scene.objects:
         if ob.type == "MESH" and name in ob.data.color_attributes:
@@ -229,12 +229,6 @@ def show_bake(context):
             ob.data.update()
     context.scene.radiosity_stats.view = ""
     show_solid_attributes(context)
-
-
-def _has_session(context):
-    from . import live
-    ses = live.SESSIONS.get(context.scene.name) if context.scene is not None else None
-    return ses is not None and ses.result is not None and context.scene.name not in live.ACTIVE
 
 
 class RADIOSITY_OT_view(bpy.types.Operator):
@@ -251,15 +245,13 @@ class RADIOSITY_OT_view(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        return _has_session(context)
+        return state.has_session(context.scene)
 
     def execute(self, context):
-        from .writeback import WritebackError
         if self.view == "BAKE":
             show_bake(context)
             return {"FINISHED"}
-        from . import live
-        if live.edit_mode_objects(context.scene):
+        if state.edit_mode_objects(context.scene):
             self.report({"ERROR"}, "leave Edit Mode first")
             return {"CANCELLED"}
         try:

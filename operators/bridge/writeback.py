@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import bpy
 import numpy as np
 
-from ..solver.geometry.elements import corner_exitance
+from ...solver.geometry.elements import corner_exitance
 from .export import BAKE_OUTPUT_COLLECTION as BAKE_COLLECTION
 
 

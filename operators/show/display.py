@@ -25,6 +25,7 @@ import json
 
 import bpy
 
+from ..bridge.outputs import source_name
 from .reporting import run_and_report
 
 GROUP = "Radiosity Display"
@@ -176,7 +177,6 @@ def unhook_material(mat):
 def show_render(context, attribute="Radiosity", mode="FULL", stops=0.0, view_transform="Standard"):
     """Hook the display into the materials of the meshes carrying `attribute`
     (mode LIGHT: `<attribute> Light` times albedo). Returns materials hooked."""
-    from .shipping import source_name
     scene = context.scene
     src = source_name(attribute, mode)
     obs = _meshes_with(scene, src)
@@ -258,7 +258,6 @@ class RADIOSITY_OT_show_viewport(bpy.types.Operator):
     bl_label = "Show in Viewport"
 
     def execute(self, context):
-        from .shipping import source_name
         attribute, mode, _, _ = _settings(context)
         return run_and_report(self, lambda: show_viewport(context, source_name(attribute, mode)),
                               lambda names: f"Radiosity: Solid shading shows the bake on {len(names)} object(s)")

@@ -2,7 +2,7 @@
 
 Every bake path goes through `prepare` and `finish`: the blocking operator, the
 CLI and subset bakes via `run_bake` (prepare + Solver.advance + finish), the live
-modal bake (operators/live.py) via prepare + time slices + finish.
+modal bake (live.py) via prepare + time slices + finish.
 """
 from __future__ import annotations
 
@@ -14,74 +14,27 @@ import time
 import uuid
 from dataclasses import asdict, dataclass, field
 
-from ..solver.options import SolveOptions
-from . import export as export_mod
-from . import writeback
+import bpy
+
+from ...solver.adaptive import solve_adaptive
+from ...solver.options import SolveOptions
+from ...solver.scene import SceneError
+from ...solver.solve import Solver
+from ..bridge import export as export_mod
+from ..bridge import writeback
+from ..bridge.records import GENERATED, record_bake, record_written
+from .settings import BakeSettings
 
 REPORT_SCHEMA = 1
-
-
-@dataclass
-class BakeSettings:
-    method: str = "interleaved"
-    shots_per_session: int = 100
-    gathers_per_session: int = 25
-    max_steps: int = 200_000
-    tolerance: float = 1e-4
-    time_limit: float = 0.0            # seconds, 0 = none
-    max_element_size: float = 0.0      # scene units, 0 = no subdivision
-    attribute: str = "Radiosity"
-    smooth: bool = True
-    to_new_meshes: bool = False
-    reference: bool = False
-    threads: int = 2
-    memory_budget_mb: float = 8192.0   # refuse an exact solve / reference that needs more
-    receivers: str = "ALL"             # ALL | SELECTED (others: shadow casters only)
-    two_sided: str = "AUTO"            # AUTO (open surfaces) | ALWAYS | NEVER; emitters always
-    single_user: bool = False          # linked duplicates: give each written object its own mesh
-    adaptive_levels: int = 0           # solver.adaptive refinements after the first solve, 0 = off
-    adaptive_threshold: float = 0.2    # split where the relative step of incident light exceeds this
-    min_element_size: float = 0.0      # scene units: adaptive splits stop above this edge length
-    max_elements: int = 20_000         # adaptive element budget (highest contrast split first)
-
-    def solve_options(self) -> SolveOptions:
-        return SolveOptions(
-            method=self.method,
-            shots_per_session=int(self.shots_per_session),
-            gathers_per_session=int(self.gathers_per_session),
-            max_steps=int(self.max_steps),
-            tolerance=float(self.tolerance),
-            time_limit=float(self.time_limit) if self.time_limit > 0 else math.inf,
-            max_element_size=float(self.max_element_size) if self.max_element_size > 0 else math.inf,
-            reference=bool(self.reference),
-            threads=int(self.threads),
-            memory_budget_mb=float(self.memory_budget_mb),
-        ).validate()
-
-    def validate(self) -> "BakeSettings":
-        """Raise ValueError naming the first bad setting."""
-        from .export import RECEIVERS, TWO_SIDED
-        self.solve_options()
-        if self.receivers not in RECEIVERS:
-            raise ValueError(f"receivers must be one of {', '.join(RECEIVERS)}, got {self.receivers!r}")
-        if self.two_sided not in TWO_SIDED:
-            raise ValueError(f"two_sided must be one of {', '.join(TWO_SIDED)}, got {self.two_sided!r}")
-        if not str(self.attribute).strip():
-            raise ValueError("attribute name must not be empty")
-        if int(self.adaptive_levels) != self.adaptive_levels or self.adaptive_levels < 0:
-            raise ValueError(f"adaptive_levels must be an integer >= 0, got {self.adaptive_levels!r}")
-        if not (0 < self.adaptive_threshold < math.inf):
-            raise ValueError(f"adaptive_threshold must be a finite number > 0, got {self.adaptive_threshold!r}")
-        if not (0 <= self.min_element_size < math.inf):
-            raise ValueError(f"min_element_size must be a finite number >= 0, got {self.min_element_size!r}")
-        if int(self.max_elements) != self.max_elements or self.max_elements < 1:
-            raise ValueError(f"max_elements must be an integer >= 1, got {self.max_elements!r}")
-        return self
 
 
 class BakeCancelled(writeback.WritebackError):
     """The callback asked to stop: nothing was written (a WritebackError so that
     callers that already catch it report it instead of crashing)."""
+
+
+# What a bake can raise for bad input or resources: reported, never a traceback.
+BAKE_ERRORS = (export_mod.ExportError, writeback.WritebackError, SceneError, ValueError, OSError, MemoryError)
 
 
 @dataclass
@@ -129,7 +82,6 @@ def leave_edit_mode():
     Write-back goes to the object's mesh; while in Edit Mode Blender keeps the
     edits elsewhere (BMesh) and would overwrite the mesh, dropping the new
     attribute, on leaving. Returns the names of the objects that were in Edit Mode."""
-    import bpy
     vl = bpy.context.view_layer
     editing = [o for o in vl.objects if o.mode == "EDIT"]
     if not editing:
@@ -182,7 +134,7 @@ class Prepared:
     t0: float
     t_export: float
     solver: object = None          # solver.solve.Solver; None for adaptive (one solve per level)
-    record: dict = field(default_factory=dict)   # bake_record.record_bake keywords
+    record: dict = field(default_factory=dict)   # records.record_bake keywords
 
 
 def prepare(settings: BakeSettings, depsgraph=None, write_only=None, record=None,
@@ -191,7 +143,6 @@ def prepare(settings: BakeSettings, depsgraph=None, write_only=None, record=None
     and build the solver (elements, BVH, form factors: the long blocking stage;
     `build_solver=False` leaves that to make_solver(), e.g. on another thread).
     Raises ExportError / SceneError / ValueError with the scene as it was."""
-    import bpy
 
     t0 = time.perf_counter()
     settings.validate()
@@ -224,7 +175,6 @@ def prepare(settings: BakeSettings, depsgraph=None, write_only=None, record=None
 def make_solver(prep: Prepared):
     """The solver of a prepared bake: numpy and Embree only, no bpy, so it may run
     on a worker thread while Blender's UI stays responsive."""
-    from ..solver.solve import Solver    # imported late: the solver may be absent at register time
     return Solver(prep.export.arrays, prep.options)
 
 
@@ -232,7 +182,6 @@ def solve_blocking(prep: Prepared, callback=None):
     """Run the prepared solve to its end (adaptive: every level) and return its Result."""
     s = prep.settings
     if prep.solver is None:
-        from ..solver.adaptive import solve_adaptive
         return solve_adaptive(prep.export.arrays, prep.options, int(s.adaptive_levels),
                               float(s.adaptive_threshold), float(s.min_element_size),
                               int(s.max_elements), callback)
@@ -251,14 +200,12 @@ def _write(prep: Prepared, result, defer=None):
     single = _single_user_plan(ex, planned) if s.single_user else []
     later = []
     if defer is not None:
-        import bpy
         later = [p for p in planned if getattr(bpy.data.objects.get(p.object_name), "mode", "") == "EDIT"]
         planned = [p for p in planned if p not in later]
     written = writeback.apply_corner_colours(planned, s.attribute, set(single))
     if single:
         # The export's map follows the objects to their own meshes, so every later
         # write from it (error views, light only) finds the mesh it checks for.
-        import bpy
         for om in ex.objects:
             if om.name in single:
                 om.mesh_name = bpy.data.objects[om.name].data.name
@@ -270,23 +217,20 @@ def _write(prep: Prepared, result, defer=None):
 def _record_for_clear(written, settings):
     """Mark what this bake wrote (every path: operator, live, CLI), so Clear removes
     exactly that and the shipping tools find the bake in a reopened file."""
-    import bpy
 
-    from .clear import record_written
     for name in written:
         ob = bpy.data.objects.get(name)
         if ob is not None and ob.type == "MESH":
             record_written(ob.data, settings.attribute)
             if settings.to_new_meshes:
-                ob["radiosity_generated"] = True
+                ob[GENERATED] = True
 
 
 def finish(prep: Prepared, result, defer=None) -> BakeOutcome:
     """Write back (a transaction), make single-user, record the bake on the written
-    objects (bake_record), collect the warnings and build the report. A cancelled
+    objects (records.py), collect the warnings and build the report. A cancelled
     result is written as it is (the live bake's Stop keeps the partial result);
     run_bake refuses one before calling this."""
-    from . import bake_record
     s = prep.settings
     t1 = time.perf_counter()
     written, skipped, single, deferred = _write(prep, result, defer)
@@ -298,7 +242,7 @@ def finish(prep: Prepared, result, defer=None) -> BakeOutcome:
     notes += [f"not written yet (in Edit Mode): {n}" for n in deferred]
     warnings = (list(prep.export.warnings) + [f"not written: {x}" for x in skipped]
                 + list(getattr(result, "warnings", [])) + notes)
-    record = bake_record.record_bake(written, s, result, **prep.record)
+    record = record_bake(written, s, result, **prep.record)
     report = _report(prep, result, written, single, warnings, t_write)
     report["baked"] = {n: record for n in written}
     return BakeOutcome(_finite(report), result, prep.export, written, warnings)

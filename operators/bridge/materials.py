@@ -22,6 +22,7 @@ warns, once per material):
 """
 from __future__ import annotations
 
+import bpy
 import numpy as np
 
 DEFAULT_REFLECTANCE = (0.8, 0.8, 0.8)
@@ -69,7 +70,6 @@ def image_average(image):
         img.pixels.foreach_get(buf)
     finally:
         if tmp is not None:
-            import bpy
             bpy.data.images.remove(tmp)
     px = buf.reshape(-1, ch)
     rgb = px[:, :3] if ch >= 3 else np.repeat(px[:, :1], 3, axis=1)

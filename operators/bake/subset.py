@@ -20,13 +20,12 @@ panel lists it; the subset bake's report (``report_path``) adds ``"baked"``
 """
 from __future__ import annotations
 
-import json
-import time
-from dataclasses import asdict
-
 import bpy
 
-from . import pipeline
+from ..bridge.outputs import light_name, write_light_only
+from ..bridge.records import records
+from . import live, pipeline, state
+from .settings import BakeSettings
 
 RECORD = "radiosity_bake"
 SUBSETS = [("ALL", "All", "Bake every render-visible mesh"),
@@ -39,37 +38,6 @@ OTHERS = [("REFLECT", "Shadows + Reflection",
 
 class SubsetError(ValueError):
     """The subset cannot be baked; one-line message."""
-
-
-def read_record(obj):
-    try:
-        rec = json.loads(obj.get(RECORD, ""))
-    except (TypeError, ValueError):
-        return None
-    return rec if isinstance(rec, dict) else None
-
-
-def records(scene):
-    """[(object name, record)] of the scene's objects that carry a bake record."""
-    return [(ob.name, r) for ob in scene.objects if (r := read_record(ob)) is not None]
-
-
-def describe(rec):
-    """One line for the panel: when, method, subset, outputs."""
-    s = rec.get("settings", {})
-    when = rec.get("time", "?").replace("T", " ")[:16]
-    sub = rec.get("subset", "ALL")
-    other = "" if sub == "ALL" else (" +refl" if rec.get("others") == "REFLECT" else " shadows")
-    tol = s.get("tolerance")
-    return (f"{when}  {s.get('method', '?')} tol {tol:g}  {sub}{other}" if isinstance(tol, (int, float))
-            else f"{when}  {s.get('method', '?')}  {sub}{other}")
-
-
-def forget(scene):
-    """Drop the records (Clear removes the attributes they describe)."""
-    for ob in scene.objects:
-        if RECORD in ob:
-            del ob[RECORD]
 
 
 def subset_names(scene, subset="ALL", collection=""):
@@ -122,7 +90,6 @@ def bake_subset(context, settings, subset="ALL", collection="", others="REFLECT"
                 callback=None):
     """Bake (blocking); pipeline.finish records the subset. Returns the pipeline's
     BakeOutcome, whose report gains "kept". Raises what run_bake raises, or SubsetError."""
-    from . import live, shipping
     scene = context.scene
     names = subset_names(scene, subset, collection)
     if names is not None and settings.to_new_meshes:
@@ -132,7 +99,7 @@ def bake_subset(context, settings, subset="ALL", collection="", others="REFLECT"
         raise SubsetError(f"others must be REFLECT or SHADOW, got {others!r}")
     written_attrs = [settings.attribute]
     if output == "LIGHT" and not settings.to_new_meshes:
-        written_attrs.append(shipping.light_name(settings.attribute))
+        written_attrs.append(light_name(settings.attribute))
     record = dict(subset=subset, collection=collection, others=others, output=output,
                   attributes=written_attrs)
     if names is None:
@@ -146,38 +113,16 @@ def bake_subset(context, settings, subset="ALL", collection="", others="REFLECT"
         outcome = pipeline.run_bake(settings, None, callback, write_only=set(names), record=record)
     live.adopt(scene, settings, outcome)
     if output == "LIGHT" and not settings.to_new_meshes:
-        shipping.write_light_only(scene, outcome.export, outcome.result, settings.attribute, settings.smooth)
+        write_light_only(scene, outcome.export, outcome.result, settings.attribute, settings.smooth)
     done = set(outcome.written)      # outcome.report["baked"]: pipeline.finish recorded them
     outcome.report["kept"] = sorted(n for n, _ in records(scene) if n not in done)
     return outcome
 
 
-def record_bake(names, settings, result, subset="ALL", collection="", others="REFLECT", output="FULL",
-                attributes=None):
-    """Store the record on the objects `names`; pipeline.finish calls it for every
-    bake (blocking, live, subset, CLI). Returns the record."""
-    rec = {
-        "time": time.strftime("%Y-%m-%dT%H:%M:%S"),
-        "settings": asdict(settings),
-        "subset": subset if subset != "COLLECTION" else f"COLLECTION:{collection}",
-        "others": others,
-        "output": output,
-        "attributes": list(attributes or [settings.attribute]),
-        "elements": int(result.elements.n),
-        "stop_reason": result.stop_reason,
-    }
-    text = json.dumps(rec, sort_keys=True)
-    for name in names:
-        ob = bpy.data.objects.get(name)
-        if ob is not None:
-            ob[RECORD] = text
-    return rec
-
-
 def settings_from_scene(scene):
     """BakeSettings from the panel's settings (Scene.radiosity), defaults where absent."""
     s = getattr(scene, "radiosity", None)
-    return s.bake_settings() if s is not None else pipeline.BakeSettings()
+    return s.bake_settings() if s is not None else BakeSettings()
 
 
 class RADIOSITY_OT_bake_subset(bpy.types.Operator):
@@ -196,11 +141,9 @@ class RADIOSITY_OT_bake_subset(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        from . import live
-        return context.scene is not None and live.ACTIVE.get(context.scene.name) is None
+        return context.scene is not None and state.ACTIVE.get(context.scene.name) is None
 
     def execute(self, context):
-        from .bake import BAKE_ERRORS      # SubsetError is a ValueError: among them
         settings = settings_from_scene(context.scene)
         printer = pipeline.ProgressPrinter(enabled=bpy.app.background)
         try:
@@ -208,7 +151,7 @@ class RADIOSITY_OT_bake_subset(bpy.types.Operator):
                                   self.output, lambda p: bool(printer(p)))
             if self.report_path:
                 pipeline.write_report(bpy.path.abspath(self.report_path), outcome.report)
-        except BAKE_ERRORS as e:
+        except pipeline.BAKE_ERRORS as e:      # SubsetError is a ValueError: among them
             self.report({"ERROR"}, str(e))
             return {"CANCELLED"}
         for w in outcome.warnings:

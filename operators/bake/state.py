@@ -1,0 +1,73 @@
+"""The add-on's in-memory state: the last bake of each scene and the bake running now.
+
+Solver state lives here, in Python, never in Blender properties: only
+settings and statistics go there (Scene.radiosity_stats). A leaf module:
+the bake writes it, the views, Clear and the panel read it.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ...solver.iterate.error import estimated_perror
+
+
+@dataclass
+class Run:
+    """One bake's trace for the convergence plot (one line per run)."""
+    label: str
+    steps: list = field(default_factory=list)
+    seconds: list = field(default_factory=list)
+    unshot: list = field(default_factory=list)
+    estimated: list = field(default_factory=list)   # area-weighted mean estimated |p|
+    perror: list = field(default_factory=list)      # true mean |p| (None without reference)
+
+
+@dataclass
+class Session:
+    """What the views need from the last bake of one scene."""
+    export: object = None
+    result: object = None
+    settings: object = None
+    reference: np.ndarray | None = None   # exact B* of the same elements (reference.py)
+    runs: list = field(default_factory=list)
+
+
+SESSIONS: dict = {}      # scene name -> Session
+ACTIVE: dict = {}        # scene name -> LiveBake running modally (Stop finds it here)
+MAX_RUNS = 8             # convergence plot keeps the last few runs
+
+
+def session(scene) -> Session:
+    return SESSIONS.setdefault(scene.name, Session())
+
+
+def edit_mode_objects(scene):
+    return [o.name for o in scene.objects if o.type == "MESH" and o.mode == "EDIT"]
+
+
+def mean_estimated(B, U, elements):
+    """Area-weighted mean of the estimated |p| (solver/iterate/error.py) of radiosity B, unshot U."""
+    est = estimated_perror(B, U, elements.area, elements.reflectance)
+    return float((elements.area / elements.area.sum()) @ est.mean(1))
+
+
+def set_stats(st, stats, seconds, unshot, estimated, perror, stop_reason, progress):
+    """Fill Scene.radiosity_stats (`stats`: a Result.stats-like dict)."""
+    for k in ("elements", "triangles", "steps", "shots", "gathers"):
+        setattr(st, k, int(stats.get(k, 0)))
+    st.rays = float(stats.get("rays", 0))
+    st.seconds = seconds
+    st.unshot = unshot
+    st.estimated_error = estimated
+    st.has_perror = perror is not None
+    st.perror = perror if perror is not None else 0.0
+    st.stop_reason = stop_reason
+    st.progress = progress
+
+
+def has_session(scene) -> bool:
+    """A finished bake of this scene is in memory (the error views and the reference need it)."""
+    ses = SESSIONS.get(scene.name) if scene is not None else None
+    return ses is not None and ses.result is not None and scene.name not in ACTIVE

@@ -1,0 +1,2 @@
+"""Seeing and shipping a bake: viewport and render display, error views, the
+convergence plot, export-ready colours, and Clear."""
