@@ -1,7 +1,8 @@
 # Set-up, tests and the demo. Everything lives in .venv at the repo root.
 #
 #   make demo   create .venv if missing, bake the built-in Cornell box into out/
-#   make test   create .venv if missing, run pytest on tests/
+#   make test   create .venv if missing, run pytest on tests/ (everything, as CI does)
+#   make test-fast  the inner loop: skips the slow (Cycles, importers) and packaging tests
 #
 # The repo root *is* the Python package `interleaved_radiosity` (a Blender
 # extension's layout). `make venv` makes it importable inside the venv with a
@@ -14,7 +15,7 @@ VPY    := $(VENV)/bin/python
 OUT    ?= out
 DEMO_ARGS ?=
 
-.PHONY: venv deps link test demo build validate clean
+.PHONY: venv deps link test test-fast demo build validate clean
 
 venv: deps link
 
@@ -37,6 +38,9 @@ link:
 
 test: venv
 	$(VPY) -m pytest -q
+
+test-fast: venv
+	$(VPY) -m pytest -q -m "not slow and not packaging"
 
 demo: venv
 	$(VPY) -m interleaved_radiosity demo --out-dir $(OUT) $(DEMO_ARGS)

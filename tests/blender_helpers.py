@@ -2,31 +2,8 @@
 import os
 import subprocess
 import sys
-import tempfile
 
-REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-
-
-def _package_path():
-    """A directory from which `import interleaved_radiosity` finds this repo.
-
-    `make venv` links the repo into site-packages; without that link (plain
-    pytest in another venv), link it from a temporary directory instead."""
-    try:
-        import importlib.util
-        spec = importlib.util.find_spec("interleaved_radiosity")
-        if spec is not None and os.path.realpath(os.path.dirname(spec.origin)) == os.path.realpath(REPO):
-            return None
-    except (ImportError, ValueError):
-        pass
-    d = tempfile.mkdtemp(prefix="ir-pkg-")
-    os.symlink(REPO, os.path.join(d, "interleaved_radiosity"))
-    sys.path.insert(0, d)
-    return d
-
-
-PACKAGE_DIR = _package_path()
-
+from package_path import PACKAGE_DIR, REPO  # noqa: F401  (REPO: for the tests)
 
 from interleaved_radiosity.operators.bridge.oracle import attribute_colours as attribute  # noqa: E402
 from interleaved_radiosity.operators.bridge.oracle import corner_weights  # noqa: E402,F401

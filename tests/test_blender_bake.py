@@ -28,13 +28,6 @@ def fresh_file():
     bpy.ops.wm.read_homefile(use_empty=True)
 
 
-@pytest.fixture
-def addon():
-    interleaved_radiosity.register()
-    yield
-    interleaved_radiosity.unregister()
-
-
 @pytest.fixture(scope="module")
 def cornell_blend(tmp_path_factory):
     return saved_cornell(tmp_path_factory, CELL, "scenes")
@@ -162,7 +155,7 @@ def test_furnace_stores_s_over_one_minus_rho():
 
 # --------------------------------------------------------------------------- operator
 
-def test_operator_bakes_cornell_box(addon, tmp_path):
+def test_operator_bakes_cornell_box(registered, tmp_path):
     build.new_cornell_scene(CELL)
     report = tmp_path / "op.json"
     assert bpy.ops.radiosity.bake(tolerance=1e-3, report_path=str(report)) == {"FINISHED"}
@@ -171,7 +164,7 @@ def test_operator_bakes_cornell_box(addon, tmp_path):
     assert data["scene"]["objects"] == 8 and data["scene"]["elements"] > 0
 
 
-def test_operator_flat_custom_name_and_new_meshes(addon):
+def test_operator_flat_custom_name_and_new_meshes(registered):
     build.new_cornell_scene(CELL)
     assert bpy.ops.radiosity.bake(tolerance=1e-3, smooth=False, attribute="GI") == {"FINISHED"}
     check_baked("GI")
@@ -189,14 +182,14 @@ def test_operator_flat_custom_name_and_new_meshes(addon):
     assert len(bpy.data.collections["Radiosity Bake"].objects) == 8
 
 
-def test_operator_cancels_without_light(addon):
+def test_operator_cancels_without_light(registered):
     bpy.ops.mesh.primitive_cube_add()
     with pytest.raises(RuntimeError, match="no light"):
         bpy.ops.radiosity.bake()
     assert "Radiosity" not in bpy.context.object.data.color_attributes
 
 
-def test_cli_command_registered(addon):
+def test_cli_command_registered(registered):
     from interleaved_radiosity.operators import cli
     assert interleaved_radiosity._cli_handle is not None
     assert cli.blender_command(["bake", "missing.blend", "--out", "x.blend"]) == 2
@@ -280,7 +273,7 @@ def test_cli_errors_exit_2_without_output(tmp_path, case):
     assert not os.listdir(outdir)
 
 
-def test_scene_settings_drive_operator(addon):
+def test_scene_settings_drive_operator(registered):
     build.new_cornell_scene(CELL)
     s = bpy.context.scene.radiosity
     s.tolerance, s.attribute, s.method = 1e-3, "FromPanel", "shooting"

@@ -10,6 +10,8 @@ import pytest
 
 from blender_helpers import REPO
 
+pytestmark = pytest.mark.packaging
+
 
 def _blender_ext():
     spec = importlib.util.find_spec("bpy")

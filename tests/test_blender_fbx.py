@@ -15,6 +15,8 @@ from interleaved_radiosity.operators.bridge import build  # noqa: E402
 
 from interleaved_radiosity.operators.show import shipping  # noqa: E402
 
+pytestmark = pytest.mark.slow
+
 CELL = 0.3
 
 

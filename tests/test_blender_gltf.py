@@ -22,6 +22,8 @@ from interleaved_radiosity.operators.bridge import build  # noqa: E402
 
 from interleaved_radiosity.operators.show import shipping  # noqa: E402
 
+pytestmark = pytest.mark.slow
+
 CELL = 0.3
 # glTF stores COLOR_0 as float or normalised unsigned short/byte: half a step of
 # 16 bits, plus float32 rounding.

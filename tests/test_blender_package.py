@@ -19,6 +19,8 @@ from blender_helpers import REPO  # noqa: E402
 sys.path.insert(0, os.path.join(REPO, "scripts"))
 import build_extension  # noqa: E402
 
+pytestmark = pytest.mark.packaging
+
 
 @pytest.fixture(scope="module")
 def zips(tmp_path_factory):

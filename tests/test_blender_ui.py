@@ -12,23 +12,9 @@ from blender_helpers import FakeLayout, attribute, scene_meshes as meshes  # noq
 import interleaved_radiosity  # noqa: E402
 from interleaved_radiosity.operators.bake import live, state  # noqa: E402
 from interleaved_radiosity.operators.bake import operator as bake_op  # noqa: E402
-from interleaved_radiosity.operators.bridge import build, records  # noqa: E402
+from interleaved_radiosity.operators.bridge import records  # noqa: E402
 
-CELL = 0.25
 OPS = ("bake", "stop", "clear", "reference", "view", "convergence")
-
-
-@pytest.fixture
-def addon():
-    bpy.ops.wm.read_homefile(use_empty=True)
-    state.SESSIONS.clear()
-    interleaved_radiosity.register()
-    build.new_cornell_scene(CELL)
-    yield bpy.context.scene
-    state.SESSIONS.clear()
-    state.ACTIVE.clear()
-    interleaved_radiosity.unregister()
-    bpy.ops.wm.read_homefile(use_empty=True)
 
 
 def test_register_unregister_register():
@@ -45,14 +31,14 @@ def test_register_unregister_register():
             bpy.ops.radiosity.bake.get_rna_type()
 
 
-def test_polls_without_a_bake(addon):
+def test_polls_without_a_bake(ui_scene):
     assert bpy.ops.radiosity.bake.poll()
     assert bpy.ops.radiosity.clear.poll()
     for op in ("stop", "reference", "view", "convergence"):
         assert not getattr(bpy.ops.radiosity, op).poll(), op
 
 
-def test_property_ranges(addon):
+def test_property_ranges(ui_scene):
     rna = bpy.ops.radiosity.bake.get_rna_type().properties
     assert rna["shots_per_session"].hard_min == 1
     assert rna["gathers_per_session"].hard_min == 0
@@ -60,7 +46,7 @@ def test_property_ranges(addon):
     assert rna["tolerance"].hard_min == 0 and rna["time_limit"].hard_min == 0
     assert rna["max_element_size"].hard_min == 0
     assert {i.identifier for i in rna["receivers"].enum_items} == {"ALL", "SELECTED"}
-    s = addon.radiosity
+    s = ui_scene.radiosity
     s.shots_per_session, s.gathers_per_session, s.tolerance, s.view_scale = 0, -5, -1.0, 0.0
     assert (s.shots_per_session, s.gathers_per_session, s.tolerance) == (1, 0, 0.0)
     assert s.view_scale > 0
@@ -69,10 +55,10 @@ def test_property_ranges(addon):
         ["BAKE", "PERROR", "ESTIMATED", "FFA"]
 
 
-def test_operator_and_panel_settings_are_one_definition(addon):
+def test_operator_and_panel_settings_are_one_definition(ui_scene):
     from interleaved_radiosity.ui.props import BAKE_KEYS
     op = bpy.ops.radiosity.bake.get_rna_type().properties
-    sc = addon.radiosity.bl_rna.properties
+    sc = ui_scene.radiosity.bl_rna.properties
     for k in BAKE_KEYS:
         a, b = op[k], sc[k]
         assert (a.type, a.name, a.description) == (b.type, b.name, b.description), k
@@ -83,7 +69,7 @@ def test_operator_and_panel_settings_are_one_definition(addon):
                 [(i.identifier, i.name, i.description) for i in b.enum_items], k
 
 
-def test_empty_attribute_name_refused(addon):
+def test_empty_attribute_name_refused(ui_scene):
     with pytest.raises(RuntimeError, match="attribute name is empty"):
         bpy.ops.radiosity.bake(attribute=" ")
 
@@ -162,41 +148,41 @@ def slow_settings(scene):
 
 
 @pytest.mark.parametrize("stop_with", ["ESC", "STOP"])
-def test_stop_mid_bake_keeps_a_consistent_partial_result(addon, stop_with, monkeypatch):
+def test_stop_mid_bake_keeps_a_consistent_partial_result(ui_scene, stop_with, monkeypatch):
     monkeypatch.setattr(live, "SLICE", 0.02)
     monkeypatch.setattr(live, "WRITE_EVERY", 0.0)       # a live write on every tick
-    d, ctx, outs = drive(slow_settings(addon), ticks=3, stop_with=stop_with)
+    d, ctx, outs = drive(slow_settings(ui_scene), ticks=3, stop_with=stop_with)
     assert outs[0] == {"PASS_THROUGH"} and outs[1:-1] == [{"RUNNING_MODAL"}] * 3
     assert outs[-1] == {"FINISHED"}                     # FINISHED: one undo step, result kept
-    st = addon.radiosity_stats
+    st = ui_scene.radiosity_stats
     assert st.stop_reason == "cancelled" and 0 < st.steps and st.unshot > 1e-12
     assert st.elements > 0 and st.rays > 0 and st.estimated_error > 0
     assert ctx.workspace.status[-1] is None and ctx.window_manager.ended
     assert any(s and "Esc to stop" in s for s in ctx.workspace.status)
-    assert addon.name not in state.ACTIVE and not bpy.ops.radiosity.stop.poll()
+    assert ui_scene.name not in state.ACTIVE and not bpy.ops.radiosity.stop.poll()
     for o in meshes():
         c = attribute(o)[:, :3]
         assert np.isfinite(c).all() and (c >= 0).all()
     # the scene is usable: views of the partial result, then a full bake
     assert bpy.ops.radiosity.view(view="ESTIMATED") == {"FINISHED"}
     assert bpy.ops.radiosity.bake(tolerance=1e-3) == {"FINISHED"}
-    assert addon.radiosity_stats.stop_reason == "converged"
+    assert ui_scene.radiosity_stats.stop_reason == "converged"
 
 
-def test_modal_runs_to_the_end_and_writes_live(addon, monkeypatch):
+def test_modal_runs_to_the_end_and_writes_live(ui_scene, monkeypatch):
     monkeypatch.setattr(live, "SLICE", 0.01)
     monkeypatch.setattr(live, "WRITE_EVERY", 0.0)
     writes = []
     real = live.LiveBake.write
     monkeypatch.setattr(live.LiveBake, "write", lambda self, res, final: (writes.append(final), real(self, res, final)))
-    d, ctx, outs = drive(addon.radiosity.bake_settings(), ticks=10_000)
-    assert outs[-1] == {"FINISHED"} and addon.radiosity_stats.stop_reason == "converged"
+    d, ctx, outs = drive(ui_scene.radiosity.bake_settings(), ticks=10_000)
+    assert outs[-1] == {"FINISHED"} and ui_scene.radiosity_stats.stop_reason == "converged"
     assert writes[-1] is True and writes.count(True) == 1
     assert ctx.window_manager.progress and max(ctx.window_manager.progress) <= 1000
     assert all("Radiosity" in o.data.color_attributes for o in meshes())
 
 
-def test_modal_bake_goes_through_the_pipeline(addon, tmp_path, monkeypatch):
+def test_modal_bake_goes_through_the_pipeline(ui_scene, tmp_path, monkeypatch):
     """The live bake ends in pipeline.finish: bake record on every written object,
     the report when a path is given."""
     import json
@@ -205,28 +191,28 @@ def test_modal_bake_goes_through_the_pipeline(addon, tmp_path, monkeypatch):
     finished = []
     real = pipeline.finish
     monkeypatch.setattr(pipeline, "finish", lambda *a, **k: finished.append(1) or real(*a, **k))
-    d = Driver(addon.radiosity.bake_settings(method="shooting", tolerance=1e-3))
+    d = Driver(ui_scene.radiosity.bake_settings(method="shooting", tolerance=1e-3))
     d._live.report_path = str(tmp_path / "live.json")
-    ctx = types.SimpleNamespace(scene=addon, window_manager=FakeWM(), workspace=FakeWorkspace(),
+    ctx = types.SimpleNamespace(scene=ui_scene, window_manager=FakeWM(), workspace=FakeWorkspace(),
                                 screen=None, evaluated_depsgraph_get=bpy.context.evaluated_depsgraph_get)
     timer = types.SimpleNamespace(type="TIMER", value="NOTHING", timer=d._timer)
     for _ in range(10_000):
         if d.modal(ctx, timer) != {"RUNNING_MODAL"}:
             break
-    assert finished == [1] and addon.radiosity_stats.stop_reason == "converged"
+    assert finished == [1] and ui_scene.radiosity_stats.stop_reason == "converged"
     rep = json.loads((tmp_path / "live.json").read_text())
     assert rep["result"]["stop_reason"] == "converged" and set(rep["baked"]) == {o.name for o in meshes()}
     for o in meshes():
         assert records.read_record(o)["settings"]["method"] == "shooting"
 
 
-def test_background_invoke_blocks_and_prints_progress(addon, capsys):
+def test_background_invoke_blocks_and_prints_progress(ui_scene, capsys):
     assert bpy.ops.radiosity.bake("INVOKE_DEFAULT", tolerance=1e-3) == {"FINISHED"}
     assert "radiosity: step" in capsys.readouterr().out
-    assert addon.radiosity_stats.stop_reason == "converged"
+    assert ui_scene.radiosity_stats.stop_reason == "converged"
 
 
-def test_edit_mode(addon, monkeypatch):
+def test_edit_mode(ui_scene, monkeypatch):
     """Bake leaves Edit Mode first (edits kept, as the pipeline does); Clear and the
     views refuse; a mesh that enters Edit Mode mid-bake is written once it leaves."""
     ob = meshes()[0]
@@ -244,7 +230,7 @@ def test_edit_mode(addon, monkeypatch):
     ticks, real = [], live.defer_write
     monkeypatch.setattr(live, "defer_write", lambda planned, name: real(
         planned, name, register=lambda f, first_interval: ticks.append(f)))
-    d, ctx, outs = drive(addon.radiosity.bake_settings(attribute="Later"), ticks=10_000,
+    d, ctx, outs = drive(ui_scene.radiosity.bake_settings(attribute="Later"), ticks=10_000,
                          after_start=lambda: (ob.mode == "OBJECT" and bpy.ops.object.mode_set(mode="EDIT")))
     assert outs[-1] == {"FINISHED"} and len(ticks) == 1
     assert any("Edit Mode" in m for _, m in d.reports)
@@ -259,7 +245,7 @@ def test_edit_mode(addon, monkeypatch):
 
 # --------------------------------------------------------------------------- clear
 
-def test_clear_removes_exactly_what_was_written(addon):
+def test_clear_removes_exactly_what_was_written(ui_scene):
     originals = meshes()
     ob = originals[0]
     mine = ob.data.color_attributes.new("Mine", "BYTE_COLOR", "POINT")
@@ -280,7 +266,7 @@ def test_clear_removes_exactly_what_was_written(addon):
     assert not bpy.ops.radiosity.view.poll()       # the session went with the bake
 
 
-def test_loading_a_file_forgets_the_session(addon, tmp_path):
+def test_loading_a_file_forgets_the_session(ui_scene, tmp_path):
     assert bpy.ops.radiosity.bake(tolerance=1e-3) == {"FINISHED"}
     assert bpy.ops.radiosity.view.poll()
     path = str(tmp_path / "baked.blend")
@@ -293,7 +279,7 @@ def test_loading_a_file_forgets_the_session(addon, tmp_path):
     assert "Radiosity" not in ob.data.color_attributes
 
 
-def test_record_is_per_mesh_and_deduplicated(addon):
+def test_record_is_per_mesh_and_deduplicated(ui_scene):
     m = meshes()[0].data
     for name in ("A", "B", "A"):
         records.record_written(m, name)
@@ -316,8 +302,8 @@ def draw_all(scene):
     return log
 
 
-def test_panel_draws_every_setting_and_button(addon):
-    log = draw_all(addon)
+def test_panel_draws_every_setting_and_button(ui_scene):
+    log = draw_all(ui_scene)
     props = {k for kind, k in log if kind == "prop"}
     from interleaved_radiosity.ui.props import BAKE_KEYS
     assert set(BAKE_KEYS) <= props
@@ -325,37 +311,37 @@ def test_panel_draws_every_setting_and_button(addon):
     assert {"radiosity.bake", "radiosity.clear", "radiosity.reference", "radiosity.view",
             "radiosity.convergence"} <= ops
     assert bpy.ops.radiosity.bake(tolerance=1e-3) == {"FINISHED"}
-    labels = " ".join(t or "" for kind, t in draw_all(addon) if kind == "label")
+    labels = " ".join(t or "" for kind, t in draw_all(ui_scene) if kind == "label")
     for word in ("Elements", "Triangles", "Steps", "shots", "gathers", "Rays", "Seconds",
                  "Unshot", "Estimated error", "p-error", "under-lit", "over-lit"):
         assert word in labels, word
-    state.ACTIVE[addon.name] = object()         # while baking: Stop instead of Bake
+    state.ACTIVE[ui_scene.name] = object()         # while baking: Stop instead of Bake
     try:
-        ops = {k for kind, k in draw_all(addon) if kind == "operator"}
+        ops = {k for kind, k in draw_all(ui_scene) if kind == "operator"}
         assert "radiosity.stop" in ops and "radiosity.bake" not in ops
     finally:
         state.ACTIVE.clear()
 
 
-def test_adaptive_live_bake_and_its_reference(addon):
+def test_adaptive_live_bake_and_its_reference(ui_scene):
     """Adaptive levels run blocking in the first tick; the reference uses their elements."""
-    d, ctx, outs = drive(addon.radiosity.bake_settings(method="shooting", tolerance=1e-3, adaptive_levels=1),
+    d, ctx, outs = drive(ui_scene.radiosity.bake_settings(method="shooting", tolerance=1e-3, adaptive_levels=1),
                          ticks=100)
-    assert outs[-1] == {"FINISHED"} and addon.radiosity_stats.stop_reason == "converged"
-    n = addon.radiosity_stats.elements
-    assert n > state.SESSIONS[addon.name].export.stats["faces"]
+    assert outs[-1] == {"FINISHED"} and ui_scene.radiosity_stats.stop_reason == "converged"
+    n = ui_scene.radiosity_stats.elements
+    assert n > state.SESSIONS[ui_scene.name].export.stats["faces"]
     assert bpy.ops.radiosity.reference() == {"FINISHED"}
-    assert addon.radiosity_stats.has_perror and addon.radiosity_stats.perror < 0.05
+    assert ui_scene.radiosity_stats.has_perror and ui_scene.radiosity_stats.perror < 0.05
     for o in meshes():
         assert np.isfinite(attribute(o)).all()
 
 
-def test_file_saved_while_a_bake_runs(addon, tmp_path, monkeypatch):
+def test_file_saved_while_a_bake_runs(ui_scene, tmp_path, monkeypatch):
     """Saving mid-bake stores a consistent partial result; the bake goes on."""
     monkeypatch.setattr(live, "SLICE", 0.02)
     monkeypatch.setattr(live, "WRITE_EVERY", 0.0)
-    d = Driver(slow_settings(addon))
-    ctx = types.SimpleNamespace(scene=addon, window_manager=FakeWM(), workspace=FakeWorkspace(),
+    d = Driver(slow_settings(ui_scene))
+    ctx = types.SimpleNamespace(scene=ui_scene, window_manager=FakeWM(), workspace=FakeWorkspace(),
                                 screen=None, evaluated_depsgraph_get=bpy.context.evaluated_depsgraph_get)
     timer = types.SimpleNamespace(type="TIMER", value="NOTHING", timer=d._timer)
     d.modal(ctx, types.SimpleNamespace(type="MOUSEMOVE", value="NOTHING", timer=None))
@@ -377,7 +363,7 @@ def test_file_saved_while_a_bake_runs(addon, tmp_path, monkeypatch):
         assert np.isfinite(c).all() and (c >= 0).all()
 
 
-def test_form_factors_run_off_the_main_thread(addon, monkeypatch):
+def test_form_factors_run_off_the_main_thread(ui_scene, monkeypatch):
     """Ticks during the form factors return within a slice (the UI stays live); Esc then
     waits for them and keeps the solver's first state."""
     import threading
@@ -389,8 +375,8 @@ def test_form_factors_run_off_the_main_thread(addon, monkeypatch):
         return real(prep)
 
     monkeypatch.setattr(live.pipeline, "make_solver", slow)
-    d = Driver(addon.radiosity.bake_settings())
-    ctx = types.SimpleNamespace(scene=addon, window_manager=FakeWM(), workspace=FakeWorkspace(),
+    d = Driver(ui_scene.radiosity.bake_settings())
+    ctx = types.SimpleNamespace(scene=ui_scene, window_manager=FakeWM(), workspace=FakeWorkspace(),
                                 screen=None, evaluated_depsgraph_get=bpy.context.evaluated_depsgraph_get)
     timer = types.SimpleNamespace(type="TIMER", value="NOTHING", timer=d._timer)
     d.modal(ctx, types.SimpleNamespace(type="MOUSEMOVE", value="NOTHING", timer=None))
@@ -401,7 +387,7 @@ def test_form_factors_run_off_the_main_thread(addon, monkeypatch):
     d.modal(ctx, types.SimpleNamespace(type="ESC", value="PRESS", timer=None))
     gate.set()
     assert d.modal(ctx, timer) == {"FINISHED"}
-    st = addon.radiosity_stats
+    st = ui_scene.radiosity_stats
     assert st.stop_reason == "cancelled" and st.elements > 0
     for o in meshes():
         c = attribute(o)[:, :3]

@@ -21,6 +21,8 @@ from interleaved_radiosity.operators.bake.settings import BakeSettings  # noqa: 
 
 from interleaved_radiosity.operators.bridge import build, oracle  # noqa: E402
 
+pytestmark = pytest.mark.slow
+
 TOLERANCE = 0.08            # relative, per object and channel
 
 

@@ -5,45 +5,39 @@ import pytest
 from interleaved_radiosity.solver import PointLight, SceneError, SolveOptions, Solver, SunLight, AreaLight, solve
 from interleaved_radiosity.solver.iterate.error import estimated_perror, perror, perror_stats
 from interleaved_radiosity.solver.geometry.elements import corner_exitance
-from interleaved_radiosity.solver.scenes import cornell_box, to_arrays
 
 from solver_helpers import quads_to_arrays
 
 FLOOR = [(0, 0, 0), (1, 0, 0), (1, 1, 0), (0, 1, 0)]
 
 
-@pytest.fixture(scope="module")
-def cornell():
-    return to_arrays(cornell_box(cell_size=0.14))
-
-
-def test_max_steps_stops_and_says_so(cornell):
-    res = solve(cornell, SolveOptions(method="shooting", max_steps=7, tolerance=0))
+def test_max_steps_stops_and_says_so(cornell_arrays):
+    res = solve(cornell_arrays, SolveOptions(method="shooting", max_steps=7, tolerance=0))
     assert res.stop_reason == "max_steps" and res.stats["steps"] == 7
     assert not res.converged
 
 
-def test_time_limit_stops(cornell):
-    res = solve(cornell, SolveOptions(method="shooting", time_limit=0.005, tolerance=0, max_steps=10**9))
+def test_time_limit_stops(cornell_arrays):
+    res = solve(cornell_arrays, SolveOptions(method="shooting", time_limit=0.005, tolerance=0, max_steps=10**9))
     assert res.stop_reason == "time_limit"
 
 
-def test_callback_can_cancel_and_leaves_a_consistent_result(cornell):
+def test_callback_can_cancel_and_leaves_a_consistent_result(cornell_arrays):
     seen = []
 
     def cb(p):
         seen.append(p.step)
         return p.step >= 5
 
-    res = solve(cornell, SolveOptions(method="interleaved", shots_per_session=3, gathers_per_session=2), cb)
+    res = solve(cornell_arrays, SolveOptions(method="interleaved", shots_per_session=3, gathers_per_session=2), cb)
     assert res.stop_reason == "cancelled" and seen == [1, 2, 3, 4, 5]
     assert np.all(np.isfinite(res.radiosity)) and np.all(res.radiosity >= 0)
 
 
-def test_time_slices_reach_the_same_answer_as_one_run(cornell):
+def test_time_slices_reach_the_same_answer_as_one_run(cornell_arrays):
     opts = SolveOptions(method="interleaved", tolerance=1e-3)
-    whole = solve(cornell, opts)
-    s = Solver(cornell, opts)
+    whole = solve(cornell_arrays, opts)
+    s = Solver(cornell_arrays, opts)
     slices = 0
     while not s.advance(seconds=0.01):
         slices += 1
@@ -53,8 +47,8 @@ def test_time_slices_reach_the_same_answer_as_one_run(cornell):
     assert np.array_equal(s.result().radiosity, whole.radiosity)
 
 
-def test_history_with_reference_carries_perror_and_ends_low(cornell):
-    res = solve(cornell, SolveOptions(method="interleaved", reference=True, tolerance=1e-5))
+def test_history_with_reference_carries_perror_and_ends_low(cornell_arrays):
+    res = solve(cornell_arrays, SolveOptions(method="interleaved", reference=True, tolerance=1e-5))
     h = res.history
     assert h[0]["kind"] == "start" and h[-1]["step"] == res.stats["steps"]
     secs = [e["seconds"] for e in h]
@@ -64,19 +58,19 @@ def test_history_with_reference_carries_perror_and_ends_low(cornell):
     assert res.perror["all"]["mean"] == h[-1]["perror"]["all"]["mean"]
 
 
-def test_history_is_bounded(cornell):
-    res = solve(cornell, SolveOptions(method="shooting", tolerance=1e-6, history_limit=50))
+def test_history_is_bounded(cornell_arrays):
+    res = solve(cornell_arrays, SolveOptions(method="shooting", tolerance=1e-6, history_limit=50))
     assert len(res.history) <= 51 and res.history[-1]["step"] == res.stats["steps"]
 
 
-def test_deterministic(cornell):
-    a = solve(cornell, SolveOptions(max_steps=300))
-    b = solve(cornell, SolveOptions(max_steps=300))
+def test_deterministic(cornell_arrays):
+    a = solve(cornell_arrays, SolveOptions(max_steps=300))
+    b = solve(cornell_arrays, SolveOptions(max_steps=300))
     assert np.array_equal(a.radiosity, b.radiosity)
 
 
-def test_light_quad_keeps_its_emission(cornell):
-    res = solve(cornell, SolveOptions(tolerance=1e-4))
+def test_light_quad_keeps_its_emission(cornell_arrays):
+    res = solve(cornell_arrays, SolveOptions(tolerance=1e-4))
     el = res.elements
     light = el.emission.max(1) > 0
     assert light.sum() > 0
@@ -170,8 +164,8 @@ def test_perror_sign_and_floor():
     assert s["r"]["mean"] == pytest.approx(1 / 3)
 
 
-def test_estimated_error_tracks_the_true_error(cornell):
-    s = Solver(cornell, SolveOptions(method="shooting", reference=True, tolerance=0, max_steps=10**6))
+def test_estimated_error_tracks_the_true_error(cornell_arrays):
+    s = Solver(cornell_arrays, SolveOptions(method="shooting", reference=True, tolerance=0, max_steps=10**6))
     est, true = [], []
     for _ in range(6):
         s.options.max_steps = s.step + 40
@@ -185,18 +179,18 @@ def test_estimated_error_tracks_the_true_error(cornell):
     assert np.corrcoef(np.log(est), np.log(true))[0, 1] > 0.9
 
 
-def test_corner_values_flat_and_smooth(cornell):
-    res = solve(cornell, SolveOptions(tolerance=1e-3))
+def test_corner_values_flat_and_smooth(cornell_arrays):
+    res = solve(cornell_arrays, SolveOptions(tolerance=1e-3))
     flat = corner_exitance(res, smooth=False)
     smooth = corner_exitance(res, smooth=True)
-    assert flat.shape == smooth.shape == (len(cornell.triangles), 3, 3)
+    assert flat.shape == smooth.shape == (len(cornell_arrays.triangles), 3, 3)
     assert np.all(np.isfinite(smooth)) and np.all(smooth >= 0)
     # smoothing is an average: it stays within the range of the flat values
     assert smooth.max() <= flat.max() * (1 + 1e-12) and smooth.min() >= flat.min() - 1e-12
 
 
-def test_incident_light_of_reflectors_and_black_lamps(cornell):
-    s = Solver(cornell, SolveOptions(method="exact"))
+def test_incident_light_of_reflectors_and_black_lamps(cornell_arrays):
+    s = Solver(cornell_arrays, SolveOptions(method="exact"))
     s.advance()
     res = s.result()
     el = res.elements
@@ -212,15 +206,15 @@ def test_incident_light_of_reflectors_and_black_lamps(cornell):
 
 
 @pytest.mark.parametrize("cache_mb", [0, 1024])
-def test_gathering_row_by_row_and_by_blocks_reach_the_exact_solution(cornell, cache_mb):
-    res = solve(cornell, SolveOptions(method="gathering", tolerance=1e-9, reference=True,
+def test_gathering_row_by_row_and_by_blocks_reach_the_exact_solution(cornell_arrays, cache_mb):
+    res = solve(cornell_arrays, SolveOptions(method="gathering", tolerance=1e-9, reference=True,
                                       cache_memory_mb=cache_mb))
     assert res.converged and res.perror["all"]["max"] < 1e-6
     assert res.stats["gathers"] == res.stats["steps"]
 
 
-def test_iteration_seconds_exclude_the_perror_bookkeeping(cornell):
-    res = solve(cornell, SolveOptions(method="shooting", tolerance=1e-5, reference=True,
+def test_iteration_seconds_exclude_the_perror_bookkeeping(cornell_arrays):
+    res = solve(cornell_arrays, SolveOptions(method="shooting", tolerance=1e-5, reference=True,
                                       history_limit=100_000))
     t = res.timings
     assert t["iterations"] + t["form_factors"] <= t["total"] + 1e-6
