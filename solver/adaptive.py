@@ -12,7 +12,7 @@ import numpy as np
 
 from .geometry.visibility import Visibility
 from .options import SolveOptions
-from .solve import solve
+from .solve import Solver
 from .transport.analytic import point_triangles_factor
 
 LUMA = np.array([0.2126, 0.7152, 0.0722])  # Rec. 709 weights: contrast as a viewer sees it
@@ -150,9 +150,11 @@ def solve_adaptive(scene, options: SolveOptions, levels: int = 3, threshold: flo
     split = None
     vis = None
     levels_done = []
-    res = None
+    res = solver = None
     for level in range(levels + 1):
-        res = solve(scene, options, callback, split=split)
+        solver = Solver(scene, options, split)
+        solver.advance(callback=callback)
+        res = solver.result()
         levels_done.append({"level": level, "elements": res.elements.n,
                             "stop_reason": res.stop_reason, "seconds": res.timings["total"]})
         if res.stop_reason == "cancelled" or level == levels:
@@ -167,6 +169,8 @@ def solve_adaptive(scene, options: SolveOptions, levels: int = 3, threshold: flo
         split = next_split(el, contrast, threshold, min_element_size, max_elements)
         if split is None:
             break
+    if res.stop_reason != "cancelled":
+        res = solver.result(corners=True)          # the final gather on the last level only
     res.stats["adaptive"] = levels_done
     return res
 

@@ -26,6 +26,7 @@ class SolveOptions:
     closure_correction: bool = True     # closed rooms: rows of F sum to exactly 1 (closure.py)
     reference: bool = False             # also compute the exact solution and p-error
     ambient: bool = False               # add Cohen's ambient term to the displayed result
+    corner_gather: bool = True          # final gather: each corner at its own point (transport/corners.py)
     threads: int = 2                    # ray-tracing threads
     history_limit: int = 2000           # at most this many history rows (evenly strided)
 
@@ -80,6 +81,8 @@ class Result:
     ambient: np.ndarray | None = None   # (n,3) display-only correction, when asked for
     error_bound: dict | None = None     # guaranteed bound on |p-error| (see Solver.error_bound)
     incident: np.ndarray | None = None  # (n,3) irradiance H arriving at each element (W/m^2)
+    corners: np.ndarray | None = None   # (T,3,3) radiosity at each input corner's point (final gather)
+    corner_incident: np.ndarray | None = None   # (T,3,3) irradiance H there
     warnings: list = field(default_factory=list)
 
     @property

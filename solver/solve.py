@@ -20,6 +20,7 @@ from .iterate.error import floors, perror_stats
 from .options import Progress, Result, SolveOptions
 from .scene import SceneArrays, SceneError
 from .transport.closure import is_closed
+from .transport.corners import gather_corners
 from .transport.dense import DenseMatrix
 from .transport.direct import direct_irradiance
 from .transport.formfactor import FormFactors
@@ -71,6 +72,7 @@ class Solver:
     def _direct_light(self, scene):
         t = time.perf_counter()
         el = self.elements
+        self.lights = scene.lights
         self.irradiance = direct_irradiance(el, self.visibility, scene.lights)
         self.initial = el.emission + el.reflectance * self.irradiance
         self.timings["direct_light"] = time.perf_counter() - t
@@ -262,8 +264,9 @@ class Solver:
             if self.history[-1]["step"] != self.step:
                 self._record("cancel")
 
-    def result(self) -> Result:
-        """A consistent snapshot (copies), finished or not."""
+    def result(self, corners: bool = False) -> Result:
+        """A consistent snapshot (copies), finished or not. `corners`: also the final
+        gather at the corners (for the final write; previews show element values)."""
         st = self.state
         timings = dict(self.timings)
         timings["form_factors"] = self.ff.seconds
@@ -286,6 +289,13 @@ class Solver:
             res.perror = perror_stats(st.B, self.reference, el.area)
         res.error_bound = self.error_bound()
         res.incident = self.incident()
+        if corners and self.options.corner_gather and self.rows.whole:
+            t = time.perf_counter()
+            pairs = self.ff.near_pairs or (np.zeros(0, np.int64), np.zeros(0, np.int64))
+            res.corners, res.corner_incident = gather_corners(el, self.visibility, self.rows, self.lights, st.B, res.incident,
+                                         self.irradiance, pairs, self.ff.open_frac)
+            timings["corners"] = time.perf_counter() - t
+            timings["total"] = self.elapsed()
         stats["closed"] = self.closed
         stats["rows_capped"] = self.rows_capped
         if self.options.method == "auto":
@@ -343,7 +353,8 @@ def solve(scene: SceneArrays, options: SolveOptions | None = None, callback=None
     """Bake `scene` with `options`; `callback(Progress)` may return True to cancel.
 
     `split` (T,) optionally forces a k x k split per input triangle (adaptive.py).
+    The result carries the corners' final gather (options.corner_gather).
     """
     s = Solver(scene, options, split)
     s.advance(callback=callback)
-    return s.result()
+    return s.result(corners=s.stop_reason != "cancelled")

@@ -109,7 +109,8 @@ def check_roundtrip(path, name, expected_meshes):
                 err = [np.abs(corners[v][k] - c).max() for v, k in cand]
                 j = int(np.argmin(err))
                 assert err[j] <= GLTF_TOL, f"{mname}: exported {c}, corners there {[corners[v][k] for v, k in cand]}"
-                found.add(cand[j])
+                # coincident vertices with the same colour are one glTF vertex: all are found
+                found.update(cv for cv, ev in zip(cand, err) if ev <= GLTF_TOL)
         # and every corner colour of the mesh made it into the file (equal colours
         # at one vertex are one glTF vertex)
         for v, cs in corners.items():
@@ -137,8 +138,9 @@ def test_gltf_roundtrip(baked, tmp_path, fmt, output, curve, stops, ext):
         ob = next(o for o in scene.objects if o.data == mesh)
         want = shipping.export_ready(attribute(ob, src)[:, :3], stops, curve)
         got = attribute(ob, target)[:, :3]
-        # the attribute is the documented formula, quantised to the format
-        np.testing.assert_allclose(got, shipping.quantised(want, fmt), atol=2e-7)
+        # the attribute is the documented formula, quantised to the format (Blender decodes
+        # bytes in float32: a few ulps, far below one 8-bit step)
+        np.testing.assert_allclose(got, shipping.quantised(want, fmt), atol=5e-7)
         assert got.min() >= 0.0 and got.max() <= 1.0
     path = tmp_path / f"baked.{ext}"
     res = bpy.ops.export_scene.gltf(

@@ -122,12 +122,12 @@ class LiveBake:
         if self.solver is not None:
             self.solver.cancel()
 
-    def result(self):
-        return self.adaptive_result if self.solver is None else self.solver.result()
+    def result(self, corners=False):
+        return self.adaptive_result if self.solver is None else self.solver.result(corners=corners)
 
     def finish(self):
         """The final write (pipeline.finish), the session for the views, the report."""
-        res = self.result()
+        res = self.result(corners=True)          # a stopped bake is written too: its corners as well
         self.update_stats(res)
         self.write(res, final=True)
         adopt(self.scene, self.settings, self.outcome, run=self.run)

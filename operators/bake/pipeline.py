@@ -186,7 +186,7 @@ def solve_blocking(prep: Prepared, callback=None):
                               float(s.adaptive_threshold), float(s.min_element_size),
                               int(s.max_elements), callback)
     prep.solver.advance(callback=callback)
-    return prep.solver.result()
+    return prep.solver.result(corners=prep.solver.stop_reason != "cancelled")
 
 
 def _write(prep: Prepared, result, defer=None):

@@ -34,7 +34,8 @@ def light_only_result(result):
     (which stores value / pi at the corners)."""
     if getattr(result, "incident", None) is None:
         raise ValueError("this result carries no incident light (bake again)")
-    return dataclasses.replace(result, radiosity=np.asarray(result.incident, float), ambient=None)
+    return dataclasses.replace(result, radiosity=np.asarray(result.incident, float), ambient=None,
+                               corners=result.corner_incident)
 
 
 def write_light_only(scene, export, result, attribute="Radiosity", smooth=True):

@@ -186,11 +186,14 @@ def build_elements(scene: SceneArrays, max_element_size: float = np.inf, split=N
 def corner_exitance(result, smooth: bool = True) -> np.ndarray:
     """Exitance at each input triangle corner, (T,3,3); zeros where no element.
 
-    Flat: the element holding the corner. Smooth: the area-weighted mean over
+    With the final gather (Result.corners) each corner has its own value.
+    Otherwise, flat: the element holding the corner. Smooth: the area-weighted mean over
     every element that holds a corner at the same input vertex (vertex ids are
     shared within an object and distinct across objects, so smoothing never
     crosses objects).
     """
+    if getattr(result, "corners", None) is not None:
+        return result.corners          # the final gather: each corner at its own point
     el = result.elements
     B = result.display_radiosity()
     ce = el.corner_element

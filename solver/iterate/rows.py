@@ -23,6 +23,10 @@ class Rows:
         """G @ X in float64 (whole storages only)."""
         raise NotImplementedError(f"{type(self).__name__} does not hold the whole matrix")
 
+    def entries(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """G_ab for index arrays a, b (whole storages only), float64."""
+        raise NotImplementedError(f"{type(self).__name__} does not hold the whole matrix")
+
     def sweeps(self, st):
         """Endless generator of block Gauss-Seidel steps on `st` (methods.State), each
         yielding ("gather", rows); U holds each row's change at its last update."""

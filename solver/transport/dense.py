@@ -40,6 +40,9 @@ class DenseMatrix(Rows):
             out[lo:lo + block] = self.G[lo:lo + block].astype(np.float64) @ X
         return out
 
+    def entries(self, a, b):
+        return self.G[a, b].astype(np.float64)
+
     def sweeps(self, st):
         return block_gauss_seidel(st, self.G)
 

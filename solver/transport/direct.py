@@ -32,17 +32,24 @@ def _spot_mask(light, to_point_dir):
 
 
 def direct_irradiance(el, vis, lights) -> np.ndarray:
-    """(n,3) irradiance from all lights."""
+    """(n,3) irradiance from all lights, averaged over each element's sample points."""
     H = np.zeros((el.n, 3))
     if not lights:
         return H
     pts, w = _samples(el)
     n, S = w.shape
-    P = pts.reshape(-1, 3)
-    N = np.repeat(el.normal, S, axis=0)
     W = w.reshape(-1)
-    live_pt = W > 0
-    far = 4.0 * el.diagonal
+    E = irradiance_at(pts.reshape(-1, 3), np.repeat(el.normal, S, axis=0), vis, lights, el.diagonal, W > 0)
+    return (E * W[:, None]).reshape(n, S, 3).sum(1) / el.area[:, None]
+
+
+def irradiance_at(P, N, vis, lights, diagonal, live_pt=None) -> np.ndarray:
+    """(k,3) irradiance at points P (k,3) with normals N from all lights (the
+    corners' final gather samples the lights here, at each corner's own point).
+    `live_pt`: points to evaluate (the rest get 0)."""
+    out = np.zeros((len(P), 3))
+    live_pt = np.ones(len(P), bool) if live_pt is None else live_pt
+    far = 4.0 * diagonal
     for light in lights:
         e = np.zeros(len(P))
         if isinstance(light, (PointLight, SpotLight)):
@@ -84,11 +91,10 @@ def direct_irradiance(el, vis, lights) -> np.ndarray:
                 v = np.zeros(len(Q))
                 hitp = f > 0
                 for m in pick:
-                    v[hitp] += vis.visible(Q[hitp], N[live][hitp], np.broadcast_to(lp[m] + 1e-6 * el.diagonal * ln, (int(hitp.sum()), 3)))
+                    v[hitp] += vis.visible(Q[hitp], N[live][hitp], np.broadcast_to(lp[m] + 1e-6 * diagonal * ln, (int(hitp.sum()), 3)))
                 e[live] = f * v / len(pick) / area        # H = (P/A) * F * V
             power = np.asarray(light.power, float)
         else:  # pragma: no cover - validated in SceneArrays
             continue
-        per_el = (e * W).reshape(n, S).sum(1) / el.area
-        H += per_el[:, None] * power[None, :]
-    return H
+        out += e[:, None] * power[None, :]
+    return out

@@ -70,6 +70,7 @@ class FormFactors(Rows):
         self.pairs = {"near": 0, "mid": 0, "far": 0}
         self._dense = None
         self.G_row_sums = None     # sum_j G_ij (float64) of the last whole matrix, when the kernels give it
+        self.near_pairs = None     # (a, b) facing near-field pairs of the last whole matrix (corners.py)
         # float32 fields for the far kernel, coordinates centred on the scene
         # so float32 keeps its precision wherever the scene sits
         centre = 0.5 * (e.centroid.min(0) + e.centroid.max(0)) if n else np.zeros(3)
@@ -149,6 +150,7 @@ class FormFactors(Rows):
         if near:
             a = np.concatenate([x[0] for x in near])
             b = np.concatenate([x[1] for x in near])
+            self.near_pairs = (a, b)
             parts = np.array_split(np.arange(len(a)), max(1, min(4 * self.vis.threads, len(a) // 2000)))
             self.vis.map(lambda idx: P.put_pairs(a[idx], b[idx], self._near(a[idx], b[idx])), parts)
         self.rows_computed += n
@@ -240,6 +242,7 @@ class FormFactors(Rows):
         if near:
             a = np.concatenate([x[0] for x in near])
             b = np.concatenate([x[1] for x in near])
+            self.near_pairs = (a, b)
             parts = np.array_split(np.arange(len(a)), max(1, min(4 * self.vis.threads, len(a) // 2000)))
 
             def work_near(idx):

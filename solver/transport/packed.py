@@ -122,6 +122,18 @@ class PackedMatrix(Rows):
         s = self.w * self.sqrtA
         return self._v_row(int(i)) * (s[i] / SCALE) * s
 
+    def entries(self, a, b):
+        """G'_ab (float64) for index arrays a, b."""
+        a, b = np.minimum(a, b), np.maximum(a, b)           # symmetric: the upper triangle holds it
+        T = self.T
+        I, J = a // T, b // T
+        v = self.tiles[self.tid(I, J), a % T, b % T].astype(np.float64)
+        same = I == J                                        # diagonal tiles keep one triangle of the pair
+        v[same] += self.tiles[self.tid(I[same], I[same]), b[same] % T, a[same] % T]
+        v[a == b] /= 2
+        s = self.w * self.sqrtA
+        return v * s[a] * s[b] / SCALE
+
     def times(self, X):
         """G' @ X (float64), one pass over the tiles."""
         X = np.asarray(X, float)

@@ -1,0 +1,193 @@
+"""The final gather: radiosity at each input corner's own point.
+
+An element holds one value, its mean; Cycles bakes each corner at the corner's
+point. Where light changes within an element (a concave edge, a contact line,
+a shadow boundary, a lamp just under a surface) the mean is far from the value
+at the corner. So each corner p of element e gets
+
+    H(p) = D(p) + sum_{j in S} F(p, j) B_j + o(p) / o_e (H_e - D_e - sum_{j in S} F_ej B_j)
+
+with H_e the element's incident irradiance from the solve, D the direct light
+of the scene's lamps (at the element's samples, and at p), and S the elements
+near e (the near-field pairs of the form-factor pass) plus every emitter.
+F(p, j) is the point-to-polygon contour factor (exact for an unoccluded
+polygon, concave edges included) times the fraction of free rays from p to
+points on the part of j in front of p (8 on a near quad, 18 on an emitter). The far field (the last term)
+keeps the element's own factors, which are accurate there, rescaled from the
+element's open fraction o_e to the corner's own o(p) (0 or 1: a probe along
+the normal), so a corner under a block gets none of it. The corner's
+radiosity is then E_e + rho_e H(p).
+
+Each corner point is nudged into its face first (corner_points), as Cycles
+nudges the corners it bakes.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from . import kernels
+from .analytic import clip_triangles, point_polygon_factor, subtriangle_points
+from .direct import irradiance_at
+from .formfactor import COVER_PROBE
+
+INSET = 1e-4            # corner nudge into its face, of the scene diagonal (Cycles: 1e-4 m on a ~1 m scene)
+EMITTER_LEVEL = 3       # 9 ray targets a triangle on an emitter (its shadows are the sharpest)
+CHUNK = 1 << 15         # (point, element) pairs per batch
+
+
+def corner_points(el):
+    """Unique (input vertex, element) corners: their points and elements, and the
+    (T,3) index of each input triangle corner into them (-1: no element).
+
+    As Cycles does for a corner, the point is nudged from the vertex towards the
+    inside of its face, by INSET of the scene's diagonal (at most to the element's
+    centroid): corners of one vertex on two faces see different light (the floor
+    corner at a block's foot is lit on the open side, dark under the block), and
+    exactly on the face's boundary an adjacent perpendicular wall would be seen
+    edge-on (factor 0 instead of its limit)."""
+    ce = el.corner_element
+    has = ce >= 0
+    key = el.input_triangles.astype(np.int64) * (el.n + 1) + ce
+    uniq, inv = np.unique(key[has], return_inverse=True)
+    index = np.full(ce.shape, -1)
+    index[has] = inv.reshape(-1)
+    vid, e = np.divmod(uniq, el.n + 1)
+    p = el.input_vertices[vid]
+    to_c = el.centroid[e] - p
+    dist = np.linalg.norm(to_c, axis=1)
+    step = np.minimum(dist, INSET * el.diagonal) / np.where(dist > 0, dist, 1)
+    return p + step[:, None] * to_c, e, index
+
+
+def _neighbours(n, pairs):
+    """CSR (start, members) of each element's near-field partners, both directions."""
+    a, b = pairs
+    src = np.concatenate([a, b])
+    dst = np.concatenate([b, a])
+    order = np.argsort(src, kind="stable")
+    start = np.zeros(n + 1, np.int64)
+    np.add.at(start, src + 1, 1)
+    return np.cumsum(start), dst[order]
+
+
+def _pair_lists(el, e, pairs):
+    """(point index, element) pairs: each point's element's near partners, and every emitter."""
+    start, members = _neighbours(el.n, pairs)
+    count = start[e + 1] - start[e]
+    pi = np.repeat(np.arange(len(e)), count)
+    offs = np.arange(len(pi)) - np.repeat(np.cumsum(count) - count, count)
+    pj = members[np.repeat(start[e], count) + offs]
+    emit = np.flatnonzero(el.emission.max(1) > 0)
+    if len(emit):                        # emitters once each, near or far
+        other = el.emission[pj].max(1) <= 0
+        pi = np.concatenate([pi[other], np.repeat(np.arange(len(e)), len(emit))])
+        pj = np.concatenate([pj[other], np.tile(emit, len(e))])
+    keep = e[pi] != pj
+    return pi[keep], pj[keep]
+
+
+def _targets(el, j, rec, rw, emitter):
+    """Ray targets on elements j, within the part of j in front of the point
+    (`rec` (P,2,4,3), j's triangles clipped to the point's hemisphere, weights rw):
+    a target behind the point's plane would only test the point's own surface.
+    Near elements: halfway from each clipped polygon's centre to its 4 vertices;
+    emitters (the sharpest shadows): 9 points a triangle, behind ones weighted 0."""
+    if not emitter:
+        c = rec.mean(2, keepdims=True)                                       # (P,2,1,3)
+        q = 0.5 * (rec + c)                                                   # (P,2,4,3)
+        w = np.repeat(rw * _poly_area(rec), 4, axis=1)
+        return q.reshape(len(j), -1, 3), w
+    q, w = subtriangle_points(el.tris[j], EMITTER_LEVEL)                      # (P,2,s,3)
+    w = w * el.tri_weight[j][:, :, None]
+    return q.reshape(len(j), -1, 3), w.reshape(len(j), -1)
+
+
+def _poly_area(poly):
+    """Areas of (..., 4, 3) polygons (a repeated vertex for triangles)."""
+    a = poly[..., 0, :]
+    cr = np.cross(poly[..., 1, :] - a, poly[..., 2, :] - a) + np.cross(poly[..., 2, :] - a, poly[..., 3, :] - a)
+    return 0.5 * np.linalg.norm(cr, axis=-1)
+
+
+def _point_factors(el, vis, p, n, j, emitter):
+    """F(p, j) with visibility for pairs (p (P,3), normal n (P,3), element j (P,))."""
+    f = np.zeros(len(j))
+    # elements wholly behind or in p's plane (coplanar neighbours: most near pairs) see nothing
+    h = np.einsum("pkc,pc->pk", el.tris[j].reshape(len(j), 6, 3) - p[:, None, :], n)
+    front = np.flatnonzero(h.max(1) > 1e-9 * el.diagonal)
+    if not len(front):
+        return f
+    f[front] = _facing_factors(el, vis, p[front], n[front], j[front], emitter)
+    return f
+
+
+def _facing_factors(el, vis, p, n, j, emitter):
+    rec = clip_triangles(p[:, None, :], n[:, None, :], el.tris[j])           # (P,2,4,3)
+    rw = el.tri_weight[j]
+    if kernels.AVAILABLE:
+        f = np.empty((len(j), 1))
+        kernels.point_polygons_factor(np.ascontiguousarray(p[:, None, :], np.float64), np.ascontiguousarray(n),
+                                      np.ascontiguousarray(rec, np.float64), np.ascontiguousarray(rw, np.float64), f)
+        f = f[:, 0]
+    else:
+        f = (point_polygon_factor(p[:, None, :], n[:, None, :], rec) * rw).sum(-1)
+    live = np.flatnonzero(f > 0)
+    if not len(live):
+        return f
+    q, w = _targets(el, j[live], rec[live], rw[live], emitter)                # (L,k,3), (L,k)
+    if emitter:                          # only the part of the emitter in front of the point
+        w = w * (np.einsum("lkc,lc->lk", q - p[live][:, None, :], n[live]) > 0)
+    k = q.shape[1]
+    v = vis.visible(np.repeat(p[live], k, axis=0), np.repeat(n[live], k, axis=0), q.reshape(-1, 3),
+                    np.repeat(el.normal[j[live]], k, axis=0)).reshape(-1, k)
+    wsum = w.sum(1)
+    f[live] *= np.where(wsum > 0, (v * w).sum(1) / np.where(wsum > 0, wsum, 1), 0.0)
+    return f
+
+
+def _open(el, vis, p, n, e):
+    """1 where a short probe along the normal from p is free, else 0: is the corner
+    covered by geometry lying on its face (under a block), as formfactor._cover
+    asks of whole elements."""
+    o = np.ascontiguousarray((p + vis.eps * n).astype(np.float32))
+    d = np.ascontiguousarray((COVER_PROBE * el.diameter[e][:, None] * n).astype(np.float32))
+    return vis.segments_free(o, d).astype(float)
+
+
+def gather_corners(el, vis, rows, lights, B, H, direct, pairs, open_frac):
+    """(T,3,3) radiosity and (T,3,3) incident irradiance at the input triangle
+    corners (zeros where no element).
+
+    B (n,3) the solved radiosity, H (n,3) each element's incident irradiance,
+    direct (n,3) its lamp irradiance, rows a whole storage (iterate/rows.py),
+    pairs the (a, b) near-field pairs of the form-factor pass, open_frac (n,) the
+    elements' open fractions (the far field of an element is scaled by it).
+    """
+    p, e, index = corner_points(el)
+    n = el.normal[e]
+    pi, pj = _pair_lists(el, e, pairs)
+    # the far field: what the element gathers beyond S, rescaled to the corner's
+    # own openness (a covered corner gets none, an open corner of a partly
+    # covered element all of it)
+    far = H[e] - direct[e]
+    np.add.at(far, pi, -(rows.entries(e[pi], pj) / el.area[e[pi]])[:, None] * B[pj])
+    scale = np.where(open_frac[e] > 0, _open(el, vis, p, n, e) / np.maximum(open_frac[e], 1e-12), 0.0)
+    Hp = np.maximum(far, 0.0) * scale[:, None]
+    if lights:
+        Hp += irradiance_at(p, n, vis, lights, el.diagonal)
+    to_emitter = el.emission[pj].max(1) > 0
+    for lo in range(0, len(pi), CHUNK):
+        i, j = pi[lo:lo + CHUNK], pj[lo:lo + CHUNK]
+        em = to_emitter[lo:lo + CHUNK]
+        f = np.empty(len(i))
+        for mask, emitter in ((em, True), (~em, False)):
+            if mask.any():
+                f[mask] = _point_factors(el, vis, p[i[mask]], n[i[mask]], j[mask], emitter)
+        np.add.at(Hp, i, f[:, None] * B[j])
+    Hp = np.maximum(Hp, 0.0)
+    Bp = el.emission[e] + el.reflectance[e] * Hp
+    has = index >= 0
+    out_B, out_H = np.zeros(index.shape + (3,)), np.zeros(index.shape + (3,))
+    out_B[has] = Bp[index[has]]
+    out_H[has] = Hp[index[has]]
+    return out_B, out_H

@@ -1,0 +1,119 @@
+"""The final gather at the corners (solver/transport/corners.py) against outside oracles:
+the catalogue's point-to-parallel-rectangle form factor, the closed-box furnace,
+and a corner covered by a block standing on the floor."""
+import math
+
+import numpy as np
+import pytest
+
+from interleaved_radiosity.solver import SolveOptions, solve
+from interleaved_radiosity.solver.scenes import closed_box, to_arrays
+
+from solver_helpers import quads_to_arrays
+
+RHO = 0.5
+E = 10.0
+
+
+def corner_factor(x, y, c):
+    """Catalogue (Howell B-3): a point at height c below one corner of an x by y
+    rectangle in a parallel plane, signed so rectangles add by inclusion-exclusion."""
+    sx, sy = np.sign(x), np.sign(y)
+    a, b = abs(x) / c, abs(y) / c
+    f = (a / math.sqrt(1 + a * a) * math.atan(b / math.sqrt(1 + a * a))
+         + b / math.sqrt(1 + b * b) * math.atan(a / math.sqrt(1 + b * b))) / (2 * math.pi)
+    return sx * sy * f
+
+
+def rect_factor(p, x0, x1, y0, y1, c):
+    """Point p (on z = 0, facing up) to the rectangle [x0,x1] x [y0,y1] at height c."""
+    px, py = p
+    return (corner_factor(x1 - px, y1 - py, c) - corner_factor(x0 - px, y1 - py, c)
+            - corner_factor(x1 - px, y0 - py, c) + corner_factor(x0 - px, y0 - py, c))
+
+
+FLOOR = [(0, 0, 0), (1, 0, 0), (1, 1, 0), (0, 1, 0)]
+
+
+def floor_and_lamp(lamp, c):
+    x0, x1, y0, y1 = lamp
+    down = [(x0, y0, c), (x0, y1, c), (x1, y1, c), (x1, y0, c)]      # counter-clockwise seen from below
+    return quads_to_arrays([FLOOR, down], reflectance=[[RHO] * 3, [0.0] * 3],
+                           emission=[[0.0] * 3, [E] * 3])
+
+
+def corner_values(res, face=0):
+    """{vertex position: radiosity} of the corners of one input face."""
+    el = res.elements
+    out = {}
+    tri_face = np.arange(len(el.input_triangles)) // 2           # quads_to_arrays: two triangles a face
+    for t in np.flatnonzero(tri_face == face):
+        for k in range(3):
+            v = tuple(np.round(el.input_vertices[el.input_triangles[t, k]], 9))
+            out[v] = res.corners[t, k]
+    return out
+
+
+@pytest.mark.parametrize("lamp,c", [((0.0, 0.4, 0.0, 0.3), 0.5), ((0.3, 0.6, 0.2, 0.9), 0.25)])
+def test_corner_sees_the_lamp_as_the_catalogue_says(lamp, c):
+    """One floor element under a lamp: each corner gets rho E F(corner -> lamp), the
+    exact point factor, where the element itself holds only their mean."""
+    res = solve(floor_and_lamp(lamp, c), SolveOptions(method="exact"))
+    assert res.corners is not None
+    x0, x1, y0, y1 = lamp
+    values = corner_values(res)
+    assert len(values) == 4
+    spread = []
+    for (x, y, _), b in values.items():
+        want = RHO * E * rect_factor((x, y), x0, x1, y0, y1, c)
+        np.testing.assert_allclose(b, want, rtol=2e-3, err_msg=f"corner {(x, y)}")
+        spread.append(want)
+    # the element mean is far from at least one corner: the test could fail on element output
+    mean = res.radiosity[0, 0]
+    assert max(abs(w - mean) / w for w in spread) > 0.2
+
+
+def test_closed_box_corners_keep_the_furnace():
+    """Every face emits E and reflects rho: B = E / (1 - rho) everywhere, corners included
+    (the point factors and the element far field must add up to the whole hemisphere)."""
+    rho, strength = 0.5, 1.0
+    arr = to_arrays(closed_box(1.0, 4, reflectance=rho, strength=strength), two_sided_emitters=False)
+    res = solve(arr, SolveOptions(method="exact"))
+    want = math.pi * strength / (1 - rho)
+    has = res.elements.corner_element >= 0
+    np.testing.assert_allclose(res.corners[has], want, rtol=5e-3)
+
+
+def test_floor_corner_under_a_block_is_dark():
+    """A block stands on the floor over one floor vertex: that corner is covered, as
+    Cycles has it (black); the element average there is lit."""
+    lo, hi, h = -0.2, 0.3, 0.5
+    block = [
+        [(lo, lo, h), (hi, lo, h), (hi, hi, h), (lo, hi, h)],          # top
+        [(lo, lo, 0), (hi, lo, 0), (hi, lo, h), (lo, lo, h)],          # -y side
+        [(hi, lo, 0), (hi, hi, 0), (hi, hi, h), (hi, lo, h)],          # +x side
+        [(hi, hi, 0), (lo, hi, 0), (lo, hi, h), (hi, hi, h)],          # +y side
+        [(lo, hi, 0), (lo, lo, 0), (lo, lo, h), (lo, hi, h)],          # -x side
+    ]
+    big = [(-1, -1, 2.0), (-1, 2, 2.0), (2, 2, 2.0), (2, -1, 2.0)]   # a lamp overhead, facing down
+    arr = quads_to_arrays([FLOOR] + block + [big], reflectance=[[RHO] * 3] * 6 + [[0.0] * 3],
+                          emission=[[0.0] * 3] * 6 + [[E] * 3])
+    res = solve(arr, SolveOptions(method="exact"))
+    values = corner_values(res)
+    covered, open_ = values[(0.0, 0.0, 0.0)], values[(1.0, 1.0, 0.0)]
+    mean = res.radiosity[0]
+    assert (mean > 0.2 * open_).all()                 # the element itself is mostly lit
+    assert (covered < 0.02 * open_).all(), (covered, open_)
+
+
+def test_light_only_corners_are_the_incident_light():
+    res = solve(floor_and_lamp((0.2, 0.8, 0.2, 0.8), 0.4), SolveOptions(method="exact"))
+    ce = res.elements.corner_element
+    has = ce >= 0
+    rebuilt = res.elements.emission[ce[has]] + res.elements.reflectance[ce[has]] * res.corner_incident[has]
+    np.testing.assert_allclose(rebuilt, res.corners[has], rtol=1e-12)
+
+
+def test_corner_gather_can_be_switched_off():
+    res = solve(floor_and_lamp((0.2, 0.8, 0.2, 0.8), 0.4), SolveOptions(method="exact", corner_gather=False))
+    assert res.corners is None
