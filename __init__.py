@@ -33,8 +33,9 @@ def register():
 def _warm_up_kernels():
     """Load (or, once per install, compile) the numba kernels off the UI thread.
 
-    Otherwise the first bake of a session waits for them: ~0.2 s to load,
-    ~1.5 s the first time after installing. A failure only costs that wait.
+    Otherwise the first bake of a session waits for them to load (or, the
+    first time after installing, to compile; both timed in
+    benchmarks/README.md). A failure only costs that wait.
     """
     import threading
 

@@ -98,8 +98,8 @@ def _ceiling_cut_around_light(ceiling_quad, light_quad):
     The light hangs 0.1 mm under the ceiling and emits from both sides (as
     Cycles' mesh emission does). A ceiling element straddling the light's
     outline would spread the energy trapped in that gap over its whole area
-    and leak it into the room (measured: the room 40-56% brighter than
-    Cycles); cut along the outline, that energy stays above the light.
+    and leak it into the room (measured against Cycles: benchmarks/README.md);
+    cut along the outline, that energy stays above the light.
     """
     c, lq = np.asarray(ceiling_quad), np.asarray(light_quad)
     xs = np.unique(np.round([c[:, 0].min(), lq[:, 0].min(), lq[:, 0].max(), c[:, 0].max()], 9))

@@ -3,10 +3,9 @@
 Scenes for radiosity are meshed finely (a wall of 1,000 quads, a block face
 of 400), but a ray is blocked by the wall's outline, not by its grid. Embree
 time grows with the triangles a ray passes near, and most rays start and end
-on such grids: on the 5,188-element Cornell box, occlusion rays ran at
-6.8 M/s against the 10,292 input triangles and at ~39 M/s against a handful
-(measured, one thread). So every coplanar, edge-connected patch whose union
-is exactly its convex hull is traced as the hull's fan instead.
+on such grids (rays per second against the input mesh and against a handful
+of triangles: benchmarks/README.md). So every coplanar, edge-connected patch
+whose union is exactly its convex hull is traced as the hull's fan instead.
 
 This is exact, not an approximation: a segment meets the union of the patch
 iff it meets the hull, because the two are the same set. The one exception

@@ -1,12 +1,11 @@
 """Whole-matrix Gauss-Seidel in blocks of rows: the fast route when G fits in memory.
 
-methods.gathering takes one row per step in Python (0.1-0.3 ms a step at
-5,000 elements, and ~4n steps to 1% mean p-error on the Cornell box); here
-one step updates a block of rows with one matrix product, so a sweep of
-5,000 rows is ~20 BLAS calls: 1% in 5 sweeps, ~0.08 s, measured by
-benchmarks/run_whatif.py. methods.gathering runs block_gauss_seidel whenever
-the whole matrix is in memory; Jacobi (one product per sweep) is here for
-the what-if comparison.
+methods.gathering takes one row per step in Python (~4n steps to 1% mean
+p-error on the Cornell box); here one step updates a block of rows with one
+matrix product, so a sweep of 5,000 rows is ~20 BLAS calls and 1% takes about
+5 sweeps (timed by benchmarks/run_whatif.py: see benchmarks/README.md).
+methods.gathering runs block_gauss_seidel whenever the whole matrix is in
+memory; Jacobi (one product per sweep) is here for the what-if comparison.
 
 Same bookkeeping as methods.gathering: U holds each element's change at
 its last update, so `State.unshot_fraction()` measures what the last sweep

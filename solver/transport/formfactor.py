@@ -11,8 +11,8 @@ ratio d / (diam_a + diam_b):
   < 1.5  near field (nearfield.py): Richardson quadrature, several rays;
   < 3    mid kernel P16: 16 sigma-point pairs between the two elements;
   >= 3   T2: point kernel with its covariance correction, in float32 over
-         whole blocks of pairs (the vast majority: ~85% of pairs on a
-         5,000-element Cornell box).
+         whole blocks of pairs (the vast majority; the tiers' shares
+         are in benchmarks/README.md).
 Mid and far pairs get one centre-to-centre ray (float32, built in bulk,
 pairs facing away culled without a ray). See analytic.py for the error of
 each kernel.

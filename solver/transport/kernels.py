@@ -2,9 +2,8 @@
 
 The form-factor matrix spends most of its numpy time outside Embree: the T2
 kernel over every pair, the tier masks, and building one float32 ray per
-live pair (measured single-threaded on the 5,188-element Cornell box: T2
-0.78 s, masks and ray building 0.55 s, Embree 1.25 s). One compiled pass per
-block does all three without temporaries. It releases the GIL, so the
+live pair (profiles of both paths: benchmarks/README.md, "Form factors").
+One compiled pass per block does all three without temporaries. It releases the GIL, so the
 visibility pool's two threads run it side by side as they run Embree.
 
 The arithmetic is the same float32 sequence as `analytic.t2_kernel` (no
@@ -16,8 +15,8 @@ float32 fields) and near tiers (sums in another order) differ by ~1e-8
 relative (tested within 1e-5).
 
 Kernels are cached on disk (numba's cache=True, next to this file): a
-fresh install compiles them once (~1.5 s), a new process loads them
-(~0.2 s); `solver.warm_up` does that ahead of the first bake.
+fresh install compiles them once, a new process loads them (both timed in
+benchmarks/README.md); `solver.warm_up` does that ahead of the first bake.
 
 RADIOSITY_NO_JIT=1 in the environment forces the numpy path.
 """
@@ -91,8 +90,8 @@ if AVAILABLE:
         """T2 of pairs (a, c0 + c), c < C, all with c0 > a, into out (times A_a A_b); tier into code.
 
         Branch-free over 1-D slices so that LLVM vectorises it (8 pairs an
-        AVX2 instruction: ~2 ns a pair against ~25 ns written with 2-D
-        indexing and branches). code: 0 no contribution (facing away), 1 far,
+        AVX2 instruction; written with 2-D indexing and branches it was an
+        order of magnitude slower: see benchmarks/README.md). code: 0 no contribution (facing away), 1 far,
         2 mid, 3 near. Same float32 operation sequence as `analytic.t2_kernel`.
         """
         inv_pi = _f32(1.0 / np.pi)
@@ -220,8 +219,8 @@ if AVAILABLE:
         sums come for free while the matrix passes through the cache.
 
         Square tiles keep each pass inside a few hundred pages: row by row,
-        the transpose touched a new page per element (TLB misses made it 1.5 s
-        of the 19,889-element matrix, single-threaded). Tile rows write
+        the transpose touched a new page per element and TLB misses
+        dominated (see benchmarks/README.md). Tile rows write
         disjoint columns of the lower triangle, so threads can share G.
         """
         n = G.shape[0]

@@ -6,8 +6,9 @@ smaller index) is the "source", integrated with a midpoint quadrature whose
 order grows as the pair gets closer; the other is the "receiver", integrated
 exactly with Lambert's contour formula (clipped to the source point's
 hemisphere). Visibility is one ray per source quadrature point. These pairs
-are few (about 1% of all pairs on a 5,000-element Cornell box) but carry a
-fifth of every row sum, so they get the expensive treatment.
+are few (under 1% of all pairs on a 5,000-element Cornell box; see
+benchmarks/README.md) but carry a fifth of every row sum, so they get the
+expensive treatment.
 """
 from __future__ import annotations
 

@@ -2,8 +2,8 @@
 
 Above ~28,000 elements the float32 n x n matrix no longer fits the default
 3 GB budget (4 n^2 bytes: 10 GB at 50,000), and rows on demand are far too
-slow for the iterative methods (one row is one 50,000-ray pass; at 20,000
-elements they did not reach 10% in 120 s). G is symmetric,
+slow for the iterative methods (one row is one 50,000-ray pass; measured at
+20,000 elements in benchmarks/README.md). G is symmetric,
 so the upper triangle suffices, and it is stored in T x T tiles as float16
 of the scaled values
 
@@ -84,8 +84,8 @@ class PackedMatrix(Rows):
             J = (c0 + k) // T
             w = min(T, C - k)
             self.tiles[self.tid(I, J), :R, :w] = v16[:, k:k + w]
-        # row sums of what is stored, while the block is at hand (a pass over
-        # the tiles at 50,000 elements costs ~3 s): sum_j v_ij sqrtA_j, both halves
+        # row sums of what is stored, while the block is at hand (a separate
+        # pass over all the tiles costs seconds at 50,000 elements): sum_j v_ij sqrtA_j, both halves
         vr = v16.astype(np.float32)
         sr = vr @ self.sqrtA[c0:c0 + C].astype(np.float32)
         sc = self.sqrtA[r0:r0 + R].astype(np.float32) @ vr
