@@ -1,4 +1,5 @@
-"""Furnace, the DESIGN.md section 3 invariant, and convergence of every method."""
+"""Furnace, the bookkeeping invariant (docs/solver.md, "Keeping the interleaving exact"),
+and convergence of every method."""
 import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
@@ -86,7 +87,8 @@ def test_interleaved_gathers_the_least_covered_elements():
 
 
 def test_interleaved_without_the_credit_would_overshoot():
-    """The failure DESIGN.md warns about is real: the credit is what prevents it."""
+    """The failure docs/solver.md ("Keeping the interleaving exact") describes is real:
+    the credit is what prevents it."""
     A, F, rho, E = random_dense_system(np.random.default_rng(7), 10)
     Bstar = methods.exact(F, rho, E)
     st_ = methods.State(DenseMatrix.from_factors(F, A), A, rho, E)
