@@ -4,11 +4,13 @@
                                       [--platform linux-x64 ...] [--no-jit]
 
 1. Downloads embreex, numba and llvmlite (``pip download --only-binary
-   --no-deps``; the versions pinned in ``EMBREEX`` and ``JIT``) for every platform and for
-   Python 3.11 (Blender 4.2 - 5.0) and 3.13 (Blender 5.1+) into a cache
+   --no-deps``; the versions pinned in ``EMBREEX`` and, per platform and Python, ``JIT``)
+   for every platform and for Python 3.11 (Blender 4.2 - 5.0) and 3.13 (Blender 5.1+) into a cache
    (default ``wheels/``, gitignored; a cached wheel is not fetched again).
    ``--no-jit`` leaves numba and llvmlite out (lean zips: solver/jit.py then
-   falls back to numpy). numpy is not bundled: Blender ships it (``--no-deps``).
+   falls back to numpy). numpy is not bundled: Blender ships it (``--no-deps``). Each
+   bundled numba is checked against the numpy of the Blenders it serves (``SERVED_NUMPY``).
+   docs/packaging.md has the pins, the reasons and what was tested.
 2. Stages the package (source only) in a temporary directory, adds the wheels
    and a manifest that lists them with ``platforms``: the repo's own manifest
    stays wheel-free, so the checked-out repo keeps working as a dev add-on.
@@ -30,19 +32,47 @@ import tempfile
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 EMBREEX = "embreex==4.4.0.post1"
 PYTHONS = ("3.11", "3.13")
-# Bundled per Python version: embreex always, numba + llvmlite (solver/jit.py) unless --no-jit.
-# Each numba pin must have a wheel for all four platforms and accept the numpy Blender ships
-# for that Python (numba refuses to import with a numpy outside its range; solver/jit.py then
-# falls back to numpy, so a mismatch costs speed, never a bake).
+# Bundled per (platform, Python): embreex always, numba + llvmlite (solver/jit.py) unless --no-jit.
+# Blender's extension wheels: one zip per platform lists the wheels for both Pythons in one
+# manifest `wheels` list, and Blender installs those whose cpXY tag is its own Python, so a zip
+# can carry a different numba per Python, or none for one of them.
+#
+# Each pin is the newest numba (with the llvmlite it requires) that has a wheel for that platform
+# and Python AND accepts the numpy of every Blender the wheel serves (SERVED_NUMPY). numba refuses
+# to import with a numpy outside its range (numba/__init__.py, _ensure_critical_deps: "Numba needs
+# NumPy 2.3 or less. Got NumPy 2.5."); solver/jit.py then falls back to numpy, so a mismatch costs
+# speed, never a bake. Where no numba fits, that zip ships without numba for that Python rather
+# than with one that cannot import. `build` checks every bundled numba against SERVED_NUMPY.
+#
+# numpy accepted, from each numba's own _ensure_critical_deps (= its Requires-Dist numpy):
+#   numba 0.61.2 / llvmlite 0.44.0: numpy 1.24 - 2.2
+#   numba 0.62.1 / llvmlite 0.45.1: numpy 1.22 - 2.3   (the last numba with macOS x86_64 wheels)
+#   numba 0.68.1 / llvmlite 0.50.0: numpy 1.22 - 2.5
+# Wheels checked with `pip download --no-deps --only-binary=:all: --platform TAG --python-version
+# 3.11|3.13 numba==X` (2026-12-14): 0.68.1 has cp311 and cp313 wheels for linux (manylinux_2_28),
+# windows and macOS arm64, none for macOS x86_64; 0.63.0 and 0.65.1 have no macOS x86_64 wheels
+# either (cp311 or cp313); 0.62.1 has both. PyPI's bpy wheels for macOS x86_64 stop at 4.5.x
+# (cp311): Blender 5.x has no Intel-Mac build, so macos-x64 / 3.13 serves no known Blender.
+SERVED_NUMPY = {
+    # Blender 4.2 - 5.0 ship numpy 1.26 (the bpy 5.0.1 wheel needs numpy<2).
+    "3.11": ((1, 26), (1, 26)),
+    # Blender 5.1+: the bpy 5.1 - 5.3 wheels need numpy>=2.2,<3; pip gives bpy 5.3.1 numpy 2.5.5,
+    # the newest numpy released (2026-12-14). No numba accepts numpy 2.6+ yet.
+    "3.13": ((2, 2), (2, 5)),
+}
+NUMBA_068 = ("numba==0.68.1", "llvmlite==0.50.0")     # numpy 1.22 - 2.5
+NUMBA_062 = ("numba==0.62.1", "llvmlite==0.45.1")     # numpy 1.22 - 2.3
 JIT = {
-    # Blender 4.2 - 5.0 ship numpy 1.26 (the bpy 5.0.1 wheel needs numpy<2);
-    # numba 0.61.2 accepts numpy 1.24 - 2.2.
-    "3.11": ("numba==0.61.2", "llvmlite==0.44.0"),
-    # Blender 5.1+ ship numpy 2.x (the bpy 5.1.1+ wheels need numpy>=2.2,<3). 0.62.1 / 0.45.1 is
-    # the newest pair with cp313 wheels for all four platforms (checked with pip download on
-    # 2026-12-12: numba >= 0.63 and llvmlite >= 0.46 have no macOS x86_64 wheels). It accepts
-    # numpy 1.22 - 2.3.
-    "3.13": ("numba==0.62.1", "llvmlite==0.45.1"),
+    ("linux-x64", "3.11"): NUMBA_068,
+    ("linux-x64", "3.13"): NUMBA_068,
+    ("windows-x64", "3.11"): NUMBA_068,
+    ("windows-x64", "3.13"): NUMBA_068,
+    ("macos-arm64", "3.11"): NUMBA_068,
+    ("macos-arm64", "3.13"): NUMBA_068,
+    # Blender 4.2 - 4.5 on Intel Macs: numpy 1.26 is inside 0.62.1's range.
+    ("macos-x64", "3.11"): NUMBA_062,
+    # No numba with macOS x86_64 wheels accepts numpy 2.4+ (0.62.1 stops at 2.3): numpy path.
+    ("macos-x64", "3.13"): (),
 }
 PLATFORMS = {            # Blender platform -> pip platform tags (pip prefers the first)
     "windows-x64": ("win_amd64",),
@@ -53,7 +83,7 @@ PLATFORMS = {            # Blender platform -> pip platform tags (pip prefers th
     "linux-x64": ("manylinux_2_28_x86_64", "manylinux2014_x86_64"),
 }
 # Not part of the extension: dev, tests, caches and build products.
-SKIP = {".git", ".venv", ".ci", "tests", "benchmarks", "out", "dist", "wheels", "scripts", "build",
+SKIP = {".git", ".venv", ".venv313", ".ci", "docs", "tests", "benchmarks", "out", "dist", "wheels", "scripts", "build",
         "paper", ".hypothesis", ".pytest_cache", "__pycache__", "Makefile", "pyproject.toml", ".gitignore"}
 
 
@@ -80,9 +110,34 @@ def blender_platform(wheel):
     return None
 
 
-def requirements(py, jit=True):
-    """The pinned requirements bundled for Python `py` ("3.11")."""
-    return (EMBREEX, *JIT[py]) if jit else (EMBREEX,)
+def requirements(py, platform, jit=True):
+    """The pinned requirements bundled for Python `py` ("3.11") in the `platform` zip."""
+    return (EMBREEX, *JIT[platform, py]) if jit else (EMBREEX,)
+
+
+def numba_numpy_range(wheel):
+    """((major, minor), (major, minor)): the numpy versions a numba wheel's import check accepts."""
+    import re
+    import zipfile
+    src = zipfile.ZipFile(wheel).read("numba/__init__.py").decode()
+    lo = re.search(r"numpy_version < \((\d+), (\d+)\)", src)
+    hi = re.search(r"numpy_version > \((\d+), (\d+)\)", src)
+    if not (lo and hi):
+        raise SystemExit(f"build_extension: no numpy bounds found in {os.path.basename(wheel)}")
+    return tuple(map(int, lo.groups())), tuple(map(int, hi.groups()))
+
+
+def check_numpy_fit(wheels):
+    """Every bundled numba must accept the numpy of the Blenders its Python serves (SERVED_NUMPY)."""
+    for w in wheels:
+        name, version, cp = os.path.basename(w).split("-")[:3]
+        if name != "numba":
+            continue
+        py = cp[2] + "." + cp[3:]
+        (lo, hi), (need_lo, need_hi) = numba_numpy_range(w), SERVED_NUMPY[py]
+        if not (lo <= need_lo and need_hi <= hi):
+            raise SystemExit(f"build_extension: {os.path.basename(w)} accepts numpy %d.%d - %d.%d, but "
+                             "Blender's for Python %s is %d.%d - %d.%d" % (*lo, *hi, py, *need_lo, *need_hi))
 
 
 def _cached(cache, req, py, plat):
@@ -98,7 +153,7 @@ def fetch_wheels(cache, platforms, jit=True):
     for plat in platforms:
         tags = [a for t in PLATFORMS[plat] for a in ("--platform", t)]
         for py in PYTHONS:
-            for req in requirements(py, jit):
+            for req in requirements(py, plat, jit):
                 hit = _cached(cache, req, py, plat)
                 if not hit:
                     cmd = [sys.executable, "-m", "pip", "download", req, "--only-binary=:all:",
@@ -116,7 +171,7 @@ def fetch_wheels(cache, platforms, jit=True):
 
 def stage(dest, wheels, platforms):
     def ignore(d, names):
-        return [n for n in names if n in SKIP or n.endswith((".pyc", ".zip", ".blend1"))]
+        return [n for n in names if n in SKIP or n.startswith(".venv") or n.endswith((".pyc", ".zip", ".blend1"))]
 
     shutil.copytree(REPO, dest, ignore=ignore, symlinks=False)
     os.makedirs(os.path.join(dest, "wheels"))
@@ -135,6 +190,7 @@ def stage(dest, wheels, platforms):
 
 def build(output_dir, cache, platforms, jit=True):
     wheels = fetch_wheels(cache, platforms, jit)
+    check_numpy_fit(wheels)
     os.makedirs(output_dir, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix="ir-ext-") as tmp:
         src = os.path.join(tmp, "interleaved_radiosity")

@@ -8,6 +8,7 @@ in wheels/ (gitignored), so only the first run needs PyPI (~500 MB).
 import os
 import subprocess
 import sys
+import tempfile
 import zipfile
 
 import pytest
@@ -40,11 +41,11 @@ def _wheel_key(path):
 
 def test_one_zip_per_platform_with_its_wheels(zips):
     assert len(zips) == 4
-    expected = sorted((*req.split("=="), "cp" + py.replace(".", ""))
-                      for py in build_extension.PYTHONS for req in build_extension.requirements(py))
-    assert {n for n, _, _ in expected} == {"embreex", "numba", "llvmlite"}
     for z in zips:
         plat = os.path.basename(z)[:-4].split("-")[-1].replace("_", "-")
+        expected = sorted((*req.split("=="), "cp" + py.replace(".", ""))
+                          for py in build_extension.PYTHONS for req in build_extension.requirements(py, plat))
+        assert {n for n, _, _ in expected} <= {"embreex", "numba", "llvmlite"}
         names = zipfile.ZipFile(z).namelist()
         wheels = [n for n in names if n.endswith(".whl")]
         assert sorted(_wheel_key(w) for w in wheels) == expected, (z, wheels)
@@ -60,15 +61,48 @@ def test_one_zip_per_platform_with_its_wheels(zips):
 
 
 def test_no_jit_leaves_numba_out():
-    assert build_extension.requirements("3.11", jit=False) == (build_extension.EMBREEX,)
-    assert build_extension.requirements("3.13", jit=False) == (build_extension.EMBREEX,)
+    for plat in build_extension.PLATFORMS:
+        for py in build_extension.PYTHONS:
+            assert build_extension.requirements(py, plat, jit=False) == (build_extension.EMBREEX,)
+
+
+def test_jit_pins_cover_every_platform_and_python():
+    assert set(build_extension.JIT) == {(p, py) for p in build_extension.PLATFORMS for py in build_extension.PYTHONS}
+    for pins in build_extension.JIT.values():
+        assert pins == () or sorted(r.split("==")[0] for r in pins) == ["llvmlite", "numba"], pins
+    # the macOS x86_64 zip: no numba with Intel-Mac wheels accepts Blender 5.1+'s numpy 2.4+
+    assert build_extension.requirements("3.13", "macos-x64") == (build_extension.EMBREEX,)
+
+
+def test_bundled_numba_accepts_the_numpy_it_serves(zips):
+    """Each bundled numba's own import check admits SERVED_NUMPY for its Python (build checks it too)."""
+    seen = 0
+    for z in zips:
+        with zipfile.ZipFile(z) as zf, tempfile.TemporaryDirectory() as tmp:
+            for n in zf.namelist():
+                if n.startswith("wheels/numba-"):
+                    w = zf.extract(n, tmp)
+                    cp = n.split("-")[2]                     # "cp313"
+                    (lo, hi), py = build_extension.numba_numpy_range(w), cp[2] + "." + cp[3:]
+                    need_lo, need_hi = build_extension.SERVED_NUMPY[py]
+                    assert lo <= need_lo and need_hi <= hi, (n, lo, hi, py)
+                    seen += 1
+    assert seen == sum(1 for pins in build_extension.JIT.values() if pins)
+
+
+def test_numpy_check_refuses_a_numba_that_cannot_import(tmp_path):
+    w = tmp_path / "numba-0.62.1-cp313-cp313-win_amd64.whl"
+    with zipfile.ZipFile(w, "w") as zf:
+        zf.writestr("numba/__init__.py", "if numpy_version < (1, 22): pass\nif numpy_version > (2, 3): pass\n")
+    with pytest.raises(SystemExit, match="accepts numpy 1.22 - 2.3"):
+        build_extension.check_numpy_fit([str(w)])
 
 
 def test_linux_zip_installs_bakes_with_bundled_numba_and_uninstalls(zips, tmp_path):
     (linux,) = [z for z in zips if z.endswith("linux_x64.zip")]
     user = tmp_path / "blender_user"
     user.mkdir()
-    pins = build_extension.requirements("%d.%d" % sys.version_info[:2])
+    pins = build_extension.requirements("%d.%d" % sys.version_info[:2], "linux-x64")
     env = {k: v for k, v in os.environ.items() if k not in ("RADIOSITY_NO_JIT", "NUMBA_DISABLE_JIT")}
     r = subprocess.run([sys.executable, os.path.join(REPO, "tests", "package_install_script.py"),
                         linux, str(user), *pins], capture_output=True, text=True, timeout=600,

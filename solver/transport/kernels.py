@@ -35,14 +35,22 @@ try:
     import numba
     from numba import njit
     AVAILABLE = True
-    WHY_NOT = ""
+    WHY_NOT = REASON = ""
 except Exception as exc:            # not installed, or built for another numpy
     AVAILABLE = False
     WHY_NOT = f"{type(exc).__name__}: {exc}"
+    # For people (panel, report, CLI): "numba not installed", numba's own "Numba needs NumPy 2.3
+    # or less. Got NumPy 2.5.", "disabled by RADIOSITY_NO_JIT".
+    REASON = f"{exc.name} not installed" if isinstance(exc, ModuleNotFoundError) and exc.name else str(exc) or WHY_NOT
 
 
 def backend() -> str:
     return f"numba {numba.__version__}" if AVAILABLE else "numpy"
+
+
+def status() -> str:
+    """One line: whether the compiled kernels are in use, and why not."""
+    return f"compiled kernels (numba {numba.__version__})" if AVAILABLE else f"numpy, no compiled kernels: {REASON}"
 
 
 if AVAILABLE:
