@@ -1,16 +1,24 @@
-# Set-up, tests and the demo. Everything lives in .venv at the repo root.
+# Set-up, tests and the demo, in a venv at the repo root: .venv for Python 3.11
+# (Blender 4.2 - 5.0), .venv313 for Python 3.13 (Blender 5.1+).
 #
-#   make demo   create .venv if missing, bake the built-in Cornell box into out/
-#   make test   create .venv if missing, run pytest on tests/ (everything, as CI does)
+#   make demo   create the venv if missing, bake the built-in Cornell box into out/
+#   make test   create the venv if missing, run pytest on tests/ (everything, as CI does)
 #   make test-fast  the inner loop: skips the slow (Cycles, importers) and packaging tests
+#
+# The Python is the first of $(PYTHON) that runs (default: python3.11, then
+# python3.13, then python3; scripts/find_python.sh, which also finds a pyenv
+# version that is installed but not selected). Pick one with
+# `make test PYTHON=python3.13`; the venv follows the Python (VENV=... overrides).
 #
 # The repo root *is* the Python package `interleaved_radiosity` (a Blender
 # extension's layout). `make venv` makes it importable inside the venv with a
 # symlink  <site-packages>/interleaved_radiosity -> <repo root>, so
 # `.venv/bin/python -m interleaved_radiosity ...` works from any directory.
 
-PYTHON ?= $(shell for p in python3.11 python3.13 python3; do command -v $$p >/dev/null 2>&1 && { echo $$p; break; }; done)
-VENV   := .venv
+PYTHON ?= python3.11 python3.13 python3
+PY     := $(shell sh scripts/find_python.sh $(PYTHON))
+PYVER  := $(if $(PY),$(shell $(PY) -c 'import sys; print("%d.%d" % sys.version_info[:2])'))
+VENV   ?= $(if $(filter 3.11,$(PYVER)),.venv,.venv$(subst .,,$(PYVER)))
 VPY    := $(VENV)/bin/python
 OUT    ?= out
 DEMO_ARGS ?=
@@ -19,16 +27,26 @@ DEMO_ARGS ?=
 
 venv: deps link
 
-# Creates .venv when missing; installs from PyPI only what does not import yet.
+# Pins per Python. numba + llvmlite are the ones scripts/build_extension.py bundles in the
+# linux-x64 zip for that Python (tests/test_blender_package.py checks they agree); numpy is
+# the range both bpy and that numba accept (numba 0.68.1: numpy 1.22 - 2.5; docs/packaging.md).
+#   3.11: bpy 5.0.1 needs numpy>=1.26,<2 (Blender 4.2 - 5.0 ship numpy 1.26).
+#   3.13: bpy 5.3.1 needs numpy>=2.2,<3; numba 0.68.1 refuses numpy 2.6+.
+PINS_3.11 := bpy==5.0.1 numpy>=1.26,<2 numba==0.68.1 llvmlite==0.50.0 embreex==4.4.0.post1
+PINS_3.13 := bpy==5.3.1 numpy>=2.2,<2.6 numba==0.68.1 llvmlite==0.50.0 embreex==4.4.0.post1
+PINS      := $(PINS_$(PYVER))
+
+# Creates the venv when missing; runs pip only when an exact pin (==) differs from what is
+# installed, or something does not import (numba also refuses a numpy outside its range).
 deps:
-	@test -x $(VPY) || $(PYTHON) -m venv $(VENV)
-	@$(VPY) -c 'import bpy, embreex, numba, numpy, pytest, hypothesis, matplotlib' 2>/dev/null || { set -e; ver=$$($(VPY) -c 'import sys; print("%d.%d" % sys.version_info[:2])'); \
-	case $$ver in \
-	  3.11) bpy='bpy==5.0.1'; numpy='numpy<2'; numba='numba==0.61.2' ;; \
-	  3.13) bpy='bpy>=5.1'; numpy='numpy'; numba='numba' ;; \
-	  *) echo "error: bpy wheels need Python 3.11 or 3.13, found $$ver (set PYTHON=...)" >&2; exit 2 ;; \
-	esac; \
-	$(VPY) -m pip install --quiet "$$bpy" embreex "$$numpy" "$$numba" pytest hypothesis matplotlib; }
+	@test -n "$(PY)" || { echo "error: no Python runs among: $(PYTHON) (bpy wheels need 3.11 or 3.13; set PYTHON=...)" >&2; exit 2; }
+	@test -n "$(PINS)" || { echo "error: bpy wheels need Python 3.11 or 3.13, $(PY) is $(PYVER) (set PYTHON=...)" >&2; exit 2; }
+	@test -x $(VPY) || { echo "make: creating $(VENV) with $(PY) (Python $(PYVER))"; $(PY) -m venv $(VENV); }
+	@v=$$($(VPY) -c 'import sys; print("%d.%d" % sys.version_info[:2])'); test "$$v" = "$(PYVER)" || \
+	  { echo "error: $(VENV) is Python $$v, not $(PYVER): remove it or set VENV=..." >&2; exit 2; }
+	@$(VPY) -c 'import sys, importlib.metadata as m; import bpy, embreex, numba, numpy, pytest, hypothesis, matplotlib; \
+	  sys.exit(any(m.version(n) != v for n, _, v in (a.partition("==") for a in sys.argv[1:]) if v))' $(foreach p,$(PINS),'$(p)') 2>/dev/null || \
+	  $(VPY) -m pip install --quiet $(foreach p,$(PINS),'$(p)') pytest hypothesis matplotlib
 
 link:
 	@set -e; site=$$($(VPY) -c 'import sysconfig; print(sysconfig.get_paths()["purelib"])'); \
