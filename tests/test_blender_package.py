@@ -6,6 +6,7 @@ Builds the zips itself (scripts/build_extension.py); downloaded wheels are cache
 in wheels/ (gitignored), so only the first run needs PyPI (~500 MB).
 """
 import os
+import re
 import subprocess
 import sys
 import tempfile
@@ -88,6 +89,17 @@ def test_bundled_numba_accepts_the_numpy_it_serves(zips):
                     assert lo <= need_lo and need_hi <= hi, (n, lo, hi, py)
                     seen += 1
     assert seen == sum(1 for pins in build_extension.JIT.values() if pins)
+
+
+def test_makefile_pins_are_the_linux_zip_pins():
+    """The dev venv (make venv) runs the numba, llvmlite and embreex the Linux zip bundles."""
+    with open(os.path.join(REPO, "Makefile")) as f:
+        text = f.read()
+    for py in build_extension.PYTHONS:
+        m = re.search(r"^PINS_%s\s*:=(.*)$" % re.escape(py), text, re.M)
+        assert m, f"no PINS_{py} in the Makefile"
+        for req in build_extension.requirements(py, "linux-x64"):
+            assert req in m.group(1).split(), (py, req, m.group(1))
 
 
 def test_numpy_check_refuses_a_numba_that_cannot_import(tmp_path):
