@@ -39,7 +39,7 @@ def test_build_packs_the_addon_only(tmp_path):
     names = zipfile.ZipFile(zpath).namelist()
     for required in ("blender_manifest.toml", "__init__.py", "operators/bake/operator.py", "solver/scene.py"):
         assert required in names
-    assert not [n for n in names if n.startswith((".venv/", "tests/", ".git/", ".hypothesis/", "out/"))]
+    assert not [n for n in names if n.startswith((".venv/", ".venv313/", "docs/", "tests/", ".git/", ".hypothesis/", "out/"))]
 
 
 def test_kernel_warm_up_thread_loads_the_compiled_kernels():
