@@ -90,8 +90,9 @@ bench: venv
 	OPENBLAS_NUM_THREADS=1 $(VPY) -m benchmarks.run_adaptive --out benchmarks/out
 
 # Per-platform extension zips (windows-x64, macos-arm64, macos-x64, linux-x64) into
-# dist/, each bundling its embreex wheels for Python 3.11 and 3.13 (downloaded
-# once into wheels/, gitignored); numpy is Blender's own. scripts/build_extension.py.
+# dist/, each bundling its embreex, numba and llvmlite wheels for Python 3.11 and 3.13
+# (pins per platform and Python; downloaded once into wheels/, gitignored); numpy is
+# Blender's own. scripts/build_extension.py; docs/packaging.md.
 .PHONY: package
 package: venv
 	$(VPY) scripts/build_extension.py --output-dir dist --wheel-cache wheels
