@@ -7,7 +7,7 @@
    --no-deps``; the versions pinned in ``EMBREEX`` and, per platform and Python, ``JIT``)
    for every platform and for Python 3.11 (Blender 4.2 - 5.0) and 3.13 (Blender 5.1+) into a cache
    (default ``wheels/``, gitignored; a cached wheel is not fetched again).
-   ``--no-jit`` leaves numba and llvmlite out (lean zips: solver/jit.py then
+   ``--no-jit`` leaves numba and llvmlite out (lean zips: solver/transport/kernels.py then
    falls back to numpy). numpy is not bundled: Blender ships it (``--no-deps``). Each
    bundled numba is checked against the numpy of the Blenders it serves (``SERVED_NUMPY``).
    docs/packaging.md has the pins, the reasons and what was tested.
@@ -32,7 +32,8 @@ import tempfile
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 EMBREEX = "embreex==4.4.0.post1"
 PYTHONS = ("3.11", "3.13")
-# Bundled per (platform, Python): embreex always, numba + llvmlite (solver/jit.py) unless --no-jit.
+# Bundled per (platform, Python): embreex always, numba + llvmlite (solver/transport/kernels.py)
+# unless --no-jit.
 # Blender's extension wheels: one zip per platform lists the wheels for both Pythons in one
 # manifest `wheels` list, and Blender installs those whose cpXY tag is its own Python, so a zip
 # can carry a different numba per Python, or none for one of them.
@@ -40,8 +41,8 @@ PYTHONS = ("3.11", "3.13")
 # Each pin is the newest numba (with the llvmlite it requires) that has a wheel for that platform
 # and Python AND accepts the numpy of every Blender the wheel serves (SERVED_NUMPY). numba refuses
 # to import with a numpy outside its range (numba/__init__.py, _ensure_critical_deps: "Numba needs
-# NumPy 2.3 or less. Got NumPy 2.5."); solver/jit.py then falls back to numpy, so a mismatch costs
-# speed, never a bake. Where no numba fits, that zip ships without numba for that Python rather
+# NumPy 2.3 or less. Got NumPy 2.5."); solver/transport/kernels.py then falls back to numpy, so a
+# mismatch costs speed, never a bake. Where no numba fits, that zip ships without numba for that Python rather
 # than with one that cannot import. `build` checks every bundled numba against SERVED_NUMPY.
 #
 # numpy accepted, from each numba's own _ensure_critical_deps (= its Requires-Dist numpy):

@@ -1,20 +1,22 @@
-"""solver.jit says whether the compiled kernels are in use and, when not, why
-(jit.AVAILABLE, jit.REASON, jit.status()); each case in a fresh interpreter."""
+"""solver.transport.kernels says whether the compiled kernels are in use and, when
+not, why (AVAILABLE, REASON, status()); each case in a fresh interpreter."""
 import os
 import subprocess
 import sys
 
 import pytest
 
-REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-SHOW = "from solver import jit; print(jit.AVAILABLE); print(jit.REASON); print(jit.status())"
+import package_path
+
+SHOW = ("from interleaved_radiosity.solver.transport import kernels as k\n"
+        "print(k.AVAILABLE); print(k.REASON); print(k.status())")
 
 
 def _jit(code=SHOW, pythonpath=None, **env):
     e = {k: v for k, v in os.environ.items() if k != "RADIOSITY_NO_JIT"}
     e.update(env)
-    e["PYTHONPATH"] = os.pathsep.join(p for p in (pythonpath, REPO) if p)
-    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=REPO, env=e, timeout=120)
+    e["PYTHONPATH"] = os.pathsep.join(p for p in (pythonpath, package_path.PACKAGE_DIR) if p)
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=e, timeout=120)
     assert r.returncode == 0, r.stderr
     return r.stdout.splitlines()
 
