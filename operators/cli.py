@@ -184,6 +184,7 @@ def _summary(report, out=sys.stdout):
     print(f"elements {sc['elements']}, triangles {sc['triangles']}, objects {sc['objects']}; "
           f"time {t['total']:.2f} s ({r['stop_reason']} after {r['steps']} steps, unshot "
           f"{unshot if unshot is None else format(unshot, '.2e')}); {err_s}", file=out, flush=True)
+    print(f"form factors: {report['kernels']['status']}", file=out, flush=True)
     for w in sc["warnings"]:
         print(f"warning: {w}", file=sys.stderr)
 

@@ -160,6 +160,7 @@ def test_new_flags_in_a_real_process(tmp_path):
     assert sorted(data["scene"]["written"]) == ["Floor", "FloorTwin", "Light"]
     assert data["scene"]["single_user"] == ["FloorTwin"] or data["scene"]["single_user"] == ["Floor"]
     assert data["settings"]["receivers"] == "SELECTED" and data["solver_options"]["memory_budget_mb"] == 512
+    assert data["kernels"]["compiled"] is True and data["kernels"]["status"] in r.stdout
     r = run_cli("bake", src, "--out", tmp_path / "p.blend", "--memory-budget", "-1")
     assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1
     assert not (tmp_path / "p.blend").exists()

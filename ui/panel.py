@@ -4,6 +4,7 @@ shipping and the bake records are in the See and Ship sub-panel (panel_output.py
 import bpy
 
 from ..operators.bake import state
+from ..solver.transport import kernels
 from ..operators.show.views import legend
 
 
@@ -55,6 +56,10 @@ class RADIOSITY_PT_bake(_Base, bpy.types.Panel):
             op = row.operator("radiosity.bake", text="Bake", icon="LIGHT_SUN")
             for k, v in s.operator_kwargs().items():
                 setattr(op, k, v)
+        if not kernels.AVAILABLE:      # the bake still runs, on numpy: say so and why
+            box = layout.box()
+            box.label(text="Compiled kernels off: form factors about 2x slower", icon="ERROR")
+            box.label(text=kernels.REASON[:80])
         row = layout.row(align=True)
         row.operator("radiosity.clear", icon="TRASH")
         row.operator("radiosity.reference", icon="CHECKMARK")

@@ -20,6 +20,7 @@ from ...solver.adaptive import solve_adaptive
 from ...solver.options import SolveOptions
 from ...solver.scene import SceneError
 from ...solver.solve import Solver
+from ...solver.transport import kernels
 from ..bridge import export as export_mod
 from ..bridge import writeback
 from ..bridge.records import GENERATED, record_bake, record_written
@@ -258,6 +259,7 @@ def _report(prep, result, written, single, warnings, t_write):
         "form_factors": st.get("form_factors"),
         "direct_light": st.get("direct_light"),
         "iterations": st.get("iterations"),
+        "corners": st.get("corners"),
         "reference": st.get("reference"),
         "solve": st.get("total"),
         "writeback": t_write,
@@ -283,6 +285,7 @@ def _report(prep, result, written, single, warnings, t_write):
         },
         "settings": asdict(prep.settings),
         "solver_options": prep.options.as_dict(),
+        "kernels": {"compiled": kernels.AVAILABLE, "status": kernels.status(), "reason": kernels.REASON},
         "result": {
             "stop_reason": result.stop_reason,
             "steps": int(history[-1]["step"]) if history else 0,
