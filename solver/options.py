@@ -11,7 +11,7 @@ METHODS = ("interleaved", "auto", "shooting", "overshooting", "gathering", "exac
 
 @dataclass
 class SolveOptions:
-    method: str = "interleaved"
+    method: str = "auto"               # the fastest route; "interleaved" is the paper's sessions
     shots_per_session: int = 100        # S
     gathers_per_session: int = 25       # G
     max_steps: int = 200_000            # shots + gathers (+ row updates for gathering)
@@ -27,6 +27,7 @@ class SolveOptions:
     reference: bool = False             # also compute the exact solution and p-error
     ambient: bool = False               # add Cohen's ambient term to the displayed result
     corner_gather: bool = True          # final gather: each corner at its own point (transport/corners.py)
+    skip_blind_backs: bool = True       # back elements that see nothing get no work (geometry/blind.py)
     threads: int = 2                    # ray-tracing threads
     history_limit: int = 2000           # at most this many history rows (evenly strided)
 

@@ -12,6 +12,7 @@ import time
 
 import numpy as np
 
+from .geometry.blind import blind_backs
 from .geometry.elements import build_elements
 from .geometry.occluders import simplify
 from .geometry.visibility import Visibility
@@ -44,6 +45,7 @@ class Solver:
         self._build_elements(scene, split)
         self._build_visibility(scene)
         self._direct_light(scene)
+        self._drop_blind_backs()
         if opts.reference or opts.method == "exact":
             self._check_exact_size()
         self.ff = FormFactors(self.elements, self.visibility, opts.cache_memory_mb)
@@ -68,6 +70,18 @@ class Solver:
         occluders, self.stats_occluders = simplify(tri[area2 > 0])
         self.visibility = Visibility(occluders, threads=self.options.threads)
         self.timings["bvh"] = time.perf_counter() - t
+
+    def _drop_blind_backs(self):
+        """Back elements that see nothing (geometry/blind.py) get none of the work."""
+        self.blind_dropped = 0
+        if not self.options.skip_blind_backs:
+            return
+        drop = blind_backs(self.elements, self.visibility)
+        if drop.any():       # after the direct light: "no light" counts what reached them too
+            self.blind_dropped = int(drop.sum())
+            self.elements = self.elements.without(drop)
+            self.irradiance = self.irradiance[~drop]
+            self.initial = self.initial[~drop]
 
     def _direct_light(self, scene):
         t = time.perf_counter()
@@ -279,7 +293,8 @@ class Solver:
                  "shots": st.shots, "gathers": st.gathers, "rays": self.visibility.rays_cast,
                  "rows_computed": self.ff.rows_computed, "rows_cached": self.ff.rows_cached,
                  "degenerate_triangles": el.degenerate,
-                 "occluder_triangles": self.stats_occluders["triangles_out"]}
+                 "occluder_triangles": self.stats_occluders["triangles_out"],
+                 "blind_backs_skipped": self.blind_dropped}
         res = Result(
             radiosity=st.B.copy(), elements=el, history=list(self.history),
             stop_reason=self.stop_reason or "running", timings=timings, stats=stats,

@@ -319,11 +319,12 @@ def test_open_part_of_a_mesh_is_two_sided_closed_part_is_not():
 
 
 def test_front_side_is_written_for_two_sided_faces():
-    """Lit from below, the plane's front (+Z normal) stores 0; its back is lit."""
+    """Lit from below, the plane's front (+Z normal) stores 0. Its back is lit but sees
+    nothing, so it is no element (solver/geometry/blind.py), and the bake still runs."""
     plane = mesh_object("Plane", QUAD, [(0, 1, 2, 3)], material=grey())
     point_light((0.5, 0.5, -1.0))
     out = pipeline.run_bake(BakeSettings(method="exact"))
-    assert out.result.elements.n == 2 and out.result.radiosity.max() > 0
+    assert out.result.elements.n == 1 and out.result.stats["blind_backs_skipped"] == 1
     np.testing.assert_array_equal(attribute(plane)[:, :3], 0.0)
 
 

@@ -26,7 +26,7 @@ class RADIOSITY_PT_bake(_Base, bpy.types.Panel):
         col = layout.column()
         col.enabled = not running
         col.prop(s, "method")
-        if s.method == "interleaved":
+        if s.method in ("interleaved", "auto"):       # auto interleaves when the matrix does not fit
             col.prop(s, "shots_per_session", text="Shots / Session")
             col.prop(s, "gathers_per_session", text="Gathers / Session")
         col.prop(s, "max_element_size")

@@ -12,6 +12,8 @@ from ..bridge.export import RECEIVER_ITEMS, TWO_SIDED_ITEMS
 from .settings import BakeSettings
 
 METHOD_HELP = {
+    "auto": "The fastest route: Gauss-Seidel on the whole matrix when it fits, else interleaving "
+            "with the session balance measured on the fly",
     "interleaved": "Sessions of S shots then G gathers (the paper's method)",
     "shooting": "Progressive refinement (Southwell)",
     "overshooting": "Shooting with overshooting (Feda & Purgathofer)",

@@ -9,7 +9,7 @@ back element with the opposite normal.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -47,6 +47,22 @@ class Elements:
     @property
     def n(self) -> int:
         return len(self.area)
+
+    def without(self, drop: np.ndarray) -> "Elements":
+        """These elements less the `drop` (n,) bool ones, indices remapped; the input
+        side (triangles, corners) is unchanged. Only back elements may be dropped:
+        corners belong to front elements."""
+        assert not (drop & ~self.back).any(), "only back elements can be dropped"
+        keep = ~drop
+        new_id = np.cumsum(keep) - 1
+        tri_keep = keep[self.tri_element]
+        ce = self.corner_element
+        per_el = {k: getattr(self, k)[keep] for k in (
+            "area", "normal", "centroid", "diameter", "tris", "tri_weight", "face", "back",
+            "reflectance", "emission", "source_tri")}
+        return replace(self, **per_el, tri_vertices=self.tri_vertices[tri_keep],
+                       tri_element=new_id[self.tri_element[tri_keep]],
+                       corner_element=np.where(ce >= 0, new_id[np.maximum(ce, 0)], -1))
 
 
 def _tri_area_normal(tri):
