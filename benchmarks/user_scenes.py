@@ -37,6 +37,10 @@ class Scene:
     objects: list            # bpy mesh objects, fixed order
     emitters: set            # names of emitting objects
     params: dict = field(default_factory=dict)
+    # one quad per wall: every corner of an overlapping wall is hidden behind its
+    # neighbour, so Cycles' corners are black there; object means are then
+    # compared with this finer scene's truth (the same surfaces, subdivided)
+    object_truth_from: str | None = None
 
 
 def _empty_file():
@@ -210,7 +214,8 @@ def imported_room(cuts: int = 0, strength: float = 10.0, workdir: str = "benchma
         _subdivide(o, cuts)
     name = "imported_room" if cuts == 0 else f"imported_room_sub{cuts}"
     return Scene(name, objs, {"Light"}, {"cuts": cuts, "strength": strength, "room": ROOM,
-                                         "overlap": OVERLAP, "light_gap": LIGHT_GAP})
+                                         "overlap": OVERLAP, "light_gap": LIGHT_GAP},
+                 object_truth_from=None if cuts else "imported_room_sub15")
 
 
 BUILDERS = {
