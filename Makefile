@@ -66,6 +66,8 @@ bench: venv
 	OPENBLAS_NUM_THREADS=1 $(VPY) -m benchmarks.run_large --out benchmarks/out --target 50000 --reference-out benchmarks/out/ref50000.npz
 	OPENBLAS_NUM_THREADS=1 $(VPY) -m benchmarks.run_large --out benchmarks/out --target 50000 --reference-in benchmarks/out/ref50000.npz --configs gathering:3072 --snap 0.5
 	OPENBLAS_NUM_THREADS=1 $(VPY) -m benchmarks.run_adaptive --out benchmarks/out
+	# distance to a 2,048-sample Cycles truth on user-built scenes (truth cached in benchmarks/out/truth_cache)
+	OPENBLAS_NUM_THREADS=1 $(VPY) -m benchmarks.run_truth --out benchmarks/out
 
 # Per-platform extension zips (windows-x64, macos-arm64, macos-x64, linux-x64) into
 # dist/, each bundling its embreex wheels for Python 3.11 and 3.13 (downloaded
