@@ -207,8 +207,23 @@ def run_scene(key, args, samples, configs):
         print(f"  ours {c:22s}: {dt:7.2f} s  {rep['scene']['elements']} elements  "
               f"mean {st['all']['mean']:.4f}", flush=True)
     res["reach"] = reach_table(res)
+    res["truth_noise"] = truth_noise(res["cycles"], args.truth_samples)
     np.savez_compressed(os.path.join(args.out, f"truth_{key}_corners.npz"), names=np.array(names), **corners)
     return res
+
+
+def truth_noise(cycles, truth_samples):
+    """The truth's own per-corner noise, from how Cycles' error falls with samples.
+
+    Independent noise adds in quadrature: error(N)^2 ~ k^2 (1/N + 1/T); a
+    least-squares k gives the truth's share k / sqrt(T) (for the mean absolute
+    error this holds exactly for Gaussian noise, roughly otherwise).
+    """
+    n = np.array([c["samples"] for c in cycles], float)
+    e2 = np.array([c["error"] for c in cycles]) ** 2
+    a = 1 / n + 1 / truth_samples
+    k2 = float((a * e2).sum() / (a * a).sum())
+    return {"k": k2 ** 0.5, "truth_noise": (k2 / truth_samples) ** 0.5}
 
 
 def reach_table(res):
@@ -231,7 +246,9 @@ def markdown(res):
     md = [f"### {res['scene']}", "",
           f"{res['polygons']} polygons, {res['corners']} corners; truth: Cycles {res['truth_samples']} samples "
           f"({res['truth_seconds']:.1f} s{', cached' if res['truth_cached'] else ''}). "
-          f"Error per corner against it, emitters ({', '.join(res['emitters'])}) left out.", "",
+          f"Error per corner against it, emitters ({', '.join(res['emitters'])}) left out; the truth's own "
+          f"noise, fitted from Cycles' points as error^2 = k^2 (1/N + 1/T): {_pct(res['truth_noise']['truth_noise'])}.",
+          "",
           "| bake | elements | seconds | mean | median | p90 | signed mean | within 5 mm of an edge | elsewhere |"
           " dark corners (truth < 0.01): n, error | worst object mean |",
           "|---|---|---|---|---|---|---|---|---|---|---|"]
@@ -290,25 +307,34 @@ def main(argv=None):
     ap.add_argument("--truth-samples", type=int, default=None)
     ap.add_argument("--samples", default=None, help="Cycles sample counts, comma-separated")
     ap.add_argument("--configs", default=None, help="our configurations (names in CONFIGS), comma-separated")
+    ap.add_argument("--render", action="store_true", help="only rewrite truth*.md from truth*.json")
     args = ap.parse_args(argv)
     if args.truth_samples is None:
         args.truth_samples = 256 if args.quick else 2048
     samples = [int(s) for s in args.samples.split(",")] if args.samples else ([16, 64] if args.quick else SAMPLES)
     os.makedirs(args.out, exist_ok=True)
+    tag = "_quick" if args.quick else ""
+    if args.render:
+        with open(os.path.join(args.out, f"truth{tag}.json")) as f:
+            return write_markdown(json.load(f), args.out, tag)
     t0 = time.perf_counter()
     out = {"machine_start": machine(), "quick": args.quick, "scenes": []}
-    tag = "_quick" if args.quick else ""
     for key in args.scenes.split(","):
         configs = args.configs.split(",") if args.configs else (QUICK_CONFIGS if args.quick else SCENE_CONFIGS[key])
         out["scenes"].append(run_scene(key, args, samples, configs))
         save(os.path.join(args.out, f"truth{tag}.json"), out)
     out["machine_end"], out["wall_seconds"] = machine(), time.perf_counter() - t0
     save(os.path.join(args.out, f"truth{tag}.json"), out)
+    write_markdown(out, args.out, tag)
+
+
+def write_markdown(out, out_dir, tag):
     md = [f"Load {out['machine_start']['load_avg_1m']:.2f} at the start, {out['machine_end']['load_avg_1m']:.2f} "
           f"at the end; {out['wall_seconds'] / 60:.1f} min.", ""]
     for r in out["scenes"]:
+        r.setdefault("truth_noise", truth_noise(r["cycles"], r["truth_samples"]))
         md += markdown(r)
-    with open(os.path.join(args.out, f"truth{tag}.md"), "w") as f:
+    with open(os.path.join(out_dir, f"truth{tag}.md"), "w") as f:
         f.write("\n".join(md))
     print("\n".join(md))
 
