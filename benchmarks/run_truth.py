@@ -160,18 +160,15 @@ def object_means(scene, geo, weights, x):
     return out
 
 
-def run_scene(key, args, samples, configs):
+def _summariser(key, args):
+    """Build scene `key` (and its finer object-mean truth, if any); a function bake -> stats."""
     finer = user_scenes.BUILDERS[key]().object_truth_from
     ref_means = None
     if finer:      # the finer scene's truth first (building it empties the file)
         fs, fg, fw, ft, _, _ = build_with_truth(finer, args)
         ref_means = object_means(fs, fg, fw, ft)
     scene, geo, weights, t_true, t_sec, cached = build_with_truth(key, args)
-    objs, names = scene.objects, [o.name for o in scene.objects]
-    bake, _, _ = _oracle()
-    pos = geo["pos"]
-    quads = sum(len(o.data.polygons) for o in objs)
-    print(f"{key}: {len(objs)} objects, {quads} polygons, {len(pos)} corners", flush=True)
+    names = [o.name for o in scene.objects]
 
     def summ(x):
         st = tm.summarise(x, t_true, geo, names, scene.emitters, weights)
@@ -180,6 +177,16 @@ def run_scene(key, args, samples, configs):
             for n in names:
                 st["objects"][n]["mean_rel_vs_" + finer] = (mine[n] / np.maximum(ref_means[n], 1e-9) - 1).tolist()
         return st
+    return scene, geo, t_true, t_sec, cached, finer, summ
+
+
+def run_scene(key, args, samples, configs):
+    scene, geo, t_true, t_sec, cached, finer, summ = _summariser(key, args)
+    objs, names = scene.objects, [o.name for o in scene.objects]
+    bake, _, _ = _oracle()
+    pos = geo["pos"]
+    quads = sum(len(o.data.polygons) for o in objs)
+    print(f"{key}: {len(objs)} objects, {quads} polygons, {len(pos)} corners", flush=True)
     res = {"scene": key, "params": scene.params, "objects": names, "emitters": sorted(scene.emitters),
            "object_truth_from": finer, "polygons": quads, "corners": int(len(pos)),
            "truth_samples": args.truth_samples, "truth_seconds": t_sec, "truth_cached": cached,
@@ -210,6 +217,24 @@ def run_scene(key, args, samples, configs):
     res["truth_noise"] = truth_noise(res["cycles"], args.truth_samples)
     np.savez_compressed(os.path.join(args.out, f"truth_{key}_corners.npz"), names=np.array(names), **corners)
     return res
+
+
+def restat(res, args):
+    """Recompute every statistic of a finished scene from its corner dump (seconds kept)."""
+    _, geo, t_true, _, _, _, summ = _summariser(res["scene"], args)
+    path = os.path.join(args.out, f"truth_{res['scene']}_corners.npz")
+    z = dict(np.load(path))
+    assert np.allclose(z["truth"], t_true), "the corner dump is from another truth"
+    for c in res["cycles"]:
+        c["stats"] = summ(z[f"cycles_{c['samples']}"].astype(np.float64))
+        c["error"] = c["stats"]["all"]["mean"]
+    for o in res["ours"]:
+        o["stats"] = summ(z[f"ours_{o['config']}"].astype(np.float64))
+        o["error"] = o["stats"]["all"]["mean"]
+    res["reach"] = reach_table(res)
+    res["truth_noise"] = truth_noise(res["cycles"], res["truth_samples"])
+    z.update(pos=geo["pos"], which=geo["which"], edge_distance=geo["edge_distance"])
+    np.savez_compressed(path, **z)
 
 
 def truth_noise(cycles, truth_samples):
@@ -308,15 +333,23 @@ def main(argv=None):
     ap.add_argument("--samples", default=None, help="Cycles sample counts, comma-separated")
     ap.add_argument("--configs", default=None, help="our configurations (names in CONFIGS), comma-separated")
     ap.add_argument("--render", action="store_true", help="only rewrite truth*.md from truth*.json")
+    ap.add_argument("--restat", action="store_true",
+                    help="recompute the statistics of truth*.json from the corner dumps (no bakes), rewrite both")
     args = ap.parse_args(argv)
     if args.truth_samples is None:
         args.truth_samples = 256 if args.quick else 2048
     samples = [int(s) for s in args.samples.split(",")] if args.samples else ([16, 64] if args.quick else SAMPLES)
     os.makedirs(args.out, exist_ok=True)
     tag = "_quick" if args.quick else ""
-    if args.render:
+    if args.render or args.restat:
         with open(os.path.join(args.out, f"truth{tag}.json")) as f:
-            return write_markdown(json.load(f), args.out, tag)
+            out = json.load(f)
+        if args.restat:
+            for r in out["scenes"]:
+                args.truth_samples = r["truth_samples"]
+                restat(r, args)
+            save(os.path.join(args.out, f"truth{tag}.json"), out)
+        return write_markdown(out, args.out, tag)
     t0 = time.perf_counter()
     out = {"machine_start": machine(), "quick": args.quick, "scenes": []}
     for key in args.scenes.split(","):

@@ -133,6 +133,9 @@ def user_cornell(cuts: int = 29, block_cuts: int = 4, lamp_gap: float = 0.005, s
         # the lamp faces down, `lamp_gap` under the ceiling
         _plane("Lamp", (0.5, 0.5, 1.0 - lamp_gap), (math.pi, 0, 0), (0.25, 0.2, 1), 0, lamp),
     ]
+    # obj.scale set from Python leaves matrix_world stale until the next update
+    # (the lamp, never edited, would be read at scale 1)
+    bpy.context.view_layer.update()
     return Scene("user_cornell", objs, {"Lamp"},
                  {"cuts": cuts, "block_cuts": block_cuts, "lamp_gap": lamp_gap, "strength": strength})
 
@@ -212,6 +215,7 @@ def imported_room(cuts: int = 0, strength: float = 10.0, workdir: str = "benchma
         make_diffuse(mat)
     for o in objs:
         _subdivide(o, cuts)
+    bpy.context.view_layer.update()
     name = "imported_room" if cuts == 0 else f"imported_room_sub{cuts}"
     return Scene(name, objs, {"Light"}, {"cuts": cuts, "strength": strength, "room": ROOM,
                                          "overlap": OVERLAP, "light_gap": LIGHT_GAP},
