@@ -275,8 +275,8 @@ def markdown(res):
           f"noise, fitted from Cycles' points as error^2 = k^2 (1/N + 1/T): {_pct(res['truth_noise']['truth_noise'])}.",
           "",
           "| bake | elements | seconds | mean | median | p90 | signed mean | within 5 mm of an edge | elsewhere |"
-          " dark corners (truth < 0.01): n, error | worst object mean |",
-          "|---|---|---|---|---|---|---|---|---|---|---|"]
+          " lit corners | dark corners (truth < 0.01): n, error | worst object mean |",
+          "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     finer = res.get("object_truth_from")
     rel_key = f"mean_rel_vs_{finer}" if finer else "mean_rel"
     if finer:
@@ -294,7 +294,8 @@ def markdown(res):
         dark = "-" if d is None else f"{d['n']}: {_pct(d['mean'])}"
         md.append(f"| {label} | {elems} | {sec:.2f} | {_pct(a['mean'])} | {_pct(a['median'])} | {_pct(a['p90'])} "
                   f"| {_pct(a['signed_mean'])} | {_pct((st['near_edge'] or {}).get('mean'))} "
-                  f"| {_pct((st['away_from_edges'] or {}).get('mean'))} | {dark} | {worst(st)} |")
+                  f"| {_pct((st['away_from_edges'] or {}).get('mean'))} | {_pct((st['lit'] or {}).get('mean'))} "
+                  f"| {dark} | {worst(st)} |")
     for o in res["ours"]:
         row(f"ours {o['config']}", o["elements"], o["seconds"], o["stats"])
     for c in res["cycles"]:
