@@ -49,7 +49,8 @@ def main(argv=None):
     z = np.load(argv[0])
     bakes = argv[1:] or [k for k in z.files if k.startswith(("ours_", "cycles_"))]
     for b in bakes:
-        print(f"\n{b}\n| object | edge distance | truth | corners | mean error | signed mean |\n|---|---|---|---|---|---|")
+        print(f"\n{b}\n| object | edge distance | truth | corners | mean error | signed mean |")
+        print("|---|---|---|---|---|---|")
         for n, band, lab, cnt, e, s in regions(z, b):
             print(f"| {n} | {band} | {lab} | {cnt} | {100 * e:.1f}% | {100 * s:+.1f}% |")
 
