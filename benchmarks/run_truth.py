@@ -55,7 +55,7 @@ QUICK_CONFIGS = ("auto", "auto_never")
 
 def _oracle():
     """The add-on's internal Cycles oracle and attribute readers (the one place to repoint)."""
-    from interleaved_radiosity.operators.oracle import attribute_colours, corner_weights, cycles_bake
+    from interleaved_radiosity.operators.bridge.oracle import attribute_colours, corner_weights, cycles_bake
     return cycles_bake, attribute_colours, corner_weights
 
 

@@ -12,10 +12,12 @@ of the scene's lamps (at the element's samples, and at p), and S the elements
 near e (the near-field pairs of the form-factor pass) plus every emitter.
 F(p, j) is the point-to-polygon contour factor (exact for an unoccluded
 polygon, concave edges included) times the fraction of free rays from p to
-points on the part of j in front of p (8 on a near quad, 18 on an emitter). The far field (the last term)
+points on the part of j in front of p (8 on a near quad, 18 on an emitter;
+far emitters: the point kernel and a few rays). The far field (the last term)
 keeps the element's own factors, which are accurate there, rescaled from the
-element's open fraction o_e to the corner's own o(p) (0 or 1: a probe along
-the normal), so a corner under a block gets none of it. The corner's
+element's open fraction o_e to o(p), the share of its strongest far sources
+that the corner itself sees (_far_openness): a corner under a block, or on a
+wall's rim behind the wall it overlaps, gets none of it. The corner's
 radiosity is then E_e + rho_e H(p).
 
 Each corner point is nudged into its face first (corner_points), as Cycles
@@ -28,10 +30,15 @@ import numpy as np
 from . import kernels
 from .analytic import clip_triangles, point_polygon_factor, subtriangle_points
 from .direct import irradiance_at
-from .formfactor import COVER_PROBE
 
 INSET = 1e-4            # corner nudge into its face, of the scene diagonal (Cycles: 1e-4 m on a ~1 m scene)
 EMITTER_LEVEL = 3       # 9 ray targets a triangle on an emitter (its shadows are the sharpest)
+FAR_RATIO = 3.0         # an emitter this many of its diameters away: point kernel and rays to it
+POINT_EMITTERS = 16     # up to this many emitter elements: each gathered at every corner
+EMITTER_SAMPLES = 32    # more: rays to this many of them give each corner its share of the lamp
+KERNEL_RATIO = 6.0      # ... and beyond this many of its diameters an emitter element is a point kernel
+                        # (summed over hundreds, a kernel's 1e-3 error at 3 diameters shows)
+FAR_PROBES = 16         # rays per corner that test how much of its element's far field it sees
 CHUNK = 1 << 15         # (point, element) pairs per batch
 
 
@@ -71,17 +78,21 @@ def _neighbours(n, pairs):
 
 
 def _pair_lists(el, e, pairs):
-    """(point index, element) pairs: each point's element's near partners, and every emitter."""
+    """(point index, element) pairs: each point's element's near partners, and every
+    emitter when there are at most POINT_EMITTERS of them."""
     start, members = _neighbours(el.n, pairs)
     count = start[e + 1] - start[e]
     pi = np.repeat(np.arange(len(e)), count)
     offs = np.arange(len(pi)) - np.repeat(np.cumsum(count) - count, count)
     pj = members[np.repeat(start[e], count) + offs]
     emit = np.flatnonzero(el.emission.max(1) > 0)
-    if len(emit):                        # emitters once each, near or far
+    if len(emit):
         other = el.emission[pj].max(1) <= 0
-        pi = np.concatenate([pi[other], np.repeat(np.arange(len(e)), len(emit))])
-        pj = np.concatenate([pj[other], np.tile(emit, len(e))])
+        pi, pj = pi[other], pj[other]
+    if 0 < len(emit) <= POINT_EMITTERS:  # emitters once each, near or far
+        pi = np.concatenate([pi, np.repeat(np.arange(len(e)), len(emit))])
+        pj = np.concatenate([pj, np.tile(emit, len(e))])
+    # more emitter elements than that (a lamp split finely): _many_emitters
     keep = e[pi] != pj
     return pi[keep], pj[keep]
 
@@ -109,12 +120,73 @@ def _poly_area(poly):
     return 0.5 * np.linalg.norm(cr, axis=-1)
 
 
+def _far_factors(el, vis, p, n, j, targets):
+    """F(p, j) for an emitter element far from p (distance >= FAR_RATIO of its
+    diameter): the point kernel (accurate there) times the share of free rays to
+    `targets` points on it (6 for a quad: halfway to its corners, soft shadows)."""
+    r = el.centroid[j] - p
+    d2 = np.einsum("ij,ij->i", r, r)
+    d = np.sqrt(d2)
+    cp = np.einsum("ij,ij->i", r, n) / d
+    cj = -np.einsum("ij,ij->i", r, el.normal[j]) / d
+    f = np.where((cp > 0) & (cj > 0), el.area[j] * cp * cj / (np.pi * d2), 0.0)
+    live = np.flatnonzero(f > 0)
+    if not len(live):
+        return f
+    jl = j[live]
+    if targets == 1:
+        q = el.centroid[jl][:, None, :]
+    else:                                    # halfway from the centre to each triangle corner
+        q = 0.5 * (el.tris[jl].reshape(len(jl), 6, 3) + el.centroid[jl][:, None, :])
+    k = q.shape[1]
+    v = vis.visible(np.repeat(p[live], k, axis=0), np.repeat(n[live], k, axis=0), q.reshape(-1, 3),
+                    np.repeat(el.normal[jl], k, axis=0)).reshape(-1, k)
+    f[live] *= v.mean(1)
+    return f
+
+
+def _many_emitters(el, vis, p, n, B):
+    """(P,3) irradiance at the corners from emitter elements that are many (a lamp
+    split finely). Those within KERNEL_RATIO of their diameter: point by point, as
+    near elements. The rest: the point kernel summed over them, times one
+    visibility share per corner from rays to EMITTER_SAMPLES of them spread over
+    the lamp (kernel-weighted)."""
+    emit = np.flatnonzero(el.emission.max(1) > 0)
+    out = np.zeros((len(p), 3))
+    spread = emit[np.lexsort(el.centroid[emit].T[::-1])]          # spatially sorted: strided picks spread
+    pick = np.searchsorted(emit, spread[np.linspace(0, len(emit) - 1, min(EMITTER_SAMPLES, len(emit))).astype(int)])
+    for lo in range(0, len(p), 512):
+        P, N = p[lo:lo + 512], n[lo:lo + 512]
+        r = el.centroid[emit][None] - P[:, None]                      # (c,m,3)
+        d2 = np.einsum("cmk,cmk->cm", r, r)
+        cp = np.einsum("cmk,ck->cm", r, N)
+        cj = -np.einsum("cmk,mk->cm", r, el.normal[emit])
+        k = np.where((cp > 0) & (cj > 0), el.area[emit] * cp * cj / (np.pi * d2 * d2), 0.0)
+        near = d2 < (KERNEL_RATIO * el.diameter[emit]) ** 2
+        k[near] = 0.0
+        ks = k[:, pick]
+        v = np.zeros_like(ks)
+        a, b = np.nonzero(ks > 0)
+        if len(a):
+            v[a, b] = vis.visible(P[a], N[a], el.centroid[emit[pick[b]]], el.normal[emit[pick[b]]])
+        tot = ks.sum(1)
+        share = np.where(tot > 0, (ks * v).sum(1) / np.where(tot > 0, tot, 1), 0.0)
+        out[lo:lo + 512] = share[:, None] * (k @ B[emit])
+        a, b = np.nonzero(near)
+        if len(a):
+            f = _point_factors(el, vis, P[a], N[a], emit[b], True)
+            np.add.at(out[lo:lo + 512], a, f[:, None] * B[emit[b]])
+    return out
+
+
 def _point_factors(el, vis, p, n, j, emitter):
     """F(p, j) with visibility for pairs (p (P,3), normal n (P,3), element j (P,))."""
     f = np.zeros(len(j))
-    # elements wholly behind or in p's plane (coplanar neighbours: most near pairs) see nothing
+    # elements wholly behind or in p's plane (coplanar neighbours: most near pairs)
+    # see nothing, and p behind an element's own plane sees its back: not its light
     h = np.einsum("pkc,pc->pk", el.tris[j].reshape(len(j), 6, 3) - p[:, None, :], n)
-    front = np.flatnonzero(h.max(1) > 1e-9 * el.diagonal)
+    behind = np.einsum("pc,pc->p", p - el.centroid[j], el.normal[j]) <= 1e-9 * el.diagonal
+    front = np.flatnonzero((h.max(1) > 1e-9 * el.diagonal) & ~behind)
     if not len(front):
         return f
     f[front] = _facing_factors(el, vis, p[front], n[front], j[front], emitter)
@@ -145,13 +217,40 @@ def _facing_factors(el, vis, p, n, j, emitter):
     return f
 
 
-def _open(el, vis, p, n, e):
-    """1 where a short probe along the normal from p is free, else 0: is the corner
-    covered by geometry lying on its face (under a block), as formfactor._cover
-    asks of whole elements."""
-    o = np.ascontiguousarray((p + vis.eps * n).astype(np.float32))
-    d = np.ascontiguousarray((COVER_PROBE * el.diameter[e][:, None] * n).astype(np.float32))
-    return vis.segments_free(o, d).astype(float)
+def _far_openness(el, vis, rows, p, n, e, near_i, near_j):
+    """(P,) share of its element's far field that each corner sees: rays from the
+    corner to the FAR_PROBES elements its element sees most (largest F_ej, near
+    partners and emitters left out: geometry, not brightness), weighted by F_ej. An open
+    corner sees them all (1); one under a block or behind a wall that cuts
+    through its element sees none of them (0)."""
+    ue, inv = np.unique(e, return_inverse=True)
+    inv = inv.reshape(-1)
+    k = min(FAR_PROBES, el.n - 1)
+    top = np.zeros((len(ue), k), np.int64)
+    w = np.zeros((len(ue), k))
+    for lo in range(0, len(ue), 256):            # a block of rows at a time: (256, n) floats
+        blk = ue[lo:lo + 256]
+        c = np.stack([rows.row(int(x)) for x in blk])
+        c[np.arange(len(blk)), blk] = 0
+        c[:, el.emission.max(1) > 0] = 0
+        top[lo:lo + 256] = np.argpartition(-c, k - 1, axis=1)[:, :k] if k < el.n else np.arange(el.n)[None]
+        w[lo:lo + 256] = np.take_along_axis(c, top[lo:lo + 256], 1)
+    # near partners are gathered point by point: not here
+    near = np.zeros((len(ue), k), bool)
+    if len(near_i):
+        key = np.unique(inv[near_i] * el.n + near_j)
+        near = np.isin(np.arange(len(ue))[:, None] * el.n + top, key)
+    w = np.where(near, 0.0, w)
+    j = top[inv]                                                     # (P,k)
+    wp = w[inv]
+    live = wp > 0
+    P = len(p)
+    v = np.zeros((P, k))
+    if live.any():
+        rep = np.broadcast_to(np.arange(P)[:, None], (P, k))[live]
+        v[live] = vis.visible(p[rep], n[rep], el.centroid[j[live]], el.normal[j[live]])
+    tot = wp.sum(1)
+    return np.where(tot > 0, (wp * v).sum(1) / np.where(tot > 0, tot, 1), 1.0)
 
 
 def gather_corners(el, vis, rows, lights, B, H, direct, pairs, open_frac):
@@ -171,16 +270,31 @@ def gather_corners(el, vis, rows, lights, B, H, direct, pairs, open_frac):
     # covered element all of it)
     far = H[e] - direct[e]
     np.add.at(far, pi, -(rows.entries(e[pi], pj) / el.area[e[pi]])[:, None] * B[pj])
-    scale = np.where(open_frac[e] > 0, _open(el, vis, p, n, e) / np.maximum(open_frac[e], 1e-12), 0.0)
+    emit = np.flatnonzero(el.emission.max(1) > 0)
+    many = len(emit) > POINT_EMITTERS
+    if many:                             # every emitter is gathered at the corner: none in the far field
+        for lo in range(0, len(e), 2048):
+            ee = e[lo:lo + 2048]
+            g = rows.entries(np.repeat(ee, len(emit)), np.tile(emit, len(ee))).reshape(len(ee), -1)
+            far[lo:lo + 2048] -= (g / el.area[ee][:, None]) @ B[emit]
+    seen = _far_openness(el, vis, rows, p, n, e, pi, pj)
+    scale = np.where(open_frac[e] > 0, seen / np.maximum(open_frac[e], 1e-12), 0.0)
     Hp = np.maximum(far, 0.0) * scale[:, None]
     if lights:
         Hp += irradiance_at(p, n, vis, lights, el.diagonal)
+    if many:
+        Hp += _many_emitters(el, vis, p, n, B)
     to_emitter = el.emission[pj].max(1) > 0
+    dist = np.linalg.norm(el.centroid[pj] - p[pi], axis=1)
+    far_emitter = to_emitter & (dist >= FAR_RATIO * el.diameter[pj])
+    far_targets = 6
     for lo in range(0, len(pi), CHUNK):
         i, j = pi[lo:lo + CHUNK], pj[lo:lo + CHUNK]
-        em = to_emitter[lo:lo + CHUNK]
+        em, fe = to_emitter[lo:lo + CHUNK], far_emitter[lo:lo + CHUNK]
         f = np.empty(len(i))
-        for mask, emitter in ((em, True), (~em, False)):
+        if fe.any():
+            f[fe] = _far_factors(el, vis, p[i[fe]], n[i[fe]], j[fe], far_targets)
+        for mask, emitter in ((em & ~fe, True), (~em, False)):
             if mask.any():
                 f[mask] = _point_factors(el, vis, p[i[mask]], n[i[mask]], j[mask], emitter)
         np.add.at(Hp, i, f[:, None] * B[j])
