@@ -28,6 +28,7 @@ class SolveOptions:
     ambient: bool = False               # add Cohen's ambient term to the displayed result
     corner_gather: bool = True          # final gather: each corner at its own point (transport/corners.py)
     skip_blind_backs: bool = True       # back elements that see nothing get no work (geometry/blind.py)
+    split_near_emitters: bool = True    # faces with a lamp just in front split finely (geometry/emitter_split.py)
     threads: int = 2                    # ray-tracing threads
     history_limit: int = 2000           # at most this many history rows (evenly strided)
 

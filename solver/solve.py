@@ -14,6 +14,7 @@ import numpy as np
 
 from .geometry.blind import blind_backs
 from .geometry.elements import build_elements
+from .geometry.emitter_split import emitter_split
 from .geometry.occluders import simplify
 from .geometry.visibility import Visibility
 from .iterate import methods
@@ -56,6 +57,10 @@ class Solver:
     # ------------------------------------------------------------- stages
     def _build_elements(self, scene, split):
         t = time.perf_counter()
+        if self.options.split_near_emitters:
+            near = emitter_split(scene)
+            if near is not None:
+                split = near if split is None else np.maximum(split, near)
         self.elements = el = build_elements(scene, self.options.max_element_size, split)
         self.timings["elements"] = time.perf_counter() - t
         if el.degenerate:

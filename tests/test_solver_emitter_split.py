@@ -1,0 +1,62 @@
+"""A lamp just under a one-quad ceiling must not leak its trapped light into the room
+(solver/geometry/emitter_split.py). Oracle: the same room with the ceiling cut along
+the lamp's outline (then no element straddles the gap's edge)."""
+import numpy as np
+
+from interleaved_radiosity.solver import SolveOptions, solve
+from interleaved_radiosity.solver.geometry.emitter_split import emitter_split
+
+from solver_helpers import quads_to_arrays
+
+W, D, H = 4.0, 3.0, 2.5          # room
+LX, LY, GAP = (1.5, 2.5), (1.0, 2.0), 0.01
+
+
+def room(ceiling_cut):
+    floor = [(0, 0, 0), (W, 0, 0), (W, D, 0), (0, D, 0)]
+    walls = [[(0, 0, 0), (0, 0, H), (W, 0, H), (W, 0, 0)], [(W, 0, 0), (W, 0, H), (W, D, H), (W, D, 0)],
+             [(W, D, 0), (W, D, H), (0, D, H), (0, D, 0)], [(0, D, 0), (0, D, H), (0, 0, H), (0, 0, 0)]]
+    xs, ys = (0, LX[0], LX[1], W), (0, LY[0], LY[1], D)
+    if ceiling_cut:
+        ceiling = [[(x0, y0, H), (x0, y1, H), (x1, y1, H), (x1, y0, H)]
+                   for x0, x1 in zip(xs[:-1], xs[1:]) for y0, y1 in zip(ys[:-1], ys[1:])]
+    else:
+        ceiling = [[(0, 0, H), (0, D, H), (W, D, H), (W, 0, H)]]
+    z = H - GAP
+    lamp = [[(LX[0], LY[0], z), (LX[0], LY[1], z), (LX[1], LY[1], z), (LX[1], LY[0], z)],   # facing down
+            [(LX[0], LY[0], z), (LX[1], LY[0], z), (LX[1], LY[1], z), (LX[0], LY[1], z)]]   # facing up (two-sided)
+    quads = [floor] + walls + ceiling + lamp
+    n = len(quads)
+    rho = [[0.6] * 3] * (n - 2) + [[0.0] * 3] * 2
+    em = [[0.0] * 3] * (n - 2) + [[5.0] * 3] * 2
+    return quads_to_arrays(quads, reflectance=rho, emission=em), 1 + len(walls) + len(ceiling)
+
+
+def floor_and_walls(res, n_fw):
+    el = res.elements
+    m = el.face < 5                                   # floor and walls
+    return (res.radiosity[m] * el.area[m, None]).sum(0) / el.area[m].sum()
+
+
+def test_one_quad_ceiling_does_not_leak():
+    cut, _ = room(True)
+    one, _ = room(False)
+    opts = dict(method="exact")                      # faces as they are: one quad a wall
+    ref = floor_and_walls(solve(cut, SolveOptions(**opts, split_near_emitters=False)), 5)
+    leaky = floor_and_walls(solve(one, SolveOptions(**opts, split_near_emitters=False)), 5)
+    fixed = floor_and_walls(solve(one, SolveOptions(**opts)), 5)
+    assert (leaky / ref - 1).min() > 0.3             # the leak is real without the split (measured +48%)
+    # measured +4.0%: elements a quarter of the lamp still straddle its outline
+    np.testing.assert_allclose(fixed, ref, rtol=0.05)
+
+
+def test_only_faces_the_lamp_outline_crosses_are_split():
+    one, _ = room(False)
+    k = emitter_split(one.validated())
+    assert k is not None
+    tri_face = one.tri_face
+    assert (k[tri_face < 5] == 1).all()              # floor and walls: no lamp close in front
+    assert (k[tri_face == 5] > 1).all()              # the ceiling's two triangles
+    cut, _ = room(True)
+    k = emitter_split(cut.validated())
+    assert k is None                                 # cut along the outline: nothing straddles it
