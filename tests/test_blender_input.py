@@ -302,3 +302,47 @@ def test_open_parts_found_by_boundary_edges(keep_first, perm):
     got = open_polygons(loop_start, loop_vert, 16)
     expect = [len(first) < 6] * len(first) + [False] * 6
     assert got.tolist() == expect
+
+
+@pytest.mark.parametrize("bad, how", [(float("nan"), "rna"), (float("inf"), "rna"), (-float("inf"), "array"),
+                                      (float("nan"), "array")])
+def test_nonfinite_vertex_is_named_and_the_rest_bakes(bad, how):
+    """A NaN or infinite coordinate (Blender clamps an infinity set through RNA to
+    the float32 limit; foreach_set, as importers use, stores it as it is)."""
+    verts = [(0, 0, 0), (1, 0, 0), (1, 1, 0), (0, 1, 0), (2, 0, 0), (2, 1, 0)]
+    obj = mesh_object("Wild", verts, [(0, 1, 2, 3), (1, 4, 5, 2)])
+    point_light((0.5, 0.5, 1.0))
+    if how == "rna":
+        obj.data.vertices[4].co = (bad, 0.0, 0.0)
+    else:
+        co = np.zeros(18, np.float32)
+        obj.data.vertices.foreach_get("co", co)
+        co[12] = bad
+        obj.data.vertices.foreach_set("co", co)
+    obj.data.update()
+    ex = export.export_scene()
+    assert ex.nonfinite == 1 and ex.degenerate == 0 and len(ex.arrays.triangles) == 3
+    msgs = [w for w in ex.warnings if "Wild" in w]
+    assert len(msgs) == 1 and "NaN or infinite" in msgs[0] and "zero area" not in msgs[0], ex.warnings
+    assert np.isfinite(ex.arrays.vertices).all()
+    out = pipeline.run_bake(BakeSettings(method="exact"))
+    w = out.report["scene"]["warnings"]
+    assert len(w) == len(set(w)) and sum("NaN or infinite" in x for x in w) == 1, w
+    assert out.report["scene"]["nonfinite_triangles"] == 1
+    c = check_finite_attribute(obj)
+    assert c[:4, :3].min() > 0                      # the good quad is lit
+    at_bad = np.array([lp.vertex_index == 4 for lp in obj.data.loops])
+    np.testing.assert_array_equal(c[at_bad, :3], 0.0)   # the corner on the bad vertex stores 0
+    assert c[~at_bad, :3].min() > 0                     # the second quad's good triangle is lit
+    x = obj.data.vertices[4].co.x                   # the mesh itself is untouched
+    assert (math.isnan(x) if math.isnan(bad) else abs(x) >= 3.4e38)
+
+
+def test_degenerate_warning_once_in_the_report():
+    verts = [(0, 0, 0), (1, 0, 0), (1, 1, 0), (0, 1, 0), (2, 0, 0), (3, 0, 0), (4, 0, 0)]
+    mesh_object("Bad", verts, [(0, 1, 2, 3), (4, 5, 6)])
+    point_light((0.5, 0.5, 1.0))
+    out = pipeline.run_bake(BakeSettings(method="exact"))
+    w = out.report["scene"]["warnings"]
+    assert sum("degenerate" in x for x in w) == 1 and len(w) == len(set(w)), w
+    assert out.warnings == w

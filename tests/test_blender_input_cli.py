@@ -183,3 +183,35 @@ def test_adaptive_levels_refine_and_write_finite_values(capsys, cornell, tmp_pat
         if o.type == "MESH":
             c = attribute(o)[:, :3]
             assert np.isfinite(c).all() and (c >= 0).all(), o.name
+
+
+def test_warnings_print_once_and_a_nan_vertex_is_named(capsys, tmp_path):
+    """Each warning once on stderr (the export's warnings also reach the solver's
+    result, and used to be printed from both); a NaN coordinate named as such,
+    with its object, not as zero area, and the rest of the object still baked."""
+    build.new_cornell_scene(CELL)
+    verts = [(0, 0, 0.3), (0.2, 0, 0.3), (0.4, 0, 0.3), (0.4, 0.1, 0.3), (0.6, 0, 0.3), (0.6, 0, 0.3), (0.7, 0.1, 0.3)]
+    mesh = bpy.data.meshes.new("Bad")
+    mesh.from_pydata(verts, [], [(0, 1, 3), (1, 2, 3), (4, 5, 6)])
+    bad = bpy.data.objects.new("Bad", mesh)
+    bad.location = (0.3, 0.3, 0.0)
+    bpy.context.scene.collection.objects.link(bad)
+    mesh.vertices[2].co = (float("nan"), 0.0, 0.3)
+    src = tmp_path / "nan.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(src), check_existing=False)
+    assert cli.main(["bake", str(src), "--out", str(tmp_path / "o.blend"), "--tolerance", "1e-3"]) == 0
+    err = [ln for ln in capsys.readouterr().err.splitlines() if ln.startswith("warning:")]
+    assert len(err) == len(set(err)), err
+    nan = [ln for ln in err if "NaN or infinite" in ln]
+    assert len(nan) == 1 and "'Bad'" in nan[0] and "1 triangle(s)" in nan[0], err
+    zero = [ln for ln in err if "zero area" in ln]
+    assert len(zero) == 1 and "'Bad'" in zero[0] and "1 degenerate" in zero[0], err
+    bpy.ops.wm.open_mainfile(filepath=str(tmp_path / "o.blend"), load_ui=False)
+    from blender_helpers import attribute
+    import math
+    import numpy as np
+    c = attribute(bpy.data.objects["Bad"])[:, :3]
+    assert np.isfinite(c).all() and c[:3].min() > 0          # the good triangle is lit
+    np.testing.assert_array_equal(c[3:], 0.0)                 # the NaN and the zero-area ones store 0
+    assert math.isnan(bpy.data.objects["Bad"].data.vertices[2].co.x)   # the mesh is as it was
+    assert np.isfinite(attribute(bpy.data.objects["Floor"])).all()

@@ -240,8 +240,10 @@ def finish(prep: Prepared, result, defer=None) -> BakeOutcome:
     if single:
         notes.append(f"made single-user (own copy of the mesh): {', '.join(single)}")
     notes += [f"not written yet (in Edit Mode): {n}" for n in deferred]
-    warnings = (list(prep.export.warnings) + [f"not written: {x}" for x in skipped]
-                + list(getattr(result, "warnings", [])) + notes)
+    # The solver's warnings start with the export's (SceneArrays.warnings carries
+    # them, for callers of the solver alone): each once, in order.
+    warnings = list(dict.fromkeys(list(prep.export.warnings) + [f"not written: {x}" for x in skipped]
+                                  + list(getattr(result, "warnings", [])) + notes))
     record = record_bake(written, s, result, **prep.record)
     report = _report(prep, result, written, single, warnings, t_write)
     report["baked"] = {n: record for n in written}
@@ -276,6 +278,7 @@ def _report(prep, result, written, single, warnings, t_write):
             **ex.stats,
             "elements": int(result.elements.n),
             "degenerate_triangles": ex.degenerate + int(result.stats.get("degenerate_triangles", 0)),
+            "nonfinite_triangles": int(getattr(ex, "nonfinite", 0)),
             "written": written,
             "single_user": single,
             "left_edit_mode": prep.left_edit,

@@ -64,6 +64,9 @@ DISK_SIDES = 16
 _MESHLIKE = {"MESH", "CURVE", "SURFACE", "FONT", "META", "CURVES"}
 
 
+_FLOAT32_MAX = float(np.finfo(np.float32).max)
+
+
 class ExportError(Exception):
     """The scene cannot be baked; the message says why, in one line."""
 
@@ -94,6 +97,7 @@ class Export:
     warnings: list = field(default_factory=list)
     seconds: float = 0.0
     degenerate: int = 0                              # zero-area triangles skipped here
+    nonfinite: int = 0                               # triangles skipped for NaN/inf coordinates
     shared: dict = field(default_factory=dict)       # mesh -> objects sharing it (written ones)
 
     @property
@@ -219,7 +223,7 @@ def export_scene(depsgraph=None, *, require_light: bool = True, receivers: str =
     maps: list[ObjectMap] = []
     lights = []
     voff = foff = toff = 0
-    degenerate = 0
+    degenerate = nonfinite = 0
 
     for inst in depsgraph.object_instances:
         ob = inst.object
@@ -251,6 +255,22 @@ def export_scene(depsgraph=None, *, require_light: bool = True, receivers: str =
         if np.linalg.det(m[:3, :3]) < 0:
             tv = tv[:, [0, 2, 1]]
             tl = tl[:, [0, 2, 1]]
+        # Non-finite coordinates (NaN or infinity, in the mesh or from the
+        # transform): the triangles that use them are skipped and named as such,
+        # not as zero area; the vertices themselves are left as they are in the
+        # mesh, and the solver's copy gets a finite stand-in nobody references.
+        # Blender clamps an infinity typed into a coordinate to the float32
+        # limit: that counts as infinite too.
+        bad_v = ~(np.isfinite(wco).all(axis=1) & (np.abs(co) < _FLOAT32_MAX).all(axis=1))
+        if bad_v.any():
+            bad_t = bad_v[tv].any(axis=1)
+            nonfinite += int(bad_t.sum())
+            warn(f"object {ob.original.name!r}: {int(bad_v.sum())} vertex coordinate(s) NaN or infinite; "
+                 f"{int(bad_t.sum())} triangle(s) using them skipped")
+            tv, tl, tp = tv[~bad_t], tl[~bad_t], tp[~bad_t]
+            wco = np.where(bad_v[:, None], wco[~bad_v][0] if (~bad_v).any() else 0.0, wco)
+            if len(tv) == 0:
+                continue
         # Drop degenerate triangles (zero area: collinear or repeated vertices):
         # they carry no energy and have no normal.
         p = wco[tv]
@@ -336,7 +356,7 @@ def export_scene(depsgraph=None, *, require_light: bool = True, receivers: str =
     )
     if require_light and not arrays.has_light():
         raise ExportError("no light: no emissive material and no light with power in the scene")
-    return Export(arrays, maps, warnings, time.perf_counter() - t0, degenerate=degenerate,
+    return Export(arrays, maps, warnings, time.perf_counter() - t0, degenerate=degenerate, nonfinite=nonfinite,
                   shared=_shared_meshes(maps))
 
 
