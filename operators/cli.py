@@ -181,9 +181,11 @@ def _summary(report, out=sys.stdout):
     err = r.get("perror")
     err_s = f"final p-error mean {err['all']['mean']:.3e}" if err else "final p-error n/a (no --reference)"
     unshot = r.get("final_unshot")
+    tol = r.get("tolerance")
+    tol_s = "" if tol is None else f" of tolerance {tol:.0e}"
     print(f"elements {sc['elements']}, triangles {sc['triangles']}, objects {sc['objects']}; "
           f"time {t['total']:.2f} s ({r['stop_reason']} after {r['steps']} steps, unshot "
-          f"{unshot if unshot is None else format(unshot, '.2e')}); {err_s}", file=out, flush=True)
+          f"{unshot if unshot is None else format(unshot, '.2e')}{tol_s}); {err_s}", file=out, flush=True)
     for w in sc["warnings"]:
         print(f"warning: {w}", file=sys.stderr)
 

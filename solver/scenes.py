@@ -154,11 +154,32 @@ def closed_box(size: float = 1.0, cells: int = 4, reflectance=0.5, strength: flo
                              emission_color=(1.0, 1.0, 1.0), emission_strength=strength)]
 
 
-def to_arrays(objects: list[SceneObject], lights=(), two_sided_emitters: bool = True) -> SceneArrays:
+def six_plane_room(size: float = 1.0, cells: int = 4, reflectance=0.5, strength: float = 1.0) -> list[SceneObject]:
+    """closed_box as users often model it: each wall its own (open) plane.
+
+    Blender's two_sided AUTO makes every face of an open mesh two-sided, so
+    each wall also gets back elements, which face the void and see nothing:
+    pass `two_sided=True` to to_arrays for that.
+    """
+    (box,) = closed_box(size, cells, reflectance, strength)
+    per = len(box.faces) // 6
+    names = ("Floor", "Ceiling", "Front", "Back", "Right", "Left")
+    walls = []
+    for k, name in enumerate(names):
+        f = box.faces[k * per:(k + 1) * per]
+        used, inv = np.unique(f, return_inverse=True)
+        walls.append(SceneObject(name, box.vertices[used], inv.reshape(f.shape), box.base_color,
+                                 box.emission_color, box.emission_strength))
+    return walls
+
+
+def to_arrays(objects: list[SceneObject], lights=(), two_sided_emitters: bool = True,
+              two_sided: bool = False) -> SceneArrays:
     """Triangulate the quads (fan) into solver arrays; one face per quad.
 
     The face order is object by object, quad by quad. Emitters are two-sided
-    by default, as Cycles' mesh emission is.
+    by default, as Cycles' mesh emission is; `two_sided=True` makes every face
+    two-sided (what two_sided AUTO does to open meshes in Blender).
     """
     verts, tris, tri_face, rho, em = [], [], [], [], []
     voff = foff = 0
@@ -181,5 +202,5 @@ def to_arrays(objects: list[SceneObject], lights=(), two_sided_emitters: bool = 
         vertices=np.concatenate(verts), triangles=np.concatenate(tris),
         tri_face=np.concatenate(tri_face), face_reflectance=np.concatenate(rho),
         face_emission=em_all,
-        face_two_sided=(em_all.max(axis=1) > 0) & two_sided_emitters,
+        face_two_sided=((em_all.max(axis=1) > 0) & two_sided_emitters) | two_sided,
         lights=list(lights))

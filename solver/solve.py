@@ -19,7 +19,7 @@ from .iterate import methods
 from .iterate.error import floors, perror_stats
 from .options import Progress, Result, SolveOptions
 from .scene import SceneArrays, SceneError
-from .transport.closure import is_closed
+from .transport.closure import is_closed, takes_part
 from .transport.dense import DenseMatrix
 from .transport.direct import direct_irradiance
 from .transport.formfactor import FormFactors
@@ -85,6 +85,7 @@ class Solver:
         ff, el, opts = self.ff, self.elements, self.options
         self.closed = None
         self.rows_capped = 0
+        self.takes_part = None     # rows on demand: no row sums, every element counts
         if ff.fits_dense() or opts.method == "exact":
             G = ff.precompute() if ff.fits_dense() else ff.dense()
             ff.release_whole()
@@ -108,9 +109,12 @@ class Solver:
         rows over 1 capped (_cap_factors). Both keep G symmetric."""
         area = self.elements.area
         sums = rows.row_sums(area)
+        # Elements that see nothing (back faces facing the void) take no part:
+        # they neither break the closure nor gather nor count as unshot.
+        self.takes_part = takes_part(sums)
         self.closed = is_closed(sums)
         if self.options.closure_correction and self.closed:
-            rows.normalise_closed(area)
+            rows.normalise_closed(area, active=self.takes_part)
             self._row_sum_max = 1.0 + ROW_SUM_ROUNDING
         else:
             c = self._cap_factors(sums)
@@ -133,7 +137,7 @@ class Solver:
 
     def _start_iteration(self):
         opts, el = self.options, self.elements
-        self.state = methods.State(self.rows, el.area, el.reflectance, self.initial)
+        self.state = methods.State(self.rows, el.area, el.reflectance, self.initial, active=self.takes_part)
         self.history = []
         self._stride = 1
         self.step = 0
@@ -288,6 +292,7 @@ class Solver:
         res.incident = self.incident()
         stats["closed"] = self.closed
         stats["rows_capped"] = self.rows_capped
+        stats["seeing_nothing"] = 0 if self.takes_part is None else int((~self.takes_part).sum())
         if self.options.method == "auto":
             stats["auto_choice"] = getattr(st, "auto_choice", None)
         return res

@@ -240,6 +240,9 @@ def finish(prep: Prepared, result, defer=None) -> BakeOutcome:
     if single:
         notes.append(f"made single-user (own copy of the mesh): {', '.join(single)}")
     notes += [f"not written yet (in Edit Mode): {n}" for n in deferred]
+    short = _not_converged(prep.options, result)
+    if short:
+        notes.append(short)
     # The solver's warnings start with the export's (SceneArrays.warnings carries
     # them, for callers of the solver alone): each once, in order.
     warnings = list(dict.fromkeys(list(prep.export.warnings) + [f"not written: {x}" for x in skipped]
@@ -248,6 +251,18 @@ def finish(prep: Prepared, result, defer=None) -> BakeOutcome:
     report = _report(prep, result, written, single, warnings, t_write)
     report["baked"] = {n: record for n in written}
     return BakeOutcome(_finite(report), result, prep.export, written, warnings)
+
+
+def _not_converged(options, result):
+    """How close a bake that stopped early got, in one line (None when it converged
+    or was stopped on purpose)."""
+    why = {"max_steps": f"the step limit ({options.max_steps:,} steps)",
+           "time_limit": f"the time limit ({options.time_limit:g} s)"}.get(result.stop_reason)
+    if why is None:
+        return None
+    unshot = result.history[-1]["unshot"] if result.history else float("nan")
+    return (f"not converged: stopped at {why} with {unshot:.2e} of the emitted energy still unshot "
+            f"(tolerance {options.tolerance:.0e}); raise the limit or the tolerance, or use a larger element size")
 
 
 def _report(prep, result, written, single, warnings, t_write):
@@ -290,6 +305,8 @@ def _report(prep, result, written, single, warnings, t_write):
             "stop_reason": result.stop_reason,
             "steps": int(history[-1]["step"]) if history else 0,
             "final_unshot": history[-1]["unshot"] if history else None,
+            "tolerance": prep.options.tolerance,
+            "converged": result.stop_reason == "converged",
             "perror": result.perror,
             "stats": dict(result.stats),
         },

@@ -17,19 +17,30 @@ import numpy as np
 
 
 class State:
-    def __init__(self, rows, area, rho, emission):
+    """`active` (n,) bool, optional: the elements that see something (closure.py,
+    takes_part). The others (back faces facing the void) cannot gather anything,
+    so they are never picked to gather, and what they still have unshot reaches
+    (almost) nobody, so the convergence measure leaves it out. Shots and gathers
+    themselves, and so the bookkeeping, are the same for every element."""
+
+    def __init__(self, rows, area, rho, emission, active=None):
         self.rows = rows
         self.A = np.asarray(area, float)
         self.rho = np.asarray(rho, float)
         self.E = np.asarray(emission, float)
         n = len(self.A)
+        self.active = np.ones(n, bool) if active is None else np.asarray(active, bool)
+        if not self.active.any():
+            self.active = np.ones(n, bool)
+        self._A_active = np.where(self.active, self.A, 0.0)
         self.B = self.E.copy()
         self.U = self.E.copy()
         self.K = np.zeros_like(self.E)
         self.ffa = np.zeros(n)
         self.shots = 0
         self.gathers = 0
-        self.emitted = float((self.A[:, None] * self.E).sum()) or 1.0
+        self.emitted = (float((self._A_active[:, None] * self.E).sum())
+                        or float((self.A[:, None] * self.E).sum()) or 1.0)
         self._total_area = self.A.sum()
         self._mean_rho = (self.rho * self.A[:, None]).sum(0) / self._total_area
 
@@ -61,10 +72,12 @@ class State:
 
     # -- helpers --------------------------------------------------------------
     def shooter(self):
-        return int(np.argmax(np.abs(self.U).sum(1) * self.A))
+        """The element with the most unshot energy among those that take part."""
+        return int(np.argmax(np.abs(self.U).sum(1) * self._A_active))
 
     def unshot_fraction(self):
-        return float((np.abs(self.U) * self.A[:, None]).sum()) / self.emitted
+        """Unshot energy of the elements that take part / what they emitted."""
+        return float((np.abs(self.U) * self._A_active[:, None]).sum()) / self.emitted
 
     def ambient(self, i=None):
         """Cohen et al.'s ambient term: rho_i * R * mean unshot, for every element
@@ -127,7 +140,7 @@ def least_covered(st: State, shooters, can_gather, count):
 
 def interleaved(st: State, shots_per_session: int, gathers_per_session: int):
     """Wu & Wang: S shots, then G gathers at the least covered elements."""
-    can_gather = st.rho.sum(1) > 0
+    can_gather = (st.rho.sum(1) > 0) & st.active
     while True:
         shooters = yield from shoot_session(st, shots_per_session)
         for r in least_covered(st, shooters, can_gather, gathers_per_session):
@@ -152,7 +165,7 @@ def auto_balance(st: State, shots_per_session: int, gathers_per_session: int):
     """
     S = max(1, shots_per_session)
     G = max(1, min(gathers_per_session, S))
-    can_gather = st.rho.sum(1) > 0
+    can_gather = (st.rho.sum(1) > 0) & st.active
     st.balance = []
     while True:
         floor = 1e-3 * (st.B * st.A[:, None]).sum(0) / st.A.sum()

@@ -7,12 +7,21 @@ every row is already within CLOSED_TOL of 1, the room is closed up to that
 quadrature error, and a symmetric scaling G'_ij = d_i d_j G_ij (which keeps
 reciprocity) makes every row sum 1 to rounding. Open scenes, or scenes where
 shadow-only occluders absorb light, are left untouched.
+
+Closure is decided from the elements that take part: an element whose row
+sums to at most SEES_NOTHING sees (almost) nothing, e.g. the back element of
+a wall of a room built from separate planes (two-sided, as open meshes are),
+which faces the void. Such rows neither break the closure nor get scaled
+(d_i = 1), so a room of six separate planes is closed like one closed mesh.
 """
 from __future__ import annotations
 
 import numpy as np
 
 CLOSED_TOL = 1e-3
+# Row sums at most this: the element sees (almost) nothing and takes no part
+# in the closure (nor gathers, nor counts in the convergence measure).
+SEES_NOTHING = 1e-3
 
 
 def row_sums(G, area):
@@ -20,27 +29,49 @@ def row_sums(G, area):
     return G.sum(1, dtype=np.float64) / area
 
 
+def takes_part(sums, floor=SEES_NOTHING) -> np.ndarray:
+    """(n,) bool: the elements that see something (row sum of F above `floor`)."""
+    return np.asarray(sums) > floor
+
+
 def is_closed(sums, tol=CLOSED_TOL) -> bool:
-    """`sums` from row_sums: the caller also needs them to cap open scenes' rows."""
-    return bool(np.all(np.abs(sums - 1.0) < tol))
+    """`sums` from row_sums: the caller also needs them to cap open scenes' rows.
+    Closed when every element that takes part sees the whole room (and some do)."""
+    part = takes_part(sums)
+    return bool(part.any() and np.all(np.abs(sums[part] - 1.0) < tol))
 
 
-def normalise_closed(G, area, iterations=50, block=1024):
-    """Symmetric (Sinkhorn-style) scaling so that sum_j G_ij = A_i, in place.
+def sinkhorn(product, area, active=None, iterations=50, tol=1e-13):
+    """The scale d (n,) with sum_j d_i G_ij d_j = A_i on the active rows; d = 1
+    elsewhere. `product(d)` returns G @ d in float64."""
+    area = np.asarray(area, float)
+    n = len(area)
+    act = np.ones(n, bool) if active is None else np.asarray(active, bool)
+    d = np.ones(n)
+    for _ in range(iterations):
+        s = product(d)
+        d[act] = np.sqrt(d[act] * area[act] / s[act])
+        if np.max(np.abs(d[act] * s[act] / area[act] - 1)) < tol:
+            break
+    return d
+
+
+def normalise_closed(G, area, iterations=50, block=1024, active=None):
+    """Symmetric (Sinkhorn-style) scaling so that sum_j G_ij = A_i on the rows
+    that take part (`active`, default all), in place; the others keep d_i = 1.
 
     G (float32 or float64) is scaled in place, with the products accumulated
     in float64 a block of rows at a time: no float64 copy of a float32
     matrix (6.4 GB at 28,000 elements). Returns G.
     """
     n = len(area)
-    d = np.ones(n)
-    for _ in range(iterations):
+
+    def product(d):
         s = np.empty(n)
         for lo in range(0, n, block):
             s[lo:lo + block] = G[lo:lo + block].astype(np.float64) @ d
-        d = np.sqrt(d * area / s)
-        if np.max(np.abs(d * s / area - 1)) < 1e-13:
-            break
+        return s
+    d = sinkhorn(product, area, active, iterations)
     G *= d[:, None].astype(G.dtype)
     G *= d[None, :].astype(G.dtype)
     return G

@@ -50,8 +50,8 @@ class DenseMatrix(Rows):
             return self._G_sums / area
         return row_sums(self.G, area)
 
-    def normalise_closed(self, area):
-        normalise_closed(self.G, area)
+    def normalise_closed(self, area, active=None):
+        normalise_closed(self.G, area, active=active)
         self._G_sums = None
 
     def scale_symmetric(self, c):

@@ -29,6 +29,7 @@ import threading
 import numpy as np
 
 from ..iterate.rows import Rows
+from .closure import sinkhorn
 
 TILE = 256
 SCALE = 16384.0          # v <= S sqrt(F_ij F_ji): 4x headroom below float16's 65504 for F > 1 (coincident faces)
@@ -153,18 +154,12 @@ class PackedMatrix(Rows):
         run = self.map or (lambda fn, items: [fn(x) for x in items])
         return sum(run(part, [range(0, nt, 2), range(1, nt, 2)]))[:n]
 
-    def normalise_closed(self, area, iterations=12):
-        """closure.normalise_closed on the scale vector: rows of W G W sum to A (Sinkhorn)."""
-        area = np.asarray(area, float)
+    def normalise_closed(self, area, iterations=12, active=None):
+        """closure.normalise_closed on the scale vector: the active rows of W G W
+        sum to A (Sinkhorn); each iteration is a pass over the tiles: few, it
+        starts near 1."""
         self.w = np.ones(self.n)
-        d = np.ones(self.n)
-        for _ in range(iterations):       # each is a pass over the tiles: few, it starts near 1
-            self.w = np.ones(self.n)
-            s = self.times(d)
-            d = np.sqrt(d * area / s)
-            if np.max(np.abs(d * s / area - 1)) < 1e-10:
-                break
-        self.w = d
+        self.w = sinkhorn(self.times, area, active, iterations, tol=1e-10)
 
     def scale_symmetric(self, c):
         """G'_ij *= c_i c_j: the row-sum cap, kept in the scale vector."""
