@@ -176,7 +176,8 @@ def _save_outputs(blend_path, report_path, report):
     atomic_write(blend_path, lambda tmp: (save(tmp), write_report(report_path, report)), ".blend")
 
 
-def _summary(report, out=sys.stdout):
+def _summary(report, out=None):
+    out = sys.stdout if out is None else out       # the stream at call time (captured in tests)
     sc, r, t = report["scene"], report["result"], report["timings"]
     err = r.get("perror")
     err_s = f"final p-error mean {err['all']['mean']:.3e}" if err else "final p-error n/a (no --reference)"
