@@ -71,13 +71,13 @@ def main(argv=None):
     print(f"\n2. raw Embree, one thread, {len(a):,} facing centre-to-centre segments:")
     for name, mesh in (("input mesh", tri), ("occlusion mesh", occ)):
         v = Visibility(mesh, threads=1)
-        p = (el.centroid + v.eps * el.normal).astype(np.float32)
+        p = (v.local(el.centroid) + v.eps_local * el.normal).astype(np.float32)   # Embree's frame
         o, d = np.ascontiguousarray(p[a]), np.ascontiguousarray(p[b] - p[a])
         print(f"   {name} ({len(mesh):,} triangles): {rays_per_s(v, o, d) / 1e6:.1f} M rays/s")
     far = np.array([[[1e3, 1e3, 1e3], [1e3 + 1, 1e3, 1e3], [1e3, 1e3 + 1, 1e3]]])
     v = Visibility(far, threads=1)
-    o = np.ascontiguousarray(rng.random((2_000_000, 3)), np.float32)
-    d = np.ascontiguousarray(rng.random((2_000_000, 3)), np.float32)
+    o = np.ascontiguousarray(v.local(rng.random((2_000_000, 3))), np.float32)
+    d = np.ascontiguousarray(rng.random((2_000_000, 3)) / v.unit, np.float32)
     print(f"   segments missing the scene's box (one far triangle): {rays_per_s(v, o, d) / 1e6:.1f} M rays/s")
 
     print("\n3. whole matrix, two threads, median of 3:")

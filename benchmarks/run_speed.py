@@ -35,7 +35,7 @@ def raw_embree(vis, el, k, threads, rng):
     formfactor.py's blocks, so the ratio measures our overhead, not a
     different workload.
     """
-    p = (el.centroid + vis.eps * el.normal).astype(np.float32)
+    p = (vis.local(el.centroid) + vis.eps_local * el.normal).astype(np.float32)   # Embree's frame
     rows = rng.permutation(el.n)
     o_l, d_l, total = [], [], 0
     for i in rows:

@@ -79,9 +79,12 @@ def test_segments_blocked_exactly_as_by_the_grid(holes, seed):
     rng = np.random.default_rng(seed)
     p = rng.uniform([-0.2, -0.2, 0.05], [1.2, 1.2, 0.95], (4000, 3))
     q = rng.uniform([-0.2, -0.2, 0.05], [1.2, 1.2, 0.95], (4000, 3))
-    o, d = np.ascontiguousarray(p, np.float32), np.ascontiguousarray(q - p, np.float32)
-    a = Visibility(tri, threads=1).segments_free(o, d)
-    b = Visibility(out, threads=1).segments_free(o, d)
+    va, vb = Visibility(tri, threads=1), Visibility(out, threads=1)
+    assert np.array_equal(va.centre, vb.centre) and va.unit == vb.unit     # the same local frame
+    o = np.ascontiguousarray(va.local(p), np.float32)
+    d = np.ascontiguousarray((q - p) / va.unit, np.float32)
+    a = va.segments_free(o, d)
+    b = vb.segments_free(o, d)
     assert np.array_equal(a, b)
 
 

@@ -4,9 +4,20 @@ Rays are float32 (what Embree takes); a ray from p to q starts `eps` off p's
 surface along its normal and stops `eps` short of q, with eps a fixed fraction
 of the scene diagonal, so results do not depend on the units.
 
+Embree works in a local frame: world coordinates less the occluders' bounding
+box centre, over their diagonal (`local`), computed in float64 and only then
+rounded to float32. The float32 numbers Embree sees are then the same, bit
+for bit (up to a float64 ulp landing on a float32 rounding boundary), for
+the scene at 1 mm, 1 m or 10 km and wherever it sits: a ray through an edge
+exactly (a block's corner on a grid line) is decided the same way at every
+scale. In world float32 the rounding pattern changed with the scale and such
+rays flipped: up to 66% on one element of a small box (issue 12).
+
 Two entry points:
-- `visible(p, n_p, q, n_q)`: general segments (lights, near-field samples).
-- `segments_free(o, d)`: pre-built float32 segments o -> o + d (t in [0, 1]),
+- `visible(p, n_p, q, n_q)`: general segments in world coordinates (lights,
+  near-field samples).
+- `segments_free(o, d)`: pre-built float32 segments o -> o + d (t in [0, 1])
+  in the local frame (build them with `local` and `eps_local`),
   single-threaded, for callers that already run one batch per thread (the
   form-factor blocks): no normalisation, no copies, no thread start-up.
 embreex releases the GIL while tracing, so Python threads scale on the rays.
@@ -22,6 +33,16 @@ import numpy as np
 # (~6e-8 relative), small enough not to skip real contact geometry.
 RAY_EPS_REL = 2e-5
 _PARALLEL_MIN = 20_000  # below this, one thread beats handing work to the pool
+# Local coordinates are rounded to multiples of 2^-40 (1e-12 of the diagonal)
+# before float32: float64 noise (1e-16) of the scaled input would otherwise
+# survive next to 0, where float32 keeps it (a ray in a block's top plane,
+# which passes through the centre of the frame, was blocked or not by 6e-17).
+_GRID = 2.0 ** 40
+
+
+def quantise(x):
+    """Local-frame values (points, normals, offsets) on the 2^-40 grid."""
+    return np.rint(np.asarray(x, np.float64) * _GRID) / _GRID
 
 
 class Visibility:
@@ -29,10 +50,17 @@ class Visibility:
         from embreex import rtcore_scene
         from embreex.mesh_construction import TriangleMesh
 
-        tri = np.ascontiguousarray(triangles_xyz, dtype=np.float32)
-        lo, hi = tri.reshape(-1, 3).min(0), tri.reshape(-1, 3).max(0)
+        tri64 = np.asarray(triangles_xyz, dtype=np.float64).reshape(-1, 3, 3)
+        if len(tri64):
+            lo, hi = tri64.reshape(-1, 3).min(0), tri64.reshape(-1, 3).max(0)
+        else:
+            lo = hi = np.zeros(3)
         self.diagonal = float(np.linalg.norm(hi - lo)) or 1.0
-        self.eps = RAY_EPS_REL * self.diagonal
+        self.eps = RAY_EPS_REL * self.diagonal          # world units
+        self.centre = 0.5 * (lo + hi)
+        self.unit = self.diagonal                       # local = (world - centre) / unit
+        self.eps_local = RAY_EPS_REL                    # the local diagonal is 1
+        tri = np.ascontiguousarray(self.local(tri64), dtype=np.float32)
         self.threads = max(1, int(threads))
         self.rays_cast = 0
         self.trace_seconds = 0.0  # summed over threads (CPU-seconds inside Embree)
@@ -40,6 +68,10 @@ class Visibility:
         self._pool = None
         self._scene = rtcore_scene.EmbreeScene()
         self._mesh = TriangleMesh(self._scene, tri)
+
+    def local(self, x):
+        """World points (..., 3) in the frame Embree traces in, float64, on its grid."""
+        return quantise((np.asarray(x, np.float64) - self.centre) / self.unit)
 
     # ----------------------------------------------------------- threads
     def pool(self) -> ThreadPoolExecutor:
@@ -87,12 +119,12 @@ class Visibility:
         k = len(p)
         if k == 0:
             return np.zeros(0, np.float32)
-        eps = np.float32(self.eps)
-        o = (np.asarray(p, np.float32) + eps * np.asarray(np_, np.float32))
-        tgt = np.asarray(q, np.float32)
+        eps = np.float32(self.eps_local)
+        o = quantise(self.local(p) + self.eps_local * quantise(np_)).astype(np.float32)
+        tgt = self.local(q)
         if nq is not None:
-            tgt = tgt + eps * np.asarray(nq, np.float32)
-        d = tgt - o
+            tgt = quantise(tgt + self.eps_local * quantise(nq))
+        d = tgt.astype(np.float32) - o
         dist = np.sqrt(np.einsum("ij,ij->i", d, d))
         ok = dist > 2 * eps
         d = d / np.where(ok, dist, 1)[:, None]

@@ -108,6 +108,10 @@ def subtriangle_points(tri, level):
 # T2's bias is negative (row sums approach 1 from below, never above).
 
 
+# In-plane eigenvalues closer than this (relative) are one double eigenvalue.
+ISOTROPIC_GAP = 1e-6
+
+
 def sigma_vectors(tris, tri_weight, centroid, area):
     """(n,2,3) in-plane vectors s_k with sum_k s_k s_k^T = the element's covariance.
 
@@ -126,6 +130,34 @@ def sigma_vectors(tris, tri_weight, centroid, area):
     ev, vec = np.linalg.eigh(C)
     s1 = vec[:, :, 2] * np.sqrt(np.maximum(ev[:, 2], 0))[:, None]
     s2 = vec[:, :, 1] * np.sqrt(np.maximum(ev[:, 1], 0))[:, None]
+    # The eigenvectors' signs, and for a (near) isotropic element (a square
+    # cell: a double eigenvalue) the axes themselves, are whatever LAPACK's
+    # rounding makes them, and so change with the scene's scale: the sigma
+    # points then turned 45 degrees between a box at 1 m and at 1 mm, and a
+    # ray between them flipped (issue 12). Made canonical from the element's
+    # own geometry: u along its first edge, w = n x u.
+    e0 = tris[:, 0, 1] - tris[:, 0, 0]
+    nrm = np.cross(e0, tris[:, 0, 2] - tris[:, 0, 0])
+    nrm /= np.maximum(np.linalg.norm(nrm, axis=1), 1e-300)[:, None]
+    u = e0 - np.einsum("ij,ij->i", e0, nrm)[:, None] * nrm
+    u /= np.maximum(np.linalg.norm(u, axis=1), 1e-300)[:, None]
+    w = np.cross(nrm, u)
+    iso = (ev[:, 2] - ev[:, 1]) <= ISOTROPIC_GAP * np.maximum(ev[:, 2], 1e-300)
+    if iso.any():
+        # any square root of C will do: the Cholesky factor in the (u, w) basis
+        Cu = np.einsum("ni,nij,nj->n", u[iso], C[iso], u[iso])
+        Cuw = np.einsum("ni,nij,nj->n", u[iso], C[iso], w[iso])
+        Cw = np.einsum("ni,nij,nj->n", w[iso], C[iso], w[iso])
+        a = np.sqrt(np.maximum(Cu, 0))
+        b = np.where(a > 0, Cuw / np.where(a > 0, a, 1), 0.0)
+        c = np.sqrt(np.maximum(Cw - b * b, 0))
+        s1[iso] = a[:, None] * u[iso] + b[:, None] * w[iso]
+        s2[iso] = c[:, None] * w[iso]
+    su, sw = np.einsum("ij,ij->i", s1, u), np.einsum("ij,ij->i", s1, w)
+    flip1 = np.where(np.abs(su) >= np.abs(sw), su, sw) < 0      # against the axis s1 is nearer to
+    s1[flip1] *= -1
+    flip2 = np.einsum("ij,ij->i", np.cross(s1, s2), nrm) < 0
+    s2[flip2] *= -1
     return np.stack([s1, s2], axis=1)
 
 

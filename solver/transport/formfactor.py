@@ -31,6 +31,7 @@ from collections import OrderedDict
 
 import numpy as np
 
+from ..geometry.visibility import quantise
 from ..iterate.rows import Rows
 from . import fields, kernels
 from .analytic import p16_kernel, sigma_vectors, t2_kernel
@@ -77,7 +78,13 @@ class FormFactors(Rows):
         self._s = s
         self._cover(s)
         self._area_open = e.area * self.open_frac
-        self._f = fields.pack(e.centroid - centre, e.normal, s, self._area_open, e.diameter)
+        # Centred centroids and normals on the local grid (visibility.quantise):
+        # float64 noise of the scaled input would survive in float32 next to 0
+        # and decide pairs at the horizon (a centroid exactly in the other's
+        # plane, al = 0) differently at each scale.
+        unit = visibility.unit
+        self._f = fields.pack(quantise((e.centroid - centre) / unit) * unit, quantise(e.normal), s,
+                              self._area_open, e.diameter)
         self._pts = e.tris.reshape(n, 6, 3)
         self._outline = outlines(e) if n else None
         self._plane_d = np.einsum("ij,ij->i", e.normal, e.centroid)
@@ -100,22 +107,26 @@ class FormFactors(Rows):
         pts = np.concatenate([e.centroid[:, None], e.centroid[:, None] + h * s, e.centroid[:, None] - h * s], axis=1)
         P = pts.reshape(-1, 3)
         N = np.repeat(e.normal, 5, axis=0)
-        L = np.repeat(COVER_PROBE * e.diameter, 5)
-        o = np.ascontiguousarray((P + vis.eps * N).astype(np.float32))
-        d = np.ascontiguousarray((L[:, None] * N).astype(np.float32))
+        # rays in Embree's local frame (visibility.py), rounded to float32 last
+        L = np.repeat(COVER_PROBE * e.diameter / vis.unit, 5)
+        N = quantise(N)
+        o = np.ascontiguousarray(quantise(vis.local(P) + vis.eps_local * N).astype(np.float32))
+        d = np.ascontiguousarray(quantise(L[:, None] * N).astype(np.float32))
         free = vis.segments_free(o, d).reshape(n, 5) if n else np.zeros((0, 5), bool)
         self.open_frac = free.mean(1)
         first = np.where(free.any(1), np.argmax(free, axis=1), 0)
         origin = pts[np.arange(n), first]
-        # ray end points: eps off each surface, world space (what Embree holds)
-        self._rp = np.ascontiguousarray((origin + vis.eps * e.normal).astype(np.float32))
+        # ray end points: eps off each surface, in Embree's local frame
+        nq = quantise(e.normal)
+        self._rp = np.ascontiguousarray(quantise(vis.local(origin) + vis.eps_local * nq).astype(np.float32))
         # Pairs with an emitter carry the direct light, where one centre ray
         # per pair shows most: a lamp kept as one element had its form factor
         # to the floor 6% high (penumbra behind the block all "visible"). Such
         # pairs get EMITTER_RAYS rays between sigma points on both elements.
         self._emit = e.emission.max(1) > 0
-        self._sig_pts = np.concatenate([e.centroid[:, None] + h * s, e.centroid[:, None] - h * s], axis=1) \
-            + vis.eps * e.normal[:, None, :]                       # (n,4,3), eps off the surface
+        self._sig_pts = quantise(
+            vis.local(np.concatenate([e.centroid[:, None] + h * s, e.centroid[:, None] - h * s], axis=1))
+            + vis.eps_local * nq[:, None, :])                      # (n,4,3), eps off the surface, local frame
 
     # ------------------------------------------------------------ public
     def fits_dense(self) -> bool:

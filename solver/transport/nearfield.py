@@ -15,6 +15,7 @@ import time
 
 import numpy as np
 
+from ..geometry.visibility import quantise
 from . import kernels
 from .analytic import clip_triangles, point_polygon_factor, subtriangle_points
 
@@ -28,7 +29,18 @@ from .analytic import clip_triangles, point_polygon_factor, subtriangle_points
 # 1 +- 5e-5 (mean 0.99999) to 1 +- 8e-5 (mean 1.00001) for 10% less time.
 TIERS = ((0.3, 3), (1.0, 2), (1.5, 1))
 NEAR_RATIO = TIERS[-1][0]
+AREA_TIE = 1e-9   # relative: areas this close are equal (rounding, not geometry)
 _CHUNK = 768  # pairs per batch: the level-6 partner makes (P, 72, 2, 4, 3) arrays
+
+
+def source_is_a(area_a, area_b, a, b):
+    """The pair's source: the smaller area, ties (equal up to AREA_TIE) the
+    smaller index. Equal areas compared exactly gave whatever the rounding of
+    the scaled coordinates gave: a floor cell and a wall cell of one grid
+    swapped roles between a box at 1 m and at 10 m, and the quadrature (a few
+    points on the source next to a block standing on it) changed by 100%."""
+    tie = np.abs(area_a - area_b) <= AREA_TIE * np.maximum(area_a, area_b)
+    return np.where(tie, a < b, area_a < area_b)
 
 
 def facing(el, pts, plane_d, a, b):
@@ -65,7 +77,7 @@ def outlines(el):
 def near_G(el, vis, a, b, ratio, sigma, outline=None):
     """G for pairs (a, b) (already culled to facing pairs), float64."""
     g = np.zeros(len(a))
-    a_src = (el.area[a] < el.area[b]) | ((el.area[a] == el.area[b]) & (a < b))
+    a_src = source_is_a(el.area[a], el.area[b], a, b)
     src = np.where(a_src, a, b)
     dst = np.where(a_src, b, a)
     lo = 0.0
@@ -185,15 +197,21 @@ def _quadrature_jit(el, vis, src, dst, level, rec, rw):
     P, S = len(src), 2 * level * level
     ts = np.ascontiguousarray(el.tris[src])
     tws = np.ascontiguousarray(el.tri_weight[src], np.float64)
-    ns = np.ascontiguousarray(el.normal[src])
+    ns = np.ascontiguousarray(quantise(el.normal[src]))
     rec = np.ascontiguousarray(rec, np.float64)
     rw = np.ascontiguousarray(rw, np.float64)
     f, w, v = np.empty((P, S)), np.empty((P, S)), np.empty((P, S))
     o, d = np.empty((P * S, 3), np.float32), np.empty((P * S, 3), np.float32)
     t, ray_of = np.empty(P * S, np.float32), np.empty(P * S, np.int64)
-    k = kernels.near_points(ts, tws, ns, rec, rw, np.ascontiguousarray(el.tris[dst]),
-                        np.ascontiguousarray(el.tri_weight[dst], np.float64), np.ascontiguousarray(el.normal[dst]),
-                        level, float(vis.eps), f, w, v, o, d, t, ray_of)
+    # points, factors and rays in Embree's local frame (visibility.py: the rays'
+    # float32 numbers do not depend on the scene's scale); f is dimensionless,
+    # the weights w come back in local area units
+    k = kernels.near_points(np.ascontiguousarray(vis.local(ts)), tws, ns, np.ascontiguousarray(vis.local(rec)), rw,
+                            np.ascontiguousarray(vis.local(el.tris[dst])),
+                            np.ascontiguousarray(el.tri_weight[dst], np.float64),
+                            np.ascontiguousarray(quantise(el.normal[dst])),
+                            level, float(vis.eps_local), f, w, v, o, d, t, ray_of)
+    w *= vis.unit * vis.unit
     if k:
         t0 = time.perf_counter()
         hit = vis._run(o[:k], d[:k], t[:k])
