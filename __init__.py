@@ -28,6 +28,53 @@ def register():
         _cli_handle = bpy.utils.register_cli_command("radiosity", cli.blender_command)
     if not bpy.app.background:
         _warm_up_kernels()
+    elif _kernel_cache_cold():
+        _compile_kernels_now()
+
+
+def _kernel_cache_dir():
+    """Where solver/transport/kernels.py keeps numba's cache (it sets the same path)."""
+    import os
+
+    here = os.path.dirname(os.path.abspath(__file__))
+    base = os.environ.get("NUMBA_CACHE_DIR") or os.path.join(here, "solver", "transport", "__pycache__", "numba")
+    return os.path.join(base, __name__ + ".solver.transport.kernels")
+
+
+def _kernel_cache_cold() -> bool:
+    """True on the first registration after an install (no cached kernel yet),
+    found without importing numba (every later background start stays cheap)."""
+    import glob
+    import importlib.util
+    import os
+
+    if os.environ.get("RADIOSITY_NO_JIT") or os.environ.get("NUMBA_DISABLE_JIT"):
+        return False
+    try:
+        if importlib.util.find_spec("numba") is None:
+            return False
+    except (ImportError, ValueError):
+        return False
+    return not glob.glob(os.path.join(_kernel_cache_dir(), "**", "*.nbi"), recursive=True)
+
+
+def _compile_kernels_now():
+    """Background mode (``blender -b``, ``--command extension install-file --enable``):
+    no UI to stay responsive and the process may end right after registering, so
+    a warm-up thread could be cut off before numba writes its cache. On the first
+    registration after an install the kernels are compiled here, once (~8 s), and
+    every later process, the first bake included, loads them (~0.2 s)."""
+    import time
+
+    t = time.perf_counter()
+    try:
+        from .solver.warm_up import warm_up
+        warm_up()
+    except Exception as exc:   # the bake compiles (or falls back) itself
+        print(f"Interleaved Radiosity: kernel compilation skipped ({type(exc).__name__}: {exc})")
+        return
+    print(f"Interleaved Radiosity: compiled the form-factor kernels once after installing "
+          f"({time.perf_counter() - t:.1f} s); later bakes load them")
 
 
 def _warm_up_kernels():

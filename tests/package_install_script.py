@@ -59,8 +59,13 @@ for name in BUNDLED:
 jit = importlib.import_module(PKG + ".solver.transport.kernels")
 assert jit.AVAILABLE, f"the installed extension's solver.transport.kernels fell back to numpy: {jit.WHY_NOT}"
 print("solver.transport.kernels backend:", jit.backend())
-assert not glob.glob(os.path.join(EXT, "solver", "**", "*.nb[ic]"), recursive=True), \
+import zipfile  # noqa: E402
+assert not [n for n in zipfile.ZipFile(ZIP).namelist() if n.endswith((".nbi", ".nbc"))], \
     "the zip shipped a numba cache"
+# Registration in background mode (this process) compiled the kernels once, so
+# the first bake only loads them (issue 12).
+assert glob.glob(os.path.join(EXT, "solver", "**", "*.nbi"), recursive=True), \
+    "registration after installing compiled no kernel"
 
 build = importlib.import_module(PKG + ".operators.bridge.build")
 bpy.ops.wm.read_homefile(use_empty=True)
@@ -70,7 +75,7 @@ assert bpy.ops.radiosity.bake(tolerance=1e-3) == {"FINISHED"}
 seconds = time.perf_counter() - t0
 meshes = [o for o in bpy.context.scene.objects if o.type == "MESH"]
 assert meshes and all("Radiosity" in o.data.color_attributes for o in meshes)
-print("baked", bpy.context.scene.radiosity_stats.elements, f"elements in {seconds:.1f} s (kernels compiled)")
+print("baked", bpy.context.scene.radiosity_stats.elements, f"elements in {seconds:.1f} s (kernels compiled at install)")
 
 # The bake went through the compiled kernels: they have compiled signatures, and
 # numba's cache (cache=True) was written next to the installed solver.
