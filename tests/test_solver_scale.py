@@ -138,3 +138,17 @@ def test_random_boxes_at_random_scales(arr, exponent):
     assert got.stats["closed"] == ref.stats["closed"]
     per_element, per_corner = largest_differences(arr, ref, got)
     assert per_element < TOL and per_corner < TOL, (per_element, per_corner, 10.0 ** exponent)
+
+
+@pytest.mark.parametrize("offset", [1e3, 1e4])
+def test_far_from_the_origin(offset):
+    """A box 1 km away from the origin: rays in world float32 lost the ray offset
+    in the coordinates' rounding (measured before the local frame: every element
+    96% off on average, the box black); traced in the local frame it is the box
+    at the origin to ~1e-9."""
+    base = to_arrays(cornell_box(cell_size=0.1))
+    moved = copy.deepcopy(base)
+    moved.vertices = moved.vertices + np.array([offset, -0.5 * offset, 0.25 * offset])
+    opts = SolveOptions(method="exact")
+    per_element, per_corner = largest_differences(base, solve(base, opts), solve(moved, opts))
+    assert per_element < TOL and per_corner < TOL, (per_element, per_corner)
