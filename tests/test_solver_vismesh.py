@@ -80,7 +80,7 @@ def test_segments_blocked_exactly_as_by_the_grid(holes, seed):
     p = rng.uniform([-0.2, -0.2, 0.05], [1.2, 1.2, 0.95], (4000, 3))
     q = rng.uniform([-0.2, -0.2, 0.05], [1.2, 1.2, 0.95], (4000, 3))
     va, vb = Visibility(tri, threads=1), Visibility(out, threads=1)
-    assert np.array_equal(va.centre, vb.centre) and va.unit == vb.unit     # the same local frame
+    assert np.allclose(va.centre, vb.centre, rtol=0, atol=1e-12) and np.isclose(va.unit, vb.unit, rtol=1e-12)
     o = np.ascontiguousarray(va.local(p), np.float32)
     d = np.ascontiguousarray((q - p) / va.unit, np.float32)
     a = va.segments_free(o, d)

@@ -29,6 +29,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .visibility import quantise
+
 MIN_PATCH = 16           # smaller patches: the check costs more than Embree gains (measured)
 AREA_TOL = 1e-7
 _QN = 1e6                # normal quantum (plane key)
@@ -36,17 +38,34 @@ _QX = 1e-7               # position and offset quantum, relative to the scene di
 
 
 def simplify(tri: np.ndarray) -> tuple[np.ndarray, dict]:
-    """(T,3,3) triangles (no zero-area ones) -> (T',3,3), stats."""
+    """(T,3,3) triangles (no zero-area ones) -> (T',3,3), stats.
+
+    The decisions (planes, hulls, collinear hull points, slivers) are taken on
+    the triangles in a local frame (centred, over the diagonal, on the 2^-40
+    grid of visibility.quantise), so the same scene at any scale or position
+    gets the same occluders: in world coordinates a collinear hull point was
+    kept or dropped by rounding, and a sliver of the fan came and went with the
+    scale (issue 12)."""
     tri = np.asarray(tri, np.float64)
     T = len(tri)
     stats = {"triangles_in": T, "patches_merged": 0, "triangles_out": T}
     if T < MIN_PATCH:
         return tri, stats
     lo, hi = tri.reshape(-1, 3).min(0), tri.reshape(-1, 3).max(0)
+    centre, unit = 0.5 * (lo + hi), float(np.linalg.norm(hi - lo)) or 1.0
+    res, stats = _simplify(quantise((tri - centre) / unit), tri, stats)
+    return (tri if res is None else res), stats
+
+
+def _simplify(tri, world, stats):
+    """`tri` the local triangles (decisions), `world` the same in world
+    coordinates: the output is made of input vertices, exactly."""
+    T = len(tri)
+    lo, hi = tri.reshape(-1, 3).min(0), tri.reshape(-1, 3).max(0)
     diag = float(np.linalg.norm(hi - lo)) or 1.0
     cr = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
     area = 0.5 * np.linalg.norm(cr, axis=1)
-    nrm = cr / (2 * area)[:, None]
+    nrm = cr / np.where(area > 0, 2 * area, 1.0)[:, None]   # a sliver under the grid: no plane of its own
     # one key per unoriented plane: flip normals to a canonical hemisphere
     first = np.argmax(np.abs(nrm) > 1e-9, axis=1)
     sgn = np.sign(nrm[np.arange(T), first])
@@ -57,7 +76,7 @@ def simplify(tri: np.ndarray) -> tuple[np.ndarray, dict]:
     counts = np.bincount(plane)
     cand = np.flatnonzero(counts[plane] >= MIN_PATCH)
     if len(cand) == 0:
-        return tri, stats
+        return None, stats
     # vertices by position, so separate objects touching in a plane still join
     vkey = np.rint(tri[cand].reshape(-1, 3) / (_QX * diag)).astype(np.int64)
     vid = _row_ids(vkey).reshape(-1, 3)
@@ -72,14 +91,14 @@ def simplify(tri: np.ndarray) -> tuple[np.ndarray, dict]:
         if e - s < MIN_PATCH:
             continue
         idx = cand[order[s:e]]
-        fan = _hull_fan(tri[idx], vid[order[s:e]], area[idx], nk[idx[0]], diag)
+        fan = _hull_fan(tri[idx], vid[order[s:e]], area[idx], nk[idx[0]], diag, world[idx])
         if fan is not None:
             keep[idx] = False
             out.append(fan)
             stats["patches_merged"] += 1
     if not out:
-        return tri, stats
-    res = np.concatenate([tri[keep]] + out)
+        return None, stats
+    res = np.concatenate([world[keep]] + out)
     stats["triangles_out"] = len(res)
     return res, stats
 
@@ -111,7 +130,7 @@ def _components(vid, plane):
         lab = new
 
 
-def _hull_fan(tri, vid, area, normal, diag):
+def _hull_fan(tri, vid, area, normal, diag, world):
     """Fan triangles of the patch's convex hull, or None if the patch is not exactly its hull."""
     u = np.cross(normal, [1.0, 0, 0] if abs(normal[0]) < 0.9 else [0, 1.0, 0])
     u /= np.linalg.norm(u)
@@ -152,7 +171,9 @@ def _hull_fan(tri, vid, area, normal, diag):
     k = len(hull)
     fan = np.stack([np.broadcast_to(h3[0], (k - 2, 3)), h3[1:-1], h3[2:]], 1)
     a2 = np.linalg.norm(np.cross(fan[:, 1] - fan[:, 0], fan[:, 2] - fan[:, 0]), axis=1)
-    return fan[a2 > 0]          # nearly collinear hull points make slivers: those of zero area go
+    w3 = world.reshape(-1, 3)[first][hull]                   # the same corners, world coordinates
+    wfan = np.stack([np.broadcast_to(w3[0], (k - 2, 3)), w3[1:-1], w3[2:]], 1)
+    return wfan[a2 > 0]         # nearly collinear hull points make slivers: those of zero area go
 
 
 def _on_boundary(q, poly, tol):

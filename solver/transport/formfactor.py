@@ -82,9 +82,16 @@ class FormFactors(Rows):
         # float64 noise of the scaled input would survive in float32 next to 0
         # and decide pairs at the horizon (a centroid exactly in the other's
         # plane, al = 0) differently at each scale.
+        # The fields are in that local frame too (lengths over the diagonal), so
+        # the float32 kernels take every decision (facing, tiers at exactly 1.5
+        # or 3 diameters on a regular grid) on the same numbers at every scale;
+        # their G comes out in local units and is scaled back by unit^2.
         unit = visibility.unit
-        self._f = fields.pack(quantise((e.centroid - centre) / unit) * unit, quantise(e.normal), s,
-                              self._area_open, e.diameter)
+        self._u2 = np.float32(unit * unit)
+        self._cl = quantise((e.centroid - centre) / unit)          # float64, for the near tiers' ratio
+        self._dl = quantise(e.diameter / unit)
+        self._f = fields.pack(self._cl, quantise(e.normal), quantise(s / unit),
+                              quantise(self._area_open / (unit * unit)), self._dl)
         self._pts = e.tris.reshape(n, 6, 3)
         self._outline = outlines(e) if n else None
         self._plane_d = np.einsum("ij,ij->i", e.normal, e.centroid)
@@ -318,6 +325,7 @@ class FormFactors(Rows):
             nmid = int(np.count_nonzero(mid[:nl]))
             self.pairs["far"] += nl - nmid
             self.pairs["mid"] += nmid
+        val *= self._u2                       # local units -> world (near pairs come after, in world)
         if nn:
             r, c = np.divmod(near[:nn], C)
             if defer is None:
@@ -358,7 +366,7 @@ class FormFactors(Rows):
             val, d2, al, be = t2_kernel((cxb - cxa, cyb - cya, czb - cza), (nxa, nya, nza), (nxb, nyb, nzb),
                                         ((s1xa, s1ya, s1za), (s2xa, s2ya, s2za)),
                                         ((s1xb, s1yb, s1zb), (s2xb, s2yb, s2zb)), qa, qb)
-            val = val * (Aa * Ab)
+            val = val * (Aa * Ab) * self._u2     # local fields -> world units
         span2 = (Da + Db) * (Da + Db)
         near = d2 < np.float32(NEAR_RATIO ** 2) * span2
         live = (al > 0) & (be > 0) & ~near
@@ -391,9 +399,9 @@ class FormFactors(Rows):
         return free.reshape(len(a), EMITTER_RAYS).mean(1)
 
     def _near(self, a, b):
-        e = self.el
-        ratio = np.linalg.norm(e.centroid[b] - e.centroid[a], axis=1) / (e.diameter[a] + e.diameter[b])
-        return near_G(e, self.vis, a, b, ratio, self._s, self._outline)
+        # the ratio from the local fields: the same number at every scale
+        ratio = np.linalg.norm(self._cl[b] - self._cl[a], axis=1) / (self._dl[a] + self._dl[b])
+        return near_G(self.el, self.vis, a, b, ratio, self._s, self._outline)
 
     def _mid(self, a, b):
         """Mid-tier G for canonical pairs (a, b): source = smaller area (ties: a)."""

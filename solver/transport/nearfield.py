@@ -81,8 +81,11 @@ def near_G(el, vis, a, b, ratio, sigma, outline=None):
     src = np.where(a_src, a, b)
     dst = np.where(a_src, b, a)
     lo = 0.0
-    for hi, level in TIERS:
-        sel = np.flatnonzero((ratio >= lo) & (ratio < hi))
+    for k, (hi, level) in enumerate(TIERS):
+        # the last tier takes every pair it is handed: the float32 kernels decide
+        # which pairs are near, and one at exactly NEAR_RATIO used to fall between
+        # the two and get no form factor at all
+        sel = np.flatnonzero((ratio >= lo) & ((ratio < hi) | (k == len(TIERS) - 1)))
         lo = hi
         for c in range(0, len(sel), _CHUNK):
             s = sel[c:c + _CHUNK]
