@@ -13,6 +13,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .visibility import quantise
+
 RAYS = 64           # per element: a 1/RAYS-sized solid angle of geometry could be missed
 
 
@@ -47,10 +49,10 @@ def blind_backs(el, vis, rays: int = RAYS) -> np.ndarray:
     world = d[None, :, 0, None] * t[:, None] + d[None, :, 1, None] * b[:, None] + d[None, :, 2, None] * n[:, None]
     # origins: the element's triangle corners pulled halfway to the centroid, cycled over the rays
     pts = 0.5 * (el.tris[cand].reshape(len(cand), 6, 3) + el.centroid[cand][:, None, :])
-    o = pts[:, np.arange(rays) % 6] + vis.eps * n[:, None, :]
-    length = 2.0 * vis.diagonal
+    # segments in Embree's local frame (visibility.py): the scene's diagonal is 1
+    o = quantise(vis.local(pts[:, np.arange(rays) % 6]) + vis.eps_local * quantise(n)[:, None, :])
     o = np.ascontiguousarray(o.reshape(-1, 3), np.float32)
-    seg = np.ascontiguousarray((length * world).reshape(-1, 3), np.float32)
+    seg = np.ascontiguousarray(quantise(2.0 * world).reshape(-1, 3), np.float32)
     free = vis.segments_free(o, seg).reshape(len(cand), rays)
     out[cand[free.all(1)]] = True
     return out

@@ -15,6 +15,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .visibility import quantise
+
 CLOSE = 0.5          # emitter within this many of its diameters in front of the face
 SIZE = 0.25          # element edge: this fraction of the lamp's size
 SAMPLES_SIDE = 6     # a receiving triangle is tested at ~21 points: under the lamp's outline or not
@@ -50,6 +52,11 @@ def _covered(pts, n, lamps):
 def emitter_split(scene) -> np.ndarray | None:
     """(T,) k per input triangle, or None when no face has a lamp close in front."""
     V, T, tf = scene.vertices, scene.triangles, scene.tri_face
+    # decide in the scene's local frame on the 2^-40 grid (visibility.py), so the
+    # same scene at any scale gets the same splits (ceil() and the inside tests
+    # see the same numbers)
+    lo, hi = V.min(0), V.max(0)
+    V = quantise((V - 0.5 * (lo + hi)) / (float(np.linalg.norm(hi - lo)) or 1.0))
     tri = V[T]
     cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
     a2 = np.linalg.norm(cross, axis=1)
