@@ -2,8 +2,8 @@
 bake of this session: true p-error when the run had a reference, else the
 estimated error, against steps and against seconds.
 
-Drawn with matplotlib's Agg canvas straight into Image.pixels (no temporary
-file), then packed so it is saved with the .blend.
+Drawn with numpy (plot.py: Blender ships no matplotlib) straight into
+Image.pixels (no temporary file), then packed so it is saved with the .blend.
 """
 from __future__ import annotations
 
@@ -11,6 +11,7 @@ import bpy
 import numpy as np
 
 from ..bake import state
+from . import plot
 
 IMAGE_NAME = "Radiosity Convergence"
 WIDTH, HEIGHT = 1000, 420
@@ -28,36 +29,20 @@ def _series(run):
 
 
 def render_rgba(runs, width=WIDTH, height=HEIGHT):
-    """(height, width, 4) uint8 of the plot, top row first."""
-    import matplotlib
-    matplotlib.use("Agg")
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=(width / 100, height / 100), dpi=100)
-    FigureCanvasAgg(fig)
-    axes = fig.subplots(1, 2)
-    drawn = False
+    """(height, width, 4) uint8 of the plot, top row first: numpy alone (plot.py),
+    so it works in a Blender without matplotlib."""
+    series_steps, series_secs = [], []
     for k, run in enumerate(runs):
         what, steps, secs, vals = _series(run)
         if not vals:
             continue
         label = f"{k + 1}: {run.label} ({what})"
-        for ax, x in ((axes[0], steps), (axes[1], secs)):
-            ax.semilogy(x, vals, marker="." if len(x) < 3 else None, label=label)
-        drawn = True
-    for ax, lab in ((axes[0], "steps (shots + gathers)"), (axes[1], "seconds since bake start")):
-        ax.set_xlabel(lab)
-        ax.grid(True, which="both", alpha=0.3)
-        if drawn:
-            ax.legend(fontsize=7)
-        else:
-            ax.text(0.5, 0.5, "no bake yet", ha="center", va="center", transform=ax.transAxes)
-    axes[0].set_ylabel("mean |p| (area-weighted)")
-    fig.suptitle("Radiosity convergence")
-    fig.tight_layout()
-    fig.canvas.draw()
-    return np.asarray(fig.canvas.buffer_rgba()).copy()
+        series_steps.append((label, steps, vals, False))
+        series_secs.append((label, secs, vals, False))
+    panels = [{"xlabel": "steps (shots + gathers)", "ylabel": "mean |p| (area-weighted)",
+               "series": series_steps},
+              {"xlabel": "seconds since bake start", "series": series_secs}]
+    return plot.plot_rgba(panels, "Radiosity convergence", width, height, empty_text="no bake yet")
 
 
 def convergence_image(runs, name=IMAGE_NAME, width=WIDTH, height=HEIGHT):

@@ -7,10 +7,17 @@ import math
 import bpy
 import numpy as np
 
+try:        # optional: the CLI's PNG uses it when installed (Blender ships none)
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+except ImportError:
+    Figure = FigureCanvasAgg = None
+
 from ...solver.iterate.error import estimated_perror, perror
 from ..bake import state
 from ..bridge.records import record_written
 from ..bridge.writeback import WritebackError, apply_corner_colours, plan_corner_colours
+from . import plot
 
 
 def _attribute_material(attribute):
@@ -70,33 +77,43 @@ def render_attribute(path, attribute="Radiosity", resolution=400, samples=16, th
     return path
 
 
-def convergence_plot(path, history, title="Convergence"):
-    """p-error (area-weighted mean |p|, all channels) against steps and against seconds."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+def _history_panels(history):
     rows = [h for h in history if h.get("perror")]
-    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
-    if rows:
-        steps = [h["step"] for h in rows]
-        secs = [h["seconds"] for h in rows]
-        err = [max(h["perror"]["all"]["mean"], 1e-12) for h in rows]
-        unshot = [max(h["unshot"], 1e-12) for h in rows]
-        for ax, x, lab in ((axes[0], steps, "steps (shots + gathers)"), (axes[1], secs, "seconds since bake start")):
+    steps = [h["step"] for h in rows]
+    secs = [h["seconds"] for h in rows]
+    err = [max(h["perror"]["all"]["mean"], 1e-12) for h in rows]
+    unshot = [max(h["unshot"], 1e-12) for h in rows]
+    return rows, [(lab, x, err, unshot) for lab, x in (("steps (shots + gathers)", steps),
+                                                        ("seconds since bake start", secs))]
+
+
+def convergence_plot(path, history, title="Convergence"):
+    """p-error (area-weighted mean |p|, all channels) against steps and against seconds.
+    matplotlib when installed; else the numpy rasteriser (plot.py): never an ImportError."""
+    rows, panels = _history_panels(history)
+    if Figure is None:
+        rgba = plot.plot_rgba(
+            [{"xlabel": lab, "ylabel": "relative error" if i == 0 else "",
+              "series": [("p-error mean |p|", x, err, False), ("unshot / emitted", x, unshot, True)]
+              if rows else []} for i, (lab, x, err, unshot) in enumerate(panels)],
+            title, 1000, 400, empty_text="no p-error history (run with --reference)")
+        return plot.write_png(path, rgba)
+    fig = Figure(figsize=(10, 4))
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(1, 2)
+    for ax, (lab, x, err, unshot) in zip(axes, panels):
+        if rows:
             ax.semilogy(x, err, label="p-error mean |p|")
             ax.semilogy(x, unshot, "--", label="unshot / emitted")
             ax.set_xlabel(lab)
             ax.grid(True, which="both", alpha=0.3)
             ax.legend()
-    else:
-        for ax in axes:
+        else:
             ax.text(0.5, 0.5, "no p-error history (run with --reference)", ha="center", va="center")
     axes[0].set_ylabel("relative error")
     fig.suptitle(title)
     fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+    fig.savefig(path, dpi=100, format="png")
     return path
 
 
