@@ -392,3 +392,42 @@ def test_form_factors_run_off_the_main_thread(ui_scene, monkeypatch):
     for o in meshes():
         c = attribute(o)[:, :3]
         assert np.isfinite(c).all() and (c >= 0).all()
+
+
+# --------------------------------------------------------------------------- poll messages
+
+def _refusal(op):
+    """The reason Blender gives for a greyed-out operator (its poll_message_set), by calling it."""
+    with pytest.raises(RuntimeError) as e:
+        getattr(bpy.ops.radiosity, op)()
+    msg = str(e.value).split(".poll() ", 1)[-1].strip()
+    assert "context is incorrect" not in msg, (op, msg)       # Blender's default: no reason given
+    assert msg[:1].isupper() and "\n" not in msg, (op, msg)
+    return msg
+
+
+def test_every_disabled_button_says_why(ui_scene, tmp_path):
+    # no bake yet, or a file reopened: the in-memory bake is gone
+    for op in ("reference", "view", "convergence", "write_light"):
+        assert not getattr(bpy.ops.radiosity, op).poll(), op
+        assert _refusal(op).startswith("Bake first: "), op
+    assert "error views" in _refusal("view") and "reference" in _refusal("reference")
+    assert "Bake" in _refusal("stop")
+    assert any(kind == "label" and t and t.startswith("Bake first: ") for kind, t in draw_all(ui_scene))
+    # while a bake runs: what changes the bake's attributes waits for it
+    state.ACTIVE[ui_scene.name] = object()
+    try:
+        for op in ("bake", "clear", "bake_subset", "reference", "view", "write_light"):
+            assert not getattr(bpy.ops.radiosity, op).poll(), op
+            assert _refusal(op) == state.RUNNING, op
+        assert bpy.ops.radiosity.stop.poll()
+    finally:
+        state.ACTIVE.clear()
+    # after a bake, a reopened file says "Bake first" again
+    assert bpy.ops.radiosity.bake(tolerance=1e-3) == {"FINISHED"}
+    for op in ("reference", "view", "convergence", "write_light"):
+        assert getattr(bpy.ops.radiosity, op).poll(), op
+    path = str(tmp_path / "baked.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=path)
+    bpy.ops.wm.open_mainfile(filepath=path)
+    assert "opening a file forgets" in _refusal("view")

@@ -99,6 +99,9 @@ class RADIOSITY_PT_views(_Base, bpy.types.Panel):
         s = context.scene.radiosity
         st = context.scene.radiosity_stats
         layout = self.layout
+        why = state.session_refusal(context.scene, "the views show the last bake of this session")
+        if why:         # the buttons below are greyed out: say why here too
+            layout.label(text=why, icon="INFO")
         col = layout.column(align=True)
         for view, text, icon in (("BAKE", "Bake", "SHADING_RENDERED"),
                                  ("PERROR", "p-error", "ERROR"),

@@ -28,6 +28,10 @@ class RADIOSITY_OT_bake(bpy.types.Operator):
     report_path: StringProperty(name="Report", default="", subtype="FILE_PATH",
                                 description="Write the JSON report here when the bake ends (empty: none)")
 
+    @classmethod
+    def poll(cls, context):
+        return state.allow(cls, state.running_refusal(context.scene))
+
     def settings(self) -> BakeSettings:
         return settings_of(self)
 
@@ -161,7 +165,8 @@ class RADIOSITY_OT_stop(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        return context.scene is not None and state.ACTIVE.get(context.scene.name) is not None
+        return state.allow(cls, None if context.scene is not None and context.scene.name in state.ACTIVE
+                           else state.NOT_RUNNING)
 
     def execute(self, context):
         state.ACTIVE[context.scene.name].stop_requested = True

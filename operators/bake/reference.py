@@ -53,7 +53,8 @@ class RADIOSITY_OT_reference(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        return state.has_session(context.scene)
+        return state.allow(cls, state.session_refusal(
+            context.scene, "the reference is computed for the last bake of this session"))
 
     def invoke(self, context, event):
         n, mb, secs = cost(state.SESSIONS[context.scene.name])

@@ -71,3 +71,39 @@ def has_session(scene) -> bool:
     """A finished bake of this scene is in memory (the error views and the reference need it)."""
     ses = SESSIONS.get(scene.name) if scene is not None else None
     return ses is not None and ses.result is not None and scene.name not in ACTIVE
+
+
+# --------------------------------------------------------------------------- poll reasons
+#
+# Each poll that can say no names why and what to do, in one capitalised line
+# (Blender shows it in the greyed-out button's tooltip: Operator.poll_message_set).
+
+RUNNING = "A bake is running: press Esc or Stop"
+NOT_RUNNING = "No bake is running: press Bake to start one"
+
+
+def running_refusal(scene):
+    """Why an operator that changes the bake's attributes must wait, or None."""
+    if scene is None:
+        return "Needs a scene"
+    return RUNNING if scene.name in ACTIVE else None
+
+
+def session_refusal(scene, needs):
+    """Why an operator that reads the last bake in memory cannot run, or None.
+    `needs`: what the last bake is for, e.g. "the error views show the last bake of this session"."""
+    why = running_refusal(scene)
+    if why:
+        return why
+    ses = SESSIONS.get(scene.name)
+    if ses is None or ses.result is None:
+        return f"Bake first: {needs} (opening a file forgets it)"
+    return None
+
+
+def allow(cls, why):
+    """poll's answer: True when `why` is None; else False, with `why` as the reason shown."""
+    if why:
+        cls.poll_message_set(why)
+        return False
+    return True

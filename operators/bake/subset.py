@@ -141,7 +141,7 @@ class RADIOSITY_OT_bake_subset(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        return context.scene is not None and state.ACTIVE.get(context.scene.name) is None
+        return state.allow(cls, state.running_refusal(context.scene))
 
     def execute(self, context):
         settings = settings_from_scene(context.scene)

@@ -55,7 +55,7 @@ class RADIOSITY_OT_clear(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        return context.scene is not None and state.ACTIVE.get(context.scene.name) is None
+        return state.allow(cls, state.running_refusal(context.scene))
 
     def execute(self, context):
         edit = state.edit_mode_objects(context.scene)

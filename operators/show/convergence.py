@@ -83,7 +83,8 @@ class RADIOSITY_OT_convergence(bpy.types.Operator):
     @classmethod
     def poll(cls, context):
         ses = state.SESSIONS.get(context.scene.name) if context.scene is not None else None
-        return ses is not None and bool(ses.runs)
+        return state.allow(cls, None if ses is not None and ses.runs else
+                           "Bake first: the plot shows this session's bakes (opening a file forgets them)")
 
     def execute(self, context):
         img = convergence_image(state.SESSIONS[context.scene.name].runs)

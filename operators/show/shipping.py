@@ -174,6 +174,11 @@ class RADIOSITY_OT_write_light(bpy.types.Operator):
     bl_label = "Write Light Only"
     bl_options = {"REGISTER", "UNDO"}
 
+    @classmethod
+    def poll(cls, context):
+        return state.allow(cls, state.session_refusal(
+            context.scene, "light only is written from the last bake of this session"))
+
     def execute(self, context):
         return run_and_report(self, lambda: write_light_from_session(context.scene),
                               lambda names: f"Radiosity: light only written on {len(names)} object(s)",

@@ -262,7 +262,8 @@ class RADIOSITY_OT_view(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        return state.has_session(context.scene)
+        return state.allow(cls, state.session_refusal(
+            context.scene, "the error views show the last bake of this session"))
 
     def execute(self, context):
         if self.view == "BAKE":
