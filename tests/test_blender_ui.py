@@ -102,6 +102,7 @@ class Driver:
     """The operator's modal() and _end() on a stand-in `self`: an operator can only
     be created by Blender's event loop, which the bpy wheel does not run."""
     modal = bake_op.RADIOSITY_OT_bake.modal
+    cancel = bake_op.RADIOSITY_OT_bake.cancel
     _end = bake_op.RADIOSITY_OT_bake._end
 
     def __init__(self, settings):
@@ -431,3 +432,76 @@ def test_every_disabled_button_says_why(ui_scene, tmp_path):
     bpy.ops.wm.save_as_mainfile(filepath=path)
     bpy.ops.wm.open_mainfile(filepath=path)
     assert "opening a file forgets" in _refusal("view")
+
+
+# --------------------------------------------------------------------------- cancel (Blender ends the bake)
+
+def _start(settings):
+    d = Driver(settings)
+    ctx = types.SimpleNamespace(scene=bpy.context.scene, window_manager=FakeWM(), workspace=FakeWorkspace(),
+                                screen=None, evaluated_depsgraph_get=bpy.context.evaluated_depsgraph_get)
+    timer = types.SimpleNamespace(type="TIMER", value="NOTHING", timer=d._timer)
+    assert d.modal(ctx, timer) == {"RUNNING_MODAL"}
+    return d, ctx, timer
+
+
+def _cleaned(d, ctx, timer):
+    assert ctx.window_manager.removed is timer.timer and d._timer is None
+    assert ctx.window_manager.ended and ctx.workspace.status[-1] is None
+    assert not state.ACTIVE and not bpy.ops.radiosity.stop.poll()
+    assert bpy.ops.radiosity.bake.poll()
+
+
+def test_cancel_after_live_writes_cleans_up_and_keeps_them(ui_scene, monkeypatch):
+    monkeypatch.setattr(live, "SLICE", 0.02)
+    monkeypatch.setattr(live, "WRITE_EVERY", 0.0)       # a live write on every tick
+    d, ctx, timer = _start(slow_settings(ui_scene))
+    while d._live.building:
+        assert d.modal(ctx, timer) == {"RUNNING_MODAL"}
+    for _ in range(3):
+        assert d.modal(ctx, timer) == {"RUNNING_MODAL"}
+    assert d._live.live_written
+    assert d.cancel(ctx) is None                       # Blender ignores cancel's return
+    _cleaned(d, ctx, types.SimpleNamespace(timer=timer.timer))
+    assert ui_scene.radiosity_stats.stop_reason == "cancelled"
+    text = " ".join(m for _, m in d.reports)
+    assert "nothing" not in text and "stays on" in text, d.reports
+    for o in meshes():
+        assert "Radiosity" in records.written_names(o.data)       # Clear finds them
+        c = attribute(o)[:, :3]
+        assert np.isfinite(c).all() and (c >= 0).all()
+    assert bpy.ops.radiosity.bake(tolerance=1e-3) == {"FINISHED"}   # usable again
+
+
+def test_cancel_during_form_factors_does_not_wait(ui_scene, monkeypatch):
+    import threading
+    import time
+    gate = threading.Event()
+    real = live.pipeline.make_solver
+    monkeypatch.setattr(live.pipeline, "make_solver", lambda prep: (gate.wait(10), real(prep))[1])
+    d, ctx, timer = _start(ui_scene.radiosity.bake_settings())
+    assert d._live.building
+    t = time.perf_counter()
+    d.cancel(ctx)
+    assert time.perf_counter() - t < 1.0
+    _cleaned(d, ctx, timer)
+    assert any("nothing was written" in m for _, m in d.reports)
+    gate.set()
+    d._live._builder.join(10)
+
+
+def test_modal_error_after_live_writes_does_not_say_nothing_written(ui_scene, monkeypatch):
+    from interleaved_radiosity.operators.bridge.writeback import WritebackError
+    monkeypatch.setattr(live, "SLICE", 0.02)
+    monkeypatch.setattr(live, "WRITE_EVERY", 0.0)
+
+    def fail(*a, **k):
+        raise WritebackError("object 'x' changed since the export; nothing written")
+
+    monkeypatch.setattr(live.pipeline, "finish", fail)
+    d, ctx, outs = drive(slow_settings(ui_scene), ticks=3)
+    assert d._live.live_written
+    assert outs[-1] == {"FINISHED"}                   # the meshes changed: one undo step
+    (kind, msg), = [r for r in d.reports if r[0] == {"ERROR"}]
+    assert "nothing written" not in msg and "changed since the export" in msg and "stays on" in msg
+    assert ctx.workspace.status[-1] is None and ctx.window_manager.ended and not state.ACTIVE

@@ -42,6 +42,7 @@ class LiveBake:
         self.outcome = None
         self.last_write = -math.inf
         self.written = []
+        self.live_written = set()     # objects a live (non-final) write has coloured: data changed
         self.warnings = []
         self.stop_requested = False   # set by Esc or radiosity.stop; honoured at the next tick
         self.deferred = []            # object names in Edit Mode at the final write: written on leaving
@@ -122,6 +123,14 @@ class LiveBake:
         if self.solver is not None:
             self.solver.cancel()
 
+    def abandon(self):
+        """Blender ends the bake (a file is opened, the window closes): stop without
+        waiting for the form factors (the worker's result is dropped) and without
+        the final write; live writes already made stay, recorded, for Clear."""
+        self.stop_requested = True
+        if self.solver is not None:
+            self.solver.cancel()
+
     def result(self, corners=False):
         return self.adaptive_result if self.solver is None else self.solver.result(corners=corners)
 
@@ -158,6 +167,7 @@ class LiveBake:
             writeback.apply_corner_colours(ready, s.attribute)
             for p in ready:
                 record_written(bpy.data.objects[p.object_name].data, s.attribute)
+                self.live_written.add(p.object_name)
 
     # ------------------------------------------------------------- statistics
     def update_stats(self, res=None):

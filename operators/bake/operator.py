@@ -4,7 +4,9 @@ Called from Python or in ``--background`` (execute), it runs to completion and
 prints progress lines. Invoked from the UI (the panel's button), it runs
 modally: a timer gives the solver 0.1 s slices (live.py), colours are written
 at most every 0.5 s, Esc or Stop ends it with the partial result kept; it
-returns FINISHED either way, so the whole bake is one undo step.
+returns FINISHED either way, so the whole bake is one undo step. When Blender
+ends it (a file is opened, the window closes) cancel() stops the solver and
+removes the timer, progress and status text; live writes already made stay.
 """
 
 import sys
@@ -119,10 +121,11 @@ class RADIOSITY_OT_bake(bpy.types.Operator):
                 done = lb.step()
             if done:
                 lb.finish()
-        except BAKE_ERRORS as e:      # BakeCancelled included (a WritebackError): nothing written
+        except BAKE_ERRORS as e:      # the final write is transactional: only live writes can be left
             self._end(context)
-            self.report({"ERROR"}, str(e))
-            return {"CANCELLED"}
+            self.report({"ERROR"}, _error_text(e, lb))
+            # live writes changed the meshes: FINISHED, so the change is one undo step
+            return {"FINISHED"} if lb.live_written else {"CANCELLED"}
         context.window_manager.progress_update(int(1000 * context.scene.radiosity_stats.progress))
         _status(context, lb.progress_line().replace("radiosity: ", "Radiosity: ") + "  (Esc to stop)")
         _redraw(context)
@@ -135,15 +138,59 @@ class RADIOSITY_OT_bake(bpy.types.Operator):
         self.report({"INFO"}, f"Radiosity: {st.elements} elements, {st.seconds:.2f} s, {st.stop_reason}")
         return {"FINISHED"}
 
+    def cancel(self, context):
+        """Blender ends the modal bake itself (a file is opened, the window closes):
+        stop the solver, remove the timer, progress and status text; live writes
+        already made stay on the meshes (recorded: Clear removes them)."""
+        lb = getattr(self, "_live", None)
+        if lb is not None:
+            lb.abandon()
+            try:
+                st = getattr(lb.scene, "radiosity_stats", None)
+                if st is not None:
+                    st.stop_reason, st.progress = "cancelled", 0.0
+            except ReferenceError:       # the scene went with the old file
+                pass
+        self._end(context)
+        n = len(lb.live_written) if lb is not None else 0
+        self.report({"WARNING"}, f"Radiosity: bake stopped by Blender at step {_steps(lb)}; "
+                                 + (f"the last live update stays on {n} object(s) (Clear removes it)" if n
+                                    else "nothing was written"))
+
     def _end(self, context):
+        """Timer, progress, status text and the running-bake entry: cleaned on every path."""
         wm = context.window_manager
         if getattr(self, "_timer", None) is not None:
-            wm.event_timer_remove(self._timer)
+            try:
+                wm.event_timer_remove(self._timer)
+            except (ReferenceError, RuntimeError, ValueError):
+                pass
             self._timer = None
         wm.progress_end()
-        state.ACTIVE.pop(context.scene.name, None)
-        _status(context, None)
-        _redraw(context)
+        lb = getattr(self, "_live", None)
+        for name, active in list(state.ACTIVE.items()):
+            if active is lb:         # by identity: the scene may be gone (a file was opened)
+                del state.ACTIVE[name]
+        try:
+            _status(context, None)
+            _redraw(context)
+        except (ReferenceError, AttributeError):
+            pass
+
+
+def _steps(lb):
+    sv = getattr(lb, "solver", None)
+    return int(sv.step) if sv is not None else 0
+
+
+def _error_text(e, lb):
+    """The error, but not "nothing written" when live writes already coloured meshes."""
+    text = str(e)
+    if lb is not None and lb.live_written:
+        for tail in ("; nothing written", ": nothing written", ", nothing written"):
+            text = text.replace(tail, "")
+        text += f"; the last live update stays on {len(lb.live_written)} object(s) (Clear removes it)"
+    return text
 
 
 def _status(context, text):
