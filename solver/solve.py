@@ -113,8 +113,9 @@ class Solver:
             if el.n > 1:
                 self.warnings.append(
                     f"the form-factor matrix of {el.n} elements needs {packed_bytes(el.n) / 2**20:,.0f} MB even "
-                    f"as float16 tiles, over cache_memory_mb ({opts.cache_memory_mb:,.0f} MB): rows are computed "
-                    "on demand, which is much slower; raise cache_memory_mb or use a larger element size")
+                    f"as float16 tiles, over the form-factor cache ({opts.cache_memory_mb:,.0f} MB): rows are computed "
+                    "on demand, which is much slower; use a larger Max Element Size "
+                    "(or raise the cache: cache_memory_mb)")
             return ff
         self._close_or_cap(rows)
         return rows
@@ -198,8 +199,8 @@ class Solver:
         if need_mb > self.options.memory_budget_mb:
             raise SceneError(f"the exact solve of {n} elements needs about {need_mb:,.3g} MB "
                              f"(three dense {n} x {n} float64 matrices), over the memory budget "
-                             f"of {self.options.memory_budget_mb:,.3g} MB: use a larger element "
-                             "size, a larger budget or an iterative method without --reference")
+                             f"of {self.options.memory_budget_mb:,.3g} MB: use a larger Max Element "
+                             "Size, a larger budget, or another Method with Reference off")
 
     def _exact(self, G):
         F = G / self.elements.area[:, None]

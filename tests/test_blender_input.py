@@ -193,7 +193,7 @@ def test_no_material_and_foreign_shader():
     mat.diffuse_color = (0.2, 0.3, 0.4, 1.0)
     rho, em, w = _read(mat)
     np.testing.assert_allclose(rho, [0.2, 0.3, 0.4], atol=1e-6)
-    assert any("viewport colour" in x for x in w)
+    assert any("viewport color" in x for x in w)
 
 
 def test_diffuse_and_emission_shaders():
@@ -242,7 +242,7 @@ def test_image_texture_gives_its_linear_average():
     _image_texture(mat, flt)
     rho, _, w = _read(mat)
     np.testing.assert_allclose(rho, px[:, :3].mean(0), atol=1e-6)
-    assert any("average colour" in x for x in w)
+    assert any("average color" in x for x in w)
     # A byte sRGB image: each pixel is decoded to linear before averaging.
     srgb = bpy.data.images.new("Srgb", 2, 2)
     srgb.colorspace_settings.name = "sRGB"
@@ -280,7 +280,7 @@ def test_textured_plane_bakes_with_the_average_and_reports_it():
     plane = _plane_with(mat)
     point_light((0.5, 0.5, 1.0))
     out = pipeline.run_bake(BakeSettings(method="exact"))
-    assert any("average colour" in w for w in out.report["scene"]["warnings"])
+    assert any("average color" in w for w in out.report["scene"]["warnings"])
     check_finite_attribute(plane)
     np.testing.assert_allclose(out.export.arrays.face_reflectance, 0.5, atol=1e-6)
 

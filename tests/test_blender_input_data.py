@@ -80,7 +80,7 @@ def same(before, after):
 
 def test_linked_duplicates_refused_by_default_naming_them():
     linked_pair()
-    with pytest.raises(export.ExportError, match=r"'Far', 'Near'.*single_user=True"):
+    with pytest.raises(export.ExportError, match=r"'Far', 'Near'.*turn on Single User"):
         pipeline.run_bake(BakeSettings(method="exact"))
     assert not bpy.data.meshes["Near"].color_attributes
 

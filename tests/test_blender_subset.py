@@ -143,14 +143,14 @@ def test_linked_duplicates_outside_the_subset_do_not_block_it():
     bpy.context.scene.collection.objects.link(twin)
     bpy.context.view_layer.update()
     ctx = bpy.context
-    with pytest.raises(export.ExportError, match="linked duplicates"):
+    with pytest.raises(export.ExportError, match="Linked duplicates"):
         subset.bake_subset(ctx, settings())                  # all: the shared mesh is written
     select_only("TallBlock")
     out = subset.bake_subset(ctx, settings(), "SELECTED", others="REFLECT")
     assert out.written == ["TallBlock"] and short.data is twin.data
     assert "Radiosity" not in short.data.color_attributes
     select_only("ShortBlock")                                     # its mesh is written: refused
-    with pytest.raises(export.ExportError, match="linked duplicates"):
+    with pytest.raises(export.ExportError, match="Linked duplicates"):
         subset.bake_subset(ctx, settings(), "SELECTED", others="REFLECT")
 
 

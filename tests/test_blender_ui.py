@@ -219,12 +219,12 @@ def test_edit_mode(ui_scene, monkeypatch):
     ob = meshes()[0]
     bpy.context.view_layer.objects.active = ob
     bpy.ops.object.mode_set(mode="EDIT")
-    with pytest.raises(RuntimeError, match="leave Edit Mode first"):
+    with pytest.raises(RuntimeError, match="Leave Edit Mode first"):
         bpy.ops.radiosity.clear()
     assert bpy.ops.radiosity.bake(tolerance=1e-3) == {"FINISHED"}
     assert ob.mode == "OBJECT" and "Radiosity" in ob.data.color_attributes
     bpy.ops.object.mode_set(mode="EDIT")
-    with pytest.raises(RuntimeError, match="leave Edit Mode first"):
+    with pytest.raises(RuntimeError, match="Leave Edit Mode first"):
         bpy.ops.radiosity.view(view="FFA")
     # mid-bake: the first tick leaves Edit Mode (pipeline.prepare); the mesh enters
     # it again during the bake, so the final write to it is deferred
@@ -505,3 +505,37 @@ def test_modal_error_after_live_writes_does_not_say_nothing_written(ui_scene, mo
     (kind, msg), = [r for r in d.reports if r[0] == {"ERROR"}]
     assert "nothing written" not in msg and "changed since the export" in msg and "stays on" in msg
     assert ctx.workspace.status[-1] is None and ctx.window_manager.ended and not state.ACTIVE
+
+
+# --------------------------------------------------------------------------- UI text
+
+def _ui_strings(scene):
+    """Every name, description and label the add-on shows: operators, their and the
+    scene's properties and enum items, the panels' labels."""
+    out = []
+    for name in dir(bpy.ops.radiosity):
+        rna = getattr(bpy.ops.radiosity, name).get_rna_type()
+        out += [("op", name, rna.name), ("op", name, rna.description)]
+        for p in rna.properties:
+            out += [("op prop", name, p.name), ("op prop", name, p.description)]
+            out += [("item", name, t) for i in getattr(p, "enum_items", ()) for t in (i.name, i.description)]
+    for group in ("radiosity", "radiosity_stats", "radiosity_output"):
+        owner = getattr(scene, group, None)
+        for p in (owner.bl_rna.properties if owner is not None else ()):
+            out += [(group, p.identifier, p.name), (group, p.identifier, p.description)]
+            out += [("item", p.identifier, t) for i in getattr(p, "enum_items", ()) for t in (i.name, i.description)]
+    out += [("label", "", t) for kind, t in draw_all(scene) if kind == "label" and t]
+    return out
+
+
+def test_ui_text_is_us_english_and_names_no_cli_flags(ui_scene):
+    assert bpy.ops.radiosity.bake(tolerance=1e-3) == {"FINISHED"}     # the statistics labels too
+    texts = _ui_strings(ui_scene)
+    assert len(texts) > 100
+    bad = [t for t in texts if "colour" in t[2].lower() or " --" in t[2] or "=True" in t[2]]
+    assert not bad, bad
+
+
+def test_refusals_name_the_control(ui_scene):
+    with pytest.raises(RuntimeError, match="The attribute name is empty: type a name in Attribute"):
+        bpy.ops.radiosity.bake(attribute=" ")

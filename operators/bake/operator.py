@@ -22,7 +22,7 @@ from .settings import BakeSettings
 
 @with_bake_properties      # the bake settings: the same table as the panel's Scene.radiosity
 class RADIOSITY_OT_bake(bpy.types.Operator):
-    """Bake diffuse radiosity of the scene into a colour attribute"""
+    """Bake diffuse radiosity of the scene into a color attribute"""
     bl_idname = "radiosity.bake"
     bl_label = "Bake Radiosity"
     bl_options = {"REGISTER", "UNDO"}
@@ -39,9 +39,9 @@ class RADIOSITY_OT_bake(bpy.types.Operator):
 
     def _refusal(self, context):
         if not self.attribute.strip():
-            return "the attribute name is empty"
+            return "The attribute name is empty: type a name in Attribute"
         if state.ACTIVE.get(context.scene.name) is not None:
-            return "a radiosity bake is already running (Stop it first)"
+            return state.RUNNING
         return None
 
     # ------------------------------------------------------------ blocking

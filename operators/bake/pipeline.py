@@ -163,8 +163,9 @@ def prepare(settings: BakeSettings, depsgraph=None, write_only=None, record=None
         desc = "; ".join(f"mesh {m!r} is shared by {', '.join(repr(o) for o in objs)}"
                          for m, objs in sorted(shared.items()))
         raise export_mod.ExportError(
-            f"linked duplicates: {desc}; they are lit differently but a mesh holds one attribute: "
-            "bake with single_user=True (--single-user) to give each its own mesh, or bake to new meshes")
+            f"Linked duplicates: {desc}; they are lit differently but a mesh holds one attribute: "
+            "turn on Single User to give each its own mesh, or Bake to New Meshes "
+            "(CLI: --single-user, --to-new-meshes)")
     ex.shared = shared
     t_export = time.perf_counter() - t0
     prep = Prepared(settings, options, ex, left_edit, t0, t_export, None, dict(record or {}))

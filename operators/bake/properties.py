@@ -53,7 +53,7 @@ def bake_properties() -> dict:
         "max_elements": IntProperty(name="Max Elements", default=d.max_elements, min=1,
                                     description="Adaptive element budget (the highest contrast is split first)"),
         "attribute": StringProperty(name="Attribute", default=d.attribute,
-                                    description="Colour attribute (corner, float) the bake writes"),
+                                    description="Color attribute (corner, float) the bake writes"),
         "smooth": BoolProperty(name="Smooth", default=d.smooth,
                                description="Area-weighted average at vertices (off: flat per element)"),
         "to_new_meshes": BoolProperty(name="Bake to New Meshes", default=d.to_new_meshes,

@@ -91,7 +91,7 @@ def _colour(socket, what, warn):
         if src.type == "TEX_IMAGE" and src.image is not None:
             avg = image_average(src.image)
             if avg is not None:
-                warn(f"{what} is an image texture ({src.image.name!r}): using its average colour "
+                warn(f"{what} is an image texture ({src.image.name!r}): using its average color "
                      f"{tuple(round(v, 3) for v in avg)}")
                 return avg
             warn(f"{what}: image {src.image.name!r} has no pixels (missing file?): using the "
@@ -140,7 +140,7 @@ def read_material(mat, warn):
     tree = mat.node_tree
     node = surface_shader(tree) if tree is not None else None
     if node is None:
-        warn(f"{name} has no surface shader: using its viewport colour")
+        warn(f"{name} has no surface shader: using its viewport color")
         return np.array(mat.diffuse_color[:3], float), np.zeros(3)
     if node.type == "BSDF_PRINCIPLED":
         rho = np.array(_colour(_socket(node, "Base Color"), f"{name} Base Color", warn), float)
@@ -163,5 +163,5 @@ def read_material(mat, warn):
         ecol = _colour(_socket(node, "Color"), f"{name} Emission Color", warn)
         estr = _value(_socket(node, "Strength"), f"{name} Emission Strength", warn, 1.0)
         return np.zeros(3), np.asarray(ecol, float) * estr
-    warn(f"{name}: cannot read a {node.bl_idname} surface; using its viewport colour")
+    warn(f"{name}: cannot read a {node.bl_idname} surface; using its viewport color")
     return np.array(mat.diffuse_color[:3], float), np.zeros(3)

@@ -48,7 +48,7 @@ def clear_scene(scene):
 
 
 class RADIOSITY_OT_clear(bpy.types.Operator):
-    """Remove the colour attributes and objects the radiosity bake and its views wrote"""
+    """Remove the color attributes and objects the radiosity bake and its views wrote"""
     bl_idname = "radiosity.clear"
     bl_label = "Clear Radiosity"
     bl_options = {"REGISTER", "UNDO"}
@@ -60,7 +60,7 @@ class RADIOSITY_OT_clear(bpy.types.Operator):
     def execute(self, context):
         edit = state.edit_mode_objects(context.scene)
         if edit:
-            self.report({"ERROR"}, "leave Edit Mode first: " + ", ".join(edit))
+            self.report({"ERROR"}, "Leave Edit Mode first: " + ", ".join(edit))
             return {"CANCELLED"}
         n_attr, n_obj = clear_scene(context.scene)
         state.SESSIONS.pop(context.scene.name, None)

@@ -253,7 +253,7 @@ def _settings(context):
 
 
 class RADIOSITY_OT_show_viewport(bpy.types.Operator):
-    """Show the bake in Solid shading (the colour attribute) in every 3D view"""
+    """Show the bake in Solid shading (the color attribute) in every 3D view"""
     bl_idname = "radiosity.show_viewport"
     bl_label = "Show in Viewport"
 

@@ -45,7 +45,7 @@ TONES = [("NONE", "None (Clamp)", "y = clamp(x): values above 1 clip"),
 FORMATS = [("BYTE", "8-bit sRGB", "BYTE_COLOR: sRGB-encoded bytes (smallest, what most engines read)"),
            ("FLOAT", "Float [0, 1]", "FLOAT_COLOR clamped to [0, 1] (no 8-bit banding)")]
 OUTPUTS = [("FULL", "Full Result", "B / pi: outgoing radiance, emission included (Cycles' Combined bake)"),
-           ("LIGHT", "Light Only", "H / pi: incident light without the surface's colour and emission; "
+           ("LIGHT", "Light Only", "H / pi: incident light without the surface's color and emission; "
                                    "multiply with albedo in the engine")]
 
 

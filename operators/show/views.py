@@ -270,7 +270,7 @@ class RADIOSITY_OT_view(bpy.types.Operator):
             show_bake(context)
             return {"FINISHED"}
         if state.edit_mode_objects(context.scene):
-            self.report({"ERROR"}, "leave Edit Mode first")
+            self.report({"ERROR"}, "Leave Edit Mode first")
             return {"CANCELLED"}
         try:
             name, objs = write_view(context, self.view)
