@@ -2,7 +2,9 @@
 
 Installs the built extension zip into a temporary Blender user folder, bakes a
 small scene through the installed add-on with the *bundled* embreex, numba and
-llvmlite (the venv's copies are blocked from importing), checks that the bake
+llvmlite (the venv's copies are blocked from importing, and matplotlib, which
+Blender does not ship), presses the panel's other buttons (error views,
+legend, Compute Reference, Convergence Plot), checks that the bake
 ran the compiled kernels (the installed `solver.transport.kernels` is AVAILABLE, its kernels
 have compiled signatures and their cache files sit in the installed
 extension), uninstalls, and prints 'OK'. Each NAME==VERSION must be the
@@ -28,6 +30,8 @@ class OnlyBundled:
     """The venv has embreex, numba and llvmlite too; a pass must prove the zip's own wheels work."""
 
     def find_spec(self, name, path=None, target=None):
+        if name.partition(".")[0] == "matplotlib":      # Blender ships none: every button must work without
+            raise ModuleNotFoundError(f"No module named {name!r} (a plain Blender has no matplotlib)")
         if name.partition(".")[0] not in BUNDLED:
             return None
         paths = path if path is not None else [
@@ -41,6 +45,7 @@ class OnlyBundled:
 sys.meta_path.insert(0, OnlyBundled())
 
 import bpy  # noqa: E402
+import numpy as np  # noqa: E402
 
 PKG = "bl_ext.user_default.interleaved_radiosity"
 assert bpy.ops.extensions.package_install_files(
@@ -71,6 +76,21 @@ seconds = time.perf_counter() - t0
 meshes = [o for o in bpy.context.scene.objects if o.type == "MESH"]
 assert meshes and all("Radiosity" in o.data.color_attributes for o in meshes)
 print("baked", bpy.context.scene.radiosity_stats.elements, f"elements in {seconds:.1f} s (kernels compiled)")
+
+# the panel's other buttons, with matplotlib blocked (OnlyBundled)
+for view in ("ESTIMATED", "FFA", "BAKE"):
+    assert bpy.ops.radiosity.view(view=view) == {"FINISHED"}, view
+assert bpy.ops.radiosity.reference() == {"FINISHED"}
+assert bpy.ops.radiosity.view(view="PERROR") == {"FINISHED"}
+assert importlib.import_module(PKG + ".operators.show.views").legend(bpy.context.scene.radiosity)
+assert bpy.ops.radiosity.convergence() == {"FINISHED"}
+img = bpy.data.images["Radiosity Convergence"]
+px = np.empty(img.size[0] * img.size[1] * 4, np.float32)
+img.pixels.foreach_get(px)
+dark = int((px.reshape(-1, 4)[:, :3].min(1) < 0.5).sum())
+assert dark > 2000, dark
+assert not any(m.partition(".")[0] == "matplotlib" for m in sys.modules)
+print("panel buttons ran without matplotlib;", dark, "dark pixels in the convergence plot")
 
 # The bake went through the compiled kernels: they have compiled signatures, and
 # numba's cache (cache=True) was written next to the installed solver.

@@ -302,3 +302,22 @@ def test_open_parts_found_by_boundary_edges(keep_first, perm):
     got = open_polygons(loop_start, loop_vert, 16)
     expect = [len(first) < 6] * len(first) + [False] * 6
     assert got.tolist() == expect
+
+
+def test_repeated_material_warnings_collapse_into_a_count():
+    """One warning per texture-averaged material would flood the Info editor: the
+    operators show the first and a count; the report keeps every one."""
+    warnings = []
+    for k in range(5):
+        img = bpy.data.images.new(f"T{k}", 2, 1, float_buffer=True)
+        img.pixels.foreach_set(np.array([k / 5, 1, 1, 1, 0, 0, 0, 1], np.float32))
+        mat = _principled(f"Tex{k}")
+        _image_texture(mat, img)
+        warnings += _read(mat)[2]
+    warnings.append("3 degenerate triangles skipped")
+    lines = pipeline.collapse_warnings(warnings)
+    assert len([w for w in warnings if "average color" in w]) == 5
+    assert lines[0] == warnings[0] and "average color" in lines[0]
+    assert lines[1] == "Radiosity: 4 more warning(s) like the one above"
+    assert lines[2:] == ["3 degenerate triangles skipped"]
+    assert pipeline.collapse_warnings(["a 'x'", "b"]) == ["a 'x'", "b"]

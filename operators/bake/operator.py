@@ -15,7 +15,7 @@ import bpy
 from bpy.props import StringProperty
 
 from . import live, state
-from .pipeline import BAKE_ERRORS, ProgressPrinter, run_bake, write_report
+from .pipeline import BAKE_ERRORS, ProgressPrinter, collapse_warnings, run_bake, write_report
 from .properties import settings_of, with_bake_properties
 from .settings import BakeSettings
 
@@ -74,7 +74,7 @@ class RADIOSITY_OT_bake(bpy.types.Operator):
             if not background:
                 wm.progress_end()
         live.adopt(context.scene, settings, outcome)
-        for w in outcome.warnings:
+        for w in collapse_warnings(outcome.warnings):
             self.report({"WARNING"}, w)
         r = outcome.report
         self.report({"INFO"}, f"Radiosity: {r['scene']['elements']} elements, "
@@ -132,7 +132,7 @@ class RADIOSITY_OT_bake(bpy.types.Operator):
         if not done:
             return {"RUNNING_MODAL"}
         self._end(context)
-        for w in lb.warnings:
+        for w in collapse_warnings(lb.warnings):
             self.report({"WARNING"}, w)
         st = context.scene.radiosity_stats
         self.report({"INFO"}, f"Radiosity: {st.elements} elements, {st.seconds:.2f} s, {st.stop_reason}")

@@ -9,6 +9,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import re
 import sys
 import time
 import uuid
@@ -336,3 +337,21 @@ def write_report(path, report):
             json.dump(report, f, indent=1)
             f.write("\n")
     atomic_write(path, w, ".json")
+
+
+_NAMES = re.compile(r"'[^']*'|\"[^\"]*\"|\([^()]*\)|-?\d[\d.,e+-]*")
+
+
+def collapse_warnings(warnings, keep=1):
+    """The Info editor's lines for `warnings`: warnings that differ only in quoted
+    names and numbers (one per texture-averaged material, say) become the first
+    `keep` of them and one summary line with the count; the report keeps them all."""
+    groups = {}
+    for w in warnings:
+        groups.setdefault(_NAMES.sub("#", w), []).append(w)
+    out = []
+    for ws in groups.values():
+        out += ws[:keep]
+        if len(ws) > keep:
+            out.append(f"Radiosity: {len(ws) - keep} more warning(s) like the one above")
+    return out

@@ -154,9 +154,9 @@ class RADIOSITY_OT_bake_subset(bpy.types.Operator):
         except pipeline.BAKE_ERRORS as e:      # SubsetError is a ValueError: among them
             self.report({"ERROR"}, str(e))
             return {"CANCELLED"}
-        for w in outcome.warnings:
-            if "not in the baked subset" not in w and "not a receiver" not in w:
-                self.report({"WARNING"}, w)
+        for w in pipeline.collapse_warnings([w for w in outcome.warnings
+                                             if "not in the baked subset" not in w and "not a receiver" not in w]):
+            self.report({"WARNING"}, w)
         kept = outcome.report["kept"]
         self.report({"INFO"}, f"Radiosity: baked {', '.join(outcome.written)} ({settings.method}); "
                               f"kept {len(kept)} other(s)")
