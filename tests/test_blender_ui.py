@@ -102,6 +102,7 @@ class Driver:
     """The operator's modal() and _end() on a stand-in `self`: an operator can only
     be created by Blender's event loop, which the bpy wheel does not run."""
     modal = bake_op.RADIOSITY_OT_bake.modal
+    cancel = bake_op.RADIOSITY_OT_bake.cancel
     _end = bake_op.RADIOSITY_OT_bake._end
 
     def __init__(self, settings):
@@ -218,12 +219,12 @@ def test_edit_mode(ui_scene, monkeypatch):
     ob = meshes()[0]
     bpy.context.view_layer.objects.active = ob
     bpy.ops.object.mode_set(mode="EDIT")
-    with pytest.raises(RuntimeError, match="leave Edit Mode first"):
+    with pytest.raises(RuntimeError, match="Leave Edit Mode first"):
         bpy.ops.radiosity.clear()
     assert bpy.ops.radiosity.bake(tolerance=1e-3) == {"FINISHED"}
     assert ob.mode == "OBJECT" and "Radiosity" in ob.data.color_attributes
     bpy.ops.object.mode_set(mode="EDIT")
-    with pytest.raises(RuntimeError, match="leave Edit Mode first"):
+    with pytest.raises(RuntimeError, match="Leave Edit Mode first"):
         bpy.ops.radiosity.view(view="FFA")
     # mid-bake: the first tick leaves Edit Mode (pipeline.prepare); the mesh enters
     # it again during the bake, so the final write to it is deferred
@@ -392,3 +393,149 @@ def test_form_factors_run_off_the_main_thread(ui_scene, monkeypatch):
     for o in meshes():
         c = attribute(o)[:, :3]
         assert np.isfinite(c).all() and (c >= 0).all()
+
+
+# --------------------------------------------------------------------------- poll messages
+
+def _refusal(op):
+    """The reason Blender gives for a greyed-out operator (its poll_message_set), by calling it."""
+    with pytest.raises(RuntimeError) as e:
+        getattr(bpy.ops.radiosity, op)()
+    msg = str(e.value).split(".poll() ", 1)[-1].strip()
+    assert "context is incorrect" not in msg, (op, msg)       # Blender's default: no reason given
+    assert msg[:1].isupper() and "\n" not in msg, (op, msg)
+    return msg
+
+
+def test_every_disabled_button_says_why(ui_scene, tmp_path):
+    # no bake yet, or a file reopened: the in-memory bake is gone
+    for op in ("reference", "view", "convergence", "write_light"):
+        assert not getattr(bpy.ops.radiosity, op).poll(), op
+        assert _refusal(op).startswith("Bake first: "), op
+    assert "error views" in _refusal("view") and "reference" in _refusal("reference")
+    assert "Bake" in _refusal("stop")
+    assert any(kind == "label" and t and t.startswith("Bake first: ") for kind, t in draw_all(ui_scene))
+    # while a bake runs: what changes the bake's attributes waits for it
+    state.ACTIVE[ui_scene.name] = object()
+    try:
+        for op in ("bake", "clear", "bake_subset", "reference", "view", "write_light"):
+            assert not getattr(bpy.ops.radiosity, op).poll(), op
+            assert _refusal(op) == state.RUNNING, op
+        assert bpy.ops.radiosity.stop.poll()
+    finally:
+        state.ACTIVE.clear()
+    # after a bake, a reopened file says "Bake first" again
+    assert bpy.ops.radiosity.bake(tolerance=1e-3) == {"FINISHED"}
+    for op in ("reference", "view", "convergence", "write_light"):
+        assert getattr(bpy.ops.radiosity, op).poll(), op
+    path = str(tmp_path / "baked.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=path)
+    bpy.ops.wm.open_mainfile(filepath=path)
+    assert "opening a file forgets" in _refusal("view")
+
+
+# --------------------------------------------------------------------------- cancel (Blender ends the bake)
+
+def _start(settings):
+    d = Driver(settings)
+    ctx = types.SimpleNamespace(scene=bpy.context.scene, window_manager=FakeWM(), workspace=FakeWorkspace(),
+                                screen=None, evaluated_depsgraph_get=bpy.context.evaluated_depsgraph_get)
+    timer = types.SimpleNamespace(type="TIMER", value="NOTHING", timer=d._timer)
+    assert d.modal(ctx, timer) == {"RUNNING_MODAL"}
+    return d, ctx, timer
+
+
+def _cleaned(d, ctx, timer):
+    assert ctx.window_manager.removed is timer.timer and d._timer is None
+    assert ctx.window_manager.ended and ctx.workspace.status[-1] is None
+    assert not state.ACTIVE and not bpy.ops.radiosity.stop.poll()
+    assert bpy.ops.radiosity.bake.poll()
+
+
+def test_cancel_after_live_writes_cleans_up_and_keeps_them(ui_scene, monkeypatch):
+    monkeypatch.setattr(live, "SLICE", 0.02)
+    monkeypatch.setattr(live, "WRITE_EVERY", 0.0)       # a live write on every tick
+    d, ctx, timer = _start(slow_settings(ui_scene))
+    while d._live.building:
+        assert d.modal(ctx, timer) == {"RUNNING_MODAL"}
+    for _ in range(3):
+        assert d.modal(ctx, timer) == {"RUNNING_MODAL"}
+    assert d._live.live_written
+    assert d.cancel(ctx) is None                       # Blender ignores cancel's return
+    _cleaned(d, ctx, types.SimpleNamespace(timer=timer.timer))
+    assert ui_scene.radiosity_stats.stop_reason == "cancelled"
+    text = " ".join(m for _, m in d.reports)
+    assert "nothing" not in text and "stays on" in text, d.reports
+    for o in meshes():
+        assert "Radiosity" in records.written_names(o.data)       # Clear finds them
+        c = attribute(o)[:, :3]
+        assert np.isfinite(c).all() and (c >= 0).all()
+    assert bpy.ops.radiosity.bake(tolerance=1e-3) == {"FINISHED"}   # usable again
+
+
+def test_cancel_during_form_factors_does_not_wait(ui_scene, monkeypatch):
+    import threading
+    import time
+    gate = threading.Event()
+    real = live.pipeline.make_solver
+    monkeypatch.setattr(live.pipeline, "make_solver", lambda prep: (gate.wait(10), real(prep))[1])
+    d, ctx, timer = _start(ui_scene.radiosity.bake_settings())
+    assert d._live.building
+    t = time.perf_counter()
+    d.cancel(ctx)
+    assert time.perf_counter() - t < 1.0
+    _cleaned(d, ctx, timer)
+    assert any("nothing was written" in m for _, m in d.reports)
+    gate.set()
+    d._live._builder.join(10)
+
+
+def test_modal_error_after_live_writes_does_not_say_nothing_written(ui_scene, monkeypatch):
+    from interleaved_radiosity.operators.bridge.writeback import WritebackError
+    monkeypatch.setattr(live, "SLICE", 0.02)
+    monkeypatch.setattr(live, "WRITE_EVERY", 0.0)
+
+    def fail(*a, **k):
+        raise WritebackError("object 'x' changed since the export; nothing written")
+
+    monkeypatch.setattr(live.pipeline, "finish", fail)
+    d, ctx, outs = drive(slow_settings(ui_scene), ticks=3)
+    assert d._live.live_written
+    assert outs[-1] == {"FINISHED"}                   # the meshes changed: one undo step
+    (kind, msg), = [r for r in d.reports if r[0] == {"ERROR"}]
+    assert "nothing written" not in msg and "changed since the export" in msg and "stays on" in msg
+    assert ctx.workspace.status[-1] is None and ctx.window_manager.ended and not state.ACTIVE
+
+
+# --------------------------------------------------------------------------- UI text
+
+def _ui_strings(scene):
+    """Every name, description and label the add-on shows: operators, their and the
+    scene's properties and enum items, the panels' labels."""
+    out = []
+    for name in dir(bpy.ops.radiosity):
+        rna = getattr(bpy.ops.radiosity, name).get_rna_type()
+        out += [("op", name, rna.name), ("op", name, rna.description)]
+        for p in rna.properties:
+            out += [("op prop", name, p.name), ("op prop", name, p.description)]
+            out += [("item", name, t) for i in getattr(p, "enum_items", ()) for t in (i.name, i.description)]
+    for group in ("radiosity", "radiosity_stats", "radiosity_output"):
+        owner = getattr(scene, group, None)
+        for p in (owner.bl_rna.properties if owner is not None else ()):
+            out += [(group, p.identifier, p.name), (group, p.identifier, p.description)]
+            out += [("item", p.identifier, t) for i in getattr(p, "enum_items", ()) for t in (i.name, i.description)]
+    out += [("label", "", t) for kind, t in draw_all(scene) if kind == "label" and t]
+    return out
+
+
+def test_ui_text_is_us_english_and_names_no_cli_flags(ui_scene):
+    assert bpy.ops.radiosity.bake(tolerance=1e-3) == {"FINISHED"}     # the statistics labels too
+    texts = _ui_strings(ui_scene)
+    assert len(texts) > 100
+    bad = [t for t in texts if "colour" in t[2].lower() or " --" in t[2] or "=True" in t[2]]
+    assert not bad, bad
+
+
+def test_refusals_name_the_control(ui_scene):
+    with pytest.raises(RuntimeError, match="The attribute name is empty: type a name in Attribute"):
+        bpy.ops.radiosity.bake(attribute=" ")

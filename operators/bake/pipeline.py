@@ -9,6 +9,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import re
 import sys
 import time
 import uuid
@@ -163,8 +164,9 @@ def prepare(settings: BakeSettings, depsgraph=None, write_only=None, record=None
         desc = "; ".join(f"mesh {m!r} is shared by {', '.join(repr(o) for o in objs)}"
                          for m, objs in sorted(shared.items()))
         raise export_mod.ExportError(
-            f"linked duplicates: {desc}; they are lit differently but a mesh holds one attribute: "
-            "bake with single_user=True (--single-user) to give each its own mesh, or bake to new meshes")
+            f"Linked duplicates: {desc}; they are lit differently but a mesh holds one attribute: "
+            "turn on Single User to give each its own mesh, or Bake to New Meshes "
+            "(CLI: --single-user, --to-new-meshes)")
     ex.shared = shared
     t_export = time.perf_counter() - t0
     prep = Prepared(settings, options, ex, left_edit, t0, t_export, None, dict(record or {}))
@@ -355,3 +357,21 @@ def write_report(path, report):
             json.dump(report, f, indent=1)
             f.write("\n")
     atomic_write(path, w, ".json")
+
+
+_NAMES = re.compile(r"'[^']*'|\"[^\"]*\"|\([^()]*\)|-?\d[\d.,e+-]*")
+
+
+def collapse_warnings(warnings, keep=1):
+    """The Info editor's lines for `warnings`: warnings that differ only in quoted
+    names and numbers (one per texture-averaged material, say) become the first
+    `keep` of them and one summary line with the count; the report keeps them all."""
+    groups = {}
+    for w in warnings:
+        groups.setdefault(_NAMES.sub("#", w), []).append(w)
+    out = []
+    for ws in groups.values():
+        out += ws[:keep]
+        if len(ws) > keep:
+            out.append(f"Radiosity: {len(ws) - keep} more warning(s) like the one above")
+    return out

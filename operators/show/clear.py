@@ -48,19 +48,19 @@ def clear_scene(scene):
 
 
 class RADIOSITY_OT_clear(bpy.types.Operator):
-    """Remove the colour attributes and objects the radiosity bake and its views wrote"""
+    """Remove the color attributes and objects the radiosity bake and its views wrote"""
     bl_idname = "radiosity.clear"
     bl_label = "Clear Radiosity"
     bl_options = {"REGISTER", "UNDO"}
 
     @classmethod
     def poll(cls, context):
-        return context.scene is not None and state.ACTIVE.get(context.scene.name) is None
+        return state.allow(cls, state.running_refusal(context.scene))
 
     def execute(self, context):
         edit = state.edit_mode_objects(context.scene)
         if edit:
-            self.report({"ERROR"}, "leave Edit Mode first: " + ", ".join(edit))
+            self.report({"ERROR"}, "Leave Edit Mode first: " + ", ".join(edit))
             return {"CANCELLED"}
         n_attr, n_obj = clear_scene(context.scene)
         state.SESSIONS.pop(context.scene.name, None)
