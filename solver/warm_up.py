@@ -9,6 +9,8 @@ from .geometry.elements import build_elements
 from .geometry.visibility import Visibility
 from .scenes import cornell_box, to_arrays
 from .transport import kernels
+from .options import SolveOptions
+from .solve import Solver
 from .transport.formfactor import FormFactors
 
 
@@ -20,3 +22,8 @@ def warm_up():
     el = build_elements(arr)
     vis = Visibility(arr.vertices[arr.triangles], threads=1)
     FormFactors(el, vis, cache_memory_mb=0).exercise_kernels()
+    # and the corners' final gather (transport/corners.py), whose point factors
+    # take arrays of their own shapes
+    s = Solver(arr, SolveOptions(method="gathering", max_steps=1, threads=1))
+    s.advance()
+    s.result(corners=True)

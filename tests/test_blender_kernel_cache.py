@@ -72,4 +72,4 @@ def test_background_registration_compiles_once_and_the_first_bake_only_loads(tmp
     assert "compiled the form-factor kernels" not in out, out      # warm cache: nothing at registration
     ran = {n for n, h in again["hits"].items() if h}
     assert ran, again
-    assert all(m == 0 for m in again["misses"].values()), again["misses"]   # nothing compiled in the bake
+    assert all(m == 0 for m in again["misses"].values()), {k: v for k, v in again["misses"].items() if v}   # nothing compiled in the bake
