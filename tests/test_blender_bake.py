@@ -99,7 +99,12 @@ def test_export_modifiers_instances_and_hidden():
     ex = export.export_scene()
     assert len(ex.objects) == 2                       # hidden plane skipped
     assert ex.stats["triangles"] == 2 * 24 * 2        # subdivided: 24 quads per cube
-    assert not ex.objects[0].writable and "topology" in ex.objects[0].reason
+    # written on the original mesh's corners (origins.py): each takes an evaluated corner
+    om = ex.objects[0]
+    assert om.writable and om.corners is not None and om.corners.nearest == 0
+    assert om.corners.corners == len(cube.data.loops) == 24
+    assert om.corners.source.max() < om.n_loops == 96
+    assert not any(a.name.startswith(".radiosity_origin") for a in cube.data.attributes)
     np.testing.assert_allclose(ex.arrays.face_emission.max(0), math.pi * 2.0)
     assert ex.arrays.face_two_sided.all()
     assert twin.name in {m.name for m in ex.objects}

@@ -126,20 +126,28 @@ def test_hidden_user_of_a_shared_mesh_keeps_the_original():
 
 # --------------------------------------------------------------------------- modifiers, edit mode, libraries
 
-def test_modifiers_written_where_topology_matches():
+def test_modifiers_written_on_the_original_corners():
+    """Displace keeps the topology, Subdivision changes it: both are written on
+    their own mesh's corners. Remesh keeps no trace of the original faces: not
+    written, named in the warnings; bake to new meshes still writes it."""
     bpy.ops.mesh.primitive_grid_add(x_subdivisions=4, y_subdivisions=4, size=2.0)
     grid = bpy.context.object
     grid.modifiers.new("d", "DISPLACE").strength = 0.1         # moves vertices, same topology
     bpy.ops.mesh.primitive_plane_add(size=1.0, location=(3, 0, 0))
     sub = bpy.context.object
-    sub.modifiers.new("s", "SUBSURF").levels = 1             # new topology
+    sub.modifiers.new("s", "SUBSURF").levels = 1             # new topology, traced back
+    bpy.ops.mesh.primitive_cube_add(size=1.0, location=(-3, 0, 0))
+    rem = bpy.context.object
+    rem.modifiers.new("r", "REMESH")                         # new topology, no trace
     point_light((1.5, 0, 2))
     out = pipeline.run_bake(BakeSettings(method="exact"))
-    assert out.written == [grid.name]
-    assert any(sub.name in w and "topology" in w for w in out.warnings)
+    assert sorted(out.written) == sorted([grid.name, sub.name])
+    assert any(rem.name in w and "no trace" in w for w in out.warnings)
     assert attribute(grid)[:, :3].min() > 0
+    assert len(attribute(sub)) == 4 and attribute(sub)[:, :3].min() > 0
+    assert out.report["scene"]["modifier_corners"] == {sub.name: {"corners": 4, "nearest": 0}}
     out = pipeline.run_bake(BakeSettings(method="exact", to_new_meshes=True))
-    assert f"{sub.name}.radiosity" in out.written
+    assert f"{sub.name}.radiosity" in out.written and f"{rem.name}.radiosity" in out.written
 
 
 def test_edit_mode_is_left_and_edits_are_kept():

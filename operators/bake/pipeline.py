@@ -278,6 +278,11 @@ def _report(prep, result, written, single, warnings, t_write):
             **ex.stats,
             "elements": int(result.elements.n),
             "degenerate_triangles": ex.degenerate + int(result.stats.get("degenerate_triangles", 0)),
+            # objects whose modifiers changed the topology, written on their own corners:
+            # corners that lost their counterpart (merged away) and took the nearest value
+            "modifier_corners": {om.name: {"corners": om.corners.corners,
+                                           "nearest": om.corners.nearest}
+                                 for om in ex.objects if om.corners is not None and om.name in written},
             "written": written,
             "single_user": single,
             "left_edit_mode": prep.left_edit,

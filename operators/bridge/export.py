@@ -32,9 +32,15 @@ What is read
   ``power = P * c``; a sun's ``strength`` is the irradiance (W/m^2) times colour;
   an area light of power P emits ``P * c`` from its world-space polygon (square,
   rectangle; disk and ellipse as 16-gons) along its local -Z axis.
+* Objects whose modifiers change the topology (Subdivision Surface, Bevel,
+  Solidify, Array, Mirror, Weld, ...) are written on their original mesh's
+  corners, as Cycles does: ``ObjectMap.corners`` says which evaluated corner
+  each original corner takes its value from (operators/bridge/origins.py; the
+  origin attributes are on the original meshes only while the scene is read).
 * Objects not written back (``ObjectMap.writable`` False, with the reason):
-  instances, non-mesh objects, modifiers that change the topology, and
-  library-linked (read-only) meshes. They still take part in the light transport.
+  instances, non-mesh objects, modifiers that keep no trace of the original
+  faces (Remesh), and library-linked (read-only) meshes. They still take part
+  in the light transport.
   Meshes shared by several objects are listed in ``Export.shared`` for the
   pipeline to refuse or make single-user.
 """
@@ -48,6 +54,7 @@ import bpy
 import numpy as np
 
 from ...solver.scene import AreaLight, PointLight, SceneArrays, SpotLight, SunLight
+from . import origins
 from .materials import read_material
 from .topology import mesh_arrays, open_polygons, same_topology, split_flat
 
@@ -85,6 +92,7 @@ class ObjectMap:
     writable: bool = True      # can the attribute go onto the original mesh?
     reason: str = ""           # why not, when not writable
     receiver: bool = True      # gets elements (receivers = SELECTED: only selected objects)
+    corners: object = None     # origins.CornerMap when the modifiers change the topology
 
 
 @dataclass
@@ -94,6 +102,7 @@ class Export:
     warnings: list = field(default_factory=list)
     seconds: float = 0.0
     degenerate: int = 0                              # zero-area triangles skipped here
+    nearest_corners: dict = field(default_factory=dict)  # object -> corners without counterpart
     shared: dict = field(default_factory=dict)       # mesh -> objects sharing it (written ones)
 
     @property
@@ -199,6 +208,18 @@ def export_scene(depsgraph=None, *, require_light: bool = True, receivers: str =
     t0 = time.perf_counter()
     if depsgraph is None:
         depsgraph = bpy.context.evaluated_depsgraph_get()
+    # The origin attributes ride through the modifier stacks only for this read.
+    tagged = origins.tag_scene(depsgraph.view_layer.objects)
+    try:
+        if tagged:
+            depsgraph.update()
+        return _export(depsgraph, t0, require_light, receivers, two_sided)
+    finally:
+        for mesh in tagged:
+            origins.untag(mesh)
+
+
+def _export(depsgraph, t0, require_light, receivers, two_sided) -> Export:
     warnings: list[str] = []
     seen = set()
 
@@ -220,6 +241,7 @@ def export_scene(depsgraph=None, *, require_light: bool = True, receivers: str =
     lights = []
     voff = foff = toff = 0
     degenerate = 0
+    nearest: dict = {}
 
     for inst in depsgraph.object_instances:
         ob = inst.object
@@ -239,8 +261,12 @@ def export_scene(depsgraph=None, *, require_light: bool = True, receivers: str =
             mesh = None
         if mesh is None:
             continue
+        orig = ob.original
+        orig_mesh = orig.data if orig.type == "MESH" else None
         try:
             topo = mesh_arrays(mesh)
+            same = orig_mesh is not None and same_topology(orig_mesh, topo["n_loops"], topo["ls"])
+            tags = None if same or inst.is_instance or orig_mesh is None else origins.read_tags(mesh)
         finally:
             ob.to_mesh_clear()
         co, tv, tl, tp, mi, ls = (topo[k] for k in ("co", "tv", "tl", "tp", "mi", "ls"))
@@ -272,22 +298,30 @@ def export_scene(depsgraph=None, *, require_light: bool = True, receivers: str =
         f_rho = np.array([t[0] for t in table])[slot]
         f_em = np.array([t[1] for t in table])[slot]
 
-        orig = ob.original
         chooser = inst.parent.original if inst.is_instance and inst.parent else orig
         receiver = receivers == "ALL" or chooser.select_get()
-        orig_mesh = orig.data if orig.type == "MESH" else None
-        writable, reason = True, ""
+        writable, reason, cmap = True, "", None
         if not receiver:
             writable, reason = False, "not a receiver (receivers = SELECTED)"
         elif inst.is_instance:
             writable, reason = False, "it is an instance (write-back goes to real objects only)"
         elif orig_mesh is None:
             writable, reason = False, f"it is a {orig.type.lower()}, not a mesh"
-        elif not same_topology(orig_mesh, topo["n_loops"], ls):
-            writable, reason = False, "its modifiers change the topology (use bake to new meshes)"
-        else:
-            reason = _read_only(orig, orig_mesh)
-            writable = not reason
+        elif _read_only(orig, orig_mesh):
+            writable, reason = False, _read_only(orig, orig_mesh)
+        elif not same:
+            # Modifiers changed the topology: each original corner takes the value
+            # of the evaluated corner that came from it (origins.py).
+            if tags is not None:
+                cmap = origins.corner_map(orig_mesh, tags[0], tags[1], ls, tl, topo["n_loops"])
+            if cmap is None:
+                writable, reason = False, ("its modifiers keep no trace of the original faces "
+                                           "(e.g. Remesh; use bake to new meshes)")
+            elif cmap.nearest:
+                nearest[orig.name] = cmap.nearest
+                warn(f"object {orig.name!r}: {cmap.nearest} of {cmap.corners} corner(s) have no "
+                     "counterpart after its modifiers (merged away, e.g. by Weld); they take the "
+                     "nearest baked value of their face")
 
         verts.append(wco)
         tris.append(tv.astype(np.int64) + voff)
@@ -302,7 +336,7 @@ def export_scene(depsgraph=None, *, require_light: bool = True, receivers: str =
             loops=tl.astype(np.int64), n_loops=topo["n_loops"],
             material_names=[mt.original.name if mt is not None else "" for mt in mats],
             face_slot=slot.astype(np.int64), is_instance=bool(inst.is_instance),
-            writable=writable, reason=reason, receiver=bool(receiver)))
+            writable=writable, reason=reason, receiver=bool(receiver), corners=cmap))
         voff += len(wco)
         foff += len(mi)
         toff += len(tv)
@@ -337,7 +371,7 @@ def export_scene(depsgraph=None, *, require_light: bool = True, receivers: str =
     if require_light and not arrays.has_light():
         raise ExportError("no light: no emissive material and no light with power in the scene")
     return Export(arrays, maps, warnings, time.perf_counter() - t0, degenerate=degenerate,
-                  shared=_shared_meshes(maps))
+                  shared=_shared_meshes(maps), nearest_corners=nearest)
 
 
 def _shared_meshes(maps) -> dict:

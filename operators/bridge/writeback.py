@@ -44,7 +44,8 @@ class Planned:
 
 
 def plan_corner_colours(export, result, smooth: bool = True):
-    """Per writable object, RGBA per loop of its original mesh.
+    """Per writable object, RGBA per loop of its original mesh (through
+    ObjectMap.corners when its modifiers changed the topology).
 
     Returns (planned list, skipped list of 'object: reason' strings)."""
     ce = corner_exitance(result, smooth) / math.pi              # (T,3,3) radiance
@@ -64,6 +65,10 @@ def plan_corner_colours(export, result, smooth: bool = True):
         np.add.at(cnt, loops, 1.0)
         rgba = np.ones((om.n_loops, 4), np.float32)
         rgba[:, :3] = acc / np.maximum(cnt, 1.0)[:, None]
+        if om.corners is not None:
+            # Modifiers changed the topology: the original corners take the values
+            # of the evaluated corners they came from (origins.py).
+            rgba = rgba[om.corners.source]
         planned.append(Planned(om.name, om.mesh_name, rgba.reshape(-1)))
     if not planned:
         raise WritebackError("nothing to write: " + ("; ".join(skipped) or "no objects")
