@@ -1,0 +1,198 @@
+"""Objects whose modifiers change the topology are written on their own mesh's
+corners, as Cycles does (operators/bridge/origins.py): Subdivision Surface,
+Bevel, Mirror, Array, Solidify, Weld.
+
+Fast tests: every original corner written (an emitter with a black base stores
+its emission exactly, so an unwritten or wrongly taken corner shows), the
+user's mesh unchanged, Weld's merged corners counted. Slow tests: Cycles'
+COMBINED bake of the same object into a colour attribute of the same mesh.
+"""
+import math
+
+import numpy as np
+import pytest
+
+bpy = pytest.importorskip("bpy")
+
+import mathutils  # noqa: E402
+
+from blender_helpers import area_mean, attribute  # noqa: E402
+
+from interleaved_radiosity.operators.bake import pipeline  # noqa: E402
+from interleaved_radiosity.operators.bake.settings import BakeSettings  # noqa: E402
+from interleaved_radiosity.operators.bridge import build, oracle, origins  # noqa: E402
+
+# (modifier, settings); render levels = viewport levels, so Cycles' render
+# depsgraph and the add-on's viewport one see the same mesh.
+MODIFIERS = {
+    "subsurf1": ("SUBSURF", dict(levels=1, render_levels=1)),
+    "subsurf2": ("SUBSURF", dict(levels=2, render_levels=2)),
+    "bevel": ("BEVEL", dict(width=0.1, segments=2)),
+    "mirror": ("MIRROR", {}),
+    "array": ("ARRAY", dict(count=3, relative_offset_displace=(1.6, 0.0, 0.0))),
+    "solidify": ("SOLIDIFY", dict(thickness=0.1)),
+    "weld": ("WELD", dict(merge_threshold=0.05)),
+}
+
+
+@pytest.fixture(autouse=True)
+def fresh_file():
+    bpy.ops.wm.read_homefile(use_empty=True)
+    build.black_world(bpy.context.scene)
+    yield
+    bpy.ops.wm.read_homefile(use_empty=True)
+
+
+def modified_object(case, material):
+    """A unit cube (Solidify: a tilted open grid; Mirror: a cube off the mirror
+    plane; Weld: a cube with one corner doubled 1 cm away) with the modifier."""
+    kind, settings = MODIFIERS[case]
+    if case == "solidify":
+        bpy.ops.mesh.primitive_grid_add(x_subdivisions=3, y_subdivisions=3, size=1.5, rotation=(0.4, 0.2, 0.0))
+    else:
+        bpy.ops.mesh.primitive_cube_add(size=1.0)
+    ob = bpy.context.object
+    if case == "mirror":
+        ob.data.transform(mathutils.Matrix.Translation((0.8, 0.0, 0.0)))   # halves 0.6 apart
+    if case == "weld":
+        _double_a_corner(ob.data)
+    ob.data.materials.append(material)
+    mod = ob.modifiers.new(case, kind)
+    for key, value in settings.items():
+        setattr(mod, key, value)
+    return ob
+
+
+def _double_a_corner(mesh):
+    """Give the top face a fifth corner 1 cm from one of its own: Weld merges it."""
+    top = max(mesh.polygons, key=lambda p: p.center.z)
+    verts = [tuple(mesh.vertices[v].co) for v in range(len(mesh.vertices))]
+    faces = [list(p.vertices) for p in mesh.polygons]
+    a, b = top.vertices[0], top.vertices[1]
+    p = mathutils.Vector(verts[a]) + 0.01 * (mathutils.Vector(verts[b]) - mathutils.Vector(verts[a]))
+    verts.append(tuple(p))
+    f = faces[top.index]
+    f.insert(f.index(a) + 1, len(verts) - 1)
+    mesh.clear_geometry()
+    mesh.from_pydata(verts, [], faces)
+    mesh.update()
+
+
+def topology(mesh):
+    lv = np.empty(len(mesh.loops), np.int32)
+    mesh.loops.foreach_get("vertex_index", lv)
+    ls = np.empty(len(mesh.polygons), np.int32)
+    mesh.polygons.foreach_get("loop_start", ls)
+    co = np.empty(len(mesh.vertices) * 3, np.float32)
+    mesh.vertices.foreach_get("co", co)
+    return lv, ls, co, len(mesh.edges), sorted(a.name for a in mesh.attributes)
+
+
+EMISSION = (0.3, 0.6, 0.9)
+STRENGTH = 2.0
+
+
+@pytest.mark.parametrize("case", sorted(MODIFIERS))
+def test_every_original_corner_is_written(case):
+    """A black emitter stores strength x colour at every corner: no corner left at
+    zero or at a default, none taken from another object or the light's back."""
+    ob = modified_object(case, build.principled_material("Lamp", (0, 0, 0), EMISSION, STRENGTH))
+    before = topology(ob.data)
+    out = pipeline.run_bake(BakeSettings(method="exact"))
+    assert out.written == [ob.name]
+    c = attribute(ob)
+    assert len(c) == len(ob.data.loops)
+    np.testing.assert_allclose(c, np.broadcast_to((*np.multiply(EMISSION, STRENGTH), 1.0), c.shape), rtol=1e-5)
+    info = out.report["scene"]["modifier_corners"][ob.name]
+    assert info["corners"] == len(ob.data.loops)
+    assert info["nearest"] == (1 if case == "weld" else 0)
+    # The user's mesh: same vertices, faces and corners; only the bake's attribute added.
+    after = topology(ob.data)
+    for x, y in zip(before[:3], after[:3]):
+        np.testing.assert_array_equal(x, y)
+    assert before[3] == after[3]
+    assert after[4] == sorted(before[4] + ["Radiosity"])
+    assert not any(a.name.startswith(".radiosity_origin") for a in ob.data.attributes)
+
+
+def test_weld_merged_corner_takes_its_faces_nearest_value():
+    """The doubled corner is merged away: it takes the value of the surviving
+    corner 1 cm off on the same face, and the warning counts it."""
+    ob = modified_object("weld", build.principled_material("Grey", (0.6, 0.6, 0.6)))
+    two_suns()
+    out = pipeline.run_bake(BakeSettings(method="exact"))
+    assert any(ob.name in w and "1 of 25 corner(s)" in w for w in out.warnings)
+    top = max(ob.data.polygons, key=lambda p: p.center.z)
+    c = attribute(ob)[list(top.loop_indices), :3]
+    assert c.min() > 0
+    np.testing.assert_allclose(c, np.broadcast_to(c[0], c.shape), rtol=1e-6)   # a flat, evenly lit face
+    assert not np.allclose(attribute(ob)[:, :3], c[0])                          # other faces differ
+
+
+def test_mirror_and_array_take_the_first_copy():
+    """Cycles' rule (first triangle wins): the original corners show the
+    unmirrored half / the first copy, not a later one lit differently."""
+    from interleaved_radiosity.operators.bridge import export
+    ob = modified_object("array", build.principled_material("Grey", (0.6, 0.6, 0.6)))
+    two_suns()
+    ex = export.export_scene()
+    om = ex.objects[0]
+    assert om.corners.source.max() < om.n_loops // 3          # all in the first of three copies
+    bpy.ops.wm.read_homefile(use_empty=True)
+    ob = modified_object("mirror", build.principled_material("Grey", (0.6, 0.6, 0.6)))
+    two_suns()
+    om = export.export_scene().objects[0]
+    assert om.corners.source.max() < om.n_loops // 2
+
+
+def test_origin_tags_left_off_when_the_export_fails():
+    """A failing export (no light) still takes the origin attributes off."""
+    from interleaved_radiosity.operators.bridge import export
+    ob = modified_object("subsurf1", build.principled_material("Grey", (0.6, 0.6, 0.6)))
+    with pytest.raises(export.ExportError):
+        export.export_scene()
+    assert not any(a.name.startswith(".radiosity_origin") for a in ob.data.attributes)
+    assert origins.ORIGIN_FACE.startswith(".")
+
+
+def two_suns():
+    """Two parallel lights (Cycles angle 0) that light each face of a cube
+    differently and cast no shadow across the 0.6 m gaps between copies:
+    towards (0.3, 0.2, 0.93) with 3 W/m^2 and (-0.15, -0.5, -0.85) with 1.5."""
+    for toward, energy in (((0.3, 0.2, 0.93), 3.0), ((-0.15, -0.5, -0.85), 1.5)):
+        bpy.ops.object.light_add(type="SUN")
+        sun = bpy.context.object
+        sun.rotation_euler = mathutils.Vector(toward).to_track_quat("Z", "Y").to_euler()
+        sun.data.energy, sun.data.angle = energy, 0.0
+
+
+CYCLES_CASES = ["subsurf1", "subsurf2", "bevel", "mirror", "array", "solidify"]
+MEAN_TOLERANCE = 0.03          # relative, object mean per channel
+CORNER_TOLERANCE = 0.06        # per corner, relative to the object's brightest Cycles corner
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("case", CYCLES_CASES)
+def test_modified_object_agrees_with_cycles(case):
+    """Same object, same mesh, Cycles' COMBINED bake (64 samples, ~0.02 s) to a
+    second colour attribute of the same corners.
+
+    Measured, object mean ours/Cycles - 1 and the largest per-corner gap (over
+    the brightest corner): subsurf1 -1.2% / 4.3%, subsurf2 +0.1% / 4.5%, bevel
+    -1.9% / 5.4%, mirror +1.3% / 3.6%, array +1.1% / 2.2%, solidify 0.0% / 0.0%.
+    The per-corner gaps are discretisation, not the mapping: a corner holds its
+    polygon's element (one normal for a non-planar subdivided or bevelled quad,
+    the mean over the face of the light bounced between Mirror's halves), Cycles
+    the radiance at the point with the first triangle's normal. With
+    max_element_size 0.1 the mirror's gap falls to 0.7% and subsurf2's to 2.7%
+    (bevel's faces are already smaller than that: unchanged)."""
+    ob = modified_object(case, build.principled_material("Grey", (0.6, 0.6, 0.6)))
+    two_suns()
+    pipeline.run_bake(BakeSettings(method="exact"))
+    oracle.cycles_bake([ob], "Cycles", samples=64, seed=1)
+    ours, ref = attribute(ob, "Radiosity")[:, :3], attribute(ob, "Cycles")[:, :3]
+    assert ref.min(initial=1.0) >= 0 and ref.max() > 0
+    rel = area_mean(ob, "Radiosity") / area_mean(ob, "Cycles") - 1
+    assert np.all(np.abs(rel) < MEAN_TOLERANCE), f"{case}: object mean ours/cycles - 1 = {rel}"
+    gap = np.abs(ours - ref).max(axis=1) / ref.max()
+    assert gap.max() < CORNER_TOLERANCE, f"{case}: per-corner gap up to {gap.max():.3f} (mean {gap.mean():.4f})"
