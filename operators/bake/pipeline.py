@@ -241,8 +241,9 @@ def finish(prep: Prepared, result, defer=None) -> BakeOutcome:
     if single:
         notes.append(f"made single-user (own copy of the mesh): {', '.join(single)}")
     notes += [f"not written yet (in Edit Mode): {n}" for n in deferred]
-    warnings = (list(prep.export.warnings) + [f"not written: {x}" for x in skipped]
-                + list(getattr(result, "warnings", [])) + notes)
+    # The solver's warnings start with a copy of the export's: each said once.
+    warnings = list(dict.fromkeys(list(prep.export.warnings) + [f"not written: {x}" for x in skipped]
+                                  + list(getattr(result, "warnings", [])) + notes))
     record = record_bake(written, s, result, **prep.record)
     report = _report(prep, result, written, single, warnings, t_write)
     report["baked"] = {n: record for n in written}

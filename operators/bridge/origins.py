@@ -189,17 +189,20 @@ def corner_map(orig_mesh, face_tag, corner_tag, eval_loop_start, eval_tri_loops,
     starts = np.concatenate([[0], np.cumsum(n)[:-1]])
     within = np.arange(len(pair_e)) - np.repeat(starts, n)
     pair_c = ls[f].astype(np.int64).repeat(n) + within
-    d = np.linalg.norm(corner_tag[pair_e].astype(np.float64) - co[lv[pair_c]], axis=1)
+    diff = corner_tag[pair_e] - co[lv[pair_c]]
+    d = np.einsum("ij,ij->i", diff, diff)                # squared distances (float32)
+    del diff
     # Each evaluated corner belongs to the corner of its face whose vertex is nearest,
     # if no farther than the face's own size (a face tag blended by a merge points nowhere).
+    loop_face = np.repeat(np.arange(P), tot)
     centre = np.zeros((P, 3))
-    np.add.at(centre, np.repeat(np.arange(P), tot), co[lv])
+    np.add.at(centre, loop_face, co[lv])
     centre /= np.maximum(tot, 1)[:, None]
     radius = np.zeros(P)
-    np.maximum.at(radius, np.repeat(np.arange(P), tot), np.linalg.norm(co[lv] - centre[np.repeat(np.arange(P), tot)], axis=1))
-    first, dmin = _segment_argmin(d, starts)
+    np.maximum.at(radius, loop_face, np.linalg.norm(co[lv] - centre[loop_face], axis=1))
+    first, _ = _segment_argmin(d, starts)
     owner = pair_c[first]
-    dist = d[first]
+    dist = np.sqrt(d[first].astype(np.float64))
     belongs = dist <= 2.0 * radius[f] + 1e-9
     scale = max(float(np.ptp(co, axis=0).max()) if len(co) else 0.0, 1e-30)
     tol = 1e-6 * scale
