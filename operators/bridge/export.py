@@ -1,4 +1,6 @@
-"""Evaluated Blender scene -> solver arrays (one way: nothing here changes the scene).
+"""Evaluated Blender scene -> solver arrays (one way: the scene comes out as it
+went in; the only change, the origin attributes of origins.py, lasts while the
+scene is read).
 
 What is read
 ------------
@@ -209,7 +211,9 @@ def export_scene(depsgraph=None, *, require_light: bool = True, receivers: str =
     if depsgraph is None:
         depsgraph = bpy.context.evaluated_depsgraph_get()
     # The origin attributes ride through the modifier stacks only for this read.
-    tagged = origins.tag_scene(depsgraph.view_layer.objects)
+    # (Only objects that can be written: visible and, for SELECTED, selected.)
+    tagged = origins.tag_scene(o for o in depsgraph.view_layer.objects
+                               if _render_visible(o) and (receivers == "ALL" or o.select_get()))
     try:
         if tagged:
             depsgraph.update()
