@@ -196,3 +196,72 @@ def test_modified_object_agrees_with_cycles(case):
     assert np.all(np.abs(rel) < MEAN_TOLERANCE), f"{case}: object mean ours/cycles - 1 = {rel}"
     gap = np.abs(ours - ref).max(axis=1) / ref.max()
     assert gap.max() < CORNER_TOLERANCE, f"{case}: per-corner gap up to {gap.max():.3f} (mean {gap.mean():.4f})"
+
+
+def test_boolean_and_geometry_nodes_stacks_are_written():
+    """Stacks beyond the six: a Boolean (the cutter's faces carry no origin and
+    give nothing) and a Geometry Nodes Subdivide Mesh; every corner written."""
+    lamp = build.principled_material("Lamp", (0, 0, 0), EMISSION, STRENGTH)
+    bpy.ops.mesh.primitive_cube_add(size=1.0)
+    cube = bpy.context.object
+    cube.data.materials.append(lamp)
+    bpy.ops.mesh.primitive_cylinder_add(radius=0.2, depth=3.0)
+    cutter = bpy.context.object
+    cutter.hide_render = True
+    cube.modifiers.new("b", "BOOLEAN").object = cutter
+    bpy.ops.mesh.primitive_cube_add(size=1.0, location=(3, 0, 0))
+    gn = bpy.context.object
+    gn.data.materials.append(lamp)
+    tree = bpy.data.node_groups.new("Subdivide", "GeometryNodeTree")
+    tree.interface.new_socket("Geometry", in_out="INPUT", socket_type="NodeSocketGeometry")
+    tree.interface.new_socket("Geometry", in_out="OUTPUT", socket_type="NodeSocketGeometry")
+    a, b = tree.nodes.new("NodeGroupInput"), tree.nodes.new("NodeGroupOutput")
+    sub = tree.nodes.new("GeometryNodeSubdivideMesh")
+    sub.inputs["Level"].default_value = 2
+    tree.links.new(a.outputs[0], sub.inputs[0])
+    tree.links.new(sub.outputs[0], b.inputs[0])
+    gn.modifiers.new("g", "NODES").node_group = tree
+    out = pipeline.run_bake(BakeSettings(method="exact"))
+    assert sorted(out.written) == sorted([cube.name, gn.name])
+    for ob in (cube, gn):
+        c = attribute(ob)
+        assert len(c) == 24
+        np.testing.assert_allclose(c[:, :3], np.broadcast_to(np.multiply(EMISSION, STRENGTH), (24, 3)), rtol=1e-5)
+        assert out.report["scene"]["modifier_corners"][ob.name] == {"corners": 24, "nearest": 0}
+
+
+def test_instances_and_linked_objects_with_modifiers_stay_unwritten(tmp_path):
+    """A collection instance of a subdivided cube and a library-linked subdivided
+    cube light the scene but are not written; the warnings name both."""
+    lib = tmp_path / "lib.blend"
+    bpy.ops.mesh.primitive_cube_add(size=1.0)
+    linked = bpy.context.object
+    linked.name = "Linked"
+    linked.modifiers.new("s", "SUBSURF").levels = 1
+    bpy.ops.wm.save_as_mainfile(filepath=str(lib), check_existing=False)
+    bpy.ops.wm.read_homefile(use_empty=True)
+    build.black_world(bpy.context.scene)
+    with bpy.data.libraries.load(str(lib), link=True) as (src, dst):
+        dst.objects = ["Linked"]
+    bpy.context.scene.collection.objects.link(dst.objects[0])
+    coll = bpy.data.collections.new("Source")
+    bpy.ops.mesh.primitive_cube_add(size=1.0, location=(0, 3, 0))
+    source = bpy.context.object
+    source.name = "Source"
+    source.modifiers.new("s", "SUBSURF").levels = 1
+    coll.objects.link(source)
+    bpy.context.scene.collection.objects.unlink(source)
+    inst = bpy.data.objects.new("Instancer", None)
+    inst.instance_type, inst.instance_collection = "COLLECTION", coll
+    inst.location = (3, 0, 0)
+    bpy.context.scene.collection.objects.link(inst)
+    bpy.ops.mesh.primitive_plane_add(size=8.0, location=(0, 0, -1))
+    floor = bpy.context.object
+    two_suns()
+    bpy.context.view_layer.update()
+    out = pipeline.run_bake(BakeSettings(method="exact"))
+    assert out.written == [floor.name]
+    assert any("Linked" in w and "library" in w for w in out.warnings)
+    assert any("Source" in w and "instance" in w for w in out.warnings)
+    assert "Radiosity" not in source.data.color_attributes
+    assert not any(a.name.startswith(".radiosity_origin") for a in source.data.attributes)

@@ -111,11 +111,28 @@ def untag(mesh) -> None:
         pass
 
 
+# Modifiers that only move vertices or change data on them: a stack of these
+# alone keeps the topology, and its object is written directly (no tags needed).
+KEEPS_TOPOLOGY = frozenset({
+    "ARMATURE", "CAST", "CURVE", "DISPLACE", "HOOK", "LAPLACIANDEFORM", "LAPLACIANSMOOTH",
+    "LATTICE", "MESH_DEFORM", "SHRINKWRAP", "SIMPLE_DEFORM", "SMOOTH", "CORRECTIVE_SMOOTH",
+    "SURFACE_DEFORM", "WARP", "WAVE", "MESH_CACHE", "MESH_SEQUENCE_CACHE", "NORMAL_EDIT",
+    "WEIGHTED_NORMAL", "UV_PROJECT", "UV_WARP", "VERTEX_WEIGHT_EDIT", "VERTEX_WEIGHT_MIX",
+    "VERTEX_WEIGHT_PROXIMITY", "DATA_TRANSFER", "VOLUME_DISPLACE",
+})
+
+
+def _may_change_topology(ob) -> bool:
+    return any((m.show_viewport or m.show_render) and m.type not in KEEPS_TOPOLOGY
+               for m in ob.modifiers)
+
+
 def tag_scene(objects) -> list:
-    """Tag the meshes of the mesh objects that have modifiers; the meshes tagged."""
+    """Tag the meshes of the mesh objects whose modifiers may change the topology;
+    the meshes tagged."""
     done, out = set(), []
     for ob in objects:
-        if ob.type != "MESH" or not len(ob.modifiers) or ob.data is None:
+        if ob.type != "MESH" or ob.data is None or not _may_change_topology(ob):
             continue
         mesh = ob.data
         key = mesh.name_full
