@@ -317,7 +317,7 @@ def _export(depsgraph, t0, require_light, receivers, two_sided) -> Export:
             # Modifiers changed the topology: each original corner takes the value
             # of the evaluated corner that came from it (origins.py).
             if tags is not None:
-                cmap = origins.corner_map(orig_mesh, tags[0], tags[1], ls, tl, topo["n_loops"])
+                cmap = origins.corner_map(orig_mesh, tags[0], tags[1], ls, tl, topo["loop_vert"])
             if cmap is None:
                 writable, reason = False, ("its modifiers keep no trace of the original faces "
                                            "(e.g. Remesh; use bake to new meshes)")

@@ -31,9 +31,12 @@ the evaluated mesh).
 
 Mapping (`corner_map`): each evaluated corner on a face tagged f belongs to the
 corner of original face f whose vertex is nearest to its tag. An original corner
-takes the value of the evaluated corner nearest to it among those that belong
-to it, the first in loop-triangle order among equals (Cycles' rule: an Array's
-first copy, a Mirror's unmirrored half, Solidify's original side). An original
+takes the value of one of the evaluated corners that belong to it: a copy of it
+(tag = its position: Subdivision's coarse corners, Array's and Mirror's copies,
+Solidify's sides), else a corner of the evaluated face that keeps most of the
+original face (Bevel's shrunk face rather than its corner patches), else the
+nearest; the first in loop-triangle order among equals (Cycles' rule: an
+Array's first copy, a Mirror's unmirrored half, Solidify's original side). An original
 corner that none belongs to (merged away by Weld, collapsed by Decimate) takes
 the nearest evaluated corner of its face; one whose face is gone entirely takes
 a mapped corner at the same vertex, else at the nearest vertex through the
@@ -179,7 +182,7 @@ def _segment_argmin(keys, starts):
     return first, mins
 
 
-def corner_map(orig_mesh, face_tag, corner_tag, eval_loop_start, eval_tri_loops, n_eval_loops):
+def corner_map(orig_mesh, face_tag, corner_tag, eval_loop_start, eval_tri_loops, eval_loop_vert):
     """The CornerMap of one object, or None when no evaluated corner traces back.
 
     `eval_tri_loops`: (T,3) evaluated loop of each exported triangle corner
@@ -187,6 +190,7 @@ def corner_map(orig_mesh, face_tag, corner_tag, eval_loop_start, eval_tri_loops,
     can give it, and the triangle order decides among equals."""
     ls, tot, lv, co = _buffers(orig_mesh)
     P, L = len(ls), len(lv)
+    n_eval_loops = len(eval_loop_vert)
     if P == 0 or L == 0:
         return None
     big = np.iinfo(np.int64).max
@@ -224,21 +228,28 @@ def corner_map(orig_mesh, face_tag, corner_tag, eval_loop_start, eval_tri_loops,
     scale = max(float(np.ptp(co, axis=0).max()) if len(co) else 0.0, 1e-30)
     tol = 1e-6 * scale
     source = np.full(L, -1, np.int64)
-    # Per original corner: the nearest of the corners that belong to it, the
-    # first in triangle order among those as near (within float noise).
+    # Per original corner, among the evaluated corners that belong to it: one
+    # whose tag is the original position itself (a copied corner: Subdivision's
+    # coarse corners, Array's and Mirror's copies), else one on the evaluated
+    # face that keeps most of the original face's corners (Bevel's shrunk face,
+    # not its corner patches), else the nearest; the first in triangle order
+    # among equals (Cycles' rule).
     cand = np.nonzero(belongs)[0]
     if len(cand):
-        o, dd, rr, ee = owner[cand], dist[cand], rank[E[cand]], E[cand]
-        best = np.full(L, np.inf)
-        np.minimum.at(best, o, dd)
-        near = dd <= best[o] + tol
-        o, rr, ee = o[near], rr[near], ee[near]
-        order = np.lexsort((rr, o))
+        eval_face = np.repeat(np.arange(len(eval_tot)), eval_tot)[E[cand]]
+        o = owner[cand]
+        keys = np.unique(np.stack([eval_face, o], 1), axis=0)
+        cover = np.bincount(keys[:, 0], minlength=len(eval_tot))[eval_face]
+        dd, rr, ee = dist[cand], rank[E[cand]], E[cand]
+        copied = dd <= tol
+        order = np.lexsort((rr, np.where(copied, 0.0, dd), -cover, ~copied, o))
         o, ee = o[order], ee[order]
         head = np.ones(len(o), bool)
         head[1:] = o[1:] != o[:-1]
         source[o[head]] = ee[head]
     exact = source >= 0
+    if exact.any():
+        _first_at_vertex(source, exact, lf, E, rank, np.asarray(eval_loop_vert, np.int64), ls, tot)
     # No counterpart: the nearest evaluated corner of the same face (any pair with that corner).
     miss_pairs = ~exact[pair_c]
     if miss_pairs.any():
@@ -254,6 +265,26 @@ def corner_map(orig_mesh, face_tag, corner_tag, eval_loop_start, eval_tri_loops,
     if (source < 0).any():
         source[source < 0] = source[source >= 0][0]
     return CornerMap(source, int(L - exact.sum()))
+
+
+def _first_at_vertex(source, which, lf, E, rank, eval_loop_vert, ls, tot):
+    """At the evaluated vertex chosen for each original corner, the first corner in
+    triangle order on a face from the same original face: where several evaluated
+    faces meet there (Bevel's shrunk face and corner patch), Cycles' first
+    triangle wins."""
+    P = len(ls)
+    key_e = eval_loop_vert[E] * P + lf[E]
+    order = np.lexsort((rank[E], key_e))
+    key_s, loop_s = key_e[order], E[order]
+    head = np.ones(len(key_s), bool)
+    head[1:] = key_s[1:] != key_s[:-1]
+    key_s, loop_s = key_s[head], loop_s[head]
+    c = np.nonzero(which)[0]
+    face_c = np.repeat(np.arange(P), tot)[c]
+    want = eval_loop_vert[source[c]] * P + face_c
+    at = np.searchsorted(key_s, want)
+    ok = (at < len(key_s)) & (key_s[np.minimum(at, len(key_s) - 1)] == want)
+    source[c[ok]] = loop_s[at[ok]]
 
 
 def _spread(source, ls, tot, lv, n_verts):
