@@ -265,3 +265,51 @@ def test_instances_and_linked_objects_with_modifiers_stay_unwritten(tmp_path):
     assert any("Source" in w and "instance" in w for w in out.warnings)
     assert "Radiosity" not in source.data.color_attributes
     assert not any(a.name.startswith(".radiosity_origin") for a in source.data.attributes)
+
+
+def _geometry_emitter(output, offset):
+    """An emission shader whose colour is the shading point's position or normal
+    (+ offset, keeping it positive): a Cycles bake then says where it sampled."""
+    mat = bpy.data.materials.new(f"Probe{output}")
+    if bpy.app.version < (5, 0, 0):            # always on from 5.0
+        mat.use_nodes = True
+    nodes, links = mat.node_tree.nodes, mat.node_tree.links
+    nodes.clear()
+    out, em = nodes.new("ShaderNodeOutputMaterial"), nodes.new("ShaderNodeEmission")
+    geo, add = nodes.new("ShaderNodeNewGeometry"), nodes.new("ShaderNodeVectorMath")
+    add.operation = "ADD"
+    add.inputs[1].default_value = (offset, offset, offset)
+    links.new(geo.outputs[output], add.inputs[0])
+    links.new(add.outputs[0], em.inputs["Color"])
+    links.new(em.outputs[0], out.inputs["Surface"])
+    return mat
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("case", CYCLES_CASES)
+def test_each_corner_comes_from_the_point_and_triangle_cycles_uses(case):
+    """The mapping itself, against Cycles: Cycles bakes the position and the
+    normal of the point it samples for each original corner (1 sample, emission
+    only); ours must take its value from that evaluated vertex, and from the
+    triangle with that normal (Bevel: several faces meet there, the first
+    triangle from the same original face wins). Measured: every corner, all six."""
+    from interleaved_radiosity.operators.bridge import export
+    ob = modified_object(case, build.principled_material("Lamp", (0, 0, 0), (1, 1, 1), 1.0))
+    om = export.export_scene().objects[0]
+    mesh = ob.evaluated_get(bpy.context.evaluated_depsgraph_get()).to_mesh()
+    mesh.calc_loop_triangles()
+    mw, rot = ob.matrix_world, ob.matrix_world.to_3x3()
+    tri_normal = {}
+    for t in reversed(mesh.loop_triangles):            # first triangle of each corner
+        for loop in t.loops:
+            tri_normal[loop] = (rot @ t.normal).normalized()
+    point = np.array([mw @ mesh.vertices[mesh.loops[loop].vertex_index].co for loop in om.corners.source])
+    normal = np.array([tri_normal[loop] for loop in om.corners.source])
+    ob.evaluated_get(bpy.context.evaluated_depsgraph_get()).to_mesh_clear()
+    seen = {}
+    for output, offset in (("Position", 10.0), ("Normal", 2.0)):
+        ob.data.materials[0] = _geometry_emitter(output, offset)
+        oracle.cycles_bake([ob], output, samples=1, seed=1)
+        seen[output] = attribute(ob, output)[:, :3] - offset
+    np.testing.assert_allclose(point, seen["Position"], atol=1e-3)
+    np.testing.assert_allclose(normal, seen["Normal"], atol=1e-3)
