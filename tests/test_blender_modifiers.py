@@ -179,7 +179,7 @@ def test_modified_object_agrees_with_cycles(case):
 
     Measured, object mean ours/Cycles - 1 and the largest per-corner gap (over
     the brightest corner): subsurf1 -1.2% / 4.3%, subsurf2 +0.1% / 4.5%, bevel
-    -1.9% / 5.4%, mirror +1.3% / 3.6%, array +1.1% / 2.2%, solidify 0.0% / 0.0%.
+    -1.9% / 5.4%, mirror +1.3% / 3.6%, array +0.8% / 2.2%, solidify 0.0% / 0.0%.
     The per-corner gaps are discretisation, not the mapping: a corner holds its
     polygon's element (one normal for a non-planar subdivided or bevelled quad,
     the mean over the face of the light bounced between Mirror's halves), Cycles

@@ -238,8 +238,8 @@ def corner_map(orig_mesh, face_tag, corner_tag, eval_loop_start, eval_tri_loops,
     if len(cand):
         eval_face = np.repeat(np.arange(len(eval_tot)), eval_tot)[E[cand]]
         o = owner[cand]
-        keys = np.unique(np.stack([eval_face, o], 1), axis=0)
-        cover = np.bincount(keys[:, 0], minlength=len(eval_tot))[eval_face]
+        distinct = np.unique(eval_face.astype(np.int64) * L + o)      # (face, owner) pairs
+        cover = np.bincount(distinct // L, minlength=len(eval_tot))[eval_face]
         dd, rr, ee = dist[cand], rank[E[cand]], E[cand]
         copied = dd <= tol
         order = np.lexsort((rr, np.where(copied, 0.0, dd), -cover, ~copied, o))
@@ -273,13 +273,16 @@ def _first_at_vertex(source, which, lf, E, rank, eval_loop_vert, ls, tot):
     faces meet there (Bevel's shrunk face and corner patch), Cycles' first
     triangle wins."""
     P = len(ls)
+    c = np.nonzero(which)[0]
+    chosen = np.zeros(int(eval_loop_vert.max()) + 1, bool)
+    chosen[eval_loop_vert[source[c]]] = True
+    E = E[chosen[eval_loop_vert[E]]]                     # only corners at the chosen vertices
     key_e = eval_loop_vert[E] * P + lf[E]
     order = np.lexsort((rank[E], key_e))
     key_s, loop_s = key_e[order], E[order]
     head = np.ones(len(key_s), bool)
     head[1:] = key_s[1:] != key_s[:-1]
     key_s, loop_s = key_s[head], loop_s[head]
-    c = np.nonzero(which)[0]
     face_c = np.repeat(np.arange(P), tot)[c]
     want = eval_loop_vert[source[c]] * P + face_c
     at = np.searchsorted(key_s, want)
