@@ -33,10 +33,12 @@ Mapping (`corner_map`): each evaluated corner on a face tagged f belongs to the
 corner of original face f whose vertex is nearest to its tag. An original corner
 takes the value of one of the evaluated corners that belong to it: a copy of it
 (tag = its position: Subdivision's coarse corners, Array's and Mirror's copies,
-Solidify's sides), else a corner of the evaluated face that keeps most of the
-original face (Bevel's shrunk face rather than its corner patches), else the
-nearest; the first in loop-triangle order among equals (Cycles' rule: an
-Array's first copy, a Mirror's unmirrored half, Solidify's original side). An original
+Solidify's sides), else one whose tag lies inside the face, off its edges
+(Bevel's shrunk face, whose strips and corner patches are projected onto the
+edges), else the nearest, the first in loop-triangle order among equals
+(Cycles' rule: an Array's first copy, a Mirror's unmirrored half, Solidify's
+original side); then, at that evaluated vertex, the first triangle from the
+same original face (Cycles' rule again, where several faces meet). An original
 corner that none belongs to (merged away by Weld, collapsed by Decimate) takes
 the nearest evaluated corner of its face; one whose face is gone entirely takes
 a mapped corner at the same vertex, else at the nearest vertex through the
@@ -227,22 +229,36 @@ def corner_map(orig_mesh, face_tag, corner_tag, eval_loop_start, eval_tri_loops,
     belongs = dist <= 2.0 * radius[f] + 1e-9
     scale = max(float(np.ptp(co, axis=0).max()) if len(co) else 0.0, 1e-30)
     tol = 1e-6 * scale
+    # Is the tag strictly inside its original face (off every edge)? Bevel's
+    # shrunk face keeps its corners inside, its strips and corner patches are
+    # projected onto the edges.
+    last = ls[f].astype(np.int64).repeat(n) + n.repeat(n) - 1
+    nxt = np.where(pair_c == last, pair_c - n.repeat(n) + 1, pair_c + 1)
+    a, b = co[lv[pair_c]], co[lv[nxt]]
+    ab = b - a
+    u = np.clip(np.einsum("ij,ij->i", corner_tag[pair_e] - a, ab)
+                / np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-30), 0.0, 1.0)
+    off = corner_tag[pair_e] - a - u[:, None] * ab
+    edge = np.minimum.reduceat(np.einsum("ij,ij->i", off, off), starts)
+    del a, b, ab, u, off
+    inside = np.sqrt(edge.astype(np.float64)) > 10 * tol
     source = np.full(L, -1, np.int64)
     # Per original corner, among the evaluated corners that belong to it: one
     # whose tag is the original position itself (a copied corner: Subdivision's
-    # coarse corners, Array's and Mirror's copies), else one on the evaluated
-    # face that keeps most of the original face's corners (Bevel's shrunk face,
-    # not its corner patches), else the nearest; the first in triangle order
-    # among equals (Cycles' rule).
+    # coarse corners, Array's and Mirror's copies), else one whose tag is inside
+    # the face (Bevel's shrunk face, not its strips and patches), else the
+    # nearest; the first in triangle order among equals (Cycles' rule).
     cand = np.nonzero(belongs)[0]
     if len(cand):
         eval_face = np.repeat(np.arange(len(eval_tot)), eval_tot)[E[cand]]
         o = owner[cand]
         distinct = np.unique(eval_face.astype(np.int64) * L + o)      # (face, owner) pairs
         cover = np.bincount(distinct // L, minlength=len(eval_tot))[eval_face]
+        whole = cover >= tot[f[cand]]          # the evaluated face keeps every corner of its face
         dd, rr, ee = dist[cand], rank[E[cand]], E[cand]
         copied = dd <= tol
-        order = np.lexsort((rr, np.where(copied, 0.0, dd), -cover, ~copied, o))
+        near = np.where(copied, 0.0, np.round(dd / (100 * tol)))   # equal within float noise
+        order = np.lexsort((rr, near, ~inside[cand], ~whole, ~copied, o))
         o, ee = o[order], ee[order]
         head = np.ones(len(o), bool)
         head[1:] = o[1:] != o[:-1]
