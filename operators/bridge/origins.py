@@ -245,8 +245,9 @@ def corner_map(orig_mesh, face_tag, corner_tag, eval_loop_start, eval_tri_loops,
     source = np.full(L, -1, np.int64)
     # Per original corner, among the evaluated corners that belong to it: one
     # whose tag is the original position itself (a copied corner: Subdivision's
-    # coarse corners, Array's and Mirror's copies), else one whose tag is inside
-    # the face (Bevel's shrunk face, not its strips and patches), else the
+    # coarse corners, Array's and Mirror's copies), else one on an evaluated face
+    # that keeps every corner of the original face, else one whose tag is inside
+    # the face (both: Bevel's shrunk face, not its strips and patches), else the
     # nearest; the first in triangle order among equals (Cycles' rule).
     cand = np.nonzero(belongs)[0]
     if len(cand):
