@@ -372,3 +372,21 @@ def test_stacks_take_the_points_cycles_samples(stack):
     allowed = 1 if stack == "cylinder-bevel3" else 0
     assert (~same).sum() <= allowed, f"{stack}: {(~same).sum()} of {len(same)} corners elsewhere than Cycles'"
     assert (np.linalg.norm(normal - cyc_normal, axis=1)[same] < 1e-3).mean() > 0.75
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("case", ["subsurf1", "subsurf2"])
+def test_subdivided_corners_match_cycles_per_corner(case):
+    """With elements small enough that each evaluated triangle is its own
+    element (max_element_size 0.15 m), the point-evaluated corners agree with
+    Cycles corner by corner: each original corner takes the first triangle's
+    value at its evaluated corner, as Cycles does (with the mean of the
+    triangles there, a non-planar subdivided quad's two normals gave gaps of
+    3.9% / 2.7% of the brightest corner at 0.1 m). Measured 0.15% / 0.02%."""
+    ob = modified_object(case, build.principled_material("Grey", (0.6, 0.6, 0.6)))
+    two_suns()
+    pipeline.run_bake(BakeSettings(method="exact", max_element_size=0.15))
+    oracle.cycles_bake([ob], "Cycles", samples=64, seed=1)
+    ours, ref = attribute(ob, "Radiosity")[:, :3], attribute(ob, "Cycles")[:, :3]
+    gap = np.abs(ours - ref).max(axis=1) / ref.max()
+    assert gap.max() < 0.01, f"{case}: per-corner gap up to {gap.max():.4f}"

@@ -67,8 +67,15 @@ def plan_corner_colours(export, result, smooth: bool = True):
         rgba[:, :3] = acc / np.maximum(cnt, 1.0)[:, None]
         if om.corners is not None:
             # Modifiers changed the topology: the original corners take the values
-            # of the evaluated corners they came from (origins.py).
+            # of the evaluated corners they came from (origins.py), at the first
+            # triangle holding that corner, as Cycles does (where a non-planar
+            # evaluated face splits, its triangles' normals differ).
+            _, first = np.unique(loops, return_index=True)
+            at = np.full(om.n_loops, -1, np.int64)
+            at[np.unique(loops)] = first
+            src = at[om.corners.source]
             rgba = rgba[om.corners.source]
+            rgba[src >= 0, :3] = vals[src[src >= 0]]
         planned.append(Planned(om.name, om.mesh_name, rgba.reshape(-1)))
     if not planned:
         raise WritebackError("nothing to write: " + ("; ".join(skipped) or "no objects")
