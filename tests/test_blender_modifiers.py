@@ -178,14 +178,16 @@ def test_modified_object_agrees_with_cycles(case):
     second colour attribute of the same corners.
 
     Measured, object mean ours/Cycles - 1 and the largest per-corner gap (over
-    the brightest corner): subsurf1 -1.2% / 4.3%, subsurf2 +0.1% / 4.5%, bevel
-    -1.9% / 5.4%, mirror +1.3% / 3.6%, array +0.8% / 2.2%, solidify 0.0% / 0.0%.
-    The per-corner gaps are discretisation, not the mapping: a corner holds its
-    polygon's element (one normal for a non-planar subdivided or bevelled quad,
-    the mean over the face of the light bounced between Mirror's halves), Cycles
-    the radiance at the point with the first triangle's normal. With
-    max_element_size 0.1 the mirror's gap falls to 0.7% and subsurf2's to 2.7%
-    (bevel's faces are already smaller than that: unchanged)."""
+    the brightest corner): subsurf1 -1.1% / 4.3%, subsurf2 +0.2% / 4.5%, bevel
+    -1.5% / 5.4%, mirror -0.1% / 0.8%, array +0.2% / 0.7%, solidify 0.0% / 0.0%.
+    The per-corner gaps left are the elements, not the mapping (the sampled
+    points are Cycles': test_each_corner_comes_from_the_point_and_triangle_
+    cycles_uses): a non-planar subdivided or bevelled quad is
+    one element with one normal, where Cycles uses the triangle's. With
+    triangles as elements the subdivided cubes agree within 0.15%
+    (test_subdivided_corners_match_cycles_per_corner); Bevel's small quads are
+    never split, so its gap stays.
+    """
     ob = modified_object(case, build.principled_material("Grey", (0.6, 0.6, 0.6)))
     two_suns()
     pipeline.run_bake(BakeSettings(method="exact"))
