@@ -229,19 +229,6 @@ def corner_map(orig_mesh, face_tag, corner_tag, eval_loop_start, eval_tri_loops,
     belongs = dist <= 2.0 * radius[f] + 1e-9
     scale = max(float(np.ptp(co, axis=0).max()) if len(co) else 0.0, 1e-30)
     tol = 1e-6 * scale
-    # Is the tag strictly inside its original face (off every edge)? Bevel's
-    # shrunk face keeps its corners inside, its strips and corner patches are
-    # projected onto the edges.
-    last = ls[f].astype(np.int64).repeat(n) + n.repeat(n) - 1
-    nxt = np.where(pair_c == last, pair_c - n.repeat(n) + 1, pair_c + 1)
-    a, b = co[lv[pair_c]], co[lv[nxt]]
-    ab = b - a
-    u = np.clip(np.einsum("ij,ij->i", corner_tag[pair_e] - a, ab)
-                / np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-30), 0.0, 1.0)
-    off = corner_tag[pair_e] - a - u[:, None] * ab
-    edge = np.minimum.reduceat(np.einsum("ij,ij->i", off, off), starts)
-    del a, b, ab, u, off
-    inside = np.sqrt(edge.astype(np.float64)) > 10 * tol
     source = np.full(L, -1, np.int64)
     # Per original corner, among the evaluated corners that belong to it: one
     # whose tag is the original position itself (a copied corner: Subdivision's
@@ -250,14 +237,41 @@ def corner_map(orig_mesh, face_tag, corner_tag, eval_loop_start, eval_tri_loops,
     # the face (both: Bevel's shrunk face, not its strips and patches), else the
     # nearest; the first in triangle order among equals (Cycles' rule).
     cand = np.nonzero(belongs)[0]
+    copied = dist[cand] <= tol
+    has_copy = np.zeros(L, bool)
+    has_copy[owner[cand[copied]]] = True
+    keep = copied | ~has_copy[owner[cand]]       # a copy, when there is one, is all that counts
+    cand, copied = cand[keep], copied[keep]
+    inside = np.zeros(len(E), bool)
+    whole = np.zeros(len(cand), bool)
+    rest = ~copied
+    if rest.any():
+        # Is the tag strictly inside its original face (off every edge)? Bevel's
+        # shrunk face keeps its corners inside, its strips and corner patches
+        # are projected onto the edges.
+        sel = np.zeros(len(E), bool)
+        sel[cand[rest]] = True
+        pm = np.repeat(sel, n)
+        pc, pe, pn = pair_c[pm], pair_e[pm], n.repeat(n)[pm]
+        last = ls[lf[pe]].astype(np.int64) + pn - 1
+        nxt = np.where(pc == last, pc - pn + 1, pc + 1)
+        a, b = co[lv[pc]], co[lv[nxt]]
+        ab = b - a
+        t = corner_tag[pe]
+        u = np.clip(np.einsum("ij,ij->i", t - a, ab)
+                    / np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-30), 0.0, 1.0)
+        off = t - a - u[:, None] * ab
+        sub_starts = np.concatenate([[0], np.cumsum(n[sel])[:-1]])
+        edge = np.minimum.reduceat(np.einsum("ij,ij->i", off, off), sub_starts)
+        inside[sel] = np.sqrt(edge.astype(np.float64)) > 10 * tol
+        # Does the evaluated face keep every corner of its original face?
+        eval_face = np.repeat(np.arange(len(eval_tot)), eval_tot)
+        allb = np.nonzero(belongs)[0]
+        distinct = np.unique(eval_face[E[allb]].astype(np.int64) * L + owner[allb])
+        cover = np.bincount(distinct // L, minlength=len(eval_tot))
+        whole = cover[eval_face[E[cand]]] >= tot[f[cand]]
     if len(cand):
-        eval_face = np.repeat(np.arange(len(eval_tot)), eval_tot)[E[cand]]
-        o = owner[cand]
-        distinct = np.unique(eval_face.astype(np.int64) * L + o)      # (face, owner) pairs
-        cover = np.bincount(distinct // L, minlength=len(eval_tot))[eval_face]
-        whole = cover >= tot[f[cand]]          # the evaluated face keeps every corner of its face
-        dd, rr, ee = dist[cand], rank[E[cand]], E[cand]
-        copied = dd <= tol
+        o, dd, rr, ee = owner[cand], dist[cand], rank[E[cand]], E[cand]
         near = np.where(copied, 0.0, np.round(dd / (100 * tol)))   # equal within float noise
         order = np.lexsort((rr, near, ~inside[cand], ~whole, ~copied, o))
         o, ee = o[order], ee[order]
