@@ -236,7 +236,8 @@ def _far_openness(el, vis, rows, p, n, e, near_i, near_j):
         # rank on values rounded to 2^-20 of the row's largest, ties to the lower index: the
         # same choice at every scale (equal factors of a symmetric room differ by rounding)
         q = np.rint(c / np.maximum(c.max(1, keepdims=True), 1e-300) * 2.0**20)
-        top[lo:lo + 256] = np.argsort(-q, axis=1, kind="stable")[:, :k]
+        key = q + (el.n - np.arange(el.n)) / (el.n + 1.0)          # unique: ties to the lower index
+        top[lo:lo + 256] = np.argpartition(-key, k - 1, axis=1)[:, :k]
         w[lo:lo + 256] = np.take_along_axis(q, top[lo:lo + 256], 1)
     # near partners are gathered point by point: not here
     near = np.zeros((len(ue), k), bool)
