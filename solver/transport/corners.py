@@ -9,7 +9,8 @@ at the corner. So each corner p of element e gets
 
 with H_e the element's incident irradiance from the solve, D the direct light
 of the scene's lamps (at the element's samples, and at p), and S the elements
-near e (the near-field pairs of the form-factor pass) plus every emitter.
+near e (the near-field pairs of the form-factor pass) plus every emitter
+(a lamp split into more than POINT_EMITTERS elements: _many_emitters).
 F(p, j) is the point-to-polygon contour factor (exact for an unoccluded
 polygon, concave edges included) times the fraction of free rays from p to
 points on the part of j in front of p (8 on a near quad, 18 on an emitter;
