@@ -16,7 +16,7 @@ from hypothesis import HealthCheck, given, settings, strategies as st
 
 from interleaved_radiosity.solver import SolveOptions, solve
 from interleaved_radiosity.solver.geometry.elements import corner_exitance
-from interleaved_radiosity.solver.scenes import SceneObject, cornell_box, grid_quad, to_arrays
+from interleaved_radiosity.solver.scenes import _mesh_from_quads, cornell_box, to_arrays
 from interleaved_radiosity.solver.transport.analytic import sigma_vectors
 
 TOL = 1e-5           # measured: ~1.4e-6 at worst, 2,408 elements, 1e-3 .. 1e4
@@ -69,16 +69,6 @@ def test_sigma_points_of_a_square_do_not_turn_with_scale():
 
 # --------------------------------------------------------------------------- property
 
-def _quads_mesh(name, quads, cell, **material):
-    verts, faces, off = [], [], 0
-    for q in quads:
-        p, f = grid_quad(q, cell)
-        verts.append(p)
-        faces.append(f + off)
-        off += len(p)
-    return SceneObject(name, np.concatenate(verts), np.concatenate(faces), **material)
-
-
 def _box_quads(lo, hi, inward, bottom=True):
     """Faces of the axis-aligned box lo..hi, counter-clockwise seen from inside
     (inward) or outside; `bottom=False` leaves the floor face out (a block)."""
@@ -106,20 +96,20 @@ def boxes(draw):
     room = _box_quads((0, 0, 0), (w, d, h), inward=True)
     if draw(st.booleans()):
         room = [q for q in room if not np.allclose(q[:, 1], 0)]          # open: no south wall
-    objs = [_quads_mesh("Room", room, cell, base_color=(0.7, 0.6, 0.5))]
+    objs = [_mesh_from_quads("Room", room, cell, base_color=(0.7, 0.6, 0.5))]
     for k in range(draw(st.integers(1, 2))):
         bx, by = draw(st.floats(0.15, 0.45)) * w, draw(st.floats(0.15, 0.45)) * d
         x0 = draw(st.floats(0.05, 0.5)) * w
         y0 = draw(st.floats(0.05, 0.5)) * d
         bh = draw(st.floats(0.1, 0.6)) * h
-        objs.append(_quads_mesh(f"Block{k}", _box_quads((x0, y0, 0), (min(x0 + bx, 0.95 * w),
+        objs.append(_mesh_from_quads(f"Block{k}", _box_quads((x0, y0, 0), (min(x0 + bx, 0.95 * w),
                                                                       min(y0 + by, 0.95 * d), bh),
                                                         inward=False, bottom=False),
                                 cell, base_color=(0.5, 0.5, 0.5)))
     lx, ly = 0.4 * w, 0.4 * d
     lamp = np.array([[lx, ly, 0.999 * h], [lx, ly + 0.2 * d, 0.999 * h],
                      [lx + 0.2 * w, ly + 0.2 * d, 0.999 * h], [lx + 0.2 * w, ly, 0.999 * h]])   # faces down
-    objs.append(_quads_mesh("Lamp", [lamp], 1.0, base_color=(0, 0, 0), emission_color=(1, 1, 1),
+    objs.append(_mesh_from_quads("Lamp", [lamp], 1.0, base_color=(0, 0, 0), emission_color=(1, 1, 1),
                             emission_strength=5.0))
     arr = to_arrays(objs, two_sided=draw(st.booleans()))
     if draw(st.booleans()):                                              # mixed sidedness

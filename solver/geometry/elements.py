@@ -187,7 +187,6 @@ def build_elements(scene: SceneArrays, max_element_size: float = np.inf, split=N
     tri_vertices = flat[real]
     tri_element = np.repeat(np.arange(len(face)), 2)[real]
 
-    warnings = []
     degenerate = int((~good).sum())
     return Elements(
         area=el_area, normal=el_normal, centroid=el_centroid, diameter=diam, tris=tris,
