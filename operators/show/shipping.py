@@ -193,11 +193,14 @@ class RADIOSITY_OT_export_ready(bpy.types.Operator):
 
     attribute: bpy.props.StringProperty(name="Attribute", default="",
                                         description="Bake attribute (empty: the scene's setting)")
-    output: bpy.props.EnumProperty(name="Output", items=OUTPUTS, default="FULL")
-    format: bpy.props.EnumProperty(name="Format", items=FORMATS, default="BYTE")
+    output: bpy.props.EnumProperty(name="Output", items=OUTPUTS, default="FULL",
+                                   description="Which result the export-ready attribute is made from")
+    format: bpy.props.EnumProperty(name="Format", items=FORMATS, default="BYTE",
+                                   description="How the export-ready attribute stores its colors")
     exposure: bpy.props.FloatProperty(name="Exposure", default=0.0, soft_min=-10, soft_max=10,
                                       description="Stops: values are multiplied by 2^exposure")
-    tone: bpy.props.EnumProperty(name="Tone Curve", items=TONES, default="NONE")
+    tone: bpy.props.EnumProperty(name="Tone Curve", items=TONES, default="NONE",
+                                 description="How values above 1 are brought into [0, 1]")
 
     def execute(self, context):
         attribute = self.attribute or getattr(getattr(context.scene, "radiosity", None), "attribute", "Radiosity")

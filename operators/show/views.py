@@ -254,7 +254,7 @@ class RADIOSITY_OT_view(bpy.types.Operator):
     bl_label = "Radiosity View"
     bl_options = {"REGISTER", "UNDO"}
 
-    view: bpy.props.EnumProperty(name="View", items=[
+    view: bpy.props.EnumProperty(name="View", description="What the model shows", items=[
         ("BAKE", "Bake", "The baked radiosity"),
         ("PERROR", "p-error", "Signed relative error against the reference: blue under-lit, red over-lit"),
         ("ESTIMATED", "Estimated Error", "Error estimated from the unshot energy, no reference needed"),
