@@ -9,11 +9,11 @@ _cli_handle = None
 
 def _modules():
     """Registration order: properties before the operators and panels that use them."""
-    from .operators.bake import operator, reference, subset
+    from .operators.bake import operator, reference
     from .operators.show import clear, convergence, display, shipping, views
-    from .ui import panel, panel_output, props, props_output
-    return (props, props_output, operator, subset, shipping, display, clear, reference, views,
-            convergence, panel, panel_output)
+    from .ui import menu, panel, panel_output, prefs, props, props_output
+    return (prefs, props, props_output, operator, shipping, display, clear, reference, views,
+            convergence, panel, panel_output, menu)
 
 
 def register():

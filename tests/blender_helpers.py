@@ -27,31 +27,44 @@ def run_cli(*args, timeout=300):
 class FakeLayout:
     """Stand-in for a UI layout (the bpy wheel draws no UI, so this is how a
     panel's draw() runs at all): checks that every property and operator the
-    panel names exists, and logs what it draws. Unknown layout calls fail."""
+    panel names exists, and logs what it draws. Unknown layout calls fail.
+    `details`, when given, also gets (kind, name, keywords) of every call."""
 
-    def __init__(self, log):
+    def __init__(self, log, details=None):
         self.log = log
+        self.details = details
 
     def __getattr__(self, name):
         import types
 
         import bpy
+        if name.startswith("__"):
+            raise AttributeError(name)
+        details = self.details if self.details is not None else []
         if name in ("row", "column", "box", "split", "column_flow"):
-            return lambda *a, **k: FakeLayout(self.log)
+            return lambda *a, **k: FakeLayout(self.log, self.details)
         if name == "prop":
             def prop(data, key, **k):
                 assert key in data.bl_rna.properties, key
                 self.log.append(("prop", key))
+                details.append(("prop", key, k))
             return prop
         if name == "operator":
             def operator(idname, **k):
                 mod, op = idname.split(".")
                 assert getattr(getattr(bpy.ops, mod), op).get_rna_type() is not None, idname
                 self.log.append(("operator", idname))
+                details.append(("operator", idname, k))
                 return types.SimpleNamespace()
             return operator
+        if name == "menu":
+            def menu(idname, **k):
+                assert getattr(bpy.types, idname, None) is not None, idname
+                self.log.append(("menu", idname))
+                details.append(("menu", idname, k))
+            return menu
         if name in ("label", "separator", "progress"):
-            return lambda *a, **k: self.log.append((name, k.get("text")))
+            return lambda *a, **k: (self.log.append((name, k.get("text"))), details.append((name, k.get("text"), k)))
         return None
 
 

@@ -148,16 +148,15 @@ def test_output_panel_draws_in_the_radiosity_tab():
         assert cls.bl_parent_id in {c.__name__ for c in panel.classes}
         assert cls.bl_category == "Radiosity"
         scene = bpy.context.scene
-        scene.radiosity_output.subset = "COLLECTION"
         log = []
         ctx = types.SimpleNamespace(scene=scene)
         assert cls.poll(ctx)
         cls.draw(types.SimpleNamespace(layout=FakeLayout(log)), ctx)
         ops = {k for kind, k in log if kind == "operator"}
         assert {"radiosity.show_viewport", "radiosity.show_render", "radiosity.clear_display",
-                "radiosity.bake_subset", "radiosity.write_light", "radiosity.export_ready"} <= ops
+                "radiosity.write_light", "radiosity.export_ready"} <= ops
         props = {k for kind, k in log if kind == "prop"}
-        assert {"output", "display_exposure", "view_transform", "subset", "collection", "others",
+        assert {"output", "display_exposure", "view_transform",
                 "export_format", "export_exposure", "tone"} <= props
     finally:
         interleaved_radiosity.unregister()

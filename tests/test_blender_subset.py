@@ -110,9 +110,9 @@ def test_collection_subset_and_record_survives_save(tmp_path):
 def test_refusals():
     ctx = bpy.context
     select_only()
-    with pytest.raises(subset.SubsetError, match="nothing selected"):
+    with pytest.raises(subset.SubsetError, match="Nothing selected"):
         subset.bake_subset(ctx, settings(), "SELECTED")
-    with pytest.raises(subset.SubsetError, match="collection"):
+    with pytest.raises(subset.SubsetError, match="(?i)collection"):
         subset.bake_subset(ctx, settings(), "COLLECTION", "Nope")
     select_only("Floor")
     with pytest.raises(subset.SubsetError, match="new meshes"):
@@ -126,7 +126,8 @@ def test_operator_uses_panel_settings(tmp_path):
         ctx.scene.radiosity.method = "shooting"
         select_only("Back")
         report = tmp_path / "r.json"
-        assert bpy.ops.radiosity.bake_subset(subset="SELECTED", report_path=str(report)) == {"FINISHED"}
+        ctx.scene.radiosity.subset = "SELECTED"         # the panel's Objects: Selected Only
+        assert bpy.ops.radiosity.bake(report_path=str(report)) == {"FINISHED"}
         rep = json.loads(report.read_text())
         assert list(rep["baked"]) == ["Back"] and rep["baked"]["Back"]["settings"]["method"] == "shooting"
         assert records.read_record(bpy.data.objects["Back"])["subset"] == "SELECTED"

@@ -418,7 +418,7 @@ def test_every_disabled_button_says_why(ui_scene, tmp_path):
     # while a bake runs: what changes the bake's attributes waits for it
     state.ACTIVE[ui_scene.name] = object()
     try:
-        for op in ("bake", "clear", "bake_subset", "reference", "view", "write_light"):
+        for op in ("bake", "clear", "reference", "view", "write_light"):
             assert not getattr(bpy.ops.radiosity, op).poll(), op
             assert _refusal(op) == state.RUNNING, op
         assert bpy.ops.radiosity.stop.poll()

@@ -9,6 +9,7 @@ the convergence trace.
 """
 from __future__ import annotations
 
+import contextlib
 import math
 import threading
 import time
@@ -30,9 +31,10 @@ class LiveBake:
     solver, then pipeline.finish (the same write-back, record and report as the
     blocking path)."""
 
-    def __init__(self, context, settings, report_path=None):
+    def __init__(self, context, settings, report_path=None, subset=None):
         self.scene = context.scene
         self.settings = settings
+        self.subset = subset                # subset.SubsetPlan, or None: every object
         self.report_path = report_path      # absolute path, or None: written by finish()
         self.t0 = time.perf_counter()
         self.prepared = None
@@ -62,7 +64,12 @@ class LiveBake:
         thread, so the UI stays responsive while it runs. Adaptive meshing
         re-meshes between whole solves, so its levels run here, blocking, and
         the slices are skipped."""
-        self.prepared = prep = pipeline.prepare(self.settings, depsgraph, build_solver=False)
+        sp = self.subset
+        with (sp.selection(self.scene) if sp is not None else contextlib.nullcontext()):
+            self.prepared = prep = pipeline.prepare(
+                self.settings, depsgraph, build_solver=False,
+                write_only=sp.write_only if sp is not None else None,
+                record=sp.record(self.settings) if sp is not None else None)
         self.export = prep.export
         self.t_export = prep.t_export
         if self.adaptive:
@@ -140,6 +147,8 @@ class LiveBake:
         self.update_stats(res)
         self.write(res, final=True)
         adopt(self.scene, self.settings, self.outcome, run=self.run)
+        if self.subset is not None:
+            self.subset.after(self.scene, self.settings, self.outcome)
         self.written, self.warnings = self.outcome.written, self.outcome.warnings
         if self.report_path:
             pipeline.write_report(self.report_path, self.outcome.report)

@@ -1,5 +1,11 @@
 """The bake operator ``bpy.ops.radiosity.bake()`` and ``radiosity.stop``.
 
+It takes its settings from the scene (``Scene.radiosity``, the panel), as
+Blender's own bake does: there is no redo panel that would bake again. Its
+properties are for scripts: a property the caller sets overrides the scene's
+for that call only (``bpy.ops.radiosity.bake(method="shooting")``); threads and
+the memory budget come from the add-on preferences (preferences.py).
+
 Called from Python or in ``--background`` (execute), it runs to completion and
 prints progress lines. Invoked from the UI (the panel's button), it runs
 modally: a timer gives the solver 0.1 s slices (live.py), colours are written
@@ -7,38 +13,74 @@ at most every 0.5 s, Esc or Stop ends it with the partial result kept; it
 returns FINISHED either way, so the whole bake is one undo step. When Blender
 ends it (a file is opened, the window closes) cancel() stops the solver and
 removes the timer, progress and status text; live writes already made stay.
+Both paths honour the subset (Objects: All, Selected Only, Collection;
+subset.py).
 """
 
 import sys
 
 import bpy
-from bpy.props import StringProperty
+from bpy.props import EnumProperty, StringProperty
 
 from . import live, state
-from .pipeline import BAKE_ERRORS, ProgressPrinter, collapse_warnings, run_bake, write_report
-from .properties import settings_of, with_bake_properties
+from .pipeline import BAKE_ERRORS, ProgressPrinter, collapse_warnings, write_report
+from .preferences import solve_resources
+from .properties import BAKE_KEYS, with_bake_properties
 from .settings import BakeSettings
+from .subset import OTHERS, SUBSETS, SubsetError, plan_subset, run_plan
+
+OUTPUT_ITEMS = [("FULL", "Full Result", "Write the bake (B / pi) only"),
+                ("LIGHT", "Also Light Only", "Also write the incident light H / pi as '<attribute> Light'")]
+# the subset's settings: on the operator as on the scene, the scene's used unless set
+SUBSET_KEYS = ("subset", "collection", "others", "output")
 
 
-@with_bake_properties      # the bake settings: the same table as the panel's Scene.radiosity
+@with_bake_properties(skip_save=True)      # the bake settings: the same table as Scene.radiosity
 class RADIOSITY_OT_bake(bpy.types.Operator):
-    """Bake diffuse radiosity of the scene into a color attribute"""
+    """Bake diffuse radiosity of the scene into a color attribute, with the scene's Radiosity settings"""
     bl_idname = "radiosity.bake"
     bl_label = "Bake Radiosity"
-    bl_options = {"REGISTER", "UNDO"}
+    bl_options = {"UNDO"}      # one undo step; no REGISTER: no redo panel that would bake again
 
-    report_path: StringProperty(name="Report", default="", subtype="FILE_PATH",
+    subset: EnumProperty(name="Objects", items=SUBSETS, default="ALL", options={"SKIP_SAVE"},
+                         description="Which objects the bake writes (unset: the scene's Objects)")
+    collection: StringProperty(name="Collection", default="", options={"SKIP_SAVE"},
+                               description="The collection baked when Objects is Collection "
+                                           "(unset: the scene's Collection)")
+    others: EnumProperty(name="Others", items=OTHERS, default="REFLECT", options={"SKIP_SAVE"},
+                         description="How the objects outside the subset take part (unset: the scene's Others)")
+    output: EnumProperty(name="Output", items=OUTPUT_ITEMS, default="FULL", options={"SKIP_SAVE"},
+                         description="Also write the light-only attribute (unset: the scene's See and Ship "
+                                     "Output)")
+    report_path: StringProperty(name="Report", default="", subtype="FILE_PATH", options={"SKIP_SAVE"},
                                 description="Write the JSON report here when the bake ends (empty: none)")
 
     @classmethod
     def poll(cls, context):
         return state.allow(cls, state.running_refusal(context.scene))
 
-    def settings(self) -> BakeSettings:
-        return settings_of(self)
+    def _set(self, key):
+        return self.properties.is_property_set(key)
 
-    def _refusal(self, context):
-        if not self.attribute.strip():
+    def settings(self, context) -> BakeSettings:
+        """The scene's settings, each property the caller set instead of the scene's."""
+        sc = getattr(context.scene, "radiosity", None)
+        values = {k: getattr(self if sc is None or self._set(k) else sc, k) for k in BAKE_KEYS}
+        return BakeSettings(**values, **solve_resources(context))
+
+    def subset_args(self, context):
+        """(subset, collection, others, output): set on the call, else the scene's."""
+        sc = getattr(context.scene, "radiosity", None)
+        out = getattr(context.scene, "radiosity_output", None)
+        coll = getattr(sc, "collection", None)
+        scene_values = {"subset": getattr(sc, "subset", "ALL"),
+                        "collection": coll.name if coll is not None else "",
+                        "others": getattr(sc, "others", "REFLECT"),
+                        "output": "LIGHT" if getattr(out, "output", "FULL") == "LIGHT" else "FULL"}
+        return tuple(getattr(self, k) if self._set(k) else scene_values[k] for k in SUBSET_KEYS)
+
+    def _refusal(self, context, settings):
+        if not settings.attribute.strip():
             return "The attribute name is empty: type a name in Attribute"
         if state.ACTIVE.get(context.scene.name) is not None:
             return state.RUNNING
@@ -46,7 +88,8 @@ class RADIOSITY_OT_bake(bpy.types.Operator):
 
     # ------------------------------------------------------------ blocking
     def execute(self, context):
-        why = self._refusal(context)
+        settings = self.settings(context)
+        why = self._refusal(context, settings)
         if why:
             self.report({"ERROR"}, why)
             return {"CANCELLED"}
@@ -62,9 +105,10 @@ class RADIOSITY_OT_bake(bpy.types.Operator):
 
         if not background:
             wm.progress_begin(0, 100)
-        settings = self.settings()
+        args = self.subset_args(context)
         try:
-            outcome = run_bake(settings, context.evaluated_depsgraph_get(), progress)
+            plan = plan_subset(context, settings, *args)
+            outcome = run_plan(context, settings, plan, progress)   # live.adopt included
             if self.report_path:
                 write_report(bpy.path.abspath(self.report_path), outcome.report)
         except BAKE_ERRORS as e:
@@ -73,25 +117,29 @@ class RADIOSITY_OT_bake(bpy.types.Operator):
         finally:
             if not background:
                 wm.progress_end()
-        live.adopt(context.scene, settings, outcome)
-        for w in collapse_warnings(outcome.warnings):
+        for w in collapse_warnings(plan.warnings(outcome.warnings)):
             self.report({"WARNING"}, w)
         r = outcome.report
         self.report({"INFO"}, f"Radiosity: {r['scene']['elements']} elements, "
-                              f"{r['timings']['total']:.2f} s, {r['result']['stop_reason']}")
+                              f"{r['timings']['total']:.2f} s, {r['result']['stop_reason']}{plan.summary(outcome)}")
         return {"FINISHED"}
 
     # ------------------------------------------------------------ modal
     def invoke(self, context, event):
         if bpy.app.background or context.window is None:
             return self.execute(context)    # no event loop: run to completion
-        why = self._refusal(context)
+        settings = self.settings(context)
+        why = self._refusal(context, settings)
+        try:
+            plan = None if why else plan_subset(context, settings, *self.subset_args(context))
+        except SubsetError as e:         # nothing selected, no collection: say so before starting
+            why = str(e)
         if why:
             self.report({"ERROR"}, why)
             return {"CANCELLED"}
         # Edit Mode, the checks and the export happen in the first tick (pipeline.prepare)
         report = bpy.path.abspath(self.report_path) if self.report_path else None
-        self._live = live.LiveBake(context, self.settings(), report_path=report)
+        self._live = live.LiveBake(context, settings, report_path=report, subset=plan)
         self._started = False
         state.ACTIVE[context.scene.name] = self._live
         wm = context.window_manager
@@ -99,7 +147,7 @@ class RADIOSITY_OT_bake(bpy.types.Operator):
         wm.modal_handler_add(self)
         wm.progress_begin(0, 1000)
         levels = self._live.settings.adaptive_levels
-        _status(context, f"Radiosity: adaptive meshing, {levels} level(s), blocking (no live updates)..."
+        status_text(context, f"Radiosity: adaptive meshing, {levels} level(s), blocking (no live updates)..."
                 if levels else "Radiosity: exporting and computing form factors...")
         return {"RUNNING_MODAL"}
 
@@ -127,15 +175,17 @@ class RADIOSITY_OT_bake(bpy.types.Operator):
             # live writes changed the meshes: FINISHED, so the change is one undo step
             return {"FINISHED"} if lb.live_written else {"CANCELLED"}
         context.window_manager.progress_update(int(1000 * context.scene.radiosity_stats.progress))
-        _status(context, lb.progress_line().replace("radiosity: ", "Radiosity: ") + "  (Esc to stop)")
-        _redraw(context)
+        status_text(context, lb.progress_line().replace("radiosity: ", "Radiosity: ") + "  (Esc to stop)")
+        redraw(context)
         if not done:
             return {"RUNNING_MODAL"}
         self._end(context)
-        for w in collapse_warnings(lb.warnings):
+        plan = lb.subset
+        for w in collapse_warnings(plan.warnings(lb.warnings) if plan is not None else lb.warnings):
             self.report({"WARNING"}, w)
         st = context.scene.radiosity_stats
-        self.report({"INFO"}, f"Radiosity: {st.elements} elements, {st.seconds:.2f} s, {st.stop_reason}")
+        tail = plan.summary(lb.outcome) if plan is not None and lb.outcome is not None else ""
+        self.report({"INFO"}, f"Radiosity: {st.elements} elements, {st.seconds:.2f} s, {st.stop_reason}{tail}")
         return {"FINISHED"}
 
     def cancel(self, context):
@@ -172,8 +222,8 @@ class RADIOSITY_OT_bake(bpy.types.Operator):
             if active is lb:         # by identity: the scene may be gone (a file was opened)
                 del state.ACTIVE[name]
         try:
-            _status(context, None)
-            _redraw(context)
+            status_text(context, None)
+            redraw(context)
         except (ReferenceError, AttributeError):
             pass
 
@@ -193,20 +243,22 @@ def _error_text(e, lb):
     return text
 
 
-def _status(context, text):
+def status_text(context, text):
+    """The status bar text (None: Blender's own again)."""
     if context.workspace is not None:
         context.workspace.status_text_set(text)
 
 
-def _redraw(context):
+def redraw(context):
+    """Redraw where the panels are: the 3D views and the Properties editors."""
     screen = context.screen
     for area in (screen.areas if screen is not None else ()):
-        if area.type == "VIEW_3D":
+        if area.type in ("VIEW_3D", "PROPERTIES"):
             area.tag_redraw()
 
 
 class RADIOSITY_OT_stop(bpy.types.Operator):
-    """Stop the running bake, keeping its partial result"""
+    """Stop the running bake (keeping its partial result) or the reference being computed"""
     bl_idname = "radiosity.stop"
     bl_label = "Stop"
 

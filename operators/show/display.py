@@ -21,7 +21,9 @@ any material get a tagged display material in a new slot, removed on Clear.
 """
 from __future__ import annotations
 
+import ast
 import json
+import re
 
 import bpy
 
@@ -33,7 +35,38 @@ NODE = "Radiosity Display"              # our nodes' name prefix in the user's t
 MAT_PROP = "radiosity_display"          # material: JSON list of previously active outputs
 SLOT_PROP = "radiosity_display_slot"    # object: we added its only slot
 SCENE_PROP = "radiosity_display_saved"  # scene: JSON of what the display changed
-VIEW_TRANSFORMS = ["Standard", "AgX", "Filmic", "Khronos PBR Neutral", "Raw"]
+
+
+def view_transforms(scene):
+    """The view transforms of the scene's display device, from Blender's own color
+    configuration (whatever OCIO config it loaded: the bundled one or $OCIO).
+
+    Blender's Python API gives a dynamic enum's items only for the data they
+    belong to, and `Property.enum_items` is the static list (``['NONE']`` for the
+    view transform), so the list is read from the one place bpy spells it out:
+    the message of the TypeError an unknown name raises (nothing is changed).
+    If that ever fails, the current view transform and Standard remain."""
+    vs = scene.view_settings
+    device = scene.display_settings.display_device
+    try:
+        vs.view_transform = "\x01 not a view transform"
+    except AttributeError:         # a context that may not write data (drawing): the last list read
+        return list(_VIEW_TRANSFORMS.get(device) or dict.fromkeys([vs.view_transform, "Standard"]))
+    except TypeError as e:
+        found = re.search(r"not found in (\(.*\))", str(e))
+        try:
+            names = ast.literal_eval(found.group(1)) if found else ()
+        except (ValueError, SyntaxError):
+            names = ()
+        if isinstance(names, str):      # a tuple of one string reads as the string
+            names = (names,)
+        if names and all(isinstance(n, str) for n in names):
+            _VIEW_TRANSFORMS[device] = list(names)
+            return list(names)
+    return list(dict.fromkeys([vs.view_transform, "Standard"]))
+
+
+_VIEW_TRANSFORMS = {}      # display device -> its view transforms, as last read
 
 
 def _meshes_with(scene, attribute):
