@@ -5,51 +5,169 @@ It re-solves the bake's own exported arrays with the same element size (element
 building is deterministic, so the elements match one for one) by the dense
 direct solve: n^2 memory, n^3 time. On large scenes invoke() asks first, with an
 estimate of both.
+
+From the panel it runs like the bake: on a worker thread (numpy and Embree
+release the GIL), with the progress bar and status text kept by a timer, and
+Esc or Stop cancels it. Nothing is stored until it is done, so a cancelled
+reference leaves the last one (or none) as it was. A stage already under way
+(the form factors, one channel's solve) finishes on its thread and is dropped.
+From scripts and in background mode it blocks.
 """
 from __future__ import annotations
 
 import dataclasses
+import threading
+import time
 
 import bpy
+import numpy as np
 
 from ...solver.iterate.error import perror_stats
+from ...solver.iterate.methods import exact
 from ...solver.scene import SceneError
 from ...solver.solve import Solver
 from . import state
+from .operator import redraw, status_text
+from .preferences import solve_resources
 
 CONFIRM_ELEMENTS = 2000      # above this, ask before spending the memory and time
 FLOPS = 5e9                  # LU speed assumed for the time estimate (2 cores, numpy BLAS)
+ERRORS = (SceneError, ValueError, MemoryError)
 
 
 def cost(ses):
     """(n, MB, seconds) estimate for the exact solve of the session's elements."""
+    n, mb, ff, solve = _cost_parts(ses)
+    return n, mb, ff + solve
+
+
+def _cost_parts(ses):
     res = ses.result
     n = int(res.elements.n)
     mb = 3 * 8 * n * n / 2**20           # G, F and the LU copy, float64 (as the solver counts)
     ff = float(res.timings.get("form_factors") or 0.0)
     rows = max(int(res.stats.get("rows_computed") or 0), 1)
     ff_all = ff if ff > 0 and rows <= 1 else ff * max(1.0, n / rows)
-    return n, mb, ff_all + (2 / 3) * n**3 / FLOPS
+    return n, mb, ff_all, (2 / 3) * n**3 / FLOPS
 
 
-def compute_reference(ses):
-    opts = dataclasses.replace(ses.settings.solve_options(), method="exact", reference=False)
+def solve_exact(ses, resources=None, cancelled=lambda: False, stage=lambda name, i: None):
+    """B* of the session's elements, or None when `cancelled()` turned true between
+    stages. `stage(name, i)` is told each stage as it starts (0: form factors,
+    1-3: the channels). `resources`: threads and memory budget (default: the
+    add-on preferences)."""
+    opts = dataclasses.replace(ses.settings.solve_options(), method="exact", reference=False,
+                               **(resources if resources is not None else solve_resources()))
+    stage("form factors", 0)
     # the bake's own split: an adaptive bake refined some triangles beyond max_element_size
     s = Solver(ses.export.arrays, opts, split=getattr(ses.result.elements, "split", None))
     if s.elements.n != ses.result.elements.n:
-        raise ValueError("the scene's elements changed since the bake: bake again")
-    s.advance()
-    ref = s.result().radiosity
+        raise ValueError("The scene's elements changed since the bake: bake again, then Compute Reference")
+    F = s.rows.G / s.elements.area[:, None]
+    rho, e = s.elements.reflectance, s.initial
+    B = np.empty_like(np.asarray(e, float))
+    for c in range(B.shape[1]):       # one channel at a time: a chance to stop between them
+        if cancelled():
+            return None
+        stage("solving", c + 1)
+        B[:, c] = exact(F, rho[:, c:c + 1], e[:, c:c + 1])[:, 0]
+    return B
+
+
+def store(ses, ref):
+    """Keep the reference in the session; the p-error statistics of the bake against it."""
     ses.reference = ref
     el = ses.result.elements
     return perror_stats(ses.result.radiosity, ref, el.area)
 
 
+def compute_reference(ses, resources=None):
+    """Blocking: solve, store, return the p-error statistics."""
+    return store(ses, solve_exact(ses, resources))
+
+
+class ReferenceJob:
+    """The exact solve on a worker thread; the modal operator polls it. In
+    state.ACTIVE while it runs, so the bake, Clear and the views wait and Stop
+    finds it."""
+    label = "Computing Reference"
+    refusal = "The reference is being computed: press Esc or Stop"
+
+    def __init__(self, ses, resources=None):
+        self.ses = ses
+        n, mb, ff, solve = _cost_parts(ses)
+        total = max(ff + solve, 1e-6)
+        # progress weights of the stages (time estimates: the bar moves by time within each)
+        self.weights = [ff / total] + [solve / total / 3] * 3
+        self.estimates = [max(ff, 1e-3)] + [max(solve / 3, 1e-3)] * 3
+        self.stop_requested = False          # Esc or radiosity.stop
+        self.stage, self.stage_name, self.stage_t0 = 0, "form factors", time.perf_counter()
+        self.t0 = time.perf_counter()
+        self._cancel = threading.Event()
+        self._ref = self._error = None
+        self._thread = threading.Thread(target=self._run, args=(resources,), name="radiosity-reference",
+                                        daemon=True)
+
+    def start(self):
+        self._thread.start()
+        return self
+
+    def _on_stage(self, name, i):
+        self.stage, self.stage_name, self.stage_t0 = i, name, time.perf_counter()
+
+    def _run(self, resources):
+        try:
+            self._ref = solve_exact(self.ses, resources, self._cancel.is_set, self._on_stage)
+        except BaseException as e:       # re-raised on the main thread by take()
+            self._error = e
+
+    @property
+    def done(self):
+        return not self._thread.is_alive()
+
+    def progress(self):
+        """0..1: the finished stages' weights plus the running one's share by time (at most 95%)."""
+        if self.done:
+            return 1.0
+        i = self.stage
+        within = min((time.perf_counter() - self.stage_t0) / self.estimates[i], 0.95)
+        return float(sum(self.weights[:i]) + self.weights[i] * within)
+
+    def progress_line(self):
+        return (f"Radiosity: computing the reference, {self.stage_name} "
+                f"({100 * self.progress():.0f}%, {time.perf_counter() - self.t0:.1f} s)")
+
+    def abandon(self):
+        """Stop at the next stage; nothing is stored."""
+        self.stop_requested = True
+        self._cancel.set()
+
+    def take(self, wait=None):
+        """The p-error statistics once done (stored in the session), None if cancelled.
+        The worker's errors are raised here."""
+        self._thread.join(wait)
+        if self._error is not None:
+            raise self._error
+        if self._ref is None or self._cancel.is_set():
+            return None
+        return store(self.ses, self._ref)
+
+
+def _show(context, ses, stats):
+    st = context.scene.radiosity_stats
+    st.has_perror, st.perror = True, stats["all"]["mean"]
+    if ses.runs:
+        ses.runs[-1].perror[-1] = stats["all"]["mean"]
+
+
 class RADIOSITY_OT_reference(bpy.types.Operator):
-    """Exact solve of the last bake's elements (n^2 memory), for the true p-error"""
+    """Exact solve of the last bake's elements (n^2 memory), for the true p-error; Esc cancels"""
     bl_idname = "radiosity.reference"
     bl_label = "Compute Reference"
-    bl_options = {"REGISTER"}
+
+    live: bpy.props.BoolProperty(name="Live", default=False, options={"HIDDEN", "SKIP_SAVE"},
+                                 description="Run on a worker thread with progress, Esc cancels "
+                                             "(set by the button; scripts block)")
 
     @classmethod
     def poll(cls, context):
@@ -57,27 +175,91 @@ class RADIOSITY_OT_reference(bpy.types.Operator):
             context.scene, "the reference is computed for the last bake of this session"))
 
     def invoke(self, context, event):
+        self.live = not bpy.app.background and context.window is not None
         n, mb, secs = cost(state.SESSIONS[context.scene.name])
         if n <= CONFIRM_ELEMENTS:
             return self.execute(context)
         return context.window_manager.invoke_confirm(   # title, message: Blender 4.1+
             self, event, title="Compute Reference?",
-            message=f"{n:,} elements: about {mb:,.0f} MB and {secs:,.0f} s", confirm_text="Compute")
+            message=f"{n:,} elements: about {mb:,.0f} MB and {secs:,.0f} s (Esc cancels)", confirm_text="Compute")
 
     def execute(self, context):
         ses = state.SESSIONS[context.scene.name]
+        if self.live:
+            return self._start(context, ses)
         try:
-            stats = compute_reference(ses)
-        except (SceneError, ValueError, MemoryError) as e:
+            stats = compute_reference(ses, solve_resources(context))
+        except ERRORS as e:
             self.report({"ERROR"}, str(e))
             return {"CANCELLED"}
-        st = context.scene.radiosity_stats
-        st.has_perror, st.perror = True, stats["all"]["mean"]
-        if ses.runs:
-            ses.runs[-1].perror[-1] = stats["all"]["mean"]
+        return self._done(context, ses, stats)
+
+    def _done(self, context, ses, stats):
+        _show(context, ses, stats)
         self.report({"INFO"}, f"Radiosity: reference computed, p-error mean {stats['all']['mean']:.3e}, "
                               f"max {stats['all']['max']:.3e}")
         return {"FINISHED"}
+
+    # ------------------------------------------------------------ modal
+    def _start(self, context, ses):
+        self._job = ReferenceJob(ses, solve_resources(context)).start()
+        state.ACTIVE[context.scene.name] = self._job
+        wm = context.window_manager
+        self._timer = wm.event_timer_add(0.1, window=context.window)
+        wm.modal_handler_add(self)
+        wm.progress_begin(0, 1000)
+        status_text(context, self._job.progress_line() + "  (Esc to cancel)")
+        return {"RUNNING_MODAL"}
+
+    def modal(self, context, event):
+        job = self._job
+        if event.type == "ESC" and event.value == "PRESS":
+            job.stop_requested = True
+        if event.type != "TIMER" or event.timer != getattr(self, "_timer", None):
+            return {"PASS_THROUGH"}
+        if job.stop_requested:
+            job.abandon()
+            self._end(context)
+            self.report({"INFO"}, "Radiosity: reference cancelled; nothing was stored")
+            return {"CANCELLED"}
+        if not job.done:
+            context.window_manager.progress_update(int(1000 * job.progress()))
+            status_text(context, job.progress_line() + "  (Esc to cancel)")
+            redraw(context)
+            return {"RUNNING_MODAL"}
+        self._end(context)
+        try:
+            stats = job.take()
+        except ERRORS as e:
+            self.report({"ERROR"}, str(e))
+            return {"CANCELLED"}
+        return self._done(context, job.ses, stats)
+
+    def cancel(self, context):
+        """Blender ends it (a file is opened, the window closes): drop the job."""
+        job = getattr(self, "_job", None)
+        if job is not None:
+            job.abandon()
+        self._end(context)
+
+    def _end(self, context):
+        wm = context.window_manager
+        if getattr(self, "_timer", None) is not None:
+            try:
+                wm.event_timer_remove(self._timer)
+            except (ReferenceError, RuntimeError, ValueError):
+                pass
+            self._timer = None
+        wm.progress_end()
+        job = getattr(self, "_job", None)
+        for name, active in list(state.ACTIVE.items()):
+            if active is job:
+                del state.ACTIVE[name]
+        try:
+            status_text(context, None)
+            redraw(context)
+        except (ReferenceError, AttributeError):
+            pass
 
 
 classes = (RADIOSITY_OT_reference,)

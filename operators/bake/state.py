@@ -86,7 +86,9 @@ def running_refusal(scene):
     """Why an operator that changes the bake's attributes must wait, or None."""
     if scene is None:
         return "Needs a scene"
-    return RUNNING if scene.name in ACTIVE else None
+    if scene.name not in ACTIVE:
+        return None
+    return getattr(ACTIVE[scene.name], "refusal", RUNNING)    # a bake, or the reference (reference.py)
 
 
 def session_refusal(scene, needs):
