@@ -19,7 +19,7 @@ import bpy
 
 from ..solver.options import METHODS
 from ..solver.scene import SceneError
-from .bake.pipeline import ProgressPrinter, atomic_write, run_bake, write_report
+from .bake.pipeline import ProgressPrinter, atomic_write, collapse_warnings, run_bake, write_report
 from .bake.settings import BakeSettings
 from .bridge import build
 from .bridge.export import ExportError
@@ -188,7 +188,7 @@ def _summary(report, out=None):
           f"time {t['total']:.2f} s ({r['stop_reason']} after {r['steps']} steps, unshot "
           f"{unshot if unshot is None else format(unshot, '.2e')}{tol_s}); {err_s}", file=out, flush=True)
     print(f"form factors: {report['kernels']['status']}", file=out, flush=True)
-    for w in sc["warnings"]:
+    for w in collapse_warnings(sc["warnings"]):    # repeats as one line with a count; the report has all
         print(f"warning: {w}", file=sys.stderr)
 
 
