@@ -51,6 +51,9 @@ PKG = "bl_ext.user_default.interleaved_radiosity"
 assert bpy.ops.extensions.package_install_files(
     repo="user_default", filepath=ZIP, enable_on_install=True) == {"FINISHED"}
 assert PKG in bpy.context.preferences.addons, list(bpy.context.preferences.addons.keys())
+# the add-on preferences live under the installed package's name (bl_idname = the top package)
+_prefs = bpy.context.preferences.addons[PKG].preferences
+assert _prefs is not None and _prefs.threads == 0 and _prefs.memory_budget_mb > 0, _prefs
 assert hasattr(bpy.types.Scene, "radiosity") and hasattr(bpy.ops.radiosity, "bake")
 EXT = os.path.join(USER, "extensions", "user_default", "interleaved_radiosity")
 
