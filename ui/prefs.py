@@ -27,8 +27,9 @@ class RadiosityPreferences(bpy.types.AddonPreferences):
         col = layout.column()
         row = col.row()
         row.prop(self, "threads")
-        if self.threads == 0:
-            col.label(text=f"Following the render threads: {context.scene.render.threads}", icon="INFO")
+        scene = getattr(context, "scene", None)
+        if self.threads == 0 and scene is not None:
+            col.label(text=f"Following the render threads: {scene.render.threads}", icon="INFO")
         col.prop(self, "memory_budget_mb", text="Memory Budget (MB)")
 
 

@@ -82,9 +82,7 @@ class RADIOSITY_OT_bake(bpy.types.Operator):
     def _refusal(self, context, settings):
         if not settings.attribute.strip():
             return "The attribute name is empty: type a name in Attribute"
-        if state.ACTIVE.get(context.scene.name) is not None:
-            return state.RUNNING
-        return None
+        return state.running_refusal(context.scene)     # a bake or the reference is running
 
     # ------------------------------------------------------------ blocking
     def execute(self, context):
