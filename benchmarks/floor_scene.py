@@ -451,3 +451,31 @@ def write_obj(floor: Floor, path: str) -> str:
             # OBJ indices are 1-based and global
             f.write(("f %d %d %d %d\n" * len(q)) % tuple((q + 1).ravel()))
     return path
+
+
+def main(argv=None):
+    """Build times: `python -m benchmarks.floor_scene --sizes 50000,200000,1000000 --repeats 3`."""
+    import argparse
+    import time
+
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--sizes", default="50000,200000,1000000")
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--walls", default="rooms", choices=("rooms", "planes"))
+    ap.add_argument("--sun", action="store_true")
+    args = ap.parse_args(argv)
+    print("| target faces | faces | off target | rooms | objects | rectangles | cell m | area m2 | build s (median) |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for size in (int(s) for s in args.sizes.split(",")):
+        secs = []
+        for _ in range(args.repeats):
+            t = time.perf_counter()
+            f = furnished_floor(size, walls=args.walls, sun=args.sun)
+            secs.append(time.perf_counter() - t)
+        p = f.params
+        print(f"| {size:,} | {f.n_faces:,} | {f.n_faces / size - 1:+.2%} | {p['rooms']} | {p['objects']} | "
+              f"{p['rectangles']:,} | {f.cell:.4f} | {f.face_area().sum():,.0f} | {np.median(secs):.2f} |", flush=True)
+
+
+if __name__ == "__main__":
+    main()

@@ -211,6 +211,7 @@ def spawn(args, role, size, out_json, reference_file, timeout):
     if os.path.exists(out_json):
         os.remove(out_json)
     t0 = time.perf_counter()
+    load0 = os.getloadavg()[0]
     p = subprocess.Popen(cmd, cwd=REPO)
     ended, rusage, status = None, None, 0
     while True:
@@ -238,6 +239,7 @@ def spawn(args, role, size, out_json, reference_file, timeout):
     elif p.returncode != 0:
         rec["status"] = f"crashed (exit code {p.returncode})"
     rec["wall_seconds"] = wall
+    rec["load_avg_1m"] = [load0, os.getloadavg()[0]]      # before / after: other work on the machine
     rec["peak_rss_mb"] = rusage.ru_maxrss / 1024
     return rec
 
@@ -256,9 +258,29 @@ def _f(x, d=2):
     return "-" if x is None else f"{x:.{d}f}"
 
 
+def median_record(reps, levels):
+    """One row of medians over repeated runs of a size (a level counts when every run reached it)."""
+    def med(key):
+        v = [r.get(key) for r in reps]
+        return None if any(x is None for x in v) else float(np.median(v))
+    out = {"size": reps[0]["size"], "faces": reps[0].get("faces"), "elements": reps[0].get("elements")}
+    for key in ("build_seconds", "setup_seconds", "first_history_seconds", "final_error", "peak_rss_mb"):
+        out[key] = med(key)
+    reached = {}
+    for lv in levels:
+        hits = [(r.get("reached") or {}).get(f"{lv:g}") for r in reps]
+        if all(hits):
+            reached[f"{lv:g}"] = {"seconds": float(np.median([h["seconds"] for h in hits]))}
+    out["reached"] = reached
+    stops = sorted({r.get("stop_reason", "-") for r in reps})
+    out["stop_reason"] = "/".join(stops)
+    out["status"] = f"median of {len(reps)}: " + "/".join(sorted({r.get("status", "-") for r in reps}))
+    return out
+
+
 def table(runs, levels):
     head = ("| target faces | faces | elements | build s | setup s | first preview s | "
-            + " | ".join(f"{lv:.0%} s" for lv in levels) + " | final error | stop | peak RSS MB | status |")
+            + " | ".join(f"{lv:.0%} s" for lv in levels) + " | final error | stop | peak RSS MB | load before/after | status |")
     rows = [head, "|" + "---|" * (head.count("|") - 1)]
     for r in runs:
         reached = r.get("reached") or {}
@@ -267,7 +289,9 @@ def table(runs, levels):
         for lv in levels:
             hit = reached.get(f"{lv:g}")
             cells.append(_f(hit["seconds"]) if hit else ("not reached" if r.get("final_error") is not None else "-"))
+        load = r.get("load_avg_1m")
         cells += [_f(r.get("final_error"), 4), r.get("stop_reason", "-"), _f(r.get("peak_rss_mb"), 0),
+                  "-" if not load else f"{load[0]:.1f} / {load[1]:.1f}",
                   r.get("status", "-") + (f": {r['error']}" if r.get("error") else "")]
         rows.append("| " + " | ".join(cells) + " |")
     return "\n".join(rows) + "\n"
@@ -286,6 +310,7 @@ def main(argv=None):
     ap.add_argument("--ref-max-seconds", type=float, default=600.0, help="wall cap of a reference child")
     ap.add_argument("--max-rss-mb", type=float, default=8192.0, help="kill a child above this RSS")
     ap.add_argument("--snap", type=float, default=0.25, help="solver seconds between error evaluations")
+    ap.add_argument("--repeats", type=int, default=1, help="timed runs per size (one reference); medians too")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--walls", default="rooms", choices=("rooms", "planes"))
     ap.add_argument("--sun", action="store_true")
@@ -304,7 +329,7 @@ def main(argv=None):
     os.makedirs(args.out, exist_ok=True)
     command = "OPENBLAS_NUM_THREADS=1 python -m benchmarks.run_hierarchy " + " ".join(sys.argv[1:] if argv is None else argv)
     out = {"machine": machine(), "command": command, "args": {k: v for k, v in vars(args).items() if v is not None},
-           "runs": []}
+           "runs": [], "medians": []}
     path_json = os.path.join(args.out, f"hierarchy{args.tag}.json")
     for size in (int(s) for s in args.sizes.split(",")):
         ref_file, ref_rec = None, None
@@ -321,21 +346,30 @@ def main(argv=None):
                 ref_file = None
         elif args.reference != "none":
             ref_file = args.reference.replace("{size}", str(size))
-        rec = spawn(args, "run", size, os.path.join(args.out, f".hierarchy_run{size}.json"), ref_file,
-                    args.max_seconds)
-        rec["reference"] = ref_rec if ref_rec is not None else ref_file
-        if args.reference != "none" and ref_file is None and rec.get("status") == "finished":
-            rec["status"] = "finished (no reference: the reference did not finish)"
-        out["runs"].append(rec)
-        print(f"{size}: {rec.get('status')} faces {rec.get('faces')} elements {rec.get('elements')} "
-              f"build {_f(rec.get('build_seconds'))} s setup {_f(rec.get('setup_seconds'))} s "
-              f"first {_f(rec.get('first_history_seconds'))} s reached {rec.get('reached')} "
-              f"final {_f(rec.get('final_error'), 4)} peak {rec.get('peak_rss_mb', 0):.0f} MB", flush=True)
-        save(path_json, out)
+        reps = []
+        for k in range(args.repeats):
+            rec = spawn(args, "run", size, os.path.join(args.out, f".hierarchy_run{size}.json"), ref_file,
+                        args.max_seconds)
+            rec["reference"] = ref_rec if ref_rec is not None and k == 0 else ref_file
+            rec["repeat"] = k
+            if args.reference != "none" and ref_file is None and rec.get("status") == "finished":
+                rec["status"] = "finished (no reference: the reference did not finish)"
+            out["runs"].append(rec)
+            reps.append(rec)
+            print(f"{size}: {rec.get('status')} faces {rec.get('faces')} elements {rec.get('elements')} "
+                  f"build {_f(rec.get('build_seconds'))} s setup {_f(rec.get('setup_seconds'))} s "
+                  f"first {_f(rec.get('first_history_seconds'))} s reached {rec.get('reached')} "
+                  f"final {_f(rec.get('final_error'), 4)} peak {rec.get('peak_rss_mb', 0):.0f} MB", flush=True)
+            save(path_json, out)
+        if len(reps) > 1:
+            out["medians"].append(median_record(reps, args.levels))
+            save(path_json, out)
         md = (f"# Furnished floor (`{command}`)\n\n"
               f"method `{args.method}`, options `{args.opt}`, reference `{args.reference}` "
               f"(`{args.ref_opt}`), load {out['machine']['load_avg_1m']:.2f} at the start\n\n"
-              + table(out["runs"], sorted(args.levels, reverse=True)))
+              + table(out["runs"], sorted(args.levels, reverse=True))
+              + (f"\nMedians of {args.repeats} runs:\n\n" + table(out["medians"], sorted(args.levels, reverse=True))
+                 if out["medians"] else ""))
         with open(os.path.join(args.out, f"hierarchy{args.tag}.md"), "w") as f:
             f.write(md)
     return out

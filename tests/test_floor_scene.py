@@ -192,7 +192,7 @@ def test_harness_options_and_table():
              "first_history_seconds": 1.5, "reached": {"0.05": {"seconds": 2.0}}, "final_error": 0.03,
              "stop_reason": "time_limit", "peak_rss_mb": 300, "status": "finished"}]
     md = rh.table(runs, [0.05, 0.01])
-    assert "| 10 | 11 | 12 | 0.10 | 1.00 | 1.50 | 2.00 | not reached | 0.0300 | time_limit | 300 | finished |" in md
+    assert "| 10 | 11 | 12 | 0.10 | 1.00 | 1.50 | 2.00 | not reached | 0.0300 | time_limit | 300 | - | finished |" in md
 
 
 def _harness(tmp_path, *extra):
