@@ -22,8 +22,8 @@ reached, or at the solver's own stop (tolerance, `time_limit`, which defaults to
 
 The reference (`--reference`):
   * `tight` (default): the same scene solved in its own process with the run's
-    options overridden by `--ref-method` and `--ref-opt` (default: block
-    Gauss-Seidel to 1e-7 unshot), saved as `<out>/hierarchy_ref<size><tag>.npz`
+    options overridden by `--ref-opt` (default: block Gauss-Seidel to 1e-7
+    unshot; only a converged one is kept), saved as `<out>/hierarchy_ref<size><tag>.npz`
     and reused by later runs only with `--reuse-reference`. For the new solver,
     a tighter refinement threshold goes in `--ref-opt`;
   * a path to an `.npz` with `radiosity` (n,3) and `area` (n,) per element,
@@ -32,8 +32,9 @@ The reference (`--reference`):
 Both runs must make the same elements (same scene and element options); a
 reference whose element areas differ is refused.
 
-Robustness: each child is killed after `--max-seconds` of wall time
-("did not finish") or when its RSS passes `--max-rss-mb` ("over memory cap");
+Robustness: a child stops iterating shortly before `--max-seconds` of wall time
+(`stopped_at_wall_cap`, and reports), and is killed at it ("did not finish": the
+setup was longer) or when its RSS passes `--max-rss-mb` ("over memory cap");
 a solver that refuses the scene (SceneError, e.g. the exact solve over its
 memory budget) is recorded as "refused" with its message. What the child had
 measured before (build, elements, setup, levels reached) is kept.
@@ -63,6 +64,8 @@ from .floor_scene import furnished_floor
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 LEVELS = (0.05, 0.02, 0.01)
 REF_OPTS = "method=gathering,tolerance=1e-7"
+WALL_MARGIN = 0.95      # a child stops iterating at this share of its wall cap (minus 5 s) and reports
+T_START = time.perf_counter()
 
 
 def mean_perror(B, reference, area) -> float:
@@ -153,9 +156,17 @@ def child(args):
     def cb(p):
         t0 = time.perf_counter()
         sec = p.seconds - st["overhead"]
-        if st["first_callback"] is None:
-            st["first_callback"] = sec
-        stop = False
+        if st["first_callback"] is None:       # the first preview, kept even if the child is killed later
+            st["first_callback"] = rec["first_callback_seconds"] = sec
+            hist = getattr(s, "history", [])
+            if len(hist) > 1:
+                rec["first_history_seconds"], rec["first_history_kind"] = hist[1]["seconds"], hist[1]["kind"]
+            write()
+        # stop in time to report, before the parent's wall cap kills this process
+        cap = args.ref_max_seconds if args.child == "reference" else args.max_seconds
+        stop = time.perf_counter() - T_START > WALL_MARGIN * cap - 5.0
+        if stop:
+            rec["stopped_at_wall_cap"] = True
         if ref is not None and sec - st["last_eval"] >= args.snap:
             st["last_eval"] = sec
             err = mean_perror(np.asarray(p.radiosity, float), ref, area)
@@ -166,7 +177,7 @@ def child(args):
             if new:
                 rec["reached"] = {f"{k:g}": v for k, v in reached.items()}
                 write()
-            stop = len(reached) == len(levels) and args.child == "run"
+            stop = stop or (len(reached) == len(levels) and args.child == "run")
         st["overhead"] += time.perf_counter() - t0
         return stop
 
@@ -196,7 +207,10 @@ def child(args):
                 "steps": res.stats["steps"], "unshot": hist[-1]["unshot"], "solver_seconds": final_sec,
                 "error_bound_mean": eb.get("mean"), "error_bound_max": eb.get("max"), "scene": floor.params}
         rec["reference_meta"] = meta
-        np.savez(args.reference_file, radiosity=res.radiosity, area=area, meta=np.array(meta, dtype=object))
+        if res.stop_reason == "converged":       # a reference cut short is no reference
+            np.savez(args.reference_file, radiosity=res.radiosity, area=area, meta=np.array(meta, dtype=object))
+        else:
+            rec["status"] = f"reference not converged ({res.stop_reason}): not saved"
     write()
 
 
