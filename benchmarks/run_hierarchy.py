@@ -32,7 +32,7 @@ The reference (`--reference`):
 Both runs must make the same elements (same scene and element options); a
 reference whose element areas differ is refused.
 
-Robustness: a child stops iterating shortly before `--max-seconds` of wall time
+Robustness: a child stops iterating 15% (at least 15 s) before `--max-seconds` of wall time
 (`stopped_at_wall_cap`, and reports), and is killed at it ("did not finish": the
 setup was longer) or when its RSS passes `--max-rss-mb` ("over memory cap");
 a solver that refuses the scene (SceneError, e.g. the exact solve over its
@@ -64,7 +64,7 @@ from .floor_scene import furnished_floor
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 LEVELS = (0.05, 0.02, 0.01)
 REF_OPTS = "method=gathering,tolerance=1e-7"
-WALL_MARGIN = 0.95      # a child stops iterating at this share of its wall cap (minus 5 s) and reports
+WALL_MARGIN = 0.15      # a child stops iterating this share of its wall cap (at least 15 s) before it, to report
 T_START = time.perf_counter()
 
 
@@ -164,9 +164,10 @@ def child(args):
             write()
         # stop in time to report, before the parent's wall cap kills this process
         cap = args.ref_max_seconds if args.child == "reference" else args.max_seconds
-        stop = time.perf_counter() - T_START > WALL_MARGIN * cap - 5.0
+        stop = time.perf_counter() - T_START > cap - max(15.0, WALL_MARGIN * cap)
         if stop:
             rec["stopped_at_wall_cap"] = True
+            write()
         if ref is not None and sec - st["last_eval"] >= args.snap:
             st["last_eval"] = sec
             err = mean_perror(np.asarray(p.radiosity, float), ref, area)
