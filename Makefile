@@ -90,6 +90,10 @@ bench: venv
 	OPENBLAS_NUM_THREADS=1 $(VPY) -m benchmarks.run_adaptive --out benchmarks/out
 	# distance to a 2,048-sample Cycles truth on user-built scenes (truth cached in benchmarks/out/truth_cache)
 	OPENBLAS_NUM_THREADS=1 $(VPY) -m benchmarks.run_truth --out benchmarks/out
+	# issue 13: the furnished floor (build times, the OBJ round trip, the harness at 10k)
+	OPENBLAS_NUM_THREADS=1 $(VPY) -m benchmarks.floor_scene --sizes 10000,50000,200000,1000000
+	OPENBLAS_NUM_THREADS=1 $(VPY) -m benchmarks.floor_import --target 50000 --out benchmarks/out
+	OPENBLAS_NUM_THREADS=1 $(VPY) -m benchmarks.run_hierarchy --sizes 10000 --method auto --reference tight --repeats 3 --snap 0.05 --max-seconds 280 --ref-max-seconds 280 --out benchmarks/out --tag _10k
 
 # Per-platform extension zips (windows-x64, macos-arm64, macos-x64, linux-x64) into
 # dist/, each bundling its embreex, numba and llvmlite wheels for Python 3.11 and 3.13
