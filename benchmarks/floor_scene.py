@@ -36,7 +36,9 @@ brings the file into Blender).
 """
 from __future__ import annotations
 
+import argparse
 import os
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -455,9 +457,6 @@ def write_obj(floor: Floor, path: str) -> str:
 
 def main(argv=None):
     """Build times: `python -m benchmarks.floor_scene --sizes 50000,200000,1000000 --repeats 3`."""
-    import argparse
-    import time
-
     ap = argparse.ArgumentParser()
     ap.add_argument("--sizes", default="50000,200000,1000000")
     ap.add_argument("--repeats", type=int, default=3)
