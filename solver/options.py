@@ -7,6 +7,7 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 METHODS = ("interleaved", "auto", "shooting", "overshooting", "gathering", "exact")
+STORAGES = ("auto", "matrix", "hierarchy")
 
 
 @dataclass
@@ -29,6 +30,11 @@ class SolveOptions:
     corner_gather: bool = True          # final gather: each corner at its own point (transport/corners.py)
     skip_blind_backs: bool = True       # back elements that see nothing get no work (geometry/blind.py)
     split_near_emitters: bool = True    # faces with a lamp just in front split finely (geometry/emitter_split.py)
+    storage: str = "auto"               # "matrix": every pair's form factor; "hierarchy": links between
+                                        # clusters (solver/hierarchy/); "auto": the hierarchy for large scenes
+    link_theta: float = 0.5             # hierarchy: (R_p + R_q) / distance below which two clusters may link
+    link_tolerance: float = 1e-3        # hierarchy: the oracle's bound on what one link may move, relative
+    link_rays: int = 4                  # hierarchy: visibility rays per cluster link
     threads: int = 2                    # ray-tracing threads
     history_limit: int = 2000           # at most this many history rows (evenly strided)
 
@@ -41,6 +47,14 @@ class SolveOptions:
                 raise ValueError(f"{name} must be a positive integer, got {v}")
         if int(self.max_steps) != self.max_steps or self.max_steps < 0:
             raise ValueError(f"max_steps must be a non-negative integer, got {self.max_steps}")
+        if self.storage not in STORAGES:
+            raise ValueError(f"unknown storage {self.storage!r}; choose one of {', '.join(STORAGES)}")
+        if not (0 < self.link_theta < 1):
+            raise ValueError(f"link_theta must be in (0, 1), got {self.link_theta}")
+        if not (self.link_tolerance > 0):
+            raise ValueError(f"link_tolerance must be > 0, got {self.link_tolerance}")
+        if int(self.link_rays) != self.link_rays or self.link_rays < 1:
+            raise ValueError(f"link_rays must be a positive integer, got {self.link_rays}")
         if not (self.tolerance >= 0):
             raise ValueError(f"tolerance must be >= 0, got {self.tolerance}")
         if not (self.time_limit > 0):

@@ -17,11 +17,12 @@ from .geometry.elements import build_elements
 from .geometry.emitter_split import emitter_split
 from .geometry.occluders import simplify
 from .geometry.visibility import Visibility
+from .hierarchy import matrix as hierarchy
 from .iterate import methods
 from .iterate.error import floors, perror_stats
 from .options import Progress, Result, SolveOptions
 from .scene import SceneArrays, SceneError
-from .transport.closure import is_closed, takes_part
+from .transport.closure import CLOSED_TOL, is_closed, takes_part
 from .transport.corners import gather_corners
 from .transport.dense import DenseMatrix
 from .transport.direct import direct_irradiance
@@ -33,6 +34,11 @@ ROW_SUM_WARN = 0.02
 # The closure scaling makes every row 1 and the cap leaves rows at most 1,
 # each up to float32 rounding (~1e-7): the s_max of error_bound.
 ROW_SUM_ROUNDING = 1e-6
+# storage "auto": the hierarchy above this many elements (benchmarks/README.md,
+# "Large scenes": where the full matrix stops being the faster route)
+HIERARCHY_FROM = 20_000
+# closure test of the hierarchy's rows: every element within this of 1
+HIERARCHY_CLOSED_TOL = 0.03
 
 
 class Solver:
@@ -107,6 +113,14 @@ class Solver:
         self.closed = None
         self.rows_capped = 0
         self.takes_part = None     # rows on demand: no row sums, every element counts
+        self.storage = self._choose_storage()
+        if self.storage == "hierarchy":
+            t = time.perf_counter()
+            rows = hierarchy.build(el, ff, self.initial, theta=opts.link_theta, tol=opts.link_tolerance,
+                                   rays=opts.link_rays)
+            self.timings["links"] = time.perf_counter() - t
+            self._close_or_cap(rows)
+            return rows
         if ff.fits_dense() or opts.method == "exact":
             G = ff.precompute() if ff.fits_dense() else ff.dense()
             ff.release_whole()
@@ -126,6 +140,15 @@ class Solver:
         self._close_or_cap(rows)
         return rows
 
+    def _choose_storage(self):
+        """The full matrix wherever it is faster (small scenes), links beyond."""
+        opts, n = self.options, self.elements.n
+        if opts.method == "exact" or opts.storage == "matrix":
+            return "matrix"
+        if opts.storage == "hierarchy":
+            return "hierarchy"
+        return "hierarchy" if n > HIERARCHY_FROM else "matrix"
+
     def _close_or_cap(self, rows):
         """Closed rooms: rows of F made to sum to exactly 1 (closure.py); otherwise
         rows over 1 capped (_cap_factors). Both keep G symmetric."""
@@ -134,7 +157,8 @@ class Solver:
         # Elements that see nothing (back faces facing the void) take no part:
         # they neither break the closure nor gather nor count as unshot.
         self.takes_part = takes_part(sums)
-        self.closed = is_closed(sums)
+        # the hierarchy's row sums carry its links' error (about 1%, docs/solver.md)
+        self.closed = is_closed(sums, tol=HIERARCHY_CLOSED_TOL if self.storage == "hierarchy" else CLOSED_TOL)
         if self.options.closure_correction and self.closed:
             rows.normalise_closed(area, active=self.takes_part)
             self._row_sum_max = 1.0 + ROW_SUM_ROUNDING
@@ -314,7 +338,7 @@ class Solver:
             res.perror = perror_stats(st.B, self.reference, el.area)
         res.error_bound = self.error_bound()
         res.incident = self.incident()
-        if corners and self.options.corner_gather and self.rows.whole:
+        if corners and self.options.corner_gather and self.rows.whole and self.rows.entry_access:
             t = time.perf_counter()
             pairs = self.ff.near_pairs or (np.zeros(0, np.int64), np.zeros(0, np.int64))
             res.corners, res.corner_incident = gather_corners(el, self.visibility, self.rows, self.lights, st.B, res.incident,
@@ -322,6 +346,9 @@ class Solver:
             timings["corners"] = time.perf_counter() - t
             timings["total"] = self.elapsed()
         stats["closed"] = self.closed
+        stats["storage"] = self.storage
+        if self.storage == "hierarchy":
+            stats["links"] = dict(self.rows.links.stats, bytes=self.rows.nbytes, nodes=self.rows.tree.n_nodes)
         stats["rows_capped"] = self.rows_capped
         stats["seeing_nothing"] = 0 if self.takes_part is None else int((~self.takes_part).sum())
         if self.options.method == "auto":
@@ -339,9 +366,12 @@ class Solver:
         H = np.zeros_like(st.B)
         ok = st.rho > 0
         H[ok] = (st.B - self.elements.emission)[ok] / st.rho[ok]
-        for i in np.flatnonzero(~ok.all(1)):
-            h = self.irradiance[i] + (self.rows.row(int(i)) / st.A[i]) @ st.B
-            H[i] = np.where(ok[i], H[i], h)
+        black = np.flatnonzero(~ok.all(1))
+        if len(black) > 8 and self.rows.whole:      # one product beats many rows
+            FB = self.rows.times(st.B)[black] / st.A[black, None]
+        else:
+            FB = np.array([(self.rows.row(int(i)) / st.A[i]) @ st.B for i in black]).reshape(-1, 3)
+        H[black] = np.where(ok[black], H[black], self.irradiance[black] + FB)
         return H
 
     def error_bound(self):

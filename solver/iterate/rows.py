@@ -13,6 +13,7 @@ import numpy as np
 
 class Rows:
     whole = False          # True: times() and sweeps() work
+    entry_access = True    # entries() and row() cost O(1) and O(n): the corners' final gather may use them
     n: int = 0
 
     def row(self, i: int) -> np.ndarray:

@@ -395,4 +395,44 @@ if AVAILABLE:
                 k += 1
         return k
 
+    @njit(nogil=True, cache=True)
+    def link_transfer(p, q, coef, dvec, W, M, H, Gr):
+        """The hierarchy's links both ways (hierarchy/matrix.py `_field`, looped):
+        H[r] += h and Gr[r] += g for every link's receiver r, from its source's
+        monopole W and dipole M. Float64 throughout."""
+        C = W.shape[2]
+        for l in range(len(p)):
+            k = coef[l]
+            for way in range(2):
+                if way == 0:
+                    src, rec, sg = p[l], q[l], 1.0
+                else:
+                    src, rec, sg = q[l], p[l], -1.0
+                d0, d1, d2 = sg * dvec[l, 0], sg * dvec[l, 1], sg * dvec[l, 2]
+                r2 = d0 * d0 + d1 * d1 + d2 * d2
+                i4 = 1.0 / (r2 * r2)
+                i6 = i4 / r2
+                for c in range(C):
+                    w0, w1, w2 = W[src, 0, c], W[src, 1, c], W[src, 2, c]
+                    dW = d0 * w0 + d1 * w1 + d2 * w2
+                    m0 = M[src, 0, 0, c] * d0 + M[src, 1, 0, c] * d1 + M[src, 2, 0, c] * d2
+                    m1 = M[src, 0, 1, c] * d0 + M[src, 1, 1, c] * d1 + M[src, 2, 1, c] * d2
+                    m2 = M[src, 0, 2, c] * d0 + M[src, 1, 2, c] * d1 + M[src, 2, 2, c] * d2
+                    tr = M[src, 0, 0, c] + M[src, 1, 1, c] + M[src, 2, 2, c]
+                    dMd = m0 * d0 + m1 * d1 + m2 * d2
+                    a = dW * i4
+                    b = 4.0 * dMd * i6
+                    H[rec, 0, c] -= k * (d0 * a - ((m0 + d0 * tr) * i4 - d0 * b))
+                    H[rec, 1, c] -= k * (d1 * a - ((m1 + d1 * tr) * i4 - d1 * b))
+                    H[rec, 2, c] -= k * (d2 * a - ((m2 + d2 * tr) * i4 - d2 * b))
+                    e = 4.0 * dW * i6
+                    dd = (d0, d1, d2)
+                    ww = (w0, w1, w2)
+                    for i in range(3):
+                        for j in range(3):
+                            g = dd[i] * ww[j] * i4 - e * dd[i] * dd[j]
+                            if i == j:
+                                g += a
+                            Gr[rec, i, j, c] -= k * g
+
     numba.config.CACHE_DIR = _cache_dir_before

@@ -1,0 +1,1 @@
+"""Hierarchical radiosity with clustering: the tree, its links, and the transfer over them."""

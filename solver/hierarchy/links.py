@@ -1,0 +1,278 @@
+"""Links between tree nodes, made by refinement from the root's pair with itself.
+
+A link (p, q) stands for every element pair (i in p, j in q), both ways (the
+throughput G is symmetric, so one link serves both directions and reciprocity
+holds exactly). A candidate pair is
+
+- dropped when nothing can pass: p and q in one plane, or one entirely behind
+  the other's plane, or every member of one facing away from every point of
+  the other (its normal cone against the spread of directions between the two
+  bounding spheres);
+- accepted as a cluster link when every member of each end faces the other
+  (so each member's cosine is linear in its normal and the cluster transfers
+  as a sum of area-weighted normals, transfer.py) and the pair is well
+  separated: (R_p + R_q) / r < theta, the opening criterion that bounds the
+  error of using the centres' distance and direction; its visibility is the
+  fraction of `rays` free segments between random members, and a partly
+  visible pair is refined further while its form factor is above `vis_tol`;
+- refined otherwise: the larger node is replaced by its two children;
+- handed to the element form factors (transport/formfactor.py) when both are
+  single elements: the same tiers, near-field quadrature and rays as the
+  full matrix, so at the leaves the hierarchy is the matrix.
+
+Candidates are processed breadth first in vectorised chunks.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+CHUNK = 1 << 20           # candidate pairs per vectorised round
+PAIR_CHUNK = 1 << 16      # element pairs per form-factor call
+
+
+@dataclass
+class Links:
+    p: np.ndarray              # (L,) node ids, cluster links
+    q: np.ndarray
+    coef: np.ndarray           # (L,) V / pi
+    dvec: np.ndarray           # (L,3) centre p -> centre q
+    a: np.ndarray              # (K,) element pairs a < b
+    b: np.ndarray
+    g: np.ndarray              # (K,) G_ab
+    stats: dict = field(default_factory=dict)
+
+    @property
+    def nbytes(self) -> int:
+        return sum(x.nbytes for x in (self.p, self.q, self.coef, self.dvec, self.a, self.b, self.g))
+
+
+def _angle(u, v):
+    return np.arccos(np.clip(np.einsum("ij,ij->i", u, v), -1.0, 1.0))
+
+
+def _behind(tree, p, q, eps):
+    """p planar and all of q behind or on p's plane (per pair)."""
+    m = tree.normal[p]
+    lo_q, hi_q = tree.extent(q, m)
+    dot = np.einsum("ij,ij->i", m, tree.normal[q])
+    flat_q = tree.cone[q] <= 1e-6
+    same = flat_q & (dot >= 1 - 1e-12)
+    opp = flat_q & (dot <= -1 + 1e-12)
+    hi_q = np.where(same, tree.slab[q, 1], np.where(opp, -tree.slab[q, 0], hi_q))
+    return tree.planar(p, eps) & (hi_q <= tree.slab[p, 1] + eps)
+
+
+def _link_error(tree, p, q, r, ap, aq, spread):
+    """The relative exitance a link can move at either end: rho_q B_p F_qp / B_q
+    and back, with the form factors bounded by the cones (the BF oracle of
+    Hanrahan et al., relative to the receiver's own exitance)."""
+    cp = np.cos(np.clip(ap - tree.cone[p] - spread, 0, np.pi / 2))
+    cq = np.cos(np.clip(aq - tree.cone[q] - spread, 0, np.pi / 2))
+    k = cp * cq / (np.pi * np.maximum(r * r, 1e-300))
+    to_q = tree.rho[q] * tree.bmax[p] * tree.area[p] * k / np.maximum(tree.bmin[q], 1e-300)
+    to_p = tree.rho[p] * tree.bmax[q] * tree.area[q] * k / np.maximum(tree.bmin[p], 1e-300)
+    return np.minimum(np.maximum(to_q, to_p), 1e30)
+
+
+def refine(tree, ff, theta=0.5, tol=1e-3, rays=4, seed=0, max_links=None):
+    """Links for the whole scene. `ff`: the element form factors (FormFactors),
+    which also give the ray end points; `tree` carries the exitance estimates
+    (Tree.with_estimates). A link is accepted when ratio < theta and its
+    error estimate (link error x ratio^2) is below `tol`; a partly visible
+    one when its link error x min(V, 1 - V) is below `tol` too. Returns Links."""
+    rng = np.random.default_rng(seed)
+    vis = ff.vis
+    eps = 1e-7 * ff.el.diagonal
+    leaf = tree.child[:, 0] < 0
+    cum = np.concatenate([[0.0], np.cumsum(ff._area_open[tree.order])])
+    out_p, out_q, out_c, out_d = [], [], [], []
+    pa, pb = [], []
+    queue = [(np.zeros(1, np.int64), np.zeros(1, np.int64))]
+    stats = {"candidates": 0, "culled": 0, "occluded": 0, "partial_refined": 0, "rays": 0}
+    while queue:
+        P, Q = queue.pop()
+        if len(P) > CHUNK:
+            for lo in range(0, len(P), CHUNK):
+                queue.append((P[lo:lo + CHUNK], Q[lo:lo + CHUNK]))
+            continue
+        stats["candidates"] += len(P)
+        new_p, new_q = [], []
+        # ---- a node with itself: its members' mutual exchange
+        s = P == Q
+        if s.any():
+            k = P[s]
+            k = k[~leaf[k] & ~tree.planar(k, eps)]
+            c0, c1 = tree.child[k, 0], tree.child[k, 1]
+            new_p += [c0, c1, c0]
+            new_q += [c0, c1, c1]
+        p, q = P[~s], Q[~s]
+        # ---- nothing can pass
+        cull = _behind(tree, p, q, eps) | _behind(tree, q, p, eps)
+        d = tree.centre[q] - tree.centre[p]
+        r = np.linalg.norm(d, axis=1)
+        ratio = (tree.radius[p] + tree.radius[q]) / np.maximum(r, 1e-300)
+        dh = d / np.maximum(r, 1e-300)[:, None]
+        spread = np.where(ratio < 1, np.arcsin(np.minimum(ratio, 1.0)), np.pi / 2)
+        ap = _angle(tree.normal[p], dh)
+        aq = _angle(tree.normal[q], -dh)
+        far = ratio < 1
+        cull |= far & ((ap - tree.cone[p] - spread > np.pi / 2) | (aq - tree.cone[q] - spread > np.pi / 2))
+        stats["culled"] += int(cull.sum())
+        front = far & (ap + tree.cone[p] + spread < np.pi / 2) & (aq + tree.cone[q] + spread < np.pi / 2)
+        both = leaf[p] & leaf[q]
+        moves = _link_error(tree, p, q, r, ap, aq, spread)
+        # a cluster of members clustered apart (apart.py) links only with single
+        # elements: one end's rays then start from a point of its own
+        resolved = (leaf[p] | ~tree.apart[p]) & (leaf[q] | ~tree.apart[q])
+        whole = resolved | leaf[p] | leaf[q]
+        accept = ~cull & front & whole & (ratio < theta) & (moves * ratio * ratio < tol) & ~both
+        # a well separated pair the oracle refuses only for what it might carry:
+        # if every one of many rays is blocked, nothing passes (a lamp and the
+        # rooms behind its walls), so it is dropped rather than refined
+        # (not across a cluster of members apart: a few of them may see what the rest cannot)
+        shaft = ~cull & ~accept & ~both & resolved & (ratio < theta)
+        if shaft.any():
+            ip, iq = p[shaft], q[shaft]
+            free, k = _visibility(tree, cum, ff, ip, iq, 4 * rays, rng)
+            again = (free == 0) & (moves[shaft] > tol * k)
+            if again.any():
+                f3, k3 = _visibility(tree, cum, ff, ip[again], iq[again], 64, rng)
+                free[again] = f3 * k3 / (k[again] + k3)
+                k[again] += k3
+            stats["rays"] += int(k.sum())
+            blocked = np.zeros(len(p), bool)
+            blocked[np.flatnonzero(shaft)[free == 0]] = True
+            stats["occluded"] += int(blocked.sum())
+            cull |= blocked
+            both &= ~blocked
+        elem = ~cull & both
+        split = ~cull & ~accept & ~both
+        # ---- element pairs: the matrix's own form factors
+        if elem.any():
+            ea, eb = tree.order[tree.lo[p[elem]]], tree.order[tree.lo[q[elem]]]
+            pa.append(np.minimum(ea, eb))
+            pb.append(np.maximum(ea, eb))
+        # ---- cluster links: visibility from a few rays between random members
+        if accept.any():
+            ip, iq = p[accept], q[accept]
+            m = len(ip)
+            mv = moves[accept]
+            free, k = _visibility(tree, cum, ff, ip, iq, rays, rng)
+            # an all-or-nothing answer that could matter gets four times the rays:
+            # a shadow over a fifth of a cluster escapes 4 rays 41% of the time
+            again = ((free == 0) | (free == 1)) & (mv > tol * k)
+            if again.any():
+                f2, k2 = _visibility(tree, cum, ff, ip[again], iq[again], 4 * rays, rng)
+                free[again] = (free[again] * k[again] + f2 * k2) / (k[again] + k2)
+                k[again] += k2
+            # still all blocked, and a gap would matter: 64 more before believing it
+            again = (free == 0) & (mv > tol * k)
+            if again.any():
+                f3, k3 = _visibility(tree, cum, ff, ip[again], iq[again], 64, rng)
+                free[again] = f3 * k3 / (k[again] + k3)
+                k[again] += k3
+            stats["rays"] += int(k.sum())
+            # a partly visible link moves up to mv * min(V, 1 - V) wrongly. One
+            # that all its rays (five times as many when it matters) found
+            # blocked is taken as blocked: refining those took a lamp's links
+            # through every wall of a building down to single elements.
+            partial = (free > 0) & (mv * np.minimum(free, 1 - free) > tol)
+            keep = (free > 0) & ~partial
+            stats["occluded"] += int((free == 0).sum())
+            stats["partial_refined"] += int(partial.sum())
+            out_p.append(ip[keep])
+            out_q.append(iq[keep])
+            out_c.append(free[keep] / np.pi)
+            out_d.append(d[accept][keep])
+            sp = np.zeros(len(p), bool)
+            sp[np.flatnonzero(accept)[partial]] = True
+            split |= sp
+        # ---- refine the larger end (a leaf end stays)
+        if split.any():
+            sp_, sq_ = p[split], q[split]
+            # the larger end, or the end that must come down to its members
+            must_p = ~leaf[sp_] & tree.apart[sp_]
+            must_q = ~leaf[sq_] & tree.apart[sq_]
+            larger = tree.radius[sp_] >= tree.radius[sq_]
+            first = ~leaf[sp_] & (leaf[sq_] | np.where(must_p != must_q, must_p, larger))
+            a, b = sp_[first], sq_[first]
+            new_p += [tree.child[a, 0], tree.child[a, 1]]
+            new_q += [b, b]
+            a, b = sp_[~first], sq_[~first]
+            new_p += [a, a]
+            new_q += [tree.child[b, 0], tree.child[b, 1]]
+        if new_p:
+            NP, NQ = np.concatenate(new_p), np.concatenate(new_q)
+            if len(NP):
+                queue.append((NP, NQ))
+        if max_links is not None and sum(len(x) for x in out_p) + sum(len(x) for x in pa) > max_links:
+            raise MemoryError(f"more than {max_links:,} links")
+    cat = lambda xs, dt: np.concatenate(xs).astype(dt) if xs else np.zeros(0, dt)
+    a, b = cat(pa, np.int64), cat(pb, np.int64)
+    g = element_pairs(ff, a, b)
+    nz = g != 0
+    stats["element_pairs"] = int(len(a))
+    links = Links(p=cat(out_p, np.int64), q=cat(out_q, np.int64), coef=cat(out_c, np.float64),
+                  dvec=np.concatenate(out_d) if out_d else np.zeros((0, 3)),
+                  a=a[nz], b=b[nz], g=g[nz], stats=stats)
+    stats["cluster_links"] = int(len(links.p))
+    stats["element_links"] = int(len(links.a))
+    return links
+
+
+def _visibility(tree, cum, ff, ip, iq, rays, rng):
+    """Free fraction of `rays` segments per link (p, q) and the ray count.
+
+    Members are drawn by open area (a member covered by a block or a lamp
+    carries nothing, and its blocked rays must not close the link),
+    stratified over each end (Morton order: spread in space), the two ends'
+    strata paired at random."""
+    m = len(ip)
+    strata = (np.arange(rays)[None, :] + rng.random((m, rays))) / rays
+    up = _members(tree, cum, ip, strata)
+    strata = (rng.permuted(np.tile(np.arange(rays), (m, 1)), axis=1) + rng.random((m, rays))) / rays
+    uq = _members(tree, cum, iq, strata)
+    return _free(ff.vis, _points(ff, tree.order[up]), _points(ff, tree.order[uq])).reshape(m, rays).mean(1), \
+        np.full(m, rays)
+
+
+def _points(ff, members):
+    """Ray end points on members (m, k): each element's ray origin, then its
+    four sigma points in turn, so an element drawn again and again (a single
+    element's end of a link) is seen from across its area, as the matrix's
+    emitter pairs are: a floor element half under a block sees a lamp from
+    its open half only."""
+    k = np.arange(members.shape[1])[None, :] % 5
+    flat = members.reshape(-1)
+    kk = np.broadcast_to(k, members.shape).reshape(-1)
+    pts = np.where((kk == 0)[:, None], ff._rp[flat], ff._sig_pts[flat, np.maximum(kk - 1, 0)])
+    return pts.astype(np.float32)
+
+
+def _members(tree, cum, nodes, strata):
+    """Positions in the sorted order of members of `nodes` at area fractions `strata`."""
+    lo, hi = tree.lo[nodes][:, None], tree.hi[nodes][:, None]
+    target = cum[lo] + strata * (cum[hi] - cum[lo])
+    pos = np.searchsorted(cum, target, side="right") - 1
+    return np.clip(pos, lo, hi - 1)
+
+
+def _free(vis, o, t, chunk=1 << 16):
+    """Free segments between local-frame ray end points (float32), on the pool."""
+    o = np.ascontiguousarray(o, np.float32)
+    d = np.ascontiguousarray(t - o, np.float32)
+    parts = [(lo, min(lo + chunk, len(o))) for lo in range(0, len(o), chunk)]
+    out = vis.map(lambda ab: vis.segments_free(o[ab[0]:ab[1]], d[ab[0]:ab[1]]), parts)
+    return np.concatenate(out).astype(np.float64) if out else np.zeros(0)
+
+
+def element_pairs(ff, a, b):
+    """G_ab for element pairs (a < b) by the full matrix's rules (float64)."""
+    g = np.zeros(len(a))
+    for lo in range(0, len(a), PAIR_CHUNK):
+        ia, ib = a[lo:lo + PAIR_CHUNK], b[lo:lo + PAIR_CHUNK]
+        val = ff._pairs(ia[:, None], ib[:, None], ff._f[:, ia, None], ff._f[:, ib, None])
+        g[lo:lo + PAIR_CHUNK] = val[:, 0]
+    return g

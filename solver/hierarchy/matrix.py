@@ -1,0 +1,227 @@
+"""The hierarchy as a row storage: G @ X through the links by pull, transfer, push.
+
+For a cluster link (p, q) with unit direction d (centre p -> centre q), every
+member of each end faces the other (links.py), so the throughput of a member
+pair is linear in both normals:
+
+    G_ij = A_i (n_i . d) * V / (pi r^2) * A_j (-n_j . d)          i in p, j in q
+
+and the sum over j in q of G_ij X_j needs only W_q = sum_j A_j n_j X_j, the
+node's area-weighted normal times X (a 3 x c "vector power", pulled up the tree
+from the leaves). Each link adds coef * d (x) (-d . W_q) to an irradiance
+vector at p (and the mirror term at q); pushed down the tree, element i gets
+A_i n_i . H. Element pairs at the leaves add their own G_ab. So one product
+costs O(links + nodes), and G stays exactly symmetric.
+
+The closure scaling and the row cap are a diagonal c (G' = C G C), applied
+around the product.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ..iterate.rows import Rows
+from ..transport import kernels
+from .apart import clustered_apart
+from .links import refine
+from .tree import build_tree
+from ..transport.closure import sinkhorn
+
+
+LINK_CHUNK = 1 << 18
+
+
+def _field(d, k, W, M):
+    """What sources (monopole W, dipole M; (L,3,c), (L,3,3,c)) send along links
+    of separation d (L,3) and visibility / pi `k` (L,): the irradiance vector h
+    at the receiver's centre and its gradient g, to first order in the members'
+    offsets. G_ij = -A_i A_j k n_i^T T(D) n_j with T(D) = D D^T / |D|^4 and
+    D = d + v_j - u_i expanded about d (docs/solver.md, "Hierarchy")."""
+    r2 = np.einsum("la,la->l", d, d)
+    i4 = 1.0 / (r2 * r2)
+    i6 = i4 / r2
+    dW = np.einsum("la,lac->lc", d, W)                              # d . W
+    TW = d[:, :, None] * (dW * i4[:, None])[:, None, :]             # T W
+    MTd = np.einsum("lakc,la->lkc", M, d)                           # M^T d
+    trM = M[:, 0, 0] + M[:, 1, 1] + M[:, 2, 2]
+    dMd = np.einsum("lkc,lk->lc", MTd, d)
+    S = (MTd + d[:, :, None] * trM[:, None, :]) * i4[:, None, None] \
+        - 4.0 * d[:, :, None] * (dMd * i6[:, None])[:, None, :]     # sum_k dT/dk M[:, k]
+    h = -k[:, None, None] * (TW - S)
+    eye = np.eye(3)[None, :, :, None]
+    g = (dW[:, None, None, :] * eye + d[:, :, None, None] * W[:, None, :, :]) * i4[:, None, None, None] \
+        - 4.0 * (dW * i6[:, None])[:, None, None, :] * (d[:, :, None] * d[:, None, :])[:, :, :, None]
+    return h, -k[:, None, None, None] * g
+
+
+def _scatter(acc, idx, val):
+    """acc[idx] += val for repeated idx, one bincount per component."""
+    N = len(acc)
+    flat = val.reshape(len(idx), -1)
+    out = acc.reshape(N, -1)
+    for j in range(flat.shape[1]):
+        out[:, j] += np.bincount(idx, flat[:, j], minlength=N)
+
+
+class HierarchyMatrix(Rows):
+    whole = True              # times() and sweeps() work
+    entry_access = False      # no cheap single entries: the corners' gather needs a matrix
+
+    def __init__(self, tree, links, area_open, normal, centroid):
+        self.tree = tree
+        self.links = links
+        self.n = n = len(area_open)
+        self.rows_computed = 0
+        self.c = np.ones(n)
+        t = tree
+        # per leaf node: its element's open area times normal
+        self._leaf = t.leaf_of
+        self._an = area_open[:, None] * normal          # (n,3)
+        self._offset = centroid - tree.centre[tree.leaf_of]   # element centroid about its leaf's centre
+        self._inner_levels = []
+        for ids in t.levels:
+            inner = ids[t.child[ids, 0] >= 0]
+            if len(inner):
+                self._inner_levels.append(inner)
+
+    @property
+    def nbytes(self):
+        return self.links.nbytes
+
+    # ------------------------------------------------------------ product
+    def _raw_times(self, X):
+        t, L = self.tree, self.links
+        X = np.asarray(X, float)
+        one = X.ndim == 1
+        if one:
+            X = X[:, None]
+        c = X.shape[1]
+        N = t.n_nodes
+        # pull: monopole W = sum A n X and dipole M = sum A X n (x) u about each centre
+        W = np.zeros((N, 3, c))
+        M = np.zeros((N, 3, 3, c))
+        w = self._an[:, :, None] * X[:, None, :]                     # (n,3,c)
+        W[self._leaf] = w
+        M[self._leaf] = w[:, :, None, :] * self._offset[:, None, :, None]
+        for inner in reversed(self._inner_levels):                  # deepest first
+            for k in (0, 1):
+                ch = t.child[inner, k]
+                shift = t.centre[ch] - t.centre[inner]
+                W[inner] += W[ch]
+                M[inner] += M[ch] + W[ch][:, :, None, :] * shift[:, None, :, None]
+        # transfer: each link both ways, in chunks (temporaries of ~100 bytes a link)
+        H = np.zeros((N, 3, c))
+        Gr = np.zeros((N, 3, 3, c))
+        if kernels.AVAILABLE:
+            kernels.link_transfer(L.p, L.q, L.coef, L.dvec, W, M, H, Gr)
+        else:
+            for lo in range(0, len(L.p), LINK_CHUNK):
+                sl = slice(lo, lo + LINK_CHUNK)
+                p, q, k, d = L.p[sl], L.q[sl], L.coef[sl], L.dvec[sl]
+                for src, rec, sign in ((p, q, 1.0), (q, p, -1.0)):
+                    h, g = _field(sign * d, k, W[src], M[src])
+                    _scatter(H, rec, h)
+                    _scatter(Gr, rec, g)
+        for inner in self._inner_levels:                            # push: root first
+            for k in (0, 1):
+                ch = t.child[inner, k]
+                shift = t.centre[ch] - t.centre[inner]
+                H[ch] += H[inner] + np.einsum("lakc,lk->lac", Gr[inner], shift)
+                Gr[ch] += Gr[inner]
+        Hl = H[self._leaf] + np.einsum("lakc,lk->lac", Gr[self._leaf], self._offset)
+        out = np.einsum("ik,ikc->ic", self._an, Hl)
+        if len(L.a):
+            for ch in range(c):
+                out[:, ch] += np.bincount(L.a, L.g * X[L.b, ch], minlength=self.n)
+                out[:, ch] += np.bincount(L.b, L.g * X[L.a, ch], minlength=self.n)
+        return out[:, 0] if one else out
+
+    def times(self, X):
+        X = np.asarray(X, float)
+        cX = X * (self.c if X.ndim == 1 else self.c[:, None])
+        out = self._raw_times(cX)
+        return out * (self.c if out.ndim == 1 else self.c[:, None])
+
+    def row(self, i):
+        """G_i. by a product with a unit vector: O(links), for the rare caller."""
+        e = np.zeros(self.n)
+        e[i] = 1.0
+        self.rows_computed += 1
+        return self.times(e)
+
+    def sweeps(self, st):
+        """Preconditioned conjugate gradients, one product a step (`conjugate_gradients`)."""
+        return conjugate_gradients(st, self.times)
+
+    # -------------------------------------------- closure and the row-sum cap
+    def row_sums(self, area):
+        return self.times(np.ones(self.n)) / area
+
+    def normalise_closed(self, area, active=None):
+        d = sinkhorn(lambda v: self.times(v), area, active, iterations=50)
+        self.c *= d
+
+    def scale_symmetric(self, c):
+        self.c *= c
+
+
+def exitance_estimate(el, initial):
+    """(n,) what each element will roughly send: its first bounce plus an ambient
+    term (Cohen et al.'s: mean exitance times rho over 1 - mean rho), summed
+    over channels. Only its ratios matter (the refinement oracle)."""
+    A = el.area[:, None]
+    rho = el.reflectance
+    mean_b = (A * initial).sum(0) / A.sum()
+    mean_rho = np.minimum((A * rho).sum(0) / A.sum(), 0.95)
+    amb = rho * (mean_b / (1 - mean_rho))[None, :]
+    est = (initial + amb).sum(1)
+    return np.maximum(est, 1e-6 * max(float(est.max()), 1e-300))
+
+
+def build(el, ff, initial, theta=0.5, tol=1e-3, rays=4, max_links=None):
+    """The hierarchy over elements `el` with form factors `ff` (FormFactors);
+    `initial` (n,3) the first-bounce exitance the oracle weighs links by."""
+    tree = build_tree(el.centroid, el.normal, ff._area_open, el.tris.reshape(el.n, 6, 3),
+                      special=clustered_apart(el, ff.vis, ff.open_frac))
+    tree.with_estimates(exitance_estimate(el, initial), el.reflectance.max(1))
+    links = refine(tree, ff, theta=theta, tol=tol, rays=rays, max_links=max_links)
+    return HierarchyMatrix(tree, links, ff._area_open, el.normal, el.centroid)
+
+
+def conjugate_gradients(st, times):
+    """Generator of steps solving (I - P F) B = E with one product G @ X a step.
+
+    Scaled by A / rho the system is K B = (A / rho) E with K = A / rho - G,
+    symmetric and positive definite (row sums of F at most 1 and rho < 1),
+    so conjugate gradients apply, per channel, with K's diagonal A / rho as
+    the preconditioner. Elements with rho = 0 keep B = E and enter through G.
+    Where Jacobi sweeps need ~log(eps) / log(rho) products (50 for 1e-5 at
+    rho = 0.8), this needs a few times fewer. U holds each step's change,
+    as for the other gathering sweeps, so the driver's tolerance works
+    unchanged. Yields ("gather", n) per step.
+    """
+    n = len(st.A)
+    free = st.rho > 0
+    w = np.where(free, st.A[:, None] / np.where(free, st.rho, 1.0), 0.0)
+    inv_w = np.where(free, 1.0 / np.where(free, w, 1.0), 0.0)
+    B = np.where(free, st.B, st.E)
+    r = np.where(free, w * (st.E - B) + times(B), 0.0)
+    z = r * inv_w
+    d = z.copy()
+    rz = (r * z).sum(0)
+    st.U = st.E.copy()
+    while True:
+        Kd = np.where(free, w * d - times(d), 0.0)
+        dKd = (d * Kd).sum(0)
+        alpha = np.where(dKd > 0, rz / np.where(dKd > 0, dKd, 1.0), 0.0)
+        new = B + alpha * d
+        r = r - alpha * Kd
+        z = r * inv_w
+        rz_new = (r * z).sum(0)
+        beta = np.where(rz > 0, rz_new / np.where(rz > 0, rz, 1.0), 0.0)
+        d = z + beta * d
+        rz = rz_new
+        st.U = new - B
+        st.B = B = new
+        st.gathers += n
+        yield ("gather", n)

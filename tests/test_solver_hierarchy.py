@@ -1,0 +1,214 @@
+"""The hierarchical solver (solver/hierarchy/): its tree, its links' transfer,
+and its bakes against oracles nobody here wrote (analytic form factors, the
+furnace) and against the dense exact solve of the same elements."""
+import numpy as np
+import pytest
+
+import importlib
+from interleaved_radiosity.solver.geometry.elements import build_elements
+from interleaved_radiosity.solver.geometry.visibility import Visibility
+from interleaved_radiosity.solver.hierarchy import apart
+from interleaved_radiosity.solver.hierarchy.matrix import _field, build
+from interleaved_radiosity.solver.iterate.error import perror_stats
+from interleaved_radiosity.solver.options import SolveOptions
+from interleaved_radiosity.solver.scenes import closed_box, cornell_box, to_arrays
+from interleaved_radiosity.solver.solve import Solver, solve
+from interleaved_radiosity.solver.transport.formfactor import FormFactors
+
+from solver_helpers import quads_to_arrays
+
+FLOOR = [(0, 0, 0), (1, 0, 0), (1, 1, 0), (0, 1, 0)]       # faces +z
+WALL = [(0, 0, 0), (0, 0, 1), (1, 0, 1), (1, 0, 0)]        # y = 0, faces +y
+
+
+def _down(c):
+    return [(0, 0, c), (0, 1, c), (1, 1, c), (1, 0, c)]    # faces -z
+
+
+def parallel_squares(c):
+    """Hottel's closed form: unit squares facing each other at distance c."""
+    x = y = 1.0 / c
+    return 2 / (np.pi * x * y) * (
+        0.5 * np.log((1 + x * x) * (1 + y * y) / (1 + x * x + y * y))
+        + x * np.sqrt(1 + y * y) * np.arctan(x / np.sqrt(1 + y * y))
+        + y * np.sqrt(1 + x * x) * np.arctan(y / np.sqrt(1 + x * x))
+        - x * np.arctan(x) - y * np.arctan(y))
+
+
+def _hierarchy(arr, max_size, **kw):
+    arr = arr.validated()
+    el = build_elements(arr, max_size)
+    vis = Visibility(arr.vertices[arr.triangles])
+    ff = FormFactors(el, vis, cache_memory_mb=0)
+    initial = el.emission + el.reflectance          # a flat estimate: only its ratios matter
+    return el, ff, build(el, ff, initial, **kw)
+
+
+def _face_factor(el, H, a, b):
+    """F from face a to face b through the hierarchy."""
+    x = (el.face == b).astype(float)
+    return H.times(x)[el.face == a].sum() / el.area[el.face == a].sum()
+
+
+@pytest.fixture(scope="module")
+def cornell():
+    """The Cornell box at 5 cm with both storages over the same elements."""
+    sc = to_arrays(cornell_box(cell_size=0.05))
+    s = Solver(sc, SolveOptions(storage="hierarchy", corner_gather=False))
+    G = FormFactors(s.elements, s.visibility, cache_memory_mb=0).dense().astype(np.float64)
+    return sc, s, G
+
+
+# ------------------------------------------------------------------ the tree
+def test_tree_nodes_bound_their_members(cornell):
+    _, s, _ = cornell
+    t, el, A = s.rows.tree, s.elements, s.ff._area_open
+    assert sorted(t.order) == list(range(el.n))
+    leaf = t.child[:, 0] < 0
+    assert np.all(t.hi[leaf] - t.lo[leaf] == 1)
+    assert np.array_equal(np.sort(t.leaf_of), np.flatnonzero(leaf))
+    inner = ~leaf
+    assert np.all(t.lo[t.child[inner, 0]] == t.lo[inner])
+    assert np.all(t.hi[t.child[inner, 0]] == t.lo[t.child[inner, 1]])
+    assert np.all(t.hi[t.child[inner, 1]] == t.hi[inner])
+    # every member of every node: area sums, normal cones and slabs hold
+    size = t.hi - t.lo
+    node = np.repeat(np.arange(t.n_nodes), size)
+    member = t.order[np.concatenate([np.arange(a, b) for a, b in zip(t.lo, t.hi)])]
+    assert np.allclose(np.bincount(node, A[member]), t.area)
+    ang = np.arccos(np.clip(np.einsum("ij,ij->i", el.normal[member], t.normal[node]), -1, 1))
+    assert np.all(ang <= t.cone[node] + 1e-7)
+    pts = el.tris[member].reshape(len(member), 6, 3)
+    proj = np.einsum("lkc,lc->lk", pts, t.normal[node])
+    assert np.all(proj.min(1) >= t.slab[node, 0] - 1e-9)
+    assert np.all(proj.max(1) <= t.slab[node, 1] + 1e-9)
+
+
+# ---------------------------------------------------------- the link transfer
+def test_field_is_first_order_in_the_members_offsets():
+    """The dipole expansion's error falls as (size / distance)^2; the centres'
+    point value alone (no dipole, no gradient) only as size / distance."""
+    rng = np.random.default_rng(3)
+    errs, mono = [], []
+    d = np.array([0.0, 1.0, 1.3])
+    ns = np.tile([0.0, 0.6, 0.8], (40, 1))
+    nr = np.tile([0.0, -0.6, -0.8], (40, 1))
+    X = rng.uniform(0.5, 1.5, 40)
+    u0, v0 = rng.uniform(-1, 1, (2, 40, 3))
+    for scale in (0.2, 0.1, 0.05):
+        u, v = u0 * scale, v0 * scale                            # sources about 0, receivers about d
+        D = d + v[:, None, :] - u[None, :, :]                       # (recv, src, 3)
+        r2 = (D ** 2).sum(-1)
+        exact = (-(np.einsum("jc,jsc->js", nr, D)) * np.einsum("sc,jsc->js", ns, D) / r2 ** 2 / np.pi) @ X
+        W = (ns * X[:, None]).sum(0)[None, :, None]
+        M = np.einsum("sa,sk->ak", ns * X[:, None], u)[None, :, :, None]
+        h, g = _field(d[None], np.array([1 / np.pi]), W, M)
+        approx = np.einsum("jc,jc->j", nr, h[0, :, 0][None, :] + v @ g[0, :, :, 0].T)
+        errs.append(np.abs(approx - exact).max() / np.abs(exact).max())
+        h0, _ = _field(d[None], np.array([1 / np.pi]), W, 0 * M)
+        mono.append(np.abs(nr @ h0[0, :, 0] - exact).max() / np.abs(exact).max())
+    assert errs[2] < 0.006 and errs[0] < 0.06
+    assert errs[1] / errs[2] > 3.0, errs               # second order: x4 per halving
+    assert mono[1] / mono[2] < 2.5 and mono[2] > 10 * errs[2], mono
+
+
+@pytest.mark.parametrize("c", [1.0, 3.0])
+def test_parallel_squares_against_the_closed_form(c):
+    """Within 3% at the default opening threshold, within 1% at a tight one:
+    the links' error is second order in cluster size over distance."""
+    exact = parallel_squares(c)
+    el, _, H = _hierarchy(quads_to_arrays([FLOOR, _down(c)]), 0.1)
+    assert H.links.stats["cluster_links"] > 0
+    assert _face_factor(el, H, 0, 1) == pytest.approx(exact, rel=0.03)
+    el, _, H = _hierarchy(quads_to_arrays([FLOOR, _down(c)]), 0.1, theta=0.2)
+    assert H.links.stats["cluster_links"] > 0
+    assert _face_factor(el, H, 0, 1) == pytest.approx(exact, rel=0.01)
+
+
+def test_perpendicular_squares_sharing_an_edge():
+    el, _, H = _hierarchy(quads_to_arrays([FLOOR, WALL]), 0.1)
+    assert _face_factor(el, H, 0, 1) == pytest.approx(0.20004, rel=0.01)
+
+
+def test_the_transfer_is_exactly_symmetric(cornell):
+    _, s, _ = cornell
+    rng = np.random.default_rng(0)
+    x, y = rng.random((2, s.elements.n))
+    assert x @ s.rows.times(y) == pytest.approx(y @ s.rows.times(x), rel=1e-12)
+
+
+def test_the_transfer_is_close_to_the_full_matrix(cornell):
+    _, s, G = cornell
+    X = s.elements.emission + np.random.default_rng(1).random((s.elements.n, 3))
+    H = s.rows
+    c = H.c.copy()
+    H.c[:] = 1.0
+    try:
+        Y = H.times(X)
+    finally:
+        H.c[:] = c
+    assert np.abs(Y - G @ X).sum() / np.abs(G @ X).sum() < 0.02
+
+
+# ------------------------------------------------------------------- bakes
+@pytest.mark.parametrize("rho", [0.5, 0.9])
+def test_furnace(rho):
+    """Closed box, uniform emission and reflectance: B = E / (1 - rho)."""
+    sc = to_arrays(closed_box(cells=8, reflectance=rho), two_sided_emitters=False)
+    r = solve(sc, SolveOptions(storage="hierarchy", tolerance=1e-9, max_steps=10**7, corner_gather=False))
+    assert r.stats["storage"] == "hierarchy" and r.stats["closed"]
+    assert r.stats["links"]["cluster_links"] > 0
+    E = r.elements.emission
+    assert np.allclose(r.radiosity, E / (1 - rho), rtol=1e-6)
+
+
+def test_agrees_with_the_dense_exact_solve(cornell):
+    sc, s, _ = cornell
+    r = solve(sc, SolveOptions(storage="hierarchy", reference=True, tolerance=1e-7, corner_gather=False))
+    assert r.stats["storage"] == "hierarchy"
+    assert r.perror["all"]["mean"] < 0.01, r.perror["all"]
+
+
+def test_floor_under_a_block_stays_dark(cornell):
+    """The floor under the blocks (no bottom faces) sees only the blocks' backs:
+    clustered with the lit floor around it, it took the floor's light."""
+    sc, s, _ = cornell
+    el = s.elements
+    inside = apart.partly_inside(el, s.visibility)
+    under = inside & (el.normal[:, 2] > 0.9) & (el.centroid[:, 2] < 1e-6)
+    assert under.sum() >= 4
+    r = solve(sc, SolveOptions(storage="hierarchy", reference=True, tolerance=1e-7, corner_gather=False))
+    lit = r.reference[~under & (el.normal[:, 2] > 0.9)].mean()
+    dark = under & (r.reference.max(1) < 0.005 * lit)         # wholly under a block
+    assert dark.sum() >= 4
+    assert np.all(r.radiosity[dark] < 0.02 * lit)
+
+
+def test_energy_never_grows_in_an_open_scene():
+    """Row sums of F stay at most 1 (the cap) and the bounce stays a contraction."""
+    arr = quads_to_arrays([FLOOR, _down(0.3), WALL], reflectance=0.9, emission=[1.0, 0, 0])
+    r = solve(arr, SolveOptions(storage="hierarchy", max_element_size=0.05, tolerance=1e-9,
+                                max_steps=10**7, corner_gather=False))
+    s = Solver(arr, SolveOptions(storage="hierarchy", max_element_size=0.05))
+    assert s.rows.row_sums(s.elements.area).max() <= 1 + 1e-6
+    A = r.elements.area
+    emitted = (A[:, None] * r.elements.emission).sum(0)
+    assert np.all((A[:, None] * r.radiosity).sum(0) <= emitted / (1 - 0.9) + 1e-9)
+
+
+def test_auto_picks_the_matrix_for_small_scenes_and_the_hierarchy_beyond(monkeypatch):
+    sc = to_arrays(cornell_box(cell_size=0.1))
+    r = solve(sc, SolveOptions(tolerance=1e-3))
+    assert r.stats["storage"] == "matrix"
+    monkeypatch.setattr(importlib.import_module("interleaved_radiosity.solver.solve"), "HIERARCHY_FROM", 10)
+    r = solve(sc, SolveOptions(tolerance=1e-3))
+    assert r.stats["storage"] == "hierarchy"
+    assert r.stats["links"]["bytes"] > 0
+    assert r.corners is None          # the corners' gather needs the matrix (element values instead)
+
+
+def test_options_are_checked():
+    with pytest.raises(ValueError, match="storage"):
+        SolveOptions(storage="tree").validate()
+    with pytest.raises(ValueError, match="link_theta"):
+        SolveOptions(link_theta=1.5).validate()
