@@ -7,11 +7,26 @@ from __future__ import annotations
 
 from .geometry.elements import build_elements
 from .geometry.visibility import Visibility
-from .scenes import cornell_box, to_arrays
-from .transport import kernels
 from .options import SolveOptions
+from .scenes import cornell_box, to_arrays
 from .solve import Solver
+from .transport import kernels
+from .transport.corners import gather_corners
 from .transport.formfactor import FormFactors
+
+
+class _RowsByRow:
+    """A whole matrix seen through row() only (as packed tiles are)."""
+    whole = True
+
+    def __init__(self, rows):
+        self._rows = rows
+
+    def row(self, i):
+        return self._rows.row(i)
+
+    def entries(self, a, b):
+        return self._rows.entries(a, b)
 
 
 def warm_up():
@@ -22,8 +37,12 @@ def warm_up():
     el = build_elements(arr)
     vis = Visibility(arr.vertices[arr.triangles], threads=1)
     FormFactors(el, vis, cache_memory_mb=0).exercise_kernels()
-    # and the corners' final gather (transport/corners.py), whose point factors
-    # take arrays of their own shapes
+    # and the corners' final gather (transport/corners.py): its dense-matrix path
+    # through a bake, then its many-emitter and row-by-row paths
     s = Solver(arr, SolveOptions(method="gathering", max_steps=1, threads=1))
     s.advance()
-    s.result(corners=True)
+    res = s.result(corners=True)
+    pairs = s.ff.near_pairs
+    if pairs:
+        gather_corners(s.elements, s.visibility, _RowsByRow(s.rows), s.lights, s.state.B, res.incident,
+                       s.irradiance, pairs, s.ff.open_frac, point_emitters=0)

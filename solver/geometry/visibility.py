@@ -13,13 +13,15 @@ exactly (a block's corner on a grid line) is decided the same way at every
 scale. In world float32 the rounding pattern changed with the scale and such
 rays flipped: up to 66% on one element of a small box (issue 12).
 
-Two entry points:
+Entry points:
 - `visible(p, n_p, q, n_q)`: general segments in world coordinates (lights,
   near-field samples).
 - `segments_free(o, d)`: pre-built float32 segments o -> o + d (t in [0, 1])
   in the local frame (build them with `local` and `eps_local`),
   single-threaded, for callers that already run one batch per thread (the
   form-factor blocks): no normalisation, no copies, no thread start-up.
+- `segments_run(o, d, tmax)`: pre-built float32 rays in the local frame, as
+  `visible` builds them (the corners' compiled kernels), single-threaded too.
 embreex releases the GIL while tracing, so Python threads scale on the rays.
 """
 from __future__ import annotations
@@ -106,6 +108,19 @@ class Visibility:
         hit = self._scene.run(o, d, query="OCCLUDED", dists=np.ones(k, np.float32))
         self._count(k, time.perf_counter() - t0)
         return np.asarray(hit) != 0  # 0 = occluded, -1 = free
+
+    def segments_run(self, o: np.ndarray, d: np.ndarray, tmax: np.ndarray) -> np.ndarray:
+        """True where the ray o + t d, t in [0, tmax], is free: pre-built float32 rays
+        in the local frame as `visible` builds them (unit d, tmax eps short of the
+        end), C-contiguous. The calling thread traces, as in `segments_free`."""
+        import time
+        k = len(o)
+        if k == 0:
+            return np.zeros(0, bool)
+        t0 = time.perf_counter()
+        hit = self._run(o, d, tmax)
+        self._count(k, time.perf_counter() - t0)
+        return np.asarray(hit) != 0
 
     def _run(self, o, d, t):
         return self._scene.run(o, d, query="OCCLUDED", dists=t)

@@ -23,6 +23,11 @@ radiosity is then E_e + rho_e H(p).
 
 Each corner point is nudged into its face first (corner_points), as Cycles
 nudges the corners it bakes.
+
+With numba the geometry (factors, targets, rays, probes) runs in compiled
+kernels (kernels.py, `_compiled`: 2.4 M rays on the 4,801-quad user box, one
+batch per ray thread); the numpy functions below are the fallback and the
+reference both are tested against.
 """
 from __future__ import annotations
 
@@ -40,7 +45,8 @@ EMITTER_SAMPLES = 32    # more: rays to this many of them give each corner its s
 KERNEL_RATIO = 6.0      # ... and beyond this many of its diameters an emitter element is a point kernel
                         # (summed over hundreds, a kernel's 1e-3 error at 3 diameters shows)
 FAR_PROBES = 16         # rays per corner that test how much of its element's far field it sees
-CHUNK = 1 << 15         # (point, element) pairs per batch
+CHUNK = 1 << 15         # (point, element) pairs per batch (numpy path)
+FAR_TARGETS = 6         # rays to a far emitter element: halfway to its triangles' corners
 
 
 def corner_points(el):
@@ -78,10 +84,10 @@ def _neighbours(n, pairs):
     return np.cumsum(start), dst[order]
 
 
-def _pair_lists(el, e, pairs):
-    """(point index, element) pairs: each point's element's near partners, and every
-    emitter when there are at most POINT_EMITTERS of them."""
-    start, members = _neighbours(el.n, pairs)
+def _pair_lists(el, e, start, members, point_emitters=POINT_EMITTERS):
+    """(point index, element) pairs: each point's element's near partners (CSR
+    start, members of `_neighbours`), and every emitter when there are at most
+    `point_emitters` of them."""
     count = start[e + 1] - start[e]
     pi = np.repeat(np.arange(len(e)), count)
     offs = np.arange(len(pi)) - np.repeat(np.cumsum(count) - count, count)
@@ -90,7 +96,7 @@ def _pair_lists(el, e, pairs):
     if len(emit):
         other = el.emission[pj].max(1) <= 0
         pi, pj = pi[other], pj[other]
-    if 0 < len(emit) <= POINT_EMITTERS:  # emitters once each, near or far
+    if 0 < len(emit) <= point_emitters:  # emitters once each, near or far
         pi = np.concatenate([pi, np.repeat(np.arange(len(e)), len(emit))])
         pj = np.concatenate([pj, np.tile(emit, len(e))])
     # more emitter elements than that (a lamp split finely): _many_emitters
@@ -238,7 +244,8 @@ def _far_openness(el, vis, rows, p, n, e, near_i, near_j):
         # same choice at every scale (equal factors of a symmetric room differ by rounding)
         q = np.rint(c / np.maximum(c.max(1, keepdims=True), 1e-300) * 2.0**20)
         key = q + (el.n - np.arange(el.n)) / (el.n + 1.0)          # unique: ties to the lower index
-        top[lo:lo + 256] = np.argpartition(-key, k - 1, axis=1)[:, :k]
+        # the k largest keys, ordered by element (as kernels.far_probes orders them)
+        top[lo:lo + 256] = np.sort(np.argpartition(-key, k - 1, axis=1)[:, :k], axis=1)
         w[lo:lo + 256] = np.take_along_axis(q, top[lo:lo + 256], 1)
     # near partners are gathered point by point: not here
     near = np.zeros((len(ue), k), bool)
@@ -258,7 +265,128 @@ def _far_openness(el, vis, rows, p, n, e, near_i, near_j):
     return np.where(tot > 0, (wp * v).sum(1) / np.where(tot > 0, tot, 1), 1.0)
 
 
-def gather_corners(el, vis, rows, lights, B, H, direct, pairs, open_frac):
+def _chunks(n, parts):
+    """`parts` contiguous (lo, hi) ranges over n items."""
+    b = np.linspace(0, n, max(1, parts) + 1).astype(np.int64)
+    return list(zip(b[:-1], b[1:]))
+
+
+def _compiled(el, vis, rows, p, n, e, pi, pj, kind, start, members, B, many):
+    """The gather's geometry with the compiled kernels (kernels.py): the far
+    openness `seen` (P,), the many emitters' far kernels Hmany (P,3) (when
+    `many`), and the pairs (pi, pj) with their factors f (the many emitters'
+    near pairs appended). Same arithmetic and rays as the numpy path
+    (`_far_openness`, `_many_emitters`, `_point_factors`, `_far_factors`).
+
+    The work is split into contiguous ranges, one per ray thread: each builds
+    its rays and traces them itself (the kernels and Embree release the GIL)."""
+    P = len(p)
+    T = vis.threads
+    p = np.ascontiguousarray(p, np.float64)
+    n = np.ascontiguousarray(n, np.float64)
+    tris, tri_w = np.ascontiguousarray(el.tris, np.float64), np.ascontiguousarray(el.tri_weight, np.float64)
+    cen, nrm = np.ascontiguousarray(el.centroid, np.float64), np.ascontiguousarray(el.normal, np.float64)
+    area, diam = np.ascontiguousarray(el.area, np.float64), np.ascontiguousarray(el.diameter, np.float64)
+    Bc = np.ascontiguousarray(B, np.float64)
+    centre, unit, eps = np.asarray(vis.centre, np.float64), float(vis.unit), float(vis.eps_local)
+    emit = np.flatnonzero(el.emission.max(1) > 0)
+    skip = el.emission.max(1) > 0
+
+    # each element's far probes (its strongest far sources)
+    ue, inv = np.unique(e, return_inverse=True)
+    inv = inv.reshape(-1).astype(np.int64)
+    k = min(FAR_PROBES, el.n - 1)
+    top = np.zeros((len(ue), k), np.int64)
+    wtop = np.zeros((len(ue), k))
+    G = getattr(rows, "G", None)
+    if G is not None and G.ndim == 2 and G.flags.c_contiguous:
+        rmax = G.max(1).astype(np.float64)[ue]
+        vis.map(lambda r: kernels.far_probes(G, ue[r[0]:r[1]], ue[r[0]:r[1]], rmax[r[0]:r[1]], skip, emit, start,
+                                             members, top[r[0]:r[1]], wtop[r[0]:r[1]]), _chunks(len(ue), T))
+    else:
+        for lo in range(0, len(ue), 256):
+            blk = ue[lo:lo + 256]
+            c = np.stack([rows.row(int(x)) for x in blk])
+            kernels.far_probes(c, np.arange(len(blk)), blk, c.max(1), skip, emit, start, members,
+                               top[lo:lo + 256], wtop[lo:lo + 256])
+
+    # the many emitters: their far kernels summed, and the near (corner, emitter) pairs
+    if many:
+        spread = emit[np.lexsort(el.centroid[emit].T[::-1])]
+        pick = np.searchsorted(emit, spread[np.linspace(0, len(emit) - 1, min(EMITTER_SAMPLES, len(emit))).astype(int)])
+        kB = np.zeros((P, B.shape[1]))
+        ks = np.zeros((P, len(pick)))
+        cnt = np.zeros(P, np.int64)
+        vis.map(lambda r: kernels.emitter_kernels(p[r[0]:r[1]], n[r[0]:r[1]], emit, pick, cen, nrm, area, diam, Bc,
+                                                  KERNEL_RATIO, kB[r[0]:r[1]], ks[r[0]:r[1]], cnt[r[0]:r[1]]),
+                _chunks(P, T))
+        off = np.concatenate([[0], np.cumsum(cnt)])
+        ni, nj = np.empty(off[-1], np.int64), np.empty(off[-1], np.int64)
+        kernels.emitter_near_pairs(p, emit, cen, diam, KERNEL_RATIO, off, ni, nj)
+        pi, pj = np.concatenate([pi, ni]), np.concatenate([pj, nj])
+        kind = np.concatenate([kind, np.ones(len(ni), np.int8)])
+        picked = np.ascontiguousarray(np.tile(emit[pick], (P, 1)))
+
+    # the pairs: factors, rays to their targets, the free share
+    pi, pj = np.ascontiguousarray(pi, np.int64), np.ascontiguousarray(pj, np.int64)
+    f = np.empty(len(pi))
+    nslot = np.empty(len(pi), np.int64)
+    most = np.array([4 * 2, EMITTER_LEVEL ** 2 * 2, FAR_TARGETS])[kind]     # targets a pair may need
+    soff = np.concatenate([[0], np.cumsum(most)])
+    sw, sv = np.empty(int(soff[-1])), np.empty(int(soff[-1]))
+    tol = 1e-9 * el.diagonal
+
+    def pairs(r):
+        lo, hi = r
+        sl = slice(lo, hi)
+        kernels.corner_factors(p, n, pi[sl], pj[sl], kind[sl], tris, tri_w, cen, nrm, area, tol, f[sl], nslot[sl])
+        m = int(soff[hi] - soff[lo])
+        ro, rd, rt, rs = (np.empty((m, 3), np.float32), np.empty((m, 3), np.float32),
+                          np.empty(m, np.float32), np.empty(m, np.int64))
+        c = kernels.corner_rays(p, n, pi[sl], pj[sl], kind[sl], tris, tri_w, cen, nrm, soff[sl], nslot[sl], _BARY,
+                                centre, unit, eps, sw, sv, ro, rd, rt, rs)
+        sv[rs[:c][vis.segments_run(ro[:c], rd[:c], rt[:c])]] = 1.0
+        kernels.corner_shares(f[sl], kind[sl], soff[sl], nslot[sl], sw, sv)
+
+    def probes(r, top, w, inv, v):
+        lo, hi = r
+        kk = top.shape[1]
+        m = (hi - lo) * kk
+        ro, rd, rt, rs = (np.empty((m, 3), np.float32), np.empty((m, 3), np.float32),
+                          np.empty(m, np.float32), np.empty(m, np.int64))
+        c = kernels.probe_rays(p[lo:hi], n[lo:hi], inv[lo:hi], top, w, cen, nrm, centre, unit, eps,
+                               v[lo * kk:hi * kk], ro, rd, rt, rs)
+        v[lo * kk + rs[:c][vis.segments_run(ro[:c], rd[:c], rt[:c])]] = 1.0
+
+    pv = np.empty(P * k)
+    cuts = np.searchsorted(soff, np.linspace(0, soff[-1], T + 1)).clip(0, len(pi))     # equal target counts
+    cuts[0], cuts[-1] = 0, len(pi)
+    jobs = [lambda r=r: pairs(r) for r in zip(cuts[:-1], cuts[1:])]
+    jobs += [lambda r=r: probes(r, top, wtop, inv, pv) for r in _chunks(P, T)]
+    if many:
+        mv = np.empty(P * len(pick))
+        ar = np.arange(P)
+        jobs += [lambda r=r: probes(r, picked, ks, ar, mv) for r in _chunks(P, T)]
+    vis.map(lambda job: job(), jobs)
+
+    wp = wtop[inv]
+    tot = wp.sum(1)
+    seen = np.where(tot > 0, (wp * pv.reshape(P, k)).sum(1) / np.where(tot > 0, tot, 1), 1.0)
+    Hmany = None
+    if many:
+        mv = mv.reshape(P, len(pick))
+        tot = ks.sum(1)
+        share = np.where(tot > 0, (ks * mv).sum(1) / np.where(tot > 0, tot, 1), 0.0)
+        Hmany = share[:, None] * kB
+    return seen, Hmany, pi, pj, f
+
+
+_BARY = np.asarray([((i + 1 / 3), (j + 1 / 3)) if up else ((i + 2 / 3), (j + 2 / 3))
+                    for i in range(EMITTER_LEVEL) for j in range(EMITTER_LEVEL - i)
+                    for up in (True, False) if up or i + j < EMITTER_LEVEL - 1]) / EMITTER_LEVEL
+
+
+def gather_corners(el, vis, rows, lights, B, H, direct, pairs, open_frac, point_emitters=POINT_EMITTERS):
     """(T,3,3) radiosity and (T,3,3) incident irradiance at the input triangle
     corners (zeros where no element).
 
@@ -266,43 +394,64 @@ def gather_corners(el, vis, rows, lights, B, H, direct, pairs, open_frac):
     direct (n,3) its lamp irradiance, rows a whole storage (iterate/rows.py),
     pairs the (a, b) near-field pairs of the form-factor pass, open_frac (n,) the
     elements' open fractions (the far field of an element is scaled by it).
+    point_emitters: up to this many emitter elements are gathered at every
+    corner one by one, more take the many-emitter path (_many_emitters).
+    With numba (kernels.AVAILABLE) the geometry runs in compiled kernels
+    (_compiled), else in numpy; both give the same numbers (tested).
     """
     p, e, index = corner_points(el)
     n = el.normal[e]
-    pi, pj = _pair_lists(el, e, pairs)
+    start, members = _neighbours(el.n, pairs)
+    pi, pj = _pair_lists(el, e, start, members, point_emitters)
     # the far field: what the element gathers beyond S, rescaled to the corner's
     # own openness (a covered corner gets none, an open corner of a partly
     # covered element all of it)
     far = H[e] - direct[e]
-    np.add.at(far, pi, -(rows.entries(e[pi], pj) / el.area[e[pi]])[:, None] * B[pj])
-    emit = np.flatnonzero(el.emission.max(1) > 0)
-    many = len(emit) > POINT_EMITTERS
+    g = -(rows.entries(e[pi], pj) / el.area[e[pi]])
+    if kernels.AVAILABLE:
+        kernels.scatter_rows(far, pi, g, np.ascontiguousarray(B, np.float64), pj)
+    else:
+        np.add.at(far, pi, g[:, None] * B[pj])
+    is_emitter = el.emission.max(1) > 0
+    emit = np.flatnonzero(is_emitter)
+    many = len(emit) > point_emitters
     if many:                             # every emitter is gathered at the corner: none in the far field
-        for lo in range(0, len(e), 2048):
-            ee = e[lo:lo + 2048]
+        ue, inv = np.unique(e, return_inverse=True)
+        for lo in range(0, len(ue), 2048):
+            ee = ue[lo:lo + 2048]
             g = rows.entries(np.repeat(ee, len(emit)), np.tile(emit, len(ee))).reshape(len(ee), -1)
-            far[lo:lo + 2048] -= (g / el.area[ee][:, None]) @ B[emit]
-    seen = _far_openness(el, vis, rows, p, n, e, pi, pj)
+            ue_far = (g / el.area[ee][:, None]) @ B[emit]
+            at = (inv >= lo) & (inv < lo + 2048)
+            far[at] -= ue_far[inv[at] - lo]
+    to_emitter = is_emitter[pj]
+    dist = np.linalg.norm(el.centroid[pj] - p[pi], axis=1)
+    far_emitter = to_emitter & (dist >= FAR_RATIO * el.diameter[pj])
+    if kernels.AVAILABLE:
+        kind = to_emitter.astype(np.int8) + far_emitter
+        seen, Hmany, pi, pj, f = _compiled(el, vis, rows, p, n, e, pi, pj, kind, start, members, B, many)
+    else:
+        seen = _far_openness(el, vis, rows, p, n, e, pi, pj)
     scale = np.where(open_frac[e] > 0, seen / np.maximum(open_frac[e], 1e-12), 0.0)
     Hp = np.maximum(far, 0.0) * scale[:, None]
     if lights:
         Hp += irradiance_at(p, n, vis, lights, el.diagonal)
-    if many:
-        Hp += _many_emitters(el, vis, p, n, B)
-    to_emitter = el.emission[pj].max(1) > 0
-    dist = np.linalg.norm(el.centroid[pj] - p[pi], axis=1)
-    far_emitter = to_emitter & (dist >= FAR_RATIO * el.diameter[pj])
-    far_targets = 6
-    for lo in range(0, len(pi), CHUNK):
-        i, j = pi[lo:lo + CHUNK], pj[lo:lo + CHUNK]
-        em, fe = to_emitter[lo:lo + CHUNK], far_emitter[lo:lo + CHUNK]
-        f = np.empty(len(i))
-        if fe.any():
-            f[fe] = _far_factors(el, vis, p[i[fe]], n[i[fe]], j[fe], far_targets)
-        for mask, emitter in ((em & ~fe, True), (~em, False)):
-            if mask.any():
-                f[mask] = _point_factors(el, vis, p[i[mask]], n[i[mask]], j[mask], emitter)
-        np.add.at(Hp, i, f[:, None] * B[j])
+    if kernels.AVAILABLE:
+        if many:
+            Hp += Hmany
+        kernels.scatter_rows(Hp, pi, f, np.ascontiguousarray(B, np.float64), pj)
+    else:
+        if many:
+            Hp += _many_emitters(el, vis, p, n, B)
+        for lo in range(0, len(pi), CHUNK):
+            i, j = pi[lo:lo + CHUNK], pj[lo:lo + CHUNK]
+            em, fe = to_emitter[lo:lo + CHUNK], far_emitter[lo:lo + CHUNK]
+            f = np.empty(len(i))
+            if fe.any():
+                f[fe] = _far_factors(el, vis, p[i[fe]], n[i[fe]], j[fe], FAR_TARGETS)
+            for mask, emitter in ((em & ~fe, True), (~em, False)):
+                if mask.any():
+                    f[mask] = _point_factors(el, vis, p[i[mask]], n[i[mask]], j[mask], emitter)
+            np.add.at(Hp, i, f[:, None] * B[j])
     Hp = np.maximum(Hp, 0.0)
     Bp = el.emission[e] + el.reflectance[e] * Hp
     has = index >= 0
