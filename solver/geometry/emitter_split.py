@@ -32,20 +32,22 @@ def _sample_bary(m):
     return np.stack([1 - u - v, u, v], axis=1)
 
 
-def _covered(pts, n, lamps):
-    """(P,) bool: point lies under (along n) one of the lamp triangles (L,3,3)."""
+def _covered(pts, n, lamps, owner):
+    """(R,P) bool: point pts[r, p] lies under (along n[r]) one of the lamp triangles
+    (L,3,3), lamp l belonging to receiver owner[l] (several receivers at once: one
+    per face right above a lamp; 903 on the user box, a Python loop over them
+    took 0.2 s)."""
     # project onto the receiver's plane: drop the normal component
-    q = lamps - np.einsum("lkc,c->lk", lamps - pts[0], n)[..., None] * n
-    a, b, c = q[:, 0], q[:, 1], q[:, 2]
-    out = np.zeros(len(pts), bool)
-    for lo in range(0, len(lamps), 512):
-        A, B, C = a[lo:lo + 512], b[lo:lo + 512], c[lo:lo + 512]
-        x = pts[:, None, :]
-        s1 = np.einsum("plk,k->pl", np.cross(B - A, x - A), n)
-        s2 = np.einsum("plk,k->pl", np.cross(C - B, x - B), n)
-        s3 = np.einsum("plk,k->pl", np.cross(A - C, x - C), n)
-        inside = ((s1 >= 0) & (s2 >= 0) & (s3 >= 0)) | ((s1 <= 0) & (s2 <= 0) & (s3 <= 0))
-        out |= inside.any(1)
+    nl = n[owner]
+    q = lamps - np.einsum("lkc,lc->lk", lamps - pts[owner, 0][:, None, :], nl)[..., None] * nl[:, None, :]
+    A, B, C = q[:, 0][:, None, :], q[:, 1][:, None, :], q[:, 2][:, None, :]
+    x = pts[owner]                                                    # (L,P,3)
+    s1 = np.einsum("lpk,lk->lp", np.cross(B - A, x - A), nl)
+    s2 = np.einsum("lpk,lk->lp", np.cross(C - B, x - B), nl)
+    s3 = np.einsum("lpk,lk->lp", np.cross(A - C, x - C), nl)
+    inside = ((s1 >= 0) & (s2 >= 0) & (s3 >= 0)) | ((s1 <= 0) & (s2 <= 0) & (s3 <= 0))
+    out = np.zeros(pts.shape[:2], bool)
+    np.logical_or.at(out, owner, inside)
     return out
 
 
@@ -72,6 +74,11 @@ def emitter_split(scene) -> np.ndarray | None:
         return None
     s_c, s_d = centre[src], edge[src]
     s_area = 0.5 * a2[src]
+    # a close source is nearer than CLOSE s_d + edge_r + s_d to the receiver's centre (h^2 +
+    # lateral^2 < that squared): receivers farther than that from the box around the sources'
+    # centres cannot be close to any (the subdivided room: 9,728 receivers, 512 lamp triangles)
+    gap = np.linalg.norm(np.maximum(0, np.maximum(s_c.min(0) - centre[recv], centre[recv] - s_c.max(0))), axis=1)
+    recv = recv[gap <= 1.01 * ((1 + CLOSE) * s_d.max() + edge[recv])]
     bary = _sample_bary(SAMPLES_SIDE)
     k = np.ones(len(T), int)
     for lo in range(0, len(recv), 256):
@@ -80,14 +87,18 @@ def emitter_split(scene) -> np.ndarray | None:
         h = np.einsum("rsk,rk->rs", rel, normal[r])                  # height in front of the face
         lateral = np.linalg.norm(rel - h[..., None] * normal[r][:, None], axis=2)
         close = (h > 0) & (h < CLOSE * s_d[None]) & (lateral < edge[r][:, None] + s_d[None])
-        rows = np.flatnonzero(close.any(1))
-        for i in rows:                   # few: the faces right above a lamp
-            t, js = r[i], src[close[i]]
-            cover = _covered(bary @ tri[t], normal[t], tri[js])
-            if cover.all() or not cover.any():
-                continue                 # wholly above the lamp or wholly beside it: no edge to confine
-            lamp = max(s_d[close[i]].max(), np.sqrt(s_area[close[i]].sum()))
-            k[t] = int(np.clip(np.ceil(edge[t] / (SIZE * lamp) - 1e-9), 1, MAX_K))
+        rows = np.flatnonzero(close.any(1))           # few: the faces right above a lamp
+        if not len(rows):
+            continue
+        t = r[rows]
+        owner, js = np.nonzero(close[rows])
+        cover = _covered(np.einsum("sk,tkc->tsc", bary, tri[t]), normal[t], tri[src[js]], owner)
+        # wholly above the lamp or wholly beside it: no edge to confine
+        edge_rows = np.flatnonzero(~cover.all(1) & cover.any(1))
+        for i in edge_rows:
+            c = close[rows[i]]
+            lamp = max(s_d[c].max(), np.sqrt(s_area[c].sum()))
+            k[t[i]] = int(np.clip(np.ceil(edge[t[i]] / (SIZE * lamp) - 1e-9), 1, MAX_K))
     extra = int((k ** 2 - 1).sum())
     if extra == 0:
         return None
