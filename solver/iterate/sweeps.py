@@ -18,11 +18,13 @@ import numpy as np
 BLOCK_ROWS = 256
 
 
-def block_gauss_seidel(st, G, block: int = BLOCK_ROWS):
+def block_gauss_seidel(st, G, block: int = BLOCK_ROWS, product=None):
     """Generator of steps; each step updates `block` rows with the newest B.
 
     st: methods.State; G: (n,n) symmetric throughput A_i F_ij (float32 or
     float64). Yields ("gather", rows) once per block: a step is still a row.
+    product(lo, hi, B): G[lo:hi] @ B as float64, if the storage has a faster
+    one than BLAS (dense.py: a compiled kernel).
     """
     n = len(st.A)
     st.U = st.E.copy()
@@ -31,8 +33,12 @@ def block_gauss_seidel(st, G, block: int = BLOCK_ROWS):
     while True:
         for lo in range(0, n, block):
             hi = min(n, lo + block)
-            Bm = st.B.astype(np.float32) if f32 else st.B
-            new = st.E[lo:hi] + st.rho[lo:hi] * ((G[lo:hi] @ Bm).astype(np.float64) * invA[lo:hi])
+            if product is not None:
+                GB = product(lo, hi, st.B)
+            else:
+                Bm = st.B.astype(np.float32) if f32 else st.B
+                GB = (G[lo:hi] @ Bm).astype(np.float64)
+            new = st.E[lo:hi] + st.rho[lo:hi] * (GB * invA[lo:hi])
             st.U[lo:hi] = new - st.B[lo:hi]
             st.B[lo:hi] = new
             st.gathers += hi - lo

@@ -11,6 +11,7 @@ import numpy as np
 
 from ..iterate.rows import Rows
 from ..iterate.sweeps import block_gauss_seidel
+from . import kernels
 from .closure import normalise_closed, row_sums
 
 
@@ -33,8 +34,27 @@ class DenseMatrix(Rows):
         self.rows_computed += 1
         return self.G[i].astype(np.float64)
 
+    def _product(self):
+        """(lo, hi, X) -> G[lo:hi] @ X in float64 with the compiled kernel
+        (kernels.rows_times3: float64 sums, twice the speed of sgemm on 3
+        columns), or None (numpy: BLAS)."""
+        if not kernels.AVAILABLE or self.G.dtype not in (np.float32, np.float64) or not self.G.flags.c_contiguous:
+            return None
+        G = self.G
+
+        def product(lo, hi, X):
+            if X.ndim != 2 or X.shape[1] != 3:
+                return G[lo:hi].astype(np.float64) @ X
+            out = np.empty((hi - lo, 3))
+            kernels.rows_times3(G, lo, hi, np.ascontiguousarray(X.T, np.float64), out)
+            return out
+        return product
+
     def times(self, X, block=1024):
         """G @ X in float64, a block of rows at a time (no n x n float64 copy)."""
+        product = self._product()
+        if product is not None and X.ndim == 2:
+            return product(0, self.n, X)
         out = np.empty((self.n,) + X.shape[1:])
         for lo in range(0, self.n, block):
             out[lo:lo + block] = self.G[lo:lo + block].astype(np.float64) @ X
@@ -44,7 +64,7 @@ class DenseMatrix(Rows):
         return self.G[a, b].astype(np.float64)
 
     def sweeps(self, st):
-        return block_gauss_seidel(st, self.G)
+        return block_gauss_seidel(st, self.G, product=self._product())
 
     # -------------------------------------------- closure and the row-sum cap
     def row_sums(self, area):

@@ -764,4 +764,28 @@ if AVAILABLE:
                     pi[k], pj[k] = i, j
                     k += 1
 
+    # ------------------------------------------------ the dense matrix's products
+    @njit(nogil=True, cache=True, fastmath=True)
+    def rows_times3(G, lo, hi, Xt, out):
+        """out[i - lo, c] = sum_j G[i, j] Xt[c, j] for lo <= i < hi, c < 3, in float64.
+
+        G (n,n) float32 or float64, Xt (3,n) float64. fastmath lets LLVM
+        reassociate the sums (vectorised: 2x the float32 sgemm of a 256-row
+        block by 3 columns); the sums are float64 throughout, so within ~1e-15
+        of the exact product, where sgemm's float32 sums are ~3e-7 off.
+        """
+        n = G.shape[1]
+        x0, x1, x2 = Xt[0], Xt[1], Xt[2]
+        for i in range(lo, hi):
+            row = G[i]
+            a0, a1, a2 = 0.0, 0.0, 0.0
+            for j in range(n):
+                g = np.float64(row[j])
+                a0 += g * x0[j]
+                a1 += g * x1[j]
+                a2 += g * x2[j]
+            out[i - lo, 0] = a0
+            out[i - lo, 1] = a1
+            out[i - lo, 2] = a2
+
     numba.config.CACHE_DIR = _cache_dir_before
