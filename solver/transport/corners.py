@@ -14,7 +14,7 @@ near e (the near-field pairs of the form-factor pass) plus every emitter
 F(p, j) is the point-to-polygon contour factor (exact for an unoccluded
 polygon, concave edges included) times the fraction of free rays from p to
 points on the part of j in front of p (8 on a near quad, 18 on an emitter;
-far emitters: the point kernel and a few rays). The far field (the last term)
+far emitters: the point kernel and rays to the same 18 points). The far field (the last term)
 keeps the element's own factors, which are accurate there, rescaled from the
 element's open fraction o_e to o(p), the share of its strongest far sources
 that the corner itself sees (_far_openness): a corner under a block, or on a
@@ -46,7 +46,8 @@ KERNEL_RATIO = 6.0      # ... and beyond this many of its diameters an emitter e
                         # (summed over hundreds, a kernel's 1e-3 error at 3 diameters shows)
 FAR_PROBES = 16         # rays per corner that test how much of its element's far field it sees
 CHUNK = 1 << 15         # (point, element) pairs per batch (numpy path)
-FAR_TARGETS = 6         # rays to a far emitter element: halfway to its triangles' corners
+FAR_LEVEL = 3           # 9 ray targets a triangle on a far emitter too (user box mean corner error:
+                        # 6 points halfway to its corners 4.8%, level 2 4.5%, 3 4.3%, 4 4.3%)
 
 
 def corner_points(el):
@@ -127,10 +128,11 @@ def _poly_area(poly):
     return 0.5 * np.linalg.norm(cr, axis=-1)
 
 
-def _far_factors(el, vis, p, n, j, targets):
+def _far_factors(el, vis, p, n, j):
     """F(p, j) for an emitter element far from p (distance >= FAR_RATIO of its
     diameter): the point kernel (accurate there) times the share of free rays to
-    `targets` points on it (6 for a quad: halfway to its corners, soft shadows)."""
+    the FAR_LEVEL subtriangle midpoints of the part of j in front of p
+    (area-weighted, as `_targets` takes an emitter's)."""
     r = el.centroid[j] - p
     d2 = np.einsum("ij,ij->i", r, r)
     d = np.sqrt(d2)
@@ -141,14 +143,15 @@ def _far_factors(el, vis, p, n, j, targets):
     if not len(live):
         return f
     jl = j[live]
-    if targets == 1:
-        q = el.centroid[jl][:, None, :]
-    else:                                    # halfway from the centre to each triangle corner
-        q = 0.5 * (el.tris[jl].reshape(len(jl), 6, 3) + el.centroid[jl][:, None, :])
+    q, w = subtriangle_points(el.tris[jl], FAR_LEVEL)                         # (L,2,s,3)
+    w = (w * el.tri_weight[jl][:, :, None]).reshape(len(jl), -1)
+    q = q.reshape(len(jl), -1, 3)
+    w = w * (np.einsum("lkc,lc->lk", q - p[live][:, None, :], n[live]) > 0)
     k = q.shape[1]
     v = vis.visible(np.repeat(p[live], k, axis=0), np.repeat(n[live], k, axis=0), q.reshape(-1, 3),
                     np.repeat(el.normal[jl], k, axis=0)).reshape(-1, k)
-    f[live] *= v.mean(1)
+    wsum = w.sum(1)
+    f[live] *= np.where(wsum > 0, (v * w).sum(1) / np.where(wsum > 0, wsum, 1), 0.0)
     return f
 
 
@@ -331,7 +334,7 @@ def _compiled(el, vis, rows, p, n, e, pi, pj, kind, start, members, B, many):
     pi, pj = np.ascontiguousarray(pi, np.int64), np.ascontiguousarray(pj, np.int64)
     f = np.empty(len(pi))
     nslot = np.empty(len(pi), np.int64)
-    most = np.array([4 * 2, EMITTER_LEVEL ** 2 * 2, FAR_TARGETS])[kind]     # targets a pair may need
+    most = np.array([4 * 2, EMITTER_LEVEL ** 2 * 2, FAR_LEVEL ** 2 * 2])[kind]     # targets a pair may need
     soff = np.concatenate([[0], np.cumsum(most)])
     sw, sv = np.empty(int(soff[-1])), np.empty(int(soff[-1]))
     tol = 1e-9 * el.diagonal
@@ -339,12 +342,13 @@ def _compiled(el, vis, rows, p, n, e, pi, pj, kind, start, members, B, many):
     def pairs(r):
         lo, hi = r
         sl = slice(lo, hi)
-        kernels.corner_factors(p, n, pi[sl], pj[sl], kind[sl], tris, tri_w, cen, nrm, area, tol, f[sl], nslot[sl])
+        kernels.corner_factors(p, n, pi[sl], pj[sl], kind[sl], tris, tri_w, cen, nrm, area, tol, 2 * FAR_LEVEL ** 2,
+                               f[sl], nslot[sl])
         m = int(soff[hi] - soff[lo])
         ro, rd, rt, rs = (np.empty((m, 3), np.float32), np.empty((m, 3), np.float32),
                           np.empty(m, np.float32), np.empty(m, np.int64))
-        c = kernels.corner_rays(p, n, pi[sl], pj[sl], kind[sl], tris, tri_w, cen, nrm, soff[sl], nslot[sl], _BARY,
-                                centre, unit, eps, sw, sv, ro, rd, rt, rs)
+        c = kernels.corner_rays(p, n, pi[sl], pj[sl], kind[sl], tris, tri_w, cen, nrm, soff[sl], nslot[sl],
+                                _bary(EMITTER_LEVEL), _bary(FAR_LEVEL), centre, unit, eps, sw, sv, ro, rd, rt, rs)
         sv[rs[:c][vis.segments_run(ro[:c], rd[:c], rt[:c])]] = 1.0
         kernels.corner_shares(f[sl], kind[sl], soff[sl], nslot[sl], sw, sv)
 
@@ -381,9 +385,10 @@ def _compiled(el, vis, rows, p, n, e, pi, pj, kind, start, members, B, many):
     return seen, Hmany, pi, pj, f
 
 
-_BARY = np.asarray([((i + 1 / 3), (j + 1 / 3)) if up else ((i + 2 / 3), (j + 2 / 3))
-                    for i in range(EMITTER_LEVEL) for j in range(EMITTER_LEVEL - i)
-                    for up in (True, False) if up or i + j < EMITTER_LEVEL - 1]) / EMITTER_LEVEL
+def _bary(L):
+    """(L^2, 2) barycentric (b1, b2) of `analytic.subtriangle_points`' midpoints."""
+    return np.asarray([((i + 1 / 3), (j + 1 / 3)) if up else ((i + 2 / 3), (j + 2 / 3))
+                       for i in range(L) for j in range(L - i) for up in (True, False) if up or i + j < L - 1]) / L
 
 
 def gather_corners(el, vis, rows, lights, B, H, direct, pairs, open_frac, point_emitters=POINT_EMITTERS):
@@ -447,7 +452,7 @@ def gather_corners(el, vis, rows, lights, B, H, direct, pairs, open_frac, point_
             em, fe = to_emitter[lo:lo + CHUNK], far_emitter[lo:lo + CHUNK]
             f = np.empty(len(i))
             if fe.any():
-                f[fe] = _far_factors(el, vis, p[i[fe]], n[i[fe]], j[fe], FAR_TARGETS)
+                f[fe] = _far_factors(el, vis, p[i[fe]], n[i[fe]], j[fe])
             for mask, emitter in ((em & ~fe, True), (~em, False)):
                 if mask.any():
                     f[mask] = _point_factors(el, vis, p[i[mask]], n[i[mask]], j[mask], emitter)

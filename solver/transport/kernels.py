@@ -498,14 +498,14 @@ if AVAILABLE:
         return hmax > tol and not behind
 
     @njit(nogil=True, cache=True)
-    def corner_factors(p, n, pi, pj, kind, tris, tri_w, centroid, normal, area, tol, f, nslot):
+    def corner_factors(p, n, pi, pj, kind, tris, tri_w, centroid, normal, area, tol, far_slots, f, nslot):
         """Unoccluded F(p[pi[m]], pj[m]) of each pair into f, its number of visibility
         targets into nslot (0 where f = 0).
 
         kind 0 a near element (clipped contour, 8 targets), 1 an emitter near
         the point (clipped contour, 18 targets: `corners._targets`), 2 a far
-        emitter (point kernel, 6 targets: `corners._far_factors`); tol: the
-        facing test's tolerance (1e-9 of the scene diagonal).
+        emitter (point kernel, far_slots targets: `corners._far_factors`);
+        tol: the facing test's tolerance (1e-9 of the scene diagonal).
         """
         rec = np.empty((1, 2, 4, 3))
         rw = np.empty((1, 2))
@@ -523,7 +523,7 @@ if AVAILABLE:
                 if cp > 0 and cj > 0:
                     f[m] = area[j] * cp * cj / (np.pi * d2)
                 if f[m] > 0:
-                    nslot[m] = 6
+                    nslot[m] = far_slots
                 continue
             if not _facing(p[i], n[i], tris, centroid, normal, j, tol):
                 continue
@@ -534,16 +534,16 @@ if AVAILABLE:
                 nslot[m] = 18 if kind[m] == 1 else 8
 
     @njit(nogil=True, cache=True)
-    def corner_rays(p, n, pi, pj, kind, tris, tri_w, centroid, normal, off, nslot, bary,
+    def corner_rays(p, n, pi, pj, kind, tris, tri_w, centroid, normal, off, nslot, bary, bary_far,
                     centre, unit, eps, w, v, ro, rd, rt, ray_slot):
         """The visibility targets of the pairs with nslot > 0, at slots off[m]...:
         weights w, v = 1 where no ray is needed (ends within 2 eps) else 0; the
-        rays (local frame, float32) of the others, ray_slot their slot. `bary`:
-        `_bary(EMITTER_LEVEL)`. Returns the number of rays."""
+        rays (local frame, float32) of the others, ray_slot their slot. `bary`,
+        `bary_far`: the subtriangle midpoints (`analytic.subtriangle_points`) on
+        emitters near and far. Returns the number of rays."""
         rec = np.empty((1, 2, 4, 3))
         o = np.empty(3, np.float32)
         k = 0
-        L2 = len(bary)
         for m in range(len(pi)):
             if nslot[m] == 0:
                 continue
@@ -575,7 +575,9 @@ if AVAILABLE:
                             k += 1
                         else:
                             v[s] = 1.0
-            elif kind[m] == 1:                 # subtriangle midpoints, the part in front of p
+            else:                              # emitters: subtriangle midpoints, the part in front of p
+                bb = bary if kind[m] == 1 else bary_far
+                L2 = len(bb)
                 for t in range(2):
                     t0, t1, t2 = tris[j, t, 0], tris[j, t, 1], tris[j, t, 2]
                     ex, ey, ez = t1[0] - t0[0], t1[1] - t0[1], t1[2] - t0[2]
@@ -584,7 +586,7 @@ if AVAILABLE:
                     ww = 0.5 * np.sqrt(cx * cx + cy * cy + cz * cz) / L2 * tri_w[j, t]
                     for b in range(L2):
                         s = s0 + L2 * t + b
-                        b1, b2 = bary[b, 0], bary[b, 1]
+                        b1, b2 = bb[b, 0], bb[b, 1]
                         b0 = 1 - b1 - b2
                         qx = b0 * t0[0] + b1 * t1[0] + b2 * t2[0]
                         qy = b0 * t0[1] + b1 * t1[1] + b2 * t2[1]
@@ -599,35 +601,15 @@ if AVAILABLE:
                             k += 1
                         else:
                             v[s] = 1.0
-            else:                              # far emitter: halfway from the centre to each triangle corner
-                for t in range(2):
-                    for q in range(3):
-                        s = s0 + 3 * t + q
-                        w[s] = 1.0
-                        v[s] = 0.0
-                        if _segment(o, 0.5 * (tris[j, t, q, 0] + centroid[j, 0]), 0.5 * (tris[j, t, q, 1] + centroid[j, 1]),
-                                    0.5 * (tris[j, t, q, 2] + centroid[j, 2]), normal[j], centre, unit, eps,
-                                    k, ro, rd, rt):
-                            ray_slot[k] = s
-                            k += 1
-                        else:
-                            v[s] = 1.0
         return k
 
     @njit(nogil=True, cache=True)
     def corner_shares(f, kind, off, nslot, w, v):
-        """f[m] *= the weighted free share of its targets (far emitters: their float32
-        mean, as `corners._far_factors` takes it)."""
+        """f[m] *= the weighted free share of its targets."""
         for m in range(len(f)):
             if nslot[m] == 0:
                 continue
             s0 = off[m]
-            if kind[m] == 2:
-                c = np.float32(0.0)
-                for s in range(s0, s0 + nslot[m]):
-                    c += np.float32(v[s])
-                f[m] *= c / np.float32(nslot[m])
-                continue
             num, den = 0.0, 0.0
             for s in range(s0, s0 + nslot[m]):
                 num += v[s] * w[s]
