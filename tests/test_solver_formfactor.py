@@ -5,6 +5,7 @@ import pytest
 from interleaved_radiosity.solver.geometry.elements import build_elements
 from interleaved_radiosity.solver.geometry.visibility import Visibility
 from interleaved_radiosity.solver.scenes import closed_box, cornell_box, to_arrays
+from interleaved_radiosity.solver.transport.analytic import point_triangles_factor, subtriangle_points
 from interleaved_radiosity.solver.transport import kernels
 from interleaved_radiosity.solver.transport.formfactor import FormFactors
 from interleaved_radiosity.solver.warm_up import warm_up
@@ -147,3 +148,44 @@ def test_warm_up_runs_every_kernel_the_matrix_needs():
     # blocks of the whole matrix write into strided views of it: that layout too
     layouts = {sig[7].layout for sig in kernels.classify_pairs.signatures}
     assert {"C", "A"} <= layouts, layouts
+
+
+def _block(x0, x1, y0, y1, h):
+    """The 5 faces (no bottom) of a box standing on z = 0, counter-clockwise seen from outside."""
+    return [[(x0, y0, h), (x1, y0, h), (x1, y1, h), (x0, y1, h)],
+            [(x0, y0, 0), (x1, y0, 0), (x1, y0, h), (x0, y0, h)],
+            [(x1, y0, 0), (x1, y1, 0), (x1, y1, h), (x1, y0, h)],
+            [(x1, y1, 0), (x0, y1, 0), (x0, y1, h), (x1, y1, h)],
+            [(x0, y1, 0), (x0, y0, 0), (x0, y0, h), (x0, y1, h)]]
+
+
+def test_lamp_straddling_a_block_face(backend):
+    """A lamp above a block, cut by the plane of the block's -x face: the face sees the
+    lamp's part in front of it, unoccluded. Its emitter pairs' sigma rays to the lamp's
+    points behind that plane ran through the block; they used to count as blocked
+    (the user box's block faces lost 4% of the lamp, issue 11)."""
+    lamp = [(-0.2, -0.1, 1.5), (-0.2, 0.1, 1.5), (0.2, 0.1, 1.5), (0.2, -0.1, 1.5)]     # faces -z
+    sides = _block(0.05, 0.35, -0.15, 0.15, 0.5)
+    ys, zs = np.linspace(-0.15, 0.15, 4), np.linspace(0, 0.5, 6)
+    cells = [[(0.05, ys[j + 1], zs[k]), (0.05, ys[j], zs[k]), (0.05, ys[j], zs[k + 1]), (0.05, ys[j + 1], zs[k + 1])]
+             for j in range(3) for k in range(5)]     # the -x face x = 0.05 in 3 x 5 cells: the lamp straddles its plane
+    quads = sides[:4] + cells + [lamp]
+    F = len(quads)
+    arr = quads_to_arrays(quads, reflectance=[[0.5] * 3] * (F - 1) + [[0.0] * 3],
+                          emission=[[0.0] * 3] * (F - 1) + [[1.0] * 3]).validated()
+    el = build_elements(arr)
+    G = FormFactors(el, Visibility(arr.vertices[arr.triangles]), cache_memory_mb=0).dense()
+    face = np.flatnonzero((el.face >= 4) & (el.face < F - 1))
+    src = np.flatnonzero(el.face == F - 1)
+    assert len(face) == 15 and len(src) == 1
+    ratio = np.linalg.norm(el.centroid[face] - el.centroid[src], axis=1) / (el.diameter[face] + el.diameter[src])
+    assert ((ratio > 1.5) & (ratio < 3)).all()          # the P16 tier, with 4 sigma rays for the emitter
+    want = 0.0                                          # exact: level-8 contour quadrature on each face element
+    for i in face:
+        q, w = subtriangle_points(el.tris[i], 8)
+        q, w = q.reshape(-1, 3), (w * el.tri_weight[i][:, None]).reshape(-1)
+        for t in el.tris[src[0]][el.tri_weight[src[0]] > 0]:
+            want += (w * point_triangles_factor(q, np.broadcast_to(el.normal[i], q.shape),
+                                                np.broadcast_to(t, (len(q), 3, 3)))).sum()
+    got = G[face][:, src].sum()
+    assert got == pytest.approx(want, rel=0.02)

@@ -324,7 +324,9 @@ class FormFactors(Rows):
         if nl:
             free = self.vis.segments_free(o[:nl], d[:nl]).astype(np.float32)
             free_e = self.vis.segments_free(oe[:4 * ne], de[:4 * ne]).astype(np.float64)
-            kernels.apply_visibility(val, live[:nl], free, em_k[:ne], free_e)
+            r, c = np.divmod(live[em_k[:ne]], C)
+            valid_e = self._sigma_rays_valid(rows[r], cols[c], de[:4 * ne])
+            kernels.apply_visibility(val, live[:nl], free, em_k[:ne], free_e, valid_e)
             nmid = int(np.count_nonzero(mid[:nl]))
             self.pairs["far"] += nl - nmid
             self.pairs["mid"] += nmid
@@ -341,7 +343,8 @@ class FormFactors(Rows):
         """numpy path: scale live pairs by their visibility; emitter pairs get more rays, mid pairs P16."""
         em = np.flatnonzero(self._emit[a] | self._emit[b])
         if len(em):
-            free[em] = (free[em] + EMITTER_RAYS * self._fraction_free(a[em], b[em])) / (1 + EMITTER_RAYS)
+            vf, nv = self._fraction_free(a[em], b[em])
+            free[em] = (free[em] + vf) / (1 + nv)
         m = np.flatnonzero(mid & (free > 0))
         if len(m):
             flat[idx[m]] = self._mid(a[m], b[m])
@@ -392,14 +395,31 @@ class FormFactors(Rows):
             self._near_pairs(flat, nidx, _take(ia, r, c), _take(ib, r, c), defer)
         return val
 
+    def _sigma_rays_valid(self, a, b, d):
+        """(4P,) 1.0 where sigma ray d (4 per pair (a, b), a's point to b's) joins
+        points in front of each other, else 0.0. A pair that straddles the
+        other's plane (a lamp over a block's face) has sigma points behind it:
+        their rays only test the element's own solid (the faces a lamp
+        straddles lost 4% of it on the user box, issue 11), so they do not count."""
+        na = np.repeat(self.el.normal[a], 4, axis=0)
+        nb = np.repeat(self.el.normal[b], 4, axis=0)
+        d = np.asarray(d, np.float64)
+        return ((np.einsum("ij,ij->i", d, na) > 0) & (np.einsum("ij,ij->i", d, nb) < 0)).astype(np.float64)
+
     def _fraction_free(self, a, b):
-        """Fraction of EMITTER_RAYS free segments between sigma points of a and b."""
+        """(free, counted) sums over the EMITTER_RAYS segments between sigma points
+        of a and b that join points in front of each other (_sigma_rays_valid)."""
         k = np.arange(EMITTER_RAYS)
         p = self._sig_pts[a][:, k % 4].reshape(-1, 3)
         q = self._sig_pts[b][:, (k + 1) % 4].reshape(-1, 3)      # shifted: not mirror images
         o = np.ascontiguousarray(p, np.float32)
-        free = self.vis.segments_free(o, np.ascontiguousarray(q - p, np.float32))
-        return free.reshape(len(a), EMITTER_RAYS).mean(1)
+        d = np.ascontiguousarray(q - p, np.float32)
+        free = self.vis.segments_free(o, d)
+        if EMITTER_RAYS == 4:
+            ok = self._sigma_rays_valid(a, b, d)
+        else:
+            ok = np.ones(len(d))
+        return (free * ok).reshape(len(a), -1).sum(1), ok.reshape(len(a), -1).sum(1)
 
     def _near(self, a, b):
         # the ratio from the local fields: the same number at every scale

@@ -211,15 +211,19 @@ if AVAILABLE:
         return nl, nn, ne
 
     @njit(nogil=True, cache=True)
-    def apply_visibility(val, live, free, em_k, free_e):
-        """val.flat[live[k]] *= visible fraction; emitter pairs average their 1 + 4 rays."""
+    def apply_visibility(val, live, free, em_k, free_e, valid_e):
+        """val.flat[live[k]] *= visible fraction; emitter pairs average their centre
+        ray and those of their 4 sigma rays that join points in front of each
+        other (valid_e 1, else 0)."""
         C = val.shape[1]
         for j in range(len(em_k)):
             k = em_k[j]
             s = np.float64(free[k])
+            cnt = 1.0
             for m in range(4):
-                s += free_e[4 * j + m]
-            free[k] = s / 5.0
+                s += valid_e[4 * j + m] * free_e[4 * j + m]
+                cnt += valid_e[4 * j + m]
+            free[k] = s / cnt
         for k in range(len(live)):
             r, c = divmod(live[k], C)
             val[r, c] *= free[k]
