@@ -17,7 +17,7 @@ import sys
 
 import bpy
 
-from ..solver.options import METHODS
+from ..solver.options import METHODS, STORAGES
 from ..solver.scene import SceneError
 from .bake.pipeline import ProgressPrinter, atomic_write, collapse_warnings, run_bake, write_report
 from .bake.settings import BakeSettings
@@ -70,6 +70,9 @@ def _add_solver_args(p, reference_default=False):
     d = BakeSettings()
     g = p.add_argument_group("solver")
     g.add_argument("--method", choices=METHODS, default=d.method)
+    g.add_argument("--storage", choices=STORAGES, default=d.storage,
+                   help="matrix: every pair's form factor; hierarchy: cluster links (large scenes); "
+                        "auto (default): the hierarchy where the full matrix does not fit (about 28,000 elements)")
     g.add_argument("--shots-per-session", type=_positive_int, default=d.shots_per_session, metavar="S")
     g.add_argument("--gathers-per-session", type=_nonneg_int, default=d.gathers_per_session, metavar="G")
     g.add_argument("--max-steps", type=_nonneg_int, default=d.max_steps, metavar="N")
@@ -131,7 +134,7 @@ def build_parser(prog="python -m interleaved_radiosity"):
 
 def settings_from_args(a):
     s = BakeSettings(
-        method=a.method, shots_per_session=a.shots_per_session,
+        method=a.method, storage=a.storage, shots_per_session=a.shots_per_session,
         gathers_per_session=a.gathers_per_session, max_steps=a.max_steps,
         tolerance=a.tolerance, time_limit=a.time_limit, max_element_size=a.max_element_size,
         attribute=a.attribute, smooth=not a.flat, to_new_meshes=a.to_new_meshes,

@@ -31,9 +31,9 @@ class SolveOptions:
     skip_blind_backs: bool = True       # back elements that see nothing get no work (geometry/blind.py)
     split_near_emitters: bool = True    # faces with a lamp just in front split finely (geometry/emitter_split.py)
     storage: str = "auto"               # "matrix": every pair's form factor; "hierarchy": links between
-                                        # clusters (solver/hierarchy/); "auto": the hierarchy for large scenes
+                                        # clusters (solver/hierarchy/); "auto": the hierarchy where the matrix does not fit
     link_theta: float = 0.5             # hierarchy: (R_p + R_q) / distance below which two clusters may link
-    link_tolerance: float = 1e-3        # hierarchy: the oracle's bound on what one link may move, relative
+    link_tolerance: float = 5e-4        # hierarchy: the oracle's bound on what one link may move, relative
     link_rays: int = 4                  # hierarchy: visibility rays per cluster link
     threads: int = 2                    # ray-tracing threads
     history_limit: int = 2000           # at most this many history rows (evenly strided)

@@ -34,9 +34,9 @@ ROW_SUM_WARN = 0.02
 # The closure scaling makes every row 1 and the cap leaves rows at most 1,
 # each up to float32 rounding (~1e-7): the s_max of error_bound.
 ROW_SUM_ROUNDING = 1e-6
-# storage "auto": the hierarchy above this many elements (benchmarks/README.md,
-# "Large scenes": where the full matrix stops being the faster route)
-HIERARCHY_FROM = 20_000
+# storage "auto": the hierarchy when the float32 matrix does not fit the cache
+# budget, or above this many elements whatever the budget
+HIERARCHY_FROM = 60_000
 # closure test of the hierarchy's rows: every element within this of 1
 HIERARCHY_CLOSED_TOL = 0.03
 
@@ -147,7 +147,11 @@ class Solver:
             return "matrix"
         if opts.storage == "hierarchy":
             return "hierarchy"
-        return "hierarchy" if n > HIERARCHY_FROM else "matrix"
+        # the float32 matrix is the fastest route while it fits the cache budget
+        # (about 28,000 elements at 3 GB); beyond it the float16 tiles take about
+        # as long as the links at 50,000 elements with twice the memory, and rows
+        # on demand are far slower (benchmarks/README.md, "Large scenes")
+        return "hierarchy" if n > HIERARCHY_FROM or not self.ff.fits_dense() else "matrix"
 
     def _close_or_cap(self, rows):
         """Closed rooms: rows of F made to sum to exactly 1 (closure.py); otherwise

@@ -99,6 +99,7 @@ def draw_advanced(layout, context):
     s = context.scene.radiosity
     col = _split(layout).column()
     col.enabled = not _running(context)
+    col.prop(s, "storage")
     col.prop(s, "two_sided")
     col.prop(s, "smooth")
     col.prop(s, "to_new_meshes")

@@ -29,6 +29,14 @@ METHOD_ITEMS = {
 }
 
 
+STORAGE_ITEMS = [
+    ("auto", "Automatic", "The full matrix while it fits in memory (about 28,000 elements), the hierarchy beyond"),
+    ("matrix", "Full Matrix", "A form factor for every pair of elements: exact for the elements, memory grows as n^2"),
+    ("hierarchy", "Hierarchy", "Links between clusters of elements: memory and time grow about linearly "
+                               "(no per-corner final gather yet)"),
+]
+
+
 def bake_properties(skip_save=False) -> dict:
     """{name: property}, built fresh on each call (each class registers its own).
     `skip_save`: the operator's copy (its values are not remembered between calls)."""
@@ -37,6 +45,9 @@ def bake_properties(skip_save=False) -> dict:
     return {
         "method": EnumProperty(name="Method", default=d.method, description="How the radiosity system is solved",
                                items=[(m, *METHOD_ITEMS[m]) for m in METHODS], **o),
+        "storage": EnumProperty(name="Solver", default=d.storage, items=STORAGE_ITEMS,
+                                description="Form factors between every pair of elements, or links between "
+                                            "clusters of elements (large scenes)", **o),
         "shots_per_session": IntProperty(name="Shots per Session", default=d.shots_per_session, min=1,
                                          soft_max=10000, description="S: shots before each round of gathers", **o),
         "gathers_per_session": IntProperty(name="Gathers per Session", default=d.gathers_per_session,

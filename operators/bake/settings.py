@@ -22,6 +22,7 @@ def _none_if_zero(x):
 @dataclass
 class BakeSettings:
     method: str = _SOLVE.method
+    storage: str = _SOLVE.storage      # auto | matrix | hierarchy (solver/hierarchy/)
     shots_per_session: int = _SOLVE.shots_per_session
     gathers_per_session: int = _SOLVE.gathers_per_session
     max_steps: int = _SOLVE.max_steps
@@ -45,6 +46,7 @@ class BakeSettings:
     def solve_options(self) -> SolveOptions:
         return SolveOptions(
             method=self.method,
+            storage=self.storage,
             shots_per_session=int(self.shots_per_session),
             gathers_per_session=int(self.gathers_per_session),
             max_steps=int(self.max_steps),
