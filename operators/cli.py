@@ -72,7 +72,7 @@ def _add_solver_args(p, reference_default=False):
     g.add_argument("--method", choices=METHODS, default=d.method)
     g.add_argument("--storage", choices=STORAGES, default=d.storage,
                    help="matrix: every pair's form factor; hierarchy: cluster links (large scenes); "
-                        "auto (default): the hierarchy where the full matrix does not fit (about 28,000 elements)")
+                        "auto (default): the hierarchy where the full matrix does not fit (about 55,000 elements)")
     g.add_argument("--shots-per-session", type=_positive_int, default=d.shots_per_session, metavar="S")
     g.add_argument("--gathers-per-session", type=_nonneg_int, default=d.gathers_per_session, metavar="G")
     g.add_argument("--max-steps", type=_nonneg_int, default=d.max_steps, metavar="N")

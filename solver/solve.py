@@ -147,11 +147,12 @@ class Solver:
             return "matrix"
         if opts.storage == "hierarchy":
             return "hierarchy"
-        # the float32 matrix is the fastest route while it fits the cache budget
-        # (about 28,000 elements at 3 GB); beyond it the float16 tiles take about
-        # as long as the links at 50,000 elements with twice the memory, and rows
-        # on demand are far slower (benchmarks/README.md, "Large scenes")
-        return "hierarchy" if n > HIERARCHY_FROM or not self.ff.fits_dense() else "matrix"
+        # the whole matrix is the faster route while it fits the cache budget
+        # (float32 to about 28,000 elements at 3 GB, float16 tiles to about
+        # 55,000: at 50,000 the tiles and the links take about as long, the
+        # tiles with twice the memory); rows on demand are far slower
+        # (benchmarks/README.md, "Large scenes")
+        return "hierarchy" if n > HIERARCHY_FROM or not self.ff.fits_packed() else "matrix"
 
     def _close_or_cap(self, rows):
         """Closed rooms: rows of F made to sum to exactly 1 (closure.py); otherwise

@@ -51,7 +51,7 @@ def test_six_planes_exact_furnace_with_tiles():
     arr = _planes(0.99, cells=4)
     n = build_elements(arr.validated()).n
     budget = (packed_bytes(n) + 4 * n * n) / 2 / 2**20      # tiles fit, float32 does not
-    res = solve(arr, SolveOptions(method="gathering", tolerance=1e-9, max_steps=10**7, cache_memory_mb=budget))
+    res = solve(arr, SolveOptions(method="gathering", tolerance=1e-9, max_steps=10**7, cache_memory_mb=budget, storage="matrix"))
     assert res.converged and res.stats["closed"] is True
     front = ~res.elements.back
     assert np.abs(res.radiosity[front] / (np.pi / 0.01) - 1).max() < 1e-3

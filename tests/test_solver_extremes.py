@@ -35,7 +35,7 @@ def test_near_white_iterative_stops_honestly_with_a_bound(method):
 def test_bound_holds_without_the_whole_matrix(method):
     arr = to_arrays(cornell_box(cell_size=0.14))
     res = solve(arr, SolveOptions(method=method, max_steps=150, tolerance=0, reference=True,
-                                  cache_memory_mb=0))
+                                  cache_memory_mb=0, storage="matrix"))
     assert res.stats["rows_cached"] == 0
     assert res.error_bound["max"] >= res.perror["all"]["max"]
 

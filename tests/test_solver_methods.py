@@ -105,7 +105,7 @@ def test_interleaved_without_the_credit_would_overshoot():
 def test_auto_picks_gathering_with_the_whole_matrix_and_balances_without():
     arr = to_arrays(closed_box(cells=3, reflectance=0.5), two_sided_emitters=False)
     with_matrix = solve(arr, SolveOptions(method="auto", tolerance=1e-6))
-    rows_only = solve(arr, SolveOptions(method="auto", tolerance=1e-6, cache_memory_mb=0))
+    rows_only = solve(arr, SolveOptions(method="auto", tolerance=1e-6, cache_memory_mb=0, storage="matrix"))
     assert with_matrix.stats["auto_choice"] == "gathering"
     assert rows_only.stats["auto_choice"] == "auto_balance"
     assert with_matrix.converged and rows_only.converged

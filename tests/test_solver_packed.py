@@ -93,7 +93,7 @@ def test_row_sums_kept_while_filling_match_a_pass_over_the_tiles(cornell):
 def test_rows_on_demand_say_so(cornell):
     arr, el, _, _ = cornell
     r = solve(arr, SolveOptions(method="shooting", max_steps=50, tolerance=0,
-                                cache_memory_mb=0.5 * packed_bytes(el.n) / 2**20))
+                                cache_memory_mb=0.5 * packed_bytes(el.n) / 2**20, storage="matrix"))
     assert any("rows are computed on demand" in w for w in r.warnings), r.warnings
     fits = solve(arr, SolveOptions(method="shooting", max_steps=50, tolerance=0,
                                    cache_memory_mb=_budget_between(el.n)))

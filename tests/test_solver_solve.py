@@ -208,7 +208,7 @@ def test_incident_light_of_reflectors_and_black_lamps(cornell_arrays):
 @pytest.mark.parametrize("cache_mb", [0, 1024])
 def test_gathering_row_by_row_and_by_blocks_reach_the_exact_solution(cornell_arrays, cache_mb):
     res = solve(cornell_arrays, SolveOptions(method="gathering", tolerance=1e-9, reference=True,
-                                      cache_memory_mb=cache_mb))
+                                      cache_memory_mb=cache_mb, storage="matrix"))
     assert res.converged and res.perror["all"]["max"] < 1e-6
     assert res.stats["gathers"] == res.stats["steps"]
 

@@ -30,7 +30,7 @@ METHOD_ITEMS = {
 
 
 STORAGE_ITEMS = [
-    ("auto", "Automatic", "The full matrix while it fits in memory (about 28,000 elements), the hierarchy beyond"),
+    ("auto", "Automatic", "The full matrix while it fits in memory (about 55,000 elements), the hierarchy beyond"),
     ("matrix", "Full Matrix", "A form factor for every pair of elements: exact for the elements, memory grows as n^2"),
     ("hierarchy", "Hierarchy", "Links between clusters of elements: memory and time grow about linearly "
                                "(no per-corner final gather yet)"),
