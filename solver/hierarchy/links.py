@@ -87,6 +87,7 @@ def refine(tree, ff, theta=0.5, tol=1e-3, rays=4, seed=0, max_links=None):
     eps = 1e-7 * ff.el.diagonal
     leaf = tree.child[:, 0] < 0
     cum = np.concatenate([[0.0], np.cumsum(ff._area_open[tree.order])])
+    ends = ray_ends(ff)
     out_p, out_q, out_c, out_d = [], [], [], []
     pa, pb = [], []
     queue = [(np.zeros(1, np.int64), np.zeros(1, np.int64))]
@@ -120,14 +121,21 @@ def refine(tree, ff, theta=0.5, tol=1e-3, rays=4, seed=0, max_links=None):
         far = ratio < 1
         cull |= far & ((ap - tree.cone[p] - spread > np.pi / 2) | (aq - tree.cone[q] - spread > np.pi / 2))
         stats["culled"] += int(cull.sum())
-        front = far & (ap + tree.cone[p] + spread < np.pi / 2) & (aq + tree.cone[q] + spread < np.pi / 2)
+        # facing margins: > 0 when every member faces every point of the other end
+        mp = np.pi / 2 - ap - tree.cone[p] - spread
+        mq = np.pi / 2 - aq - tree.cone[q] - spread
+        # a grazing pair (the centres face each other, some members may not): the
+        # linear cosine then counts a little light from behind a member's horizon,
+        # at most the margin's sine of what the link carries; the oracle weighs it
+        graze = np.sin(np.maximum(-mp, 0)) + np.sin(np.maximum(-mq, 0))
+        front = far & (ap + tree.cone[p] < np.pi / 2) & (aq + tree.cone[q] < np.pi / 2) & (graze < 0.5)
         both = leaf[p] & leaf[q]
         moves = _link_error(tree, p, q, r, ap, aq, spread)
         # a cluster of members clustered apart (apart.py) links only with single
         # elements: one end's rays then start from a point of its own
         resolved = (leaf[p] | ~tree.apart[p]) & (leaf[q] | ~tree.apart[q])
         whole = resolved | leaf[p] | leaf[q]
-        accept = ~cull & front & whole & (ratio < theta) & (moves * ratio * ratio < tol) & ~both
+        accept = ~cull & front & whole & (ratio < theta) & (moves * (ratio * ratio + graze) < tol) & ~both
         # a well separated pair the oracle refuses only for what it might carry:
         # if every one of many rays is blocked, nothing passes (a lamp and the
         # rooms behind its walls), so it is dropped rather than refined
@@ -135,10 +143,10 @@ def refine(tree, ff, theta=0.5, tol=1e-3, rays=4, seed=0, max_links=None):
         shaft = ~cull & ~accept & ~both & resolved & (ratio < theta)
         if shaft.any():
             ip, iq = p[shaft], q[shaft]
-            free, k = _visibility(tree, cum, ff, ip, iq, 4 * rays, rng)
+            free, k = _visibility(tree, cum, ends, ip, iq, 4 * rays, rng, vis)
             again = (free == 0) & (moves[shaft] > tol * k)
             if again.any():
-                f3, k3 = _visibility(tree, cum, ff, ip[again], iq[again], 64, rng)
+                f3, k3 = _visibility(tree, cum, ends, ip[again], iq[again], 64, rng, vis)
                 free[again] = f3 * k3 / (k[again] + k3)
                 k[again] += k3
             stats["rays"] += int(k.sum())
@@ -149,6 +157,12 @@ def refine(tree, ff, theta=0.5, tol=1e-3, rays=4, seed=0, max_links=None):
             both &= ~blocked
         elem = ~cull & both
         split = ~cull & ~accept & ~both
+        # why pairs were refined, first reason only (the report's link stats)
+        why = split.copy()
+        for name, m in (("refined_near", ratio >= theta), ("refined_facing", ~front),
+                        ("refined_apart", ~whole), ("refined_error", np.ones(len(p), bool))):
+            stats[name] = stats.get(name, 0) + int((why & m).sum())
+            why &= ~m
         # ---- element pairs: the matrix's own form factors
         if elem.any():
             ea, eb = tree.order[tree.lo[p[elem]]], tree.order[tree.lo[q[elem]]]
@@ -159,18 +173,18 @@ def refine(tree, ff, theta=0.5, tol=1e-3, rays=4, seed=0, max_links=None):
             ip, iq = p[accept], q[accept]
             m = len(ip)
             mv = moves[accept]
-            free, k = _visibility(tree, cum, ff, ip, iq, rays, rng)
+            free, k = _visibility(tree, cum, ends, ip, iq, rays, rng, vis)
             # an all-or-nothing answer that could matter gets four times the rays:
             # a shadow over a fifth of a cluster escapes 4 rays 41% of the time
             again = ((free == 0) | (free == 1)) & (mv > tol * k)
             if again.any():
-                f2, k2 = _visibility(tree, cum, ff, ip[again], iq[again], 4 * rays, rng)
+                f2, k2 = _visibility(tree, cum, ends, ip[again], iq[again], 4 * rays, rng, vis)
                 free[again] = (free[again] * k[again] + f2 * k2) / (k[again] + k2)
                 k[again] += k2
             # still all blocked, and a gap would matter: 64 more before believing it
             again = (free == 0) & (mv > tol * k)
             if again.any():
-                f3, k3 = _visibility(tree, cum, ff, ip[again], iq[again], 64, rng)
+                f3, k3 = _visibility(tree, cum, ends, ip[again], iq[again], 64, rng, vis)
                 free[again] = f3 * k3 / (k[again] + k3)
                 k[again] += k3
             stats["rays"] += int(k.sum())
@@ -222,7 +236,7 @@ def refine(tree, ff, theta=0.5, tol=1e-3, rays=4, seed=0, max_links=None):
     return links
 
 
-def _visibility(tree, cum, ff, ip, iq, rays, rng):
+def _visibility(tree, cum, ends, ip, iq, rays, rng, vis):
     """Free fraction of `rays` segments per link (p, q) and the ray count.
 
     Members are drawn by open area (a member covered by a block or a lamp
@@ -234,21 +248,25 @@ def _visibility(tree, cum, ff, ip, iq, rays, rng):
     up = _members(tree, cum, ip, strata)
     strata = (rng.permuted(np.tile(np.arange(rays), (m, 1)), axis=1) + rng.random((m, rays))) / rays
     uq = _members(tree, cum, iq, strata)
-    return _free(ff.vis, _points(ff, tree.order[up]), _points(ff, tree.order[uq])).reshape(m, rays).mean(1), \
+    return _free(vis, _points(ends, tree.order[up]), _points(ends, tree.order[uq])).reshape(m, rays).mean(1), \
         np.full(m, rays)
 
 
-def _points(ff, members):
+def ray_ends(ff):
+    """(n,5,3) float32: each element's ray origin and its four sigma points, in
+    Embree's frame, eps off the surface (FormFactors' own)."""
+    return np.ascontiguousarray(
+        np.concatenate([ff._rp[:, None, :], ff._sig_pts.astype(np.float32)], axis=1), np.float32)
+
+
+def _points(ends, members):
     """Ray end points on members (m, k): each element's ray origin, then its
     four sigma points in turn, so an element drawn again and again (a single
     element's end of a link) is seen from across its area, as the matrix's
     emitter pairs are: a floor element half under a block sees a lamp from
     its open half only."""
-    k = np.arange(members.shape[1])[None, :] % 5
-    flat = members.reshape(-1)
-    kk = np.broadcast_to(k, members.shape).reshape(-1)
-    pts = np.where((kk == 0)[:, None], ff._rp[flat], ff._sig_pts[flat, np.maximum(kk - 1, 0)])
-    return pts.astype(np.float32)
+    k = np.broadcast_to(np.arange(members.shape[1])[None, :] % 5, members.shape)
+    return ends[members.reshape(-1), k.reshape(-1)]
 
 
 def _members(tree, cum, nodes, strata):
