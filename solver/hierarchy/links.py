@@ -135,7 +135,8 @@ def refine(tree, ff, theta=0.5, tol=1e-3, rays=4, seed=0, max_links=None):
         # elements: one end's rays then start from a point of its own
         resolved = (leaf[p] | ~tree.apart[p]) & (leaf[q] | ~tree.apart[q])
         whole = resolved | leaf[p] | leaf[q]
-        accept = ~cull & front & whole & (ratio < theta) & (moves * (ratio * ratio + graze) < tol) & ~both
+        rr = np.minimum(ratio, 1.0)           # above 1 the pair is refused anyway (and r may be 0)
+        accept = ~cull & front & whole & (ratio < theta) & (moves * (rr * rr + graze) < tol) & ~both
         # a well separated pair the oracle refuses only for what it might carry:
         # if every one of many rays is blocked, nothing passes (a lamp and the
         # rooms behind its walls), so it is dropped rather than refined
@@ -143,7 +144,7 @@ def refine(tree, ff, theta=0.5, tol=1e-3, rays=4, seed=0, max_links=None):
         shaft = ~cull & ~accept & ~both & resolved & (ratio < theta)
         if shaft.any():
             ip, iq = p[shaft], q[shaft]
-            free, k = _visibility(tree, cum, ends, ip, iq, 4 * rays, rng, vis)
+            free, k = _visibility(tree, cum, ends, ip, iq, rays, rng, vis)
             again = (free == 0) & (moves[shaft] > tol * k)
             if again.any():
                 f3, k3 = _visibility(tree, cum, ends, ip[again], iq[again], 64, rng, vis)
