@@ -3,8 +3,9 @@
 A cluster link's visibility is a few rays between members drawn by area
 (links.py), so it holds for members that see the room as their neighbours
 do. Four kinds do not. They go into a subtree of their own (the top bit of
-the tree's sort key), and a cluster of them links only with single elements
-(links.py), so that one end of every such link has rays from its own point:
+the tree's sort key), so that a cluster's rays are drawn among its own kind;
+a pair with a cluster of them at one end is never dropped on its rays alone
+(links.py, the shaft test), and the refinement splits such a cluster first:
 
 - emitters: a lamp just under a ceiling sees the room where the ceiling
   around it does not;

@@ -131,12 +131,11 @@ def refine(tree, ff, theta=0.5, tol=1e-3, rays=4, seed=0, max_links=None):
         front = far & (ap + tree.cone[p] < np.pi / 2) & (aq + tree.cone[q] < np.pi / 2) & (graze < 0.5)
         both = leaf[p] & leaf[q]
         moves = _link_error(tree, p, q, r, ap, aq, spread)
-        # a cluster of members clustered apart (apart.py) links only with single
-        # elements: one end's rays then start from a point of its own
+        # both ends resolved: neither is a cluster of members clustered apart
+        # (apart.py), whose few odd members may see what the rest cannot
         resolved = (leaf[p] | ~tree.apart[p]) & (leaf[q] | ~tree.apart[q])
-        whole = resolved | leaf[p] | leaf[q]
         rr = np.minimum(ratio, 1.0)           # above 1 the pair is refused anyway (and r may be 0)
-        accept = ~cull & front & whole & (ratio < theta) & (moves * (rr * rr + graze) < tol) & ~both
+        accept = ~cull & front & (ratio < theta) & (moves * (rr * rr + graze) < tol) & ~both
         # a well separated pair the oracle refuses only for what it might carry:
         # if every one of many rays is blocked, nothing passes (a lamp and the
         # rooms behind its walls), so it is dropped rather than refined
@@ -161,7 +160,7 @@ def refine(tree, ff, theta=0.5, tol=1e-3, rays=4, seed=0, max_links=None):
         # why pairs were refined, first reason only (the report's link stats)
         why = split.copy()
         for name, m in (("refined_near", ratio >= theta), ("refined_facing", ~front),
-                        ("refined_apart", ~whole), ("refined_error", np.ones(len(p), bool))):
+                        ("refined_error", np.ones(len(p), bool))):
             stats[name] = stats.get(name, 0) + int((why & m).sum())
             why &= ~m
         # ---- element pairs: the matrix's own form factors
