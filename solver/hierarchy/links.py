@@ -228,9 +228,11 @@ def refine(tree, ff, theta=0.5, tol=1e-3, rays=4, seed=0, max_links=None):
     g = element_pairs(ff, a, b)
     nz = g != 0
     stats["element_pairs"] = int(len(a))
-    links = Links(p=cat(out_p, np.int64), q=cat(out_q, np.int64), coef=cat(out_c, np.float64),
-                  dvec=np.concatenate(out_d) if out_d else np.zeros((0, 3)),
-                  a=a[nz], b=b[nz], g=g[nz], stats=stats)
+    # compact: 24 bytes a cluster link, 12 an element link (node and element ids
+    # fit int32; the products accumulate in float64 whatever the stored type)
+    links = Links(p=cat(out_p, np.int32), q=cat(out_q, np.int32), coef=cat(out_c, np.float32),
+                  dvec=(np.concatenate(out_d) if out_d else np.zeros((0, 3))).astype(np.float32),
+                  a=a[nz].astype(np.int32), b=b[nz].astype(np.int32), g=g[nz].astype(np.float32), stats=stats)
     stats["cluster_links"] = int(len(links.p))
     stats["element_links"] = int(len(links.a))
     return links

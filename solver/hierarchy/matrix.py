@@ -117,7 +117,8 @@ class HierarchyMatrix(Rows):
         else:
             for lo in range(0, len(L.p), LINK_CHUNK):
                 sl = slice(lo, lo + LINK_CHUNK)
-                p, q, k, d = L.p[sl], L.q[sl], L.coef[sl], L.dvec[sl]
+                p, q = L.p[sl], L.q[sl]
+                k, d = L.coef[sl].astype(np.float64), L.dvec[sl].astype(np.float64)
                 for src, rec, sign in ((p, q, 1.0), (q, p, -1.0)):
                     h, g = _field(sign * d, k, W[src], M[src])
                     _scatter(H, rec, h)
