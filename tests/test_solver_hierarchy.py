@@ -212,3 +212,13 @@ def test_options_are_checked():
         SolveOptions(storage="tree").validate()
     with pytest.raises(ValueError, match="link_theta"):
         SolveOptions(link_theta=1.5).validate()
+
+
+def test_a_step_is_one_iteration_over_the_links(cornell):
+    """max_steps counts conjugate-gradient iterations: a 200,000-element bake is
+    not stopped after one (a step of block Gauss-Seidel is a row)."""
+    sc, s, _ = cornell
+    r = solve(sc, SolveOptions(storage="hierarchy", tolerance=0, max_steps=7, corner_gather=False))
+    assert r.stop_reason == "max_steps"
+    assert r.stats["steps"] == 7
+    assert r.stats["gathers"] == 7 * r.stats["elements"]

@@ -199,7 +199,10 @@ def conjugate_gradients(st, times):
     Where Jacobi sweeps need ~log(eps) / log(rho) products (50 for 1e-5 at
     rho = 0.8), this needs a few times fewer. U holds each step's change,
     as for the other gathering sweeps, so the driver's tolerance works
-    unchanged. Yields ("gather", n) per step.
+    unchanged. Yields ("gather", 1) per step: a step here is one iteration
+    (one product over every link), not n row updates as for block
+    Gauss-Seidel, so `max_steps` does not stop a 200,000-element bake after
+    one iteration; `gathers` still counts n per iteration.
     """
     n = len(st.A)
     free = st.rho > 0
@@ -225,4 +228,4 @@ def conjugate_gradients(st, times):
         st.U = new - B
         st.B = B = new
         st.gathers += n
-        yield ("gather", n)
+        yield ("gather", 1)
