@@ -267,15 +267,22 @@ def _points(ends, members):
     element's end of a link) is seen from across its area, as the matrix's
     emitter pairs are: a floor element half under a block sees a lamp from
     its open half only."""
-    k = np.broadcast_to(np.arange(members.shape[1])[None, :] % 5, members.shape)
-    return ends[members.reshape(-1), k.reshape(-1)]
+    k = np.arange(members.shape[1])[None, :] % 5
+    return ends.reshape(-1, 3)[(members * 5 + k).reshape(-1)]
 
 
 def _members(tree, cum, nodes, strata):
-    """Positions in the sorted order of members of `nodes` at area fractions `strata`."""
+    """Positions in the sorted order of members of `nodes` at area fractions
+    `strata`. Nodes whose members all have the same open area (a gridded wall)
+    take the fraction of their range directly; the others search the
+    cumulative areas (the search was a fifth of the links' time at 50k)."""
     lo, hi = tree.lo[nodes][:, None], tree.hi[nodes][:, None]
-    target = cum[lo] + strata * (cum[hi] - cum[lo])
-    pos = np.searchsorted(cum, target, side="right") - 1
+    pos = lo + (strata * (hi - lo)).astype(np.int64)
+    odd = ~tree.even[nodes]
+    if odd.any():
+        lo_o, hi_o = lo[odd], hi[odd]
+        target = cum[lo_o] + strata[odd] * (cum[hi_o] - cum[lo_o])
+        pos[odd] = np.searchsorted(cum, target, side="right") - 1
     return np.clip(pos, lo, hi - 1)
 
 

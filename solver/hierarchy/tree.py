@@ -48,6 +48,7 @@ class Tree:
     radius: np.ndarray         # (N,)
     leaf_of: np.ndarray        # (n,) the leaf node of each element
     apart: np.ndarray = None   # (N,) bool: every member is clustered apart (sort_keys' special)
+    even: np.ndarray = None    # (N,) bool: every member has the same open area (within 1e-9)
     bmax: np.ndarray = None    # (N,) largest estimated exitance of a member (refinement oracle)
     bmin: np.ndarray = None    # (N,) smallest
     rho: np.ndarray = None     # (N,) largest reflectance of a member
@@ -220,6 +221,11 @@ def build_tree(centroid, normal, area_open, points, special=None) -> Tree:
             hi_s = np.maximum(hi_s, chi)
         cone[p] = np.minimum(cmax, np.pi)
         slab[p, 0], slab[p, 1] = lo_s, hi_s
+    amin, amax = area.copy(), area.copy()        # leaves: the element's open area
+    for p, c0, c1 in reversed(child_pairs):
+        amin[p] = np.minimum(amin[c0], amin[c1])
+        amax[p] = np.maximum(amax[c0], amax[c1])
+    even = amax - amin <= 1e-9 * np.maximum(amax, 1e-300)
     special = np.zeros(n, bool) if special is None else np.asarray(special, bool)
     cum = np.concatenate([[0], np.cumsum(special[order])])
     apart = (cum[hi] - cum[lo]) == (hi - lo)
@@ -227,5 +233,5 @@ def build_tree(centroid, normal, area_open, points, special=None) -> Tree:
     radius = 0.5 * np.linalg.norm(bmax - bmin, axis=1)
     return Tree(order=order, lo=lo, hi=hi, child=child, parent=parent, levels=levels,
                 area=area, normal=nrm, cone=cone, slab=slab, centre=centre,
-                half=0.5 * (bmax - bmin), radius=radius, apart=apart,
+                half=0.5 * (bmax - bmin), radius=radius, apart=apart, even=even,
                 leaf_of=leaf_of)
