@@ -195,9 +195,9 @@ def test_harness_options_and_table():
     assert "| 10 | 11 | 12 | 0.10 | 1.00 | 1.50 | 2.00 | not reached | 0.0300 | time_limit | 300 | - | finished |" in md
 
 
-def _harness(tmp_path, *extra):
+def _harness(tmp_path, *extra, size=2500):
     out = tmp_path / "h"
-    cmd = [sys.executable, "-m", "benchmarks.run_hierarchy", "--sizes", "2500", "--out", str(out), *extra]
+    cmd = [sys.executable, "-m", "benchmarks.run_hierarchy", "--sizes", str(size), "--out", str(out), *extra]
     subprocess.run(cmd, cwd=REPO, check=True, capture_output=True, timeout=120,
                    env={**os.environ, "OPENBLAS_NUM_THREADS": "1"})
     with open(out / "hierarchy.json") as f:
@@ -205,9 +205,11 @@ def _harness(tmp_path, *extra):
 
 
 def test_harness_kills_a_run_over_its_time_and_keeps_what_it_measured(tmp_path):
-    run, md = _harness(tmp_path, "--reference", "none", "--max-seconds", "1.5")
+    # 10k faces: the setup alone (form factors of 10,000 elements) takes several
+    # seconds here; at 2,500 faces a faster solver finished inside the 1.5 s cap
+    run, md = _harness(tmp_path, "--reference", "none", "--max-seconds", "1.5", size=10000)
     assert run["status"].startswith("did not finish")
-    assert abs(run["faces"] - 2500) <= 250 and run["build_seconds"] > 0
+    assert abs(run["faces"] - 10000) <= 1000 and run["build_seconds"] > 0
     assert run["peak_rss_mb"] > 50
     assert "did not finish" in md
 
