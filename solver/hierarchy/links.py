@@ -131,12 +131,11 @@ def refine(tree, ff, theta=0.5, tol=1e-3, rays=4, seed=0, max_links=None):
         front = far & (ap + tree.cone[p] < np.pi / 2) & (aq + tree.cone[q] < np.pi / 2) & (graze < 0.5)
         both = leaf[p] & leaf[q]
         moves = _link_error(tree, p, q, r, ap, aq, spread)
-        # a cluster of members clustered apart (apart.py) links only with single
-        # elements: one end's rays then start from a point of its own
+        # both ends resolved: neither is a cluster of members clustered apart
+        # (apart.py), whose few odd members may see what the rest cannot
         resolved = (leaf[p] | ~tree.apart[p]) & (leaf[q] | ~tree.apart[q])
-        whole = resolved | leaf[p] | leaf[q]
         rr = np.minimum(ratio, 1.0)           # above 1 the pair is refused anyway (and r may be 0)
-        accept = ~cull & front & whole & (ratio < theta) & (moves * (rr * rr + graze) < tol) & ~both
+        accept = ~cull & front & (ratio < theta) & (moves * (rr * rr + graze) < tol) & ~both
         # a well separated pair the oracle refuses only for what it might carry:
         # if every one of many rays is blocked, nothing passes (a lamp and the
         # rooms behind its walls), so it is dropped rather than refined
@@ -161,7 +160,7 @@ def refine(tree, ff, theta=0.5, tol=1e-3, rays=4, seed=0, max_links=None):
         # why pairs were refined, first reason only (the report's link stats)
         why = split.copy()
         for name, m in (("refined_near", ratio >= theta), ("refined_facing", ~front),
-                        ("refined_apart", ~whole), ("refined_error", np.ones(len(p), bool))):
+                        ("refined_error", np.ones(len(p), bool))):
             stats[name] = stats.get(name, 0) + int((why & m).sum())
             why &= ~m
         # ---- element pairs: the matrix's own form factors
@@ -229,9 +228,11 @@ def refine(tree, ff, theta=0.5, tol=1e-3, rays=4, seed=0, max_links=None):
     g = element_pairs(ff, a, b)
     nz = g != 0
     stats["element_pairs"] = int(len(a))
-    links = Links(p=cat(out_p, np.int64), q=cat(out_q, np.int64), coef=cat(out_c, np.float64),
-                  dvec=np.concatenate(out_d) if out_d else np.zeros((0, 3)),
-                  a=a[nz], b=b[nz], g=g[nz], stats=stats)
+    # compact: 24 bytes a cluster link, 12 an element link (node and element ids
+    # fit int32; the products accumulate in float64 whatever the stored type)
+    links = Links(p=cat(out_p, np.int32), q=cat(out_q, np.int32), coef=cat(out_c, np.float32),
+                  dvec=(np.concatenate(out_d) if out_d else np.zeros((0, 3))).astype(np.float32),
+                  a=a[nz].astype(np.int32), b=b[nz].astype(np.int32), g=g[nz].astype(np.float32), stats=stats)
     stats["cluster_links"] = int(len(links.p))
     stats["element_links"] = int(len(links.a))
     return links
@@ -266,15 +267,22 @@ def _points(ends, members):
     element's end of a link) is seen from across its area, as the matrix's
     emitter pairs are: a floor element half under a block sees a lamp from
     its open half only."""
-    k = np.broadcast_to(np.arange(members.shape[1])[None, :] % 5, members.shape)
-    return ends[members.reshape(-1), k.reshape(-1)]
+    k = np.arange(members.shape[1])[None, :] % 5
+    return ends.reshape(-1, 3)[(members * 5 + k).reshape(-1)]
 
 
 def _members(tree, cum, nodes, strata):
-    """Positions in the sorted order of members of `nodes` at area fractions `strata`."""
+    """Positions in the sorted order of members of `nodes` at area fractions
+    `strata`. Nodes whose members all have the same open area (a gridded wall)
+    take the fraction of their range directly; the others search the
+    cumulative areas (the search was a fifth of the links' time at 50k)."""
     lo, hi = tree.lo[nodes][:, None], tree.hi[nodes][:, None]
-    target = cum[lo] + strata * (cum[hi] - cum[lo])
-    pos = np.searchsorted(cum, target, side="right") - 1
+    pos = lo + (strata * (hi - lo)).astype(np.int64)
+    odd = ~tree.even[nodes]
+    if odd.any():
+        lo_o, hi_o = lo[odd], hi[odd]
+        target = cum[lo_o] + strata[odd] * (cum[hi_o] - cum[lo_o])
+        pos[odd] = np.searchsorted(cum, target, side="right") - 1
     return np.clip(pos, lo, hi - 1)
 
 
