@@ -28,6 +28,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+AGAIN = 2                 # an all-or-nothing answer that matters gets this many times the rays again
+                          # (4: the same errors on the Cornell box, 0.58% and 1.54%, for 40% more rays)
 CHUNK = 1 << 20           # candidate pairs per vectorised round
 PAIR_CHUNK = 1 << 16      # element pairs per form-factor call
 
@@ -174,11 +176,11 @@ def refine(tree, ff, theta=0.5, tol=1e-3, rays=4, seed=0, max_links=None):
             m = len(ip)
             mv = moves[accept]
             free, k = _visibility(tree, cum, ends, ip, iq, rays, rng, vis)
-            # an all-or-nothing answer that could matter gets four times the rays:
+            # an all-or-nothing answer that could matter gets AGAIN times the rays:
             # a shadow over a fifth of a cluster escapes 4 rays 41% of the time
             again = ((free == 0) | (free == 1)) & (mv > tol * k)
             if again.any():
-                f2, k2 = _visibility(tree, cum, ends, ip[again], iq[again], 4 * rays, rng, vis)
+                f2, k2 = _visibility(tree, cum, ends, ip[again], iq[again], AGAIN * rays, rng, vis)
                 free[again] = (free[again] * k[again] + f2 * k2) / (k[again] + k2)
                 k[again] += k2
             # still all blocked, and a gap would matter: 64 more before believing it
