@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 AGAIN = 2                 # an all-or-nothing answer that matters gets this many times the rays again
-                          # (4: the same errors on the Cornell box, 0.58% and 1.54%, for 40% more rays)
+                          # (4 gave the same errors on the Cornell box: 0.58% and 1.54% against 0.55% and 1.57%)
 CHUNK = 1 << 20           # candidate pairs per vectorised round
 PAIR_CHUNK = 1 << 16      # element pairs per form-factor call
 
