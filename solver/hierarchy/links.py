@@ -54,8 +54,17 @@ def _angle(u, v):
     return np.arccos(np.clip(np.einsum("ij,ij->i", u, v), -1.0, 1.0))
 
 
-def _behind(tree, p, q, eps):
-    """p planar and all of q behind or on p's plane (per pair)."""
+def _behind(tree, p, q, eps, planar):
+    """p planar and all of q behind or on p's plane (per pair); `planar` (N,)
+    the nodes' flags (Tree.planar), so only pairs with a planar p pay."""
+    out = np.zeros(len(p), bool)
+    k = np.flatnonzero(planar[p])
+    if len(k):
+        out[k] = _behind_planar(tree, p[k], q[k], eps)
+    return out
+
+
+def _behind_planar(tree, p, q, eps):
     m = tree.normal[p]
     lo_q, hi_q = tree.extent(q, m)
     dot = np.einsum("ij,ij->i", m, tree.normal[q])
@@ -63,7 +72,7 @@ def _behind(tree, p, q, eps):
     same = flat_q & (dot >= 1 - 1e-12)
     opp = flat_q & (dot <= -1 + 1e-12)
     hi_q = np.where(same, tree.slab[q, 1], np.where(opp, -tree.slab[q, 0], hi_q))
-    return tree.planar(p, eps) & (hi_q <= tree.slab[p, 1] + eps)
+    return hi_q <= tree.slab[p, 1] + eps
 
 
 def _link_error(tree, p, q, r, ap, aq, spread):
@@ -90,6 +99,7 @@ def refine(tree, ff, theta=0.5, tol=1e-3, rays=4, seed=0, max_links=None):
     leaf = tree.child[:, 0] < 0
     cum = np.concatenate([[0.0], np.cumsum(ff._area_open[tree.order])])
     ends = ray_ends(ff)
+    planar = tree.planar(np.arange(tree.n_nodes), eps)
     out_p, out_q, out_c, out_d = [], [], [], []
     pa, pb = [], []
     queue = [(np.zeros(1, np.int64), np.zeros(1, np.int64))]
@@ -106,13 +116,13 @@ def refine(tree, ff, theta=0.5, tol=1e-3, rays=4, seed=0, max_links=None):
         s = P == Q
         if s.any():
             k = P[s]
-            k = k[~leaf[k] & ~tree.planar(k, eps)]
+            k = k[~leaf[k] & ~planar[k]]
             c0, c1 = tree.child[k, 0], tree.child[k, 1]
             new_p += [c0, c1, c0]
             new_q += [c0, c1, c1]
         p, q = P[~s], Q[~s]
         # ---- nothing can pass
-        cull = _behind(tree, p, q, eps) | _behind(tree, q, p, eps)
+        cull = _behind(tree, p, q, eps, planar) | _behind(tree, q, p, eps, planar)
         d = tree.centre[q] - tree.centre[p]
         r = np.linalg.norm(d, axis=1)
         ratio = (tree.radius[p] + tree.radius[q]) / np.maximum(r, 1e-300)
