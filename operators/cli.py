@@ -190,7 +190,12 @@ def _summary(report, out=None):
     print(f"elements {sc['elements']}, triangles {sc['triangles']}, objects {sc['objects']}; "
           f"time {t['total']:.2f} s ({r['stop_reason']} after {r['steps']} steps, unshot "
           f"{unshot if unshot is None else format(unshot, '.2e')}{tol_s}); {err_s}", file=out, flush=True)
-    print(f"form factors: {report['kernels']['status']}", file=out, flush=True)
+    stats = r.get("stats") or {}
+    links = stats.get("links")
+    solver = ("full matrix" if stats.get("storage") != "hierarchy" else
+              f"hierarchy ({links['cluster_links']:,} cluster links, {links['element_links']:,} element links, "
+              f"{links['bytes'] / 2**20:,.0f} MB)")
+    print(f"solver: {solver}; form factors: {report['kernels']['status']}", file=out, flush=True)
     for w in collapse_warnings(sc["warnings"]):    # repeats as one line with a count; the report has all
         print(f"warning: {w}", file=sys.stderr)
 

@@ -206,7 +206,7 @@ def test_cli_bake(cornell_blend, tmp_path):
     out, rep = tmp_path / "baked.blend", tmp_path / "report.json"
     r = run_cli("bake", cornell_blend, "--out", out, "--report", rep, "--reference", *FAST)
     assert r.returncode == 0, r.stderr
-    assert "elements" in r.stdout
+    assert "elements" in r.stdout and "solver: full matrix" in r.stdout
     assert sorted(os.listdir(tmp_path)) == ["baked.blend", "report.json"]
     data = json.loads(rep.read_text())
     assert {"scene", "settings", "timings", "history", "result"} <= set(data)
@@ -217,6 +217,20 @@ def test_cli_bake(cornell_blend, tmp_path):
     secs = [e["seconds"] for e in h]
     assert secs == sorted(secs) and secs[0] >= data["timings"]["export"]
     assert data["settings"]["reference"] is True
+    bpy.ops.wm.open_mainfile(filepath=str(out))
+    check_baked()
+
+
+def test_cli_bake_with_the_hierarchy(cornell_blend, tmp_path):
+    out, rep = tmp_path / "h.blend", tmp_path / "h.json"
+    r = run_cli("bake", cornell_blend, "--out", out, "--report", rep, "--storage", "hierarchy", *FAST)
+    assert r.returncode == 0, r.stderr
+    assert "solver: hierarchy (" in r.stdout and "cluster links" in r.stdout
+    data = json.loads(rep.read_text())
+    assert data["settings"]["storage"] == "hierarchy"
+    assert data["result"]["stats"]["storage"] == "hierarchy"
+    links = data["result"]["stats"]["links"]
+    assert links["cluster_links"] + links["element_links"] > 0 and links["bytes"] > 0
     bpy.ops.wm.open_mainfile(filepath=str(out))
     check_baked()
 
