@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import resource
 import time
 
@@ -81,6 +82,7 @@ def main(argv=None):
             print(f"  {k:<10} area {w[m].sum():.3f}  mean error {(w[m] @ p[m]) / w[m].sum():.4f}")
         rows.append({"final_against_matrix": final})
     if a.json:
+        os.makedirs(os.path.dirname(os.path.abspath(a.json)), exist_ok=True)
         with open(a.json, "w") as f:
             json.dump(rows, f, indent=1)
 
