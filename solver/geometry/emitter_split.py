@@ -51,6 +51,36 @@ def _covered(pts, n, lamps, owner):
     return out
 
 
+def _near_pairs(c_r, e_r, c_s, d_s):
+    """(receiver, source) index pairs whose centres are within the reach of a
+    close source (CLOSE d_s in front plus e_r + d_s aside), from a uniform grid
+    of cells that size over the sources' centres: the 27 cells around each
+    receiver. Every receiver against every lamp triangle was 24 s on a
+    200,000-face floor with 2,600 lamp triangles."""
+    reach = 1.01 * ((1 + CLOSE) * d_s.max() + e_r.max())
+    lo = np.minimum(c_s.min(0), c_r.min(0))
+    cell_s = np.floor((c_s - lo) / reach).astype(np.int64)
+    cell_r = np.floor((c_r - lo) / reach).astype(np.int64)
+    dims = np.maximum(cell_s.max(0), cell_r.max(0)) + 3
+    key = lambda c: (c[:, 0] * dims[1] + c[:, 1]) * dims[2] + c[:, 2]
+    order = np.argsort(key(cell_s + 1), kind="stable")
+    keys = key(cell_s + 1)[order]
+    rs, js = [], []
+    for off in np.array(np.meshgrid([0, 1, 2], [0, 1, 2], [0, 1, 2], indexing="ij")).reshape(3, -1).T:
+        kq = key(cell_r + off)
+        a, b = np.searchsorted(keys, kq, "left"), np.searchsorted(keys, kq, "right")
+        n = b - a
+        if not n.any():
+            continue
+        r = np.repeat(np.arange(len(c_r)), n)
+        start = np.repeat(a - np.concatenate([[0], np.cumsum(n)[:-1]]), n)
+        rs.append(r)
+        js.append(order[start + np.arange(len(r))])
+    if not rs:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    return np.concatenate(rs), np.concatenate(js)
+
+
 def emitter_split(scene) -> np.ndarray | None:
     """(T,) k per input triangle, or None when no face has a lamp close in front."""
     V, T, tf = scene.vertices, scene.triangles, scene.tri_face
@@ -81,24 +111,24 @@ def emitter_split(scene) -> np.ndarray | None:
     recv = recv[gap <= 1.01 * ((1 + CLOSE) * s_d.max() + edge[recv])]
     bary = _sample_bary(SAMPLES_SIDE)
     k = np.ones(len(T), int)
-    for lo in range(0, len(recv), 256):
-        r = recv[lo:lo + 256]
-        rel = s_c[None] - centre[r][:, None]                         # (R,S,3)
-        h = np.einsum("rsk,rk->rs", rel, normal[r])                  # height in front of the face
-        lateral = np.linalg.norm(rel - h[..., None] * normal[r][:, None], axis=2)
-        close = (h > 0) & (h < CLOSE * s_d[None]) & (lateral < edge[r][:, None] + s_d[None])
-        rows = np.flatnonzero(close.any(1))           # few: the faces right above a lamp
-        if not len(rows):
-            continue
-        t = r[rows]
-        owner, js = np.nonzero(close[rows])
-        cover = _covered(np.einsum("sk,tkc->tsc", bary, tri[t]), normal[t], tri[src[js]], owner)
+    r_of, j_of = _near_pairs(centre[recv], edge[recv], s_c, s_d)
+    rel = s_c[j_of] - centre[recv[r_of]]
+    nr = normal[recv[r_of]]
+    h = np.einsum("pk,pk->p", rel, nr)                                # height in front of the face
+    lateral = np.linalg.norm(rel - h[:, None] * nr, axis=1)
+    close = (h > 0) & (h < CLOSE * s_d[j_of]) & (lateral < edge[recv[r_of]] + s_d[j_of])
+    r_of, j_of = r_of[close], j_of[close]                 # few: the faces right above a lamp
+    if len(r_of):
+        rows, owner = np.unique(r_of, return_inverse=True)
+        t = recv[rows]
+        cover = _covered(np.einsum("sk,tkc->tsc", bary, tri[t]), normal[t], tri[src[j_of]], owner)
         # wholly above the lamp or wholly beside it: no edge to confine
-        edge_rows = np.flatnonzero(~cover.all(1) & cover.any(1))
-        for i in edge_rows:
-            c = close[rows[i]]
-            lamp = max(s_d[c].max(), np.sqrt(s_area[c].sum()))
-            k[t[i]] = int(np.clip(np.ceil(edge[t[i]] / (SIZE * lamp) - 1e-9), 1, MAX_K))
+        edge_rows = ~cover.all(1) & cover.any(1)
+        d_max = np.zeros(len(rows))
+        np.maximum.at(d_max, owner, s_d[j_of])
+        lamp = np.maximum(d_max, np.sqrt(np.bincount(owner, s_area[j_of], minlength=len(rows))))
+        kk = np.clip(np.ceil(edge[t] / (SIZE * np.where(lamp > 0, lamp, 1)) - 1e-9), 1, MAX_K).astype(int)
+        k[t[edge_rows]] = kk[edge_rows]
     extra = int((k ** 2 - 1).sum())
     if extra == 0:
         return None
