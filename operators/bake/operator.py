@@ -207,23 +207,29 @@ class RADIOSITY_OT_bake(bpy.types.Operator):
 
     def _end(self, context):
         """Timer, progress, status text and the running-bake entry: cleaned on every path."""
-        wm = context.window_manager
-        if getattr(self, "_timer", None) is not None:
-            try:
-                wm.event_timer_remove(self._timer)
-            except (ReferenceError, RuntimeError, ValueError):
-                pass
-            self._timer = None
-        wm.progress_end()
-        lb = getattr(self, "_live", None)
-        for name, active in list(state.ACTIVE.items()):
-            if active is lb:         # by identity: the scene may be gone (a file was opened)
-                del state.ACTIVE[name]
+        end_modal(self, context, getattr(self, "_live", None))
+
+
+def end_modal(op, context, running):
+    """A modal operator's teardown (the bake's, the reference's): its timer,
+    the progress bar, the status text, and the running entry `running` in
+    state.ACTIVE, matched by identity (the scene may be gone: a file was opened)."""
+    wm = context.window_manager
+    if getattr(op, "_timer", None) is not None:
         try:
-            status_text(context, None)
-            redraw(context)
-        except (ReferenceError, AttributeError):
+            wm.event_timer_remove(op._timer)
+        except (ReferenceError, RuntimeError, ValueError):
             pass
+        op._timer = None
+    wm.progress_end()
+    for name, active in list(state.ACTIVE.items()):
+        if active is running:
+            del state.ACTIVE[name]
+    try:
+        status_text(context, None)
+        redraw(context)
+    except (ReferenceError, AttributeError):
+        pass
 
 
 def _steps(lb):

@@ -27,7 +27,7 @@ from ...solver.iterate.methods import exact
 from ...solver.scene import SceneError
 from ...solver.solve import Solver
 from . import state
-from .operator import redraw, status_text
+from .operator import end_modal, redraw, status_text
 from .preferences import solve_resources
 
 CONFIRM_ELEMENTS = 2000      # above this, ask before spending the memory and time
@@ -243,23 +243,7 @@ class RADIOSITY_OT_reference(bpy.types.Operator):
         self._end(context)
 
     def _end(self, context):
-        wm = context.window_manager
-        if getattr(self, "_timer", None) is not None:
-            try:
-                wm.event_timer_remove(self._timer)
-            except (ReferenceError, RuntimeError, ValueError):
-                pass
-            self._timer = None
-        wm.progress_end()
-        job = getattr(self, "_job", None)
-        for name, active in list(state.ACTIVE.items()):
-            if active is job:
-                del state.ACTIVE[name]
-        try:
-            status_text(context, None)
-            redraw(context)
-        except (ReferenceError, AttributeError):
-            pass
+        end_modal(self, context, getattr(self, "_job", None))
 
 
 classes = (RADIOSITY_OT_reference,)
