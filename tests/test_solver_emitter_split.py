@@ -77,3 +77,12 @@ def test_the_grid_finds_every_pair_within_reach():
     assert len(want) > 50
     assert set(map(tuple, want.tolist())) <= got
     assert len(got) < 0.2 * len(c_r) * len(c_s)      # and far fewer than all
+
+
+def test_a_lamp_far_from_every_receiver_splits_nothing():
+    """All receivers beyond every lamp's reach (the first filter leaves none): no
+    split, and no error (the grid's reach of no receivers raised)."""
+    floor = [(0, 0, 0), (1, 0, 0), (1, 1, 0), (0, 1, 0)]
+    lamp = [(50, 50, 5), (50, 51, 5), (51, 51, 5), (51, 50, 5)]
+    arr = quads_to_arrays([floor, lamp], emission=np.array([[0.0] * 3, [5.0] * 3])).validated()
+    assert emitter_split(arr) is None

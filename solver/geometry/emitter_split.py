@@ -109,6 +109,8 @@ def emitter_split(scene) -> np.ndarray | None:
     # centres cannot be close to any (the subdivided room: 9,728 receivers, 512 lamp triangles)
     gap = np.linalg.norm(np.maximum(0, np.maximum(s_c.min(0) - centre[recv], centre[recv] - s_c.max(0))), axis=1)
     recv = recv[gap <= 1.01 * ((1 + CLOSE) * s_d.max() + edge[recv])]
+    if not len(recv):
+        return None
     bary = _sample_bary(SAMPLES_SIDE)
     k = np.ones(len(T), int)
     r_of, j_of = _near_pairs(centre[recv], edge[recv], s_c, s_d)
