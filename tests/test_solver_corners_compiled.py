@@ -1,5 +1,5 @@
 """The corners' final gather in its two backends (solver/transport/corners.py):
-the compiled kernels (kernels.py) and the numpy path give the same corners,
+the compiled kernels (corner_kernels.py) and the numpy path give the same corners,
 and cast the same rays, on a box with blocks and a lamp (near pairs, emitters
 near and far, far probes), through the many-emitter path, and with rows that
 are not one dense array."""

@@ -25,7 +25,7 @@ Each corner point is nudged into its face first (corner_points), as Cycles
 nudges the corners it bakes.
 
 With numba the geometry (factors, targets, rays, probes) runs in compiled
-kernels (kernels.py, `_compiled`: 2.4 M rays on the 4,801-quad user box, one
+kernels (corner_kernels.py, `_compiled`: 2.4 M rays on the 4,801-quad user box, one
 batch per ray thread); the numpy functions below are the fallback and the
 reference both are tested against.
 """
@@ -33,7 +33,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import kernels
+from . import corner_kernels, kernels
 from .analytic import clip_triangles, point_polygon_factor, subtriangle_points
 from .direct import irradiance_at
 
@@ -247,7 +247,7 @@ def _far_openness(el, vis, rows, p, n, e, near_i, near_j):
         # same choice at every scale (equal factors of a symmetric room differ by rounding)
         q = np.rint(c / np.maximum(c.max(1, keepdims=True), 1e-300) * 2.0**20)
         key = q + (el.n - np.arange(el.n)) / (el.n + 1.0)          # unique: ties to the lower index
-        # the k largest keys, ordered by element (as kernels.far_probes orders them)
+        # the k largest keys, ordered by element (as corner_kernels.far_probes orders them)
         top[lo:lo + 256] = np.sort(np.argpartition(-key, k - 1, axis=1)[:, :k], axis=1)
         w[lo:lo + 256] = np.take_along_axis(q, top[lo:lo + 256], 1)
     # near partners are gathered point by point: not here
@@ -275,7 +275,7 @@ def _chunks(n, parts):
 
 
 def _compiled(el, vis, rows, p, n, e, pi, pj, kind, start, members, B, many):
-    """The gather's geometry with the compiled kernels (kernels.py): the far
+    """The gather's geometry with the compiled kernels (corner_kernels.py): the far
     openness `seen` (P,), the many emitters' far kernels Hmany (P,3) (when
     `many`), and the pairs (pi, pj) with their factors f (the many emitters'
     near pairs appended). Same arithmetic and rays as the numpy path
@@ -304,13 +304,13 @@ def _compiled(el, vis, rows, p, n, e, pi, pj, kind, start, members, B, many):
     G = getattr(rows, "G", None)
     if G is not None and G.ndim == 2 and G.flags.c_contiguous:
         rmax = G.max(1).astype(np.float64)[ue]
-        vis.map(lambda r: kernels.far_probes(G, ue[r[0]:r[1]], ue[r[0]:r[1]], rmax[r[0]:r[1]], skip, emit, start,
+        vis.map(lambda r: corner_kernels.far_probes(G, ue[r[0]:r[1]], ue[r[0]:r[1]], rmax[r[0]:r[1]], skip, emit, start,
                                              members, top[r[0]:r[1]], wtop[r[0]:r[1]]), _chunks(len(ue), T))
     else:
         for lo in range(0, len(ue), 256):
             blk = ue[lo:lo + 256]
             c = np.stack([rows.row(int(x)) for x in blk])
-            kernels.far_probes(c, np.arange(len(blk)), blk, c.max(1), skip, emit, start, members,
+            corner_kernels.far_probes(c, np.arange(len(blk)), blk, c.max(1), skip, emit, start, members,
                                top[lo:lo + 256], wtop[lo:lo + 256])
 
     # the many emitters: their far kernels summed, and the near (corner, emitter) pairs
@@ -320,12 +320,12 @@ def _compiled(el, vis, rows, p, n, e, pi, pj, kind, start, members, B, many):
         kB = np.zeros((P, B.shape[1]))
         ks = np.zeros((P, len(pick)))
         cnt = np.zeros(P, np.int64)
-        vis.map(lambda r: kernels.emitter_kernels(p[r[0]:r[1]], n[r[0]:r[1]], emit, pick, cen, nrm, area, diam, Bc,
+        vis.map(lambda r: corner_kernels.emitter_kernels(p[r[0]:r[1]], n[r[0]:r[1]], emit, pick, cen, nrm, area, diam, Bc,
                                                   KERNEL_RATIO, kB[r[0]:r[1]], ks[r[0]:r[1]], cnt[r[0]:r[1]]),
                 _chunks(P, T))
         off = np.concatenate([[0], np.cumsum(cnt)])
         ni, nj = np.empty(off[-1], np.int64), np.empty(off[-1], np.int64)
-        kernels.emitter_near_pairs(p, emit, cen, diam, KERNEL_RATIO, off, ni, nj)
+        corner_kernels.emitter_near_pairs(p, emit, cen, diam, KERNEL_RATIO, off, ni, nj)
         pi, pj = np.concatenate([pi, ni]), np.concatenate([pj, nj])
         kind = np.concatenate([kind, np.ones(len(ni), np.int8)])
         picked = np.ascontiguousarray(np.tile(emit[pick], (P, 1)))
@@ -342,15 +342,15 @@ def _compiled(el, vis, rows, p, n, e, pi, pj, kind, start, members, B, many):
     def pairs(r):
         lo, hi = r
         sl = slice(lo, hi)
-        kernels.corner_factors(p, n, pi[sl], pj[sl], kind[sl], tris, tri_w, cen, nrm, area, tol, 2 * FAR_LEVEL ** 2,
+        corner_kernels.corner_factors(p, n, pi[sl], pj[sl], kind[sl], tris, tri_w, cen, nrm, area, tol, 2 * FAR_LEVEL ** 2,
                                f[sl], nslot[sl])
         m = int(soff[hi] - soff[lo])
         ro, rd, rt, rs = (np.empty((m, 3), np.float32), np.empty((m, 3), np.float32),
                           np.empty(m, np.float32), np.empty(m, np.int64))
-        c = kernels.corner_rays(p, n, pi[sl], pj[sl], kind[sl], tris, tri_w, cen, nrm, soff[sl], nslot[sl],
+        c = corner_kernels.corner_rays(p, n, pi[sl], pj[sl], kind[sl], tris, tri_w, cen, nrm, soff[sl], nslot[sl],
                                 _bary(EMITTER_LEVEL), _bary(FAR_LEVEL), centre, unit, eps, sw, sv, ro, rd, rt, rs)
         sv[rs[:c][vis.segments_run(ro[:c], rd[:c], rt[:c])]] = 1.0
-        kernels.corner_shares(f[sl], kind[sl], soff[sl], nslot[sl], sw, sv)
+        corner_kernels.corner_shares(f[sl], kind[sl], soff[sl], nslot[sl], sw, sv)
 
     def probes(r, top, w, inv, v):
         lo, hi = r
@@ -358,7 +358,7 @@ def _compiled(el, vis, rows, p, n, e, pi, pj, kind, start, members, B, many):
         m = (hi - lo) * kk
         ro, rd, rt, rs = (np.empty((m, 3), np.float32), np.empty((m, 3), np.float32),
                           np.empty(m, np.float32), np.empty(m, np.int64))
-        c = kernels.probe_rays(p[lo:hi], n[lo:hi], inv[lo:hi], top, w, cen, nrm, centre, unit, eps,
+        c = corner_kernels.probe_rays(p[lo:hi], n[lo:hi], inv[lo:hi], top, w, cen, nrm, centre, unit, eps,
                                v[lo * kk:hi * kk], ro, rd, rt, rs)
         v[lo * kk + rs[:c][vis.segments_run(ro[:c], rd[:c], rt[:c])]] = 1.0
 
@@ -414,7 +414,7 @@ def gather_corners(el, vis, rows, lights, B, H, direct, pairs, open_frac, point_
     far = H[e] - direct[e]
     g = -(rows.entries(e[pi], pj) / el.area[e[pi]])
     if kernels.AVAILABLE:
-        kernels.scatter_rows(far, pi, g, np.ascontiguousarray(B, np.float64), pj)
+        corner_kernels.scatter_rows(far, pi, g, np.ascontiguousarray(B, np.float64), pj)
     else:
         np.add.at(far, pi, g[:, None] * B[pj])
     is_emitter = el.emission.max(1) > 0
@@ -443,7 +443,7 @@ def gather_corners(el, vis, rows, lights, B, H, direct, pairs, open_frac, point_
     if kernels.AVAILABLE:
         if many:
             Hp += Hmany
-        kernels.scatter_rows(Hp, pi, f, np.ascontiguousarray(B, np.float64), pj)
+        corner_kernels.scatter_rows(Hp, pi, f, np.ascontiguousarray(B, np.float64), pj)
     else:
         if many:
             Hp += _many_emitters(el, vis, p, n, B)
