@@ -117,7 +117,7 @@ class Solver:
         if self.storage == "hierarchy":
             t = time.perf_counter()
             rows = hierarchy.build(el, ff, self.initial, theta=opts.link_theta, tol=opts.link_tolerance,
-                                   rays=opts.link_rays)
+                                   rays=opts.link_rays, max_bytes=opts.memory_budget_mb * 2**20)
             self.timings["links"] = time.perf_counter() - t
             self._close_or_cap(rows)
             return rows

@@ -11,6 +11,7 @@ from interleaved_radiosity.solver.hierarchy import apart
 from interleaved_radiosity.solver.hierarchy.matrix import _field, build
 from interleaved_radiosity.solver.iterate.error import perror_stats
 from interleaved_radiosity.solver.options import SolveOptions
+from interleaved_radiosity.solver.scene import SceneError
 from interleaved_radiosity.solver.scenes import closed_box, cornell_box, to_arrays
 from interleaved_radiosity.solver.solve import Solver, solve
 from interleaved_radiosity.solver.transport.formfactor import FormFactors
@@ -222,3 +223,9 @@ def test_a_step_is_one_iteration_over_the_links(cornell):
     assert r.stop_reason == "max_steps"
     assert r.stats["steps"] == 7
     assert r.stats["gathers"] == 7 * r.stats["elements"]
+
+
+def test_links_over_the_memory_budget_are_refused_with_a_message():
+    sc = to_arrays(cornell_box(cell_size=0.1))
+    with pytest.raises(SceneError, match="memory budget"):
+        Solver(sc, SolveOptions(storage="hierarchy", memory_budget_mb=0.01))

@@ -4,23 +4,29 @@ A link (p, q) stands for every element pair (i in p, j in q), both ways (the
 throughput G is symmetric, so one link serves both directions and reciprocity
 holds exactly). A candidate pair is
 
-- dropped when nothing can pass: p and q in one plane, or one entirely behind
+- dropped when nothing can pass: p and q in one plane, or one wholly behind
   the other's plane, or every member of one facing away from every point of
   the other (its normal cone against the spread of directions between the two
   bounding spheres);
-- accepted as a cluster link when every member of each end faces the other
-  (so each member's cosine is linear in its normal and the cluster transfers
-  as a sum of area-weighted normals, transfer.py) and the pair is well
-  separated: (R_p + R_q) / r < theta, the opening criterion that bounds the
-  error of using the centres' distance and direction; its visibility is the
-  fraction of `rays` free segments between random members, and a partly
-  visible pair is refined further while its form factor is above `vis_tol`;
-- refined otherwise: the larger node is replaced by its two children;
+- accepted as a cluster link when the two ends face each other (the centres
+  do, and members past the horizon are weighed by the oracle), the pair is
+  well separated, (R_p + R_q) / r < theta, and what it may move, the BF
+  oracle's m = rho_q B_p F_qp / B_q times (ratio^2 + the horizon term), is
+  under `tol`. Its visibility is the free fraction of a few rays between
+  members drawn by open area (more when the answer is all-or-nothing and
+  matters); a partly visible link whose m min(V, 1 - V) is over `tol` is
+  refined instead;
+- dropped, when the oracle alone refused a well separated pair and every
+  one of its rays is blocked (the shaft test: a lamp and the rooms behind
+  its walls), unless an end is a cluster of members apart (apart.py);
+- refined otherwise: the larger end (a cluster of members apart first) is
+  replaced by its two children;
 - handed to the element form factors (transport/formfactor.py) when both are
   single elements: the same tiers, near-field quadrature and rays as the
   full matrix, so at the leaves the hierarchy is the matrix.
 
-Candidates are processed breadth first in vectorised chunks.
+Candidates are processed in vectorised chunks from a stack (children pairs of
+a chunk are the next chunk), so the pairs in memory stay a few chunks deep.
 """
 from __future__ import annotations
 
@@ -28,9 +34,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..scene import SceneError
+
 AGAIN = 2                 # an all-or-nothing answer that matters gets this many times the rays again
                           # (4 gave the same errors on the Cornell box: 0.58% and 1.54% against 0.55% and 1.57%)
 CHUNK = 1 << 20           # candidate pairs per vectorised round
+CLUSTER_LINK_BYTES = 24   # as stored (Links): two int32 ids, a float32 factor, a float32 separation
+ELEMENT_LINK_BYTES = 12   # two int32 ids, a float32 G
 PAIR_CHUNK = 1 << 16      # element pairs per form-factor call
 
 
@@ -87,12 +97,11 @@ def _link_error(tree, p, q, r, ap, aq, spread):
     return np.minimum(np.maximum(to_q, to_p), 1e30)
 
 
-def refine(tree, ff, theta=0.5, tol=1e-3, rays=4, seed=0, max_links=None):
+def refine(tree, ff, theta=0.5, tol=5e-4, rays=4, seed=0, max_bytes=None):
     """Links for the whole scene. `ff`: the element form factors (FormFactors),
     which also give the ray end points; `tree` carries the exitance estimates
-    (Tree.with_estimates). A link is accepted when ratio < theta and its
-    error estimate (link error x ratio^2) is below `tol`; a partly visible
-    one when its link error x min(V, 1 - V) is below `tol` too. Returns Links."""
+    (Tree.with_estimates); theta, tol and rays as in the module docstring
+    (SolveOptions link_theta, link_tolerance, link_rays). Returns Links."""
     rng = np.random.default_rng(seed)
     vis = ff.vis
     eps = 1e-7 * ff.el.diagonal
@@ -233,8 +242,12 @@ def refine(tree, ff, theta=0.5, tol=1e-3, rays=4, seed=0, max_links=None):
             NP, NQ = np.concatenate(new_p), np.concatenate(new_q)
             if len(NP):
                 queue.append((NP, NQ))
-        if max_links is not None and sum(len(x) for x in out_p) + sum(len(x) for x in pa) > max_links:
-            raise MemoryError(f"more than {max_links:,} links")
+        if max_bytes is not None:
+            held = CLUSTER_LINK_BYTES * sum(len(x) for x in out_p) + ELEMENT_LINK_BYTES * sum(len(x) for x in pa)
+            if held > max_bytes:
+                raise SceneError(
+                    f"the hierarchy's links need more than the memory budget ({max_bytes / 2**20:,.0f} MB) "
+                    f"after {stats['candidates']:,} pairs: use a larger Max Element Size or a larger budget")
     cat = lambda xs, dt: np.concatenate(xs).astype(dt) if xs else np.zeros(0, dt)
     a, b = cat(pa, np.int64), cat(pb, np.int64)
     g = element_pairs(ff, a, b)
