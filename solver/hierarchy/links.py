@@ -38,6 +38,7 @@ from ..scene import SceneError
 
 AGAIN = 2                 # an all-or-nothing answer that matters gets this many times the rays again
                           # (4 gave the same errors on the Cornell box: 0.58% and 1.54% against 0.55% and 1.57%)
+BLOCKED_RAYS = 64         # rays more for a link all of whose rays were blocked, when a gap would matter
 CHUNK = 1 << 20           # candidate pairs per vectorised round
 CLUSTER_LINK_BYTES = 24   # as stored (Links): two int32 ids, a float32 factor, a float32 separation
 ELEMENT_LINK_BYTES = 12   # two int32 ids, a float32 G
@@ -109,6 +110,16 @@ def refine(tree, ff, theta=0.5, tol=5e-4, rays=4, seed=0, max_bytes=None):
     cum = np.concatenate([[0.0], np.cumsum(ff._area_open[tree.order])])
     ends = ray_ends(ff)
     planar = tree.planar(np.arange(tree.n_nodes), eps)
+
+    def sample(ip, iq, n):
+        return _visibility(tree, cum, ends, ip, iq, n, rng, vis)
+
+    def more(ip, iq, free, k, again, n):
+        """n more rays for the links `again`, merged into their free fraction and count."""
+        if again.any():
+            f2, k2 = sample(ip[again], iq[again], n)
+            free[again] = (free[again] * k[again] + f2 * k2) / (k[again] + k2)
+            k[again] += k2
     out_p, out_q, out_c, out_d = [], [], [], []
     pa, pb = [], []
     queue = [(np.zeros(1, np.int64), np.zeros(1, np.int64))]
@@ -164,12 +175,8 @@ def refine(tree, ff, theta=0.5, tol=5e-4, rays=4, seed=0, max_bytes=None):
         shaft = ~cull & ~accept & ~both & resolved & (ratio < theta)
         if shaft.any():
             ip, iq = p[shaft], q[shaft]
-            free, k = _visibility(tree, cum, ends, ip, iq, rays, rng, vis)
-            again = (free == 0) & (moves[shaft] > tol * k)
-            if again.any():
-                f3, k3 = _visibility(tree, cum, ends, ip[again], iq[again], 64, rng, vis)
-                free[again] = f3 * k3 / (k[again] + k3)
-                k[again] += k3
+            free, k = sample(ip, iq, rays)
+            more(ip, iq, free, k, (free == 0) & (moves[shaft] > tol * k), BLOCKED_RAYS)
             stats["rays"] += int(k.sum())
             blocked = np.zeros(len(p), bool)
             blocked[np.flatnonzero(shaft)[free == 0]] = True
@@ -192,25 +199,16 @@ def refine(tree, ff, theta=0.5, tol=5e-4, rays=4, seed=0, max_bytes=None):
         # ---- cluster links: visibility from a few rays between random members
         if accept.any():
             ip, iq = p[accept], q[accept]
-            m = len(ip)
             mv = moves[accept]
-            free, k = _visibility(tree, cum, ends, ip, iq, rays, rng, vis)
+            free, k = sample(ip, iq, rays)
             # an all-or-nothing answer that could matter gets AGAIN times the rays:
             # a shadow over a fifth of a cluster escapes 4 rays 41% of the time
-            again = ((free == 0) | (free == 1)) & (mv > tol * k)
-            if again.any():
-                f2, k2 = _visibility(tree, cum, ends, ip[again], iq[again], AGAIN * rays, rng, vis)
-                free[again] = (free[again] * k[again] + f2 * k2) / (k[again] + k2)
-                k[again] += k2
-            # still all blocked, and a gap would matter: 64 more before believing it
-            again = (free == 0) & (mv > tol * k)
-            if again.any():
-                f3, k3 = _visibility(tree, cum, ends, ip[again], iq[again], 64, rng, vis)
-                free[again] = f3 * k3 / (k[again] + k3)
-                k[again] += k3
+            more(ip, iq, free, k, ((free == 0) | (free == 1)) & (mv > tol * k), AGAIN * rays)
+            # still all blocked, and a gap would matter: BLOCKED_RAYS more before believing it
+            more(ip, iq, free, k, (free == 0) & (mv > tol * k), BLOCKED_RAYS)
             stats["rays"] += int(k.sum())
             # a partly visible link moves up to mv * min(V, 1 - V) wrongly. One
-            # that all its rays (five times as many when it matters) found
+            # that all its rays (up to AGAIN + 1 times as many, then BLOCKED_RAYS more) found
             # blocked is taken as blocked: refining those took a lamp's links
             # through every wall of a building down to single elements.
             partial = (free > 0) & (mv * np.minimum(free, 1 - free) > tol)
