@@ -21,11 +21,12 @@ from __future__ import annotations
 import numpy as np
 
 from ..iterate.rows import Rows
+from ..iterate.sweeps import conjugate_gradients
 from ..transport import kernels
+from ..transport.closure import sinkhorn
 from .apart import clustered_apart
 from .links import refine
 from .tree import build_tree
-from ..transport.closure import sinkhorn
 
 
 LINK_CHUNK = 1 << 18
@@ -187,45 +188,3 @@ def build(el, ff, initial, theta=0.5, tol=5e-4, rays=4, max_bytes=None):
     tree.with_estimates(exitance_estimate(el, initial), el.reflectance.max(1))
     links = refine(tree, ff, theta=theta, tol=tol, rays=rays, max_bytes=max_bytes)
     return HierarchyMatrix(tree, links, ff._area_open, el.normal, el.centroid)
-
-
-def conjugate_gradients(st, times):
-    """Generator of steps solving (I - P F) B = E with one product G @ X a step.
-
-    Scaled by A / rho the system is K B = (A / rho) E with K = A / rho - G,
-    symmetric and positive definite (row sums of F at most 1 and rho < 1),
-    so conjugate gradients apply, per channel, with K's diagonal A / rho as
-    the preconditioner. Elements with rho = 0 keep B = E and enter through G.
-    Where Jacobi sweeps need ~log(eps) / log(rho) products (50 for 1e-5 at
-    rho = 0.8), this needs a few times fewer. U holds each step's change,
-    as for the other gathering sweeps, so the driver's tolerance works
-    unchanged. Yields ("gather", 1) per step: a step here is one iteration
-    (one product over every link), not n row updates as for block
-    Gauss-Seidel, so `max_steps` does not stop a 200,000-element bake after
-    one iteration; `gathers` still counts n per iteration.
-    """
-    n = len(st.A)
-    free = st.rho > 0
-    w = np.where(free, st.A[:, None] / np.where(free, st.rho, 1.0), 0.0)
-    inv_w = np.where(free, 1.0 / np.where(free, w, 1.0), 0.0)
-    B = np.where(free, st.B, st.E)
-    r = np.where(free, w * (st.E - B) + times(B), 0.0)
-    z = r * inv_w
-    d = z.copy()
-    rz = (r * z).sum(0)
-    st.U = st.E.copy()
-    while True:
-        Kd = np.where(free, w * d - times(d), 0.0)
-        dKd = (d * Kd).sum(0)
-        alpha = np.where(dKd > 0, rz / np.where(dKd > 0, dKd, 1.0), 0.0)
-        new = B + alpha * d
-        r = r - alpha * Kd
-        z = r * inv_w
-        rz_new = (r * z).sum(0)
-        beta = np.where(rz > 0, rz_new / np.where(rz > 0, rz, 1.0), 0.0)
-        d = z + beta * d
-        rz = rz_new
-        st.U = new - B
-        st.B = B = new
-        st.gathers += n
-        yield ("gather", 1)
