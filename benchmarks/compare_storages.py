@@ -73,13 +73,15 @@ def main(argv=None):
             print(f"hierarchy at {t:.1f} s: mean error against the matrix {perror_stats(B, ref, A)['all']['mean']:.4f}")
         final = perror_stats(out["hierarchy"][0].radiosity, ref, A)["all"]
         print("final against the matrix", json.dumps({k: round(v, 4) for k, v in final.items()}))
+        ps = perror(out["hierarchy"][0].radiosity, ref, A).mean(1)
         p = np.abs(perror(out["hierarchy"][0].radiosity, ref, A)).mean(1)
         el = out["matrix"][0].elements
         kinds = np.array(floor.object_kind)[floor.face_object[el.face]]
         w = A / A.sum()
         for k in np.unique(kinds):
             m = kinds == k
-            print(f"  {k:<10} area {w[m].sum():.3f}  mean error {(w[m] @ p[m]) / w[m].sum():.4f}")
+            print(f"  {k:<10} area {w[m].sum():.3f}  mean error {(w[m] @ p[m]) / w[m].sum():.4f}"
+                  f"  signed {(w[m] @ ps[m]) / w[m].sum():+.4f}")
         rows.append({"final_against_matrix": final})
     if a.json:
         os.makedirs(os.path.dirname(os.path.abspath(a.json)), exist_ok=True)

@@ -35,14 +35,18 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..scene import SceneError
+from ..transport.kernels import AVAILABLE
+from . import link_kernels as lk
 
 AGAIN = 2                 # an all-or-nothing answer that matters gets this many times the rays again
                           # (4 gave the same errors on the Cornell box: 0.58% and 1.54% against 0.55% and 1.57%)
 BLOCKED_RAYS = 64         # rays more for a link all of whose rays were blocked, when a gap would matter
+CONFIRM_ROUNDS = (8, 16, 40)   # ... cast in these rounds, stopping at a free ray (they sum to BLOCKED_RAYS)
 CHUNK = 1 << 20           # candidate pairs per vectorised round
 CLUSTER_LINK_BYTES = 24   # as stored (Links): two int32 ids, a float32 factor, a float32 separation
 ELEMENT_LINK_BYTES = 12   # two int32 ids, a float32 G
 PAIR_CHUNK = 1 << 16      # element pairs per form-factor call
+RAY_BATCH = 1 << 16       # rays per batch on the visibility pool
 
 
 @dataclass
@@ -98,32 +102,105 @@ def _link_error(tree, p, q, r, ap, aq, spread):
     return np.minimum(np.maximum(to_q, to_p), 1e30)
 
 
+def _classify_numpy(tree, P, Q, leaf, planar, eps, theta, tol):
+    """What becomes of each candidate pair (P, Q): a code (link_kernels' DROP
+    ... SPLIT), why it is refined (NEAR, FACING, ERROR) and what it may move
+    (the oracle's m). The rules are the module docstring's; the compiled
+    `link_kernels.classify` is the same, one pair at a time."""
+    n = len(P)
+    code = np.full(n, lk.SPLIT, np.int8)
+    reason = np.full(n, lk.ERROR, np.int8)
+    moves = np.zeros(n)
+    s = P == Q
+    code[s] = np.where(leaf[P[s]] | planar[P[s]], lk.DROP, lk.SELF)
+    o = np.flatnonzero(~s)
+    p, q = P[o], Q[o]
+    cull = _behind(tree, p, q, eps, planar) | _behind(tree, q, p, eps, planar)
+    d = tree.centre[q] - tree.centre[p]
+    r = np.linalg.norm(d, axis=1)
+    ratio = (tree.radius[p] + tree.radius[q]) / np.maximum(r, 1e-300)
+    dh = d / np.maximum(r, 1e-300)[:, None]
+    spread = np.where(ratio < 1, np.arcsin(np.minimum(ratio, 1.0)), np.pi / 2)
+    ap = _angle(tree.normal[p], dh)
+    aq = _angle(tree.normal[q], -dh)
+    far = ratio < 1
+    cull |= far & ((ap - tree.cone[p] - spread > np.pi / 2) | (aq - tree.cone[q] - spread > np.pi / 2))
+    # facing margins: > 0 when every member faces every point of the other end
+    mp = np.pi / 2 - ap - tree.cone[p] - spread
+    mq = np.pi / 2 - aq - tree.cone[q] - spread
+    # a grazing pair (the centres face each other, some members may not): the
+    # linear cosine then counts a little light from behind a member's horizon,
+    # at most the margin's sine of what the link carries; the oracle weighs it
+    graze = np.sin(np.maximum(-mp, 0)) + np.sin(np.maximum(-mq, 0))
+    front = far & (ap + tree.cone[p] < np.pi / 2) & (aq + tree.cone[q] < np.pi / 2) & (graze < 0.5)
+    both = leaf[p] & leaf[q]
+    mv = _link_error(tree, p, q, r, ap, aq, spread)
+    # both ends resolved: neither is a cluster of members clustered apart
+    # (apart.py), whose few odd members may see what the rest cannot
+    resolved = (leaf[p] | ~tree.apart[p]) & (leaf[q] | ~tree.apart[q])
+    rr = np.minimum(ratio, 1.0)           # above 1 the pair is refused anyway (and r may be 0)
+    accept = front & (ratio < theta) & (mv * (rr * rr + graze) < tol)
+    c = np.where(resolved & (ratio < theta), lk.SHAFT, lk.SPLIT)
+    c = np.where(accept, lk.ACCEPT, c)
+    c = np.where(both, lk.ELEM, c)
+    code[o] = np.where(cull, lk.CULL, c)
+    reason[o] = np.where(ratio >= theta, lk.NEAR, np.where(~front, lk.FACING, lk.ERROR))
+    moves[o] = mv
+    return code, reason, moves
+
+
+def _classify(tree, P, Q, leaf, planar, eps, theta, tol):
+    if not AVAILABLE:
+        return _classify_numpy(tree, P, Q, leaf, planar, eps, theta, tol)
+    n = len(P)
+    code, reason, moves = np.empty(n, np.int8), np.empty(n, np.int8), np.empty(n)
+    t = tree
+    lk.classify(P, Q, leaf, planar, t.apart, t.normal, t.cone, t.slab, t.centre, t.half, t.radius,
+                t.area, t.bmax, t.bmin, t.rho, eps, theta, tol, code, reason, moves)
+    return code, reason, moves
+
+
 def refine(tree, ff, theta=0.5, tol=5e-4, rays=4, seed=0, max_bytes=None):
     """Links for the whole scene. `ff`: the element form factors (FormFactors),
     which also give the ray end points; `tree` carries the exitance estimates
     (Tree.with_estimates); theta, tol and rays as in the module docstring
     (SolveOptions link_theta, link_tolerance, link_rays). Returns Links."""
-    rng = np.random.default_rng(seed)
     vis = ff.vis
     eps = 1e-7 * ff.el.diagonal
     leaf = tree.child[:, 0] < 0
-    cum = np.concatenate([[0.0], np.cumsum(ff._area_open[tree.order])])
-    ends = ray_ends(ff)
     planar = tree.planar(np.arange(tree.n_nodes), eps)
+    sample = _Sampler(tree, ff, vis, seed)
 
-    def sample(ip, iq, n):
-        return _visibility(tree, cum, ends, ip, iq, n, rng, vis)
-
-    def more(ip, iq, free, k, again, n):
-        """n more rays for the links `again`, merged into their free fraction and count."""
+    def more(ip, iq, free, k, again, n, why):
+        """n more rays for the links `again`, merged into their free fraction and
+        count; `why` names the report's ray count they add to."""
         if again.any():
             f2, k2 = sample(ip[again], iq[again], n)
+            stats[why] += int(k2.sum())
             free[again] = (free[again] * k[again] + f2 * k2) / (k[again] + k2)
             k[again] += k2
+
+    def confirm_blocked(ip, iq, free, k, mv, why):
+        """BLOCKED_RAYS more for links all of whose rays were blocked and for
+        which a gap would matter (mv > tol k), in rounds that stop at the first
+        free ray: the same rule (dropped only if every ray is blocked) as all
+        at once, but a shaft that has a gap (a third of them, through doors)
+        is told in the first round or two."""
+        todo = (free == 0) & (mv > tol * k)
+        for n in CONFIRM_ROUNDS:
+            if not todo.any():
+                break
+            more(ip, iq, free, k, todo, n, why)
+            todo &= free == 0
+
     out_p, out_q, out_c, out_d = [], [], [], []
     pa, pb = [], []
     queue = [(np.zeros(1, np.int64), np.zeros(1, np.int64))]
-    stats = {"candidates": 0, "culled": 0, "occluded": 0, "partial_refined": 0, "rays": 0}
+    stats = {"candidates": 0, "culled": 0, "occluded": 0, "partial_refined": 0, "rays": 0,
+             "refined_near": 0, "refined_facing": 0, "refined_error": 0,
+             # rays by what they were cast for (they sum to "rays")
+             "rays_shafts": 0, "rays_shafts_confirm": 0, "rays_links": 0, "rays_links_again": 0,
+             "rays_links_confirm": 0}
     while queue:
         P, Q = queue.pop()
         if len(P) > CHUNK:
@@ -131,81 +208,51 @@ def refine(tree, ff, theta=0.5, tol=5e-4, rays=4, seed=0, max_bytes=None):
                 queue.append((P[lo:lo + CHUNK], Q[lo:lo + CHUNK]))
             continue
         stats["candidates"] += len(P)
+        code, reason, moves = _classify(tree, P, Q, leaf, planar, eps, theta, tol)
         new_p, new_q = [], []
         # ---- a node with itself: its members' mutual exchange
-        s = P == Q
-        if s.any():
-            k = P[s]
-            k = k[~leaf[k] & ~planar[k]]
+        k = P[code == lk.SELF]
+        if len(k):
             c0, c1 = tree.child[k, 0], tree.child[k, 1]
             new_p += [c0, c1, c0]
             new_q += [c0, c1, c1]
-        p, q = P[~s], Q[~s]
-        # ---- nothing can pass
-        cull = _behind(tree, p, q, eps, planar) | _behind(tree, q, p, eps, planar)
-        d = tree.centre[q] - tree.centre[p]
-        r = np.linalg.norm(d, axis=1)
-        ratio = (tree.radius[p] + tree.radius[q]) / np.maximum(r, 1e-300)
-        dh = d / np.maximum(r, 1e-300)[:, None]
-        spread = np.where(ratio < 1, np.arcsin(np.minimum(ratio, 1.0)), np.pi / 2)
-        ap = _angle(tree.normal[p], dh)
-        aq = _angle(tree.normal[q], -dh)
-        far = ratio < 1
-        cull |= far & ((ap - tree.cone[p] - spread > np.pi / 2) | (aq - tree.cone[q] - spread > np.pi / 2))
-        stats["culled"] += int(cull.sum())
-        # facing margins: > 0 when every member faces every point of the other end
-        mp = np.pi / 2 - ap - tree.cone[p] - spread
-        mq = np.pi / 2 - aq - tree.cone[q] - spread
-        # a grazing pair (the centres face each other, some members may not): the
-        # linear cosine then counts a little light from behind a member's horizon,
-        # at most the margin's sine of what the link carries; the oracle weighs it
-        graze = np.sin(np.maximum(-mp, 0)) + np.sin(np.maximum(-mq, 0))
-        front = far & (ap + tree.cone[p] < np.pi / 2) & (aq + tree.cone[q] < np.pi / 2) & (graze < 0.5)
-        both = leaf[p] & leaf[q]
-        moves = _link_error(tree, p, q, r, ap, aq, spread)
-        # both ends resolved: neither is a cluster of members clustered apart
-        # (apart.py), whose few odd members may see what the rest cannot
-        resolved = (leaf[p] | ~tree.apart[p]) & (leaf[q] | ~tree.apart[q])
-        rr = np.minimum(ratio, 1.0)           # above 1 the pair is refused anyway (and r may be 0)
-        accept = ~cull & front & (ratio < theta) & (moves * (rr * rr + graze) < tol) & ~both
+        stats["culled"] += int((code == lk.CULL).sum())
         # a well separated pair the oracle refuses only for what it might carry:
         # if every one of many rays is blocked, nothing passes (a lamp and the
         # rooms behind its walls), so it is dropped rather than refined
         # (not across a cluster of members apart: a few of them may see what the rest cannot)
-        shaft = ~cull & ~accept & ~both & resolved & (ratio < theta)
-        if shaft.any():
-            ip, iq = p[shaft], q[shaft]
+        shaft = np.flatnonzero(code == lk.SHAFT)
+        if len(shaft):
+            ip, iq = P[shaft], Q[shaft]
             free, k = sample(ip, iq, rays)
-            more(ip, iq, free, k, (free == 0) & (moves[shaft] > tol * k), BLOCKED_RAYS)
+            stats["rays_shafts"] += int(k.sum())
+            confirm_blocked(ip, iq, free, k, moves[shaft], "rays_shafts_confirm")
             stats["rays"] += int(k.sum())
-            blocked = np.zeros(len(p), bool)
-            blocked[np.flatnonzero(shaft)[free == 0]] = True
+            blocked = free == 0
             stats["occluded"] += int(blocked.sum())
-            cull |= blocked
-            both &= ~blocked
-        elem = ~cull & both
-        split = ~cull & ~accept & ~both
+            code[shaft] = np.where(blocked, lk.CULL, lk.SPLIT)
+        split = code == lk.SPLIT
         # why pairs were refined, first reason only (the report's link stats)
-        why = split.copy()
-        for name, m in (("refined_near", ratio >= theta), ("refined_facing", ~front),
-                        ("refined_error", np.ones(len(p), bool))):
-            stats[name] = stats.get(name, 0) + int((why & m).sum())
-            why &= ~m
+        for name, r in (("refined_near", lk.NEAR), ("refined_facing", lk.FACING), ("refined_error", lk.ERROR)):
+            stats[name] += int((split & (reason == r)).sum())
         # ---- element pairs: the matrix's own form factors
+        elem = code == lk.ELEM
         if elem.any():
-            ea, eb = tree.order[tree.lo[p[elem]]], tree.order[tree.lo[q[elem]]]
+            ea, eb = tree.order[tree.lo[P[elem]]], tree.order[tree.lo[Q[elem]]]
             pa.append(np.minimum(ea, eb))
             pb.append(np.maximum(ea, eb))
         # ---- cluster links: visibility from a few rays between random members
-        if accept.any():
-            ip, iq = p[accept], q[accept]
+        accept = np.flatnonzero(code == lk.ACCEPT)
+        if len(accept):
+            ip, iq = P[accept], Q[accept]
             mv = moves[accept]
             free, k = sample(ip, iq, rays)
+            stats["rays_links"] += int(k.sum())
             # an all-or-nothing answer that could matter gets AGAIN times the rays:
             # a shadow over a fifth of a cluster escapes 4 rays 41% of the time
-            more(ip, iq, free, k, ((free == 0) | (free == 1)) & (mv > tol * k), AGAIN * rays)
+            more(ip, iq, free, k, ((free == 0) | (free == 1)) & (mv > tol * k), AGAIN * rays, "rays_links_again")
             # still all blocked, and a gap would matter: BLOCKED_RAYS more before believing it
-            more(ip, iq, free, k, (free == 0) & (mv > tol * k), BLOCKED_RAYS)
+            confirm_blocked(ip, iq, free, k, mv, "rays_links_confirm")
             stats["rays"] += int(k.sum())
             # a partly visible link moves up to mv * min(V, 1 - V) wrongly. One
             # that all its rays (up to AGAIN + 1 times as many, then BLOCKED_RAYS more) found
@@ -218,13 +265,11 @@ def refine(tree, ff, theta=0.5, tol=5e-4, rays=4, seed=0, max_bytes=None):
             out_p.append(ip[keep])
             out_q.append(iq[keep])
             out_c.append(free[keep] / np.pi)
-            out_d.append(d[accept][keep])
-            sp = np.zeros(len(p), bool)
-            sp[np.flatnonzero(accept)[partial]] = True
-            split |= sp
+            out_d.append(tree.centre[iq[keep]] - tree.centre[ip[keep]])
+            split[accept[partial]] = True
         # ---- refine the larger end (a leaf end stays)
         if split.any():
-            sp_, sq_ = p[split], q[split]
+            sp_, sq_ = P[split], Q[split]
             # the larger end, or the end that must come down to its members
             must_p = ~leaf[sp_] & tree.apart[sp_]
             must_q = ~leaf[sq_] & tree.apart[sq_]
@@ -261,20 +306,63 @@ def refine(tree, ff, theta=0.5, tol=5e-4, rays=4, seed=0, max_bytes=None):
     return links
 
 
-def _visibility(tree, cum, ends, ip, iq, rays, rng, vis):
-    """Free fraction of `rays` segments per link (p, q) and the ray count.
+class _Sampler:
+    """Visibility of links by a few rays between their members
+    (`sampler(ip, iq, n)` -> free fraction per link, ray count per link).
 
     Members are drawn by open area (a member covered by a block or a lamp
     carries nothing, and its blocked rays must not close the link),
     stratified over each end (Morton order: spread in space), the two ends'
-    strata paired at random."""
+    strata paired by a random permutation. The random numbers are a hash of
+    a running counter (link_kernels.mix64), so the compiled and numpy paths
+    cast the same rays, and however the links are cut into batches. Each of
+    the pool's threads builds and traces its own batch."""
+
+    def __init__(self, tree, ff, vis, seed):
+        self.tree, self.vis = tree, vis
+        self.cum = np.concatenate([[0.0], np.cumsum(ff._area_open[tree.order])])
+        self.ends = ray_ends(ff)
+        self.counter = int(seed) << 48
+
+    def __call__(self, ip, iq, n):
+        m = len(ip)
+        base = self.counter
+        self.counter += 3 * m * n
+        per = max(1, RAY_BATCH // n)
+        parts = [(lo, min(lo + per, m)) for lo in range(0, m, per)]
+
+        def run(ab):
+            a, b = ab
+            o, d = self.rays(ip[a:b], iq[a:b], n, base + 3 * a * n)
+            return self.vis.segments_free(o, d)
+        out = self.vis.map(run, parts)
+        hit = np.concatenate(out) if out else np.zeros(0, bool)
+        return hit.reshape(m, n).mean(1), np.full(m, n)
+
+    def rays(self, ip, iq, n, base):
+        """float32 origins and vectors ((m n, 3)) of n segments per link."""
+        t = self.tree
+        if AVAILABLE:
+            o = np.empty((len(ip) * n, 3), np.float32)
+            d = np.empty_like(o)
+            lk.link_rays(ip, iq, n, t.lo, t.hi, t.even, self.cum, t.order, self.ends,
+                         np.uint64(base % 2**64), o, d)
+            return o, d
+        return _rays_numpy(t, self.cum, self.ends, ip, iq, n, base)
+
+
+def _rays_numpy(tree, cum, ends, ip, iq, n, base):
+    """The numpy path of link_kernels.link_rays (the same rays)."""
     m = len(ip)
-    strata = (np.arange(rays)[None, :] + rng.random((m, rays))) / rays
-    up = _members(tree, cum, ip, strata)
-    strata = (rng.permuted(np.tile(np.arange(rays), (m, 1)), axis=1) + rng.random((m, rays))) / rays
-    uq = _members(tree, cum, iq, strata)
-    return _free(vis, _points(ends, tree.order[up]), _points(ends, tree.order[uq])).reshape(m, rays).mean(1), \
-        np.full(m, rays)
+    idx = np.uint64(base % 2**64) + np.uint64(3) * (
+        np.arange(m, dtype=np.uint64)[:, None] * np.uint64(n) + np.arange(n, dtype=np.uint64)[None, :])
+    with np.errstate(over="ignore"):
+        u = [lk.mix64_numpy(idx + np.uint64(c)) for c in range(3)]
+    perm = np.argsort(u[2], axis=1, kind="stable")
+    up = _members(tree, cum, ip, (np.arange(n)[None, :] + u[0]) / n)
+    uq = _members(tree, cum, iq, (perm + u[1]) / n)
+    o = _points(ends, tree.order[up])
+    return o, _points(ends, tree.order[uq]) - o
 
 
 def ray_ends(ff):
@@ -307,15 +395,6 @@ def _members(tree, cum, nodes, strata):
         target = cum[lo_o] + strata[odd] * (cum[hi_o] - cum[lo_o])
         pos[odd] = np.searchsorted(cum, target, side="right") - 1
     return np.clip(pos, lo, hi - 1)
-
-
-def _free(vis, o, t, chunk=1 << 16):
-    """Free segments between local-frame ray end points (float32), on the pool."""
-    o = np.ascontiguousarray(o, np.float32)
-    d = np.ascontiguousarray(t - o, np.float32)
-    parts = [(lo, min(lo + chunk, len(o))) for lo in range(0, len(o), chunk)]
-    out = vis.map(lambda ab: vis.segments_free(o[ab[0]:ab[1]], d[ab[0]:ab[1]]), parts)
-    return np.concatenate(out).astype(np.float64) if out else np.zeros(0)
 
 
 def element_pairs(ff, a, b):
