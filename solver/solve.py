@@ -343,10 +343,15 @@ class Solver:
             res.perror = perror_stats(st.B, self.reference, el.area)
         res.error_bound = self.error_bound()
         res.incident = self.incident()
-        if corners and self.options.corner_gather and self.rows.whole and self.rows.entry_access:
+        if corners and self.options.corner_gather and self.rows.whole:
             t = time.perf_counter()
-            pairs = self.ff.near_pairs or (np.zeros(0, np.int64), np.zeros(0, np.int64))
-            res.corners, res.corner_incident = gather_corners(el, self.visibility, self.rows, self.lights, st.B, res.incident,
+            if self.rows.entry_access:
+                rows, pairs = self.rows, self.ff.near_pairs
+            else:                        # the hierarchy: its links stand in for entries and rows
+                rows = self.rows.gather_view(el, self.ff)
+                pairs = rows.near_pairs
+            pairs = pairs or (np.zeros(0, np.int64), np.zeros(0, np.int64))
+            res.corners, res.corner_incident = gather_corners(el, self.visibility, rows, self.lights, st.B, res.incident,
                                          self.irradiance, pairs, self.ff.open_frac)
             timings["corners"] = time.perf_counter() - t
             timings["total"] = self.elapsed()

@@ -205,7 +205,7 @@ def test_auto_picks_the_matrix_for_small_scenes_and_the_hierarchy_beyond(monkeyp
     r = solve(sc, SolveOptions(tolerance=1e-3))
     assert r.stats["storage"] == "hierarchy"
     assert r.stats["links"]["bytes"] > 0
-    assert r.corners is None          # the corners' gather needs the matrix (element values instead)
+    assert r.corners is not None      # the corners' gather runs through the links too
 
 
 def test_options_are_checked():
@@ -229,3 +229,33 @@ def test_links_over_the_memory_budget_are_refused_with_a_message():
     sc = to_arrays(cornell_box(cell_size=0.1))
     with pytest.raises(SceneError, match="memory budget"):
         Solver(sc, SolveOptions(storage="hierarchy", memory_budget_mb=0.01))
+
+
+def test_the_corners_final_gather_runs_through_the_hierarchy(cornell):
+    """Corners evaluated at their points through the hierarchy's links
+    (hierarchy/gather.py) agree with the full matrix's final gather."""
+    sc, _, _ = cornell
+    res = {}
+    for storage in ("matrix", "hierarchy"):
+        s = Solver(sc, SolveOptions(storage=storage, tolerance=1e-6))
+        s.advance()
+        res[storage] = s.result(corners=True)
+    a, b = res["matrix"].corners, res["hierarchy"].corners
+    assert b is not None and b.shape == a.shape
+    lit = a.max(-1) > 0
+    rel = np.abs(a - b)[lit] / np.maximum(a[lit], 1e-3 * a.max())
+    assert rel.mean() < 0.02                    # 0.7% measured
+    # and they are not the element values: the gather moved the corners
+    el = res["hierarchy"].elements
+    flat = res["hierarchy"].radiosity[el.corner_element]
+    assert (np.abs(flat - a)[lit] / np.maximum(a[lit], 1e-3 * a.max())).mean() > 2 * rel.mean()
+
+
+def test_the_hierarchy_serves_the_solve_s_own_element_entries(cornell):
+    _, s, G = cornell
+    view = s.rows.gather_view(s.elements, s.ff)
+    a, b = view.near_pairs
+    assert len(a) > 100
+    got = view.entries(a, b)
+    want = G[a, b] * s.rows.c[a] * s.rows.c[b]
+    assert np.allclose(got, want, rtol=1e-5, atol=1e-12 * G.max())

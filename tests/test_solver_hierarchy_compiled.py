@@ -100,3 +100,25 @@ def test_the_bake_is_the_same_with_and_without_the_kernels(monkeypatch):
     A = with_jit.elements.area
     rel = np.abs(with_jit.state.B - without.state.B) / np.maximum(without.state.B, 1e-3 * without.state.B.max())
     assert (A @ rel.mean(1)) / A.sum() < 1e-3
+
+
+def test_far_sources_compiled_and_numpy_agree():
+    from interleaved_radiosity.solver.hierarchy import gather
+    s = Solver(to_arrays(cornell_box(cell_size=0.05)), SolveOptions(storage="hierarchy", max_steps=1))
+    view = s.rows.gather_view(s.elements, s.ff)
+    ue = np.arange(0, s.elements.n, 3)
+    skip = s.elements.emission.max(1) > 0
+    top, w = view.far_sources(ue, 16, skip)
+    t2, w2 = top.copy(), w.copy()
+    H, el = view.H, view.el
+    # the numpy path on the same inputs
+    orig = gather.lk.AVAILABLE
+    try:
+        gather.lk.AVAILABLE = False
+        t3, w3 = view.far_sources(ue, 16, skip)
+    finally:
+        gather.lk.AVAILABLE = orig
+    assert np.mean((w2 > 0).sum(1) == 16) > 0.8, "most elements have all 16 far sources"
+    assert np.array_equal(t2, t3)
+    assert np.allclose(w2, w3, rtol=1e-12, atol=0)
+    assert not skip[t2[w2 > 0]].any(), "no emitter is a far probe"

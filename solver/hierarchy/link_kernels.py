@@ -167,4 +167,59 @@ if AVAILABLE:
                     o[r, x] = a
                     d[r, x] = ends[eq, col, x] - a
 
+    @njit(nogil=True, cache=True, inline="always")
+    def _push(kv, ki, cnt, v, j):
+        """Keep the k largest (v, j) in kv, ki (ties: the lower j); returns the new count."""
+        k = len(kv)
+        if cnt < k:
+            kv[cnt], ki[cnt] = v, j
+            return cnt + 1
+        lo = 0
+        for t in range(1, k):
+            if kv[t] < kv[lo] or (kv[t] == kv[lo] and ki[t] > ki[lo]):
+                lo = t
+        if v > kv[lo] or (v == kv[lo] and j < ki[lo]):
+            kv[lo], ki[lo] = v, j
+        return cnt
+
+    @njit(nogil=True, cache=True)
+    def far_sources(ue, leaf_of, parent, ls, lq, lc, es, ej, eg, cen, nrm, area, an, centre, rep, skip, top, w):
+        """gather.GatherView.far_sources per element (gather._far_sources_numpy looped)."""
+        k = top.shape[1]
+        kv = np.empty(k)
+        ki = np.empty(k, np.int64)
+        for b in range(len(ue)):
+            e = ue[b]
+            cnt = 0
+            for t in range(es[e], es[e + 1]):
+                j = ej[t]
+                if not skip[j] and eg[t] > 0:
+                    cnt = _push(kv, ki, cnt, eg[t], j)
+            node = leaf_of[e]
+            while node >= 0:
+                for t in range(ls[node], ls[node + 1]):
+                    qn = lq[t]
+                    j = rep[qn]
+                    if skip[j]:
+                        continue
+                    d0, d1, d2 = centre[qn, 0] - cen[e, 0], centre[qn, 1] - cen[e, 1], centre[qn, 2] - cen[e, 2]
+                    r2 = d0 * d0 + d1 * d1 + d2 * d2
+                    ca = nrm[e, 0] * d0 + nrm[e, 1] * d1 + nrm[e, 2] * d2
+                    cb = -(an[qn, 0] * d0 + an[qn, 1] * d1 + an[qn, 2] * d2)
+                    if ca > 0 and cb > 0:
+                        v = area[e] * lc[t] * ca * cb / max(r2 * r2, 1e-300)
+                        if v > 0:
+                            cnt = _push(kv, ki, cnt, v, j)
+                node = parent[node]
+            # sorted by element id, the padding (-1, weight 0) first
+            for t in range(k):
+                top[b, t] = -1
+                w[b, t] = 0.0
+            for t in range(cnt):                 # insertion by id into the last cnt slots
+                x = k - cnt + t
+                while x > k - cnt and top[b, x - 1] > ki[t]:
+                    top[b, x], w[b, x] = top[b, x - 1], w[b, x - 1]
+                    x -= 1
+                top[b, x], w[b, x] = ki[t], kv[t]
+
     numba.config.CACHE_DIR = _cache_dir_before

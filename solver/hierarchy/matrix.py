@@ -25,6 +25,7 @@ from ..iterate.sweeps import conjugate_gradients
 from ..transport import kernels
 from ..transport.closure import sinkhorn
 from .apart import clustered_apart
+from .gather import GatherView
 from .links import refine
 from .tree import build_tree
 
@@ -150,6 +151,12 @@ class HierarchyMatrix(Rows):
         e[i] = 1.0
         self.rows_computed += 1
         return self.times(e)
+
+    def gather_view(self, el, ff):
+        """What the corners' final gather reads (gather.py), built once."""
+        if getattr(self, "_view", None) is None:
+            self._view = GatherView(self, el, ff)
+        return self._view
 
     def sweeps(self, st):
         """Preconditioned conjugate gradients, one product a step (`conjugate_gradients`)."""

@@ -227,15 +227,10 @@ def _facing_factors(el, vis, p, n, j, emitter):
     return f
 
 
-def _far_openness(el, vis, rows, p, n, e, near_i, near_j):
-    """(P,) share of its element's far field that each corner sees: rays from the
-    corner to the FAR_PROBES elements its element sees most (largest F_ej, near
-    partners and emitters left out: geometry, not brightness), weighted by F_ej. An open
-    corner sees them all (1); one under a block or behind a wall that cuts
-    through its element sees none of them (0)."""
-    ue, inv = np.unique(e, return_inverse=True)
-    inv = inv.reshape(-1)
-    k = min(FAR_PROBES, el.n - 1)
+def _far_probes_numpy(el, rows, ue, k):
+    """Each element's k strongest far sources from its row (ranked on values
+    rounded to 2^-20 of the row's largest), sorted by index, with their
+    rounded values."""
     top = np.zeros((len(ue), k), np.int64)
     w = np.zeros((len(ue), k))
     for lo in range(0, len(ue), 256):            # a block of rows at a time: (256, n) floats
@@ -250,6 +245,22 @@ def _far_openness(el, vis, rows, p, n, e, near_i, near_j):
         # the k largest keys, ordered by element (as corner_kernels.far_probes orders them)
         top[lo:lo + 256] = np.sort(np.argpartition(-key, k - 1, axis=1)[:, :k], axis=1)
         w[lo:lo + 256] = np.take_along_axis(q, top[lo:lo + 256], 1)
+    return top, w
+
+
+def _far_openness(el, vis, rows, p, n, e, near_i, near_j):
+    """(P,) share of its element's far field that each corner sees: rays from the
+    corner to the FAR_PROBES elements its element sees most (largest F_ej, near
+    partners and emitters left out: geometry, not brightness), weighted by F_ej. An open
+    corner sees them all (1); one under a block or behind a wall that cuts
+    through its element sees none of them (0)."""
+    ue, inv = np.unique(e, return_inverse=True)
+    inv = inv.reshape(-1)
+    k = min(FAR_PROBES, el.n - 1)
+    if hasattr(rows, "far_sources"):             # the hierarchy's (hierarchy/gather.py)
+        top, w = rows.far_sources(ue, k, el.emission.max(1) > 0)
+    else:
+        top, w = _far_probes_numpy(el, rows, ue, k)
     # near partners are gathered point by point: not here
     near = np.zeros((len(ue), k), bool)
     if len(near_i):
@@ -302,7 +313,9 @@ def _compiled(el, vis, rows, p, n, e, pi, pj, kind, start, members, B, many):
     top = np.zeros((len(ue), k), np.int64)
     wtop = np.zeros((len(ue), k))
     G = getattr(rows, "G", None)
-    if G is not None and G.ndim == 2 and G.flags.c_contiguous:
+    if hasattr(rows, "far_sources"):             # the hierarchy's (hierarchy/gather.py)
+        top, wtop = rows.far_sources(ue, k, skip)
+    elif G is not None and G.ndim == 2 and G.flags.c_contiguous:
         rmax = G.max(1).astype(np.float64)[ue]
         vis.map(lambda r: corner_kernels.far_probes(G, ue[r[0]:r[1]], ue[r[0]:r[1]], rmax[r[0]:r[1]], skip, emit, start,
                                              members, top[r[0]:r[1]], wtop[r[0]:r[1]]), _chunks(len(ue), T))
@@ -412,15 +425,21 @@ def gather_corners(el, vis, rows, lights, B, H, direct, pairs, open_frac, point_
     # own openness (a covered corner gets none, an open corner of a partly
     # covered element all of it)
     far = H[e] - direct[e]
-    g = -(rows.entries(e[pi], pj) / el.area[e[pi]])
-    if kernels.AVAILABLE:
-        corner_kernels.scatter_rows(far, pi, g, np.ascontiguousarray(B, np.float64), pj)
-    else:
-        np.add.at(far, pi, g[:, None] * B[pj])
     is_emitter = el.emission.max(1) > 0
     emit = np.flatnonzero(is_emitter)
     many = len(emit) > point_emitters
-    if many:                             # every emitter is gathered at the corner: none in the far field
+    entry_access = getattr(rows, "entry_access", True)
+    # storages without cheap entries (the hierarchy, hierarchy/gather.py): the
+    # near pairs' entries, and every emitter's share in one product
+    sub = np.ones(len(pi), bool) if entry_access else ~is_emitter[pj]
+    g = -(rows.entries(e[pi[sub]], pj[sub]) / el.area[e[pi[sub]]])
+    if kernels.AVAILABLE:
+        corner_kernels.scatter_rows(far, pi[sub], g, np.ascontiguousarray(B, np.float64), pj[sub])
+    else:
+        np.add.at(far, pi[sub], g[:, None] * B[pj[sub]])
+    if not entry_access and len(emit):
+        far -= (rows.times(B * is_emitter[:, None]) / el.area[:, None])[e]
+    elif many:                           # every emitter is gathered at the corner: none in the far field
         ue, inv = np.unique(e, return_inverse=True)
         for lo in range(0, len(ue), 2048):
             ee = ue[lo:lo + 2048]

@@ -1,0 +1,158 @@
+"""What the corners' final gather (transport/corners.py) reads from the hierarchy.
+
+The gather evaluates each corner at its own point: the near field and the
+emitters pair by pair, the rest of its element's incident light rescaled by
+how much of it the corner sees. With the full matrix it reads single entries
+and whole rows; the hierarchy has neither cheaply, so it gives:
+
+- `near_pairs`: its element links that the full matrix would call near
+  (transport/nearfield.py's criterion: closer than NEAR_RATIO times the two
+  diameters, and facing), the pairs gathered point by point;
+- `entries(a, b)`: G for element pairs, from the element links (the solve's
+  own values), computed afresh by the matrix's rules for a pair the links
+  hold inside a cluster link;
+- `far_sources`: each element's strongest far sources, the rays the corners
+  probe their element's far field with. Candidates are the element's own
+  element links (near pairs and emitters left out) and every cluster link of
+  its leaf and of the leaf's ancestors, weighed by the link's G from the
+  element to the node (A_e (n_e . D) V / pi (-N_q . D) / |D|^4, N_q the
+  node's summed area-weighted normal) and aimed at the node's middle member.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ..transport.nearfield import NEAR_RATIO, facing
+from . import link_kernels as lk
+from .links import element_pairs
+
+
+def area_normals(tree, an):
+    """(N,3) sum of A_j n_j over each node's members, an (n,3) per element."""
+    out = np.zeros((tree.n_nodes, 3))
+    out[tree.leaf_of] = an
+    for ids in reversed(tree.levels):
+        p = ids[tree.child[ids, 0] >= 0]
+        out[p] = out[tree.child[p, 0]] + out[tree.child[p, 1]]
+    return out
+
+
+def _csr(keys, n, *cols):
+    """CSR (start, cols sorted by key) of rows keyed by `keys` in [0, n)."""
+    o = np.argsort(keys, kind="stable")
+    start = np.zeros(n + 1, np.int64)
+    np.cumsum(np.bincount(keys, minlength=n), out=start[1:])
+    return (start,) + tuple(c[o] for c in cols)
+
+
+class GatherView:
+    """The gather's reads (module docstring) over a HierarchyMatrix's links."""
+
+    def __init__(self, H, el, ff):
+        self.H, self.el, self.ff = H, el, ff
+        L, n = H.links, el.n
+        a, b = L.a.astype(np.int64), L.b.astype(np.int64)
+        order = np.argsort(a * n + b)
+        self._key = (a * n + b)[order]
+        self._g = L.g[order].astype(np.float64)
+        # near: the matrix's near tier among the element links, facing
+        d2 = ((el.centroid[a] - el.centroid[b]) ** 2).sum(1)
+        span = el.diameter[a] + el.diameter[b]
+        near = d2 < (NEAR_RATIO * span) ** 2
+        k = np.flatnonzero(near)
+        if len(k):
+            k = k[facing(el, ff._pts, ff._plane_d, a[k], b[k])]
+        self._near = np.zeros(len(a), bool)
+        self._near[k] = True
+        self.near_pairs = (a[k], b[k])
+
+    entry_access = False      # entries() serves the near pairs only; far_sources() replaces rows
+    whole = True
+
+    def times(self, X):
+        return self.H.times(X)
+
+    def entries(self, a, b):
+        a, b = np.asarray(a, np.int64), np.asarray(b, np.int64)
+        lo, hi = np.minimum(a, b), np.maximum(a, b)
+        key = lo * self.el.n + hi
+        pos = np.clip(np.searchsorted(self._key, key), 0, max(len(self._key) - 1, 0))
+        found = (self._key[pos] == key) if len(self._key) else np.zeros(len(key), bool)
+        g = np.where(found, self._g[pos] if len(self._key) else 0.0, 0.0)
+        miss = np.flatnonzero(~found & (lo != hi))
+        if len(miss):
+            g[miss] = element_pairs(self.ff, lo[miss], hi[miss])
+        c = self.H.c
+        return g * c[a] * c[b]
+
+    def far_sources(self, ue, k, skip):
+        """(len(ue), k) element ids (sorted, -1 padded to the first) and their
+        weights (0 where padded): each element's k strongest far sources."""
+        H, el = self.H, self.el
+        t, L = H.tree, H.links
+        ue = np.asarray(ue, np.int64)
+        # element links, near pairs left out, both ways
+        far = ~self._near
+        a, b, g = L.a[far].astype(np.int64), L.b[far].astype(np.int64), L.g[far].astype(np.float64)
+        es, ej, eg = _csr(np.concatenate([a, b]), el.n, np.concatenate([b, a]), np.concatenate([g, g]))
+        # cluster links by node, both ways
+        p, q = L.p.astype(np.int64), L.q.astype(np.int64)
+        ls, lq, lc = _csr(np.concatenate([p, q]), t.n_nodes, np.concatenate([q, p]),
+                          np.tile(L.coef.astype(np.float64), 2))
+        an = area_normals(t, el.area[:, None] * el.normal)
+        rep = t.order[(t.lo + t.hi) // 2]
+        top = np.full((len(ue), k), -1, np.int64)
+        w = np.zeros((len(ue), k))
+        args = (ue, t.leaf_of, t.parent, ls, lq, lc, es, ej, eg, el.centroid, el.normal, el.area,
+                an, t.centre, rep, np.asarray(skip, bool))
+        if lk.AVAILABLE:
+            lk.far_sources(*args, top, w)
+        else:
+            _far_sources_numpy(*args, top, w)
+        return top, w
+
+
+def _far_sources_numpy(ue, leaf_of, parent, ls, lq, lc, es, ej, eg, cen, nrm, area, an, centre, rep, skip, top, w):
+    """link_kernels.far_sources in numpy, a block of elements at a time."""
+    k = top.shape[1]
+    for lo in range(0, len(ue), 4096):
+        e = ue[lo:lo + 4096]
+        rows, js, vals = [], [], []
+        # element links
+        cnt = es[e + 1] - es[e]
+        r = np.repeat(np.arange(len(e)), cnt)
+        idx = np.repeat(es[e], cnt) + np.arange(len(r)) - np.repeat(np.cumsum(cnt) - cnt, cnt)
+        rows.append(r), js.append(ej[idx]), vals.append(eg[idx])
+        # cluster links of the leaf and every ancestor
+        node = leaf_of[e]
+        live = np.arange(len(e))
+        while len(live):
+            nd = node[live]
+            cnt = ls[nd + 1] - ls[nd]
+            r = np.repeat(live, cnt)
+            idx = np.repeat(ls[nd], cnt) + np.arange(len(r)) - np.repeat(np.cumsum(cnt) - cnt, cnt)
+            qn = lq[idx]
+            D = centre[qn] - cen[e[r]]
+            r2 = np.einsum("ij,ij->i", D, D)
+            ca = np.einsum("ij,ij->i", nrm[e[r]], D)
+            cb = -np.einsum("ij,ij->i", an[qn], D)
+            ok = (ca > 0) & (cb > 0)
+            val = np.where(ok, area[e[r]] * lc[idx] * ca * cb / np.maximum(r2 * r2, 1e-300), 0.0)
+            rows.append(r[ok]), js.append(rep[qn][ok]), vals.append(val[ok])
+            node[live] = parent[nd]
+            live = live[node[live] >= 0]
+        r, j, v = np.concatenate(rows), np.concatenate(js), np.concatenate(vals)
+        keep = ~skip[j] & (v > 0)
+        r, j, v = r[keep], j[keep], v[keep]
+        o = np.lexsort((j, -v, r))            # by element, strongest first (ties: lower id)
+        r, j, v = r[o], j[o], v[o]
+        first = np.searchsorted(r, r, side="left")
+        rank = np.arange(len(r)) - first
+        m = rank < k
+        tt = np.full((len(e), k), -1, np.int64)
+        ww = np.zeros((len(e), k))
+        tt[r[m], rank[m]], ww[r[m], rank[m]] = j[m], v[m]
+        # sorted by element id, padding first (as the compiled kernel leaves them)
+        s = np.argsort(np.where(tt < 0, -1, tt), axis=1, kind="stable")
+        top[lo:lo + len(e)] = np.take_along_axis(tt, s, 1)
+        w[lo:lo + len(e)] = np.take_along_axis(ww, s, 1)
