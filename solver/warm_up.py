@@ -46,5 +46,8 @@ def warm_up():
     if pairs:
         gather_corners(s.elements, s.visibility, _RowsByRow(s.rows), s.lights, s.state.B, res.incident,
                        s.irradiance, pairs, s.ff.open_frac, point_emitters=0)
-    # and the hierarchy's kernels (hierarchy/link_kernels.py, the links' transfer)
-    Solver(arr, SolveOptions(storage="hierarchy", method="gathering", max_steps=1, threads=1)).advance()
+    # and the hierarchy's kernels (hierarchy/link_kernels.py, the links' transfer,
+    # the corners' far sources)
+    h = Solver(arr, SolveOptions(storage="hierarchy", method="gathering", max_steps=1, threads=1))
+    h.advance()
+    h.result(corners=True)
