@@ -60,3 +60,18 @@ def test_compiled_and_numpy_corners_agree(solved, monkeypatch, path):
     # the rays of zero-weight targets: the part of an emitter behind the corner)
     assert 0.9 * len(r0) < len(r1) <= len(r0)
     assert np.isin(_rows_of(r1), _rows_of(r0)).all()
+
+
+@pytest.mark.parametrize("compiled", [True, False])
+def test_corners_in_blocks_are_the_corners_all_at_once(solved, monkeypatch, compiled):
+    """The gather runs in blocks of corners to bound its memory (POINTS_PER_BLOCK)
+    and jobs of at most JOB_SLOTS targets: every corner's sums are its own, so
+    blocks of 37 corners and jobs of 1,000 targets give the same numbers."""
+    from interleaved_radiosity.solver.transport import corners
+    s, res = solved
+    (B1, H1), _ = _gather(s, res, compiled, monkeypatch, point_emitters=0)
+    monkeypatch.setattr(corners, "POINTS_PER_BLOCK", 37)
+    monkeypatch.setattr(corners, "JOB_SLOTS", 1000)
+    (B2, H2), _ = _gather(s, res, compiled, monkeypatch, point_emitters=0)
+    np.testing.assert_allclose(B2, B1, rtol=1e-13, atol=0)
+    np.testing.assert_allclose(H2, H1, rtol=1e-13, atol=0)

@@ -37,12 +37,13 @@ def area_normals(tree, an):
     return out
 
 
-def _csr(keys, n, *cols):
-    """CSR (start, cols sorted by key) of rows keyed by `keys` in [0, n)."""
-    o = np.argsort(keys, kind="stable")
+def _by(keys, n):
+    """(start, order) of links grouped by `keys` in [0, n): links order[start[k]:start[k+1]]
+    have key k (int32 order: 4 bytes a link, where a CSR copy of the links took 24)."""
+    order = np.argsort(keys, kind="stable").astype(np.int32)
     start = np.zeros(n + 1, np.int64)
     np.cumsum(np.bincount(keys, minlength=n), out=start[1:])
-    return (start,) + tuple(c[o] for c in cols)
+    return start, order
 
 
 class GatherView:
@@ -91,19 +92,17 @@ class GatherView:
         H, el = self.H, self.el
         t, L = H.tree, H.links
         ue = np.asarray(ue, np.int64)
-        # element links, near pairs left out, both ways
-        far = ~self._near
-        a, b, g = L.a[far].astype(np.int64), L.b[far].astype(np.int64), L.g[far].astype(np.float64)
-        es, ej, eg = _csr(np.concatenate([a, b]), el.n, np.concatenate([b, a]), np.concatenate([g, g]))
-        # cluster links by node, both ways
-        p, q = L.p.astype(np.int64), L.q.astype(np.int64)
-        ls, lq, lc = _csr(np.concatenate([p, q]), t.n_nodes, np.concatenate([q, p]),
-                          np.tile(L.coef.astype(np.float64), 2))
+        # element links (near pairs flagged) and cluster links, grouped by each end
+        ga, oa = _by(L.a, el.n)
+        gb, ob = _by(L.b, el.n)
+        gp, op = _by(L.p, t.n_nodes)
+        gq, oq = _by(L.q, t.n_nodes)
         an = area_normals(t, el.area[:, None] * el.normal)
         rep = t.order[(t.lo + t.hi) // 2]
         top = np.full((len(ue), k), -1, np.int64)
         w = np.zeros((len(ue), k))
-        args = (ue, t.leaf_of, t.parent, ls, lq, lc, es, ej, eg, el.centroid, el.normal, el.area,
+        args = (ue, t.leaf_of, t.parent, L.a, L.b, L.g, self._near, ga, oa, gb, ob,
+                L.p, L.q, L.coef, gp, op, gq, oq, el.centroid, el.normal, el.area,
                 an, t.centre, rep, np.asarray(skip, bool))
         if lk.AVAILABLE:
             lk.far_sources(*args, top, w)
@@ -112,47 +111,55 @@ class GatherView:
         return top, w
 
 
-def _far_sources_numpy(ue, leaf_of, parent, ls, lq, lc, es, ej, eg, cen, nrm, area, an, centre, rep, skip, top, w):
+def _expand(start, order, keys):
+    """(row, link) for every link grouped under each of `keys` (rows 0..len(keys)-1)."""
+    cnt = start[keys + 1] - start[keys]
+    row = np.repeat(np.arange(len(keys)), cnt)
+    pos = np.repeat(start[keys], cnt) + np.arange(len(row)) - np.repeat(np.cumsum(cnt) - cnt, cnt)
+    return row, order[pos].astype(np.int64)
+
+
+def _far_sources_numpy(ue, leaf_of, parent, La, Lb, Lg, near, ga, oa, gb, ob, Lp, Lq, Lc, gp, op, gq, oq,
+                       cen, nrm, area, an, centre, rep, skip, top, w):
     """link_kernels.far_sources in numpy, a block of elements at a time."""
     k = top.shape[1]
     for lo in range(0, len(ue), 4096):
         e = ue[lo:lo + 4096]
         rows, js, vals = [], [], []
-        # element links
-        cnt = es[e + 1] - es[e]
-        r = np.repeat(np.arange(len(e)), cnt)
-        idx = np.repeat(es[e], cnt) + np.arange(len(r)) - np.repeat(np.cumsum(cnt) - cnt, cnt)
-        rows.append(r), js.append(ej[idx]), vals.append(eg[idx])
-        # cluster links of the leaf and every ancestor
-        node = leaf_of[e]
+        # element links: the other end, near pairs left out
+        for start, order, other in ((ga, oa, Lb), (gb, ob, La)):
+            r, l = _expand(start, order, e)
+            keep = ~near[l]
+            rows.append(r[keep]), js.append(other[l[keep]].astype(np.int64)), vals.append(Lg[l[keep]].astype(np.float64))
+        # cluster links of the leaf and every ancestor, either end
+        node = leaf_of[e].copy()
         live = np.arange(len(e))
         while len(live):
             nd = node[live]
-            cnt = ls[nd + 1] - ls[nd]
-            r = np.repeat(live, cnt)
-            idx = np.repeat(ls[nd], cnt) + np.arange(len(r)) - np.repeat(np.cumsum(cnt) - cnt, cnt)
-            qn = lq[idx]
-            D = centre[qn] - cen[e[r]]
-            r2 = np.einsum("ij,ij->i", D, D)
-            ca = np.einsum("ij,ij->i", nrm[e[r]], D)
-            cb = -np.einsum("ij,ij->i", an[qn], D)
-            ok = (ca > 0) & (cb > 0)
-            val = np.where(ok, area[e[r]] * lc[idx] * ca * cb / np.maximum(r2 * r2, 1e-300), 0.0)
-            rows.append(r[ok]), js.append(rep[qn][ok]), vals.append(val[ok])
+            for start, order, other in ((gp, op, Lq), (gq, oq, Lp)):
+                r, l = _expand(start, order, nd)
+                r = live[r]
+                qn = other[l].astype(np.int64)
+                D = centre[qn] - cen[e[r]]
+                r2 = np.einsum("ij,ij->i", D, D)
+                ca = np.einsum("ij,ij->i", nrm[e[r]], D)
+                cb = -np.einsum("ij,ij->i", an[qn], D)
+                ok = (ca > 0) & (cb > 0)
+                val = area[e[r]] * Lc[l].astype(np.float64) * ca * cb / np.maximum(r2 * r2, 1e-300)
+                rows.append(r[ok]), js.append(rep[qn][ok]), vals.append(val[ok])
             node[live] = parent[nd]
             live = live[node[live] >= 0]
         r, j, v = np.concatenate(rows), np.concatenate(js), np.concatenate(vals)
         keep = ~skip[j] & (v > 0)
         r, j, v = r[keep], j[keep], v[keep]
-        o = np.lexsort((j, -v, r))            # by element, strongest first (ties: lower id)
+        o = np.lexsort((j, -v, r))            # by element, strongest first (ties: the lower id)
         r, j, v = r[o], j[o], v[o]
-        first = np.searchsorted(r, r, side="left")
-        rank = np.arange(len(r)) - first
+        rank = np.arange(len(r)) - np.searchsorted(r, r, side="left")
         m = rank < k
         tt = np.full((len(e), k), -1, np.int64)
         ww = np.zeros((len(e), k))
         tt[r[m], rank[m]], ww[r[m], rank[m]] = j[m], v[m]
-        # sorted by element id, padding first (as the compiled kernel leaves them)
-        s = np.argsort(np.where(tt < 0, -1, tt), axis=1, kind="stable")
+        # sorted by element id, the padding (-1, weight 0) first, as the compiled kernel leaves them
+        s = np.argsort(tt, axis=1, kind="stable")
         top[lo:lo + len(e)] = np.take_along_axis(tt, s, 1)
         w[lo:lo + len(e)] = np.take_along_axis(ww, s, 1)

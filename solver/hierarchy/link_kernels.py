@@ -182,8 +182,24 @@ if AVAILABLE:
             kv[lo], ki[lo] = v, j
         return cnt
 
+    @njit(nogil=True, cache=True, inline="always")
+    def _cluster_source(kv, ki, cnt, e, qn, c, cen, nrm, area, an, centre, rep, skip):
+        j = rep[qn]
+        if skip[j]:
+            return cnt
+        d0, d1, d2 = centre[qn, 0] - cen[e, 0], centre[qn, 1] - cen[e, 1], centre[qn, 2] - cen[e, 2]
+        r2 = d0 * d0 + d1 * d1 + d2 * d2
+        ca = nrm[e, 0] * d0 + nrm[e, 1] * d1 + nrm[e, 2] * d2
+        cb = -(an[qn, 0] * d0 + an[qn, 1] * d1 + an[qn, 2] * d2)
+        if ca > 0 and cb > 0:
+            v = area[e] * c * ca * cb / max(r2 * r2, 1e-300)
+            if v > 0:
+                cnt = _push(kv, ki, cnt, v, j)
+        return cnt
+
     @njit(nogil=True, cache=True)
-    def far_sources(ue, leaf_of, parent, ls, lq, lc, es, ej, eg, cen, nrm, area, an, centre, rep, skip, top, w):
+    def far_sources(ue, leaf_of, parent, La, Lb, Lg, near, ga, oa, gb, ob, Lp, Lq, Lc, gp, op, gq, oq,
+                    cen, nrm, area, an, centre, rep, skip, top, w):
         """gather.GatherView.far_sources per element (gather._far_sources_numpy looped)."""
         k = top.shape[1]
         kv = np.empty(k)
@@ -191,25 +207,26 @@ if AVAILABLE:
         for b in range(len(ue)):
             e = ue[b]
             cnt = 0
-            for t in range(es[e], es[e + 1]):
-                j = ej[t]
-                if not skip[j] and eg[t] > 0:
-                    cnt = _push(kv, ki, cnt, eg[t], j)
+            for t in range(ga[e], ga[e + 1]):
+                l = oa[t]
+                j = np.int64(Lb[l])
+                if not near[l] and not skip[j] and Lg[l] > 0:
+                    cnt = _push(kv, ki, cnt, np.float64(Lg[l]), j)
+            for t in range(gb[e], gb[e + 1]):
+                l = ob[t]
+                j = np.int64(La[l])
+                if not near[l] and not skip[j] and Lg[l] > 0:
+                    cnt = _push(kv, ki, cnt, np.float64(Lg[l]), j)
             node = leaf_of[e]
             while node >= 0:
-                for t in range(ls[node], ls[node + 1]):
-                    qn = lq[t]
-                    j = rep[qn]
-                    if skip[j]:
-                        continue
-                    d0, d1, d2 = centre[qn, 0] - cen[e, 0], centre[qn, 1] - cen[e, 1], centre[qn, 2] - cen[e, 2]
-                    r2 = d0 * d0 + d1 * d1 + d2 * d2
-                    ca = nrm[e, 0] * d0 + nrm[e, 1] * d1 + nrm[e, 2] * d2
-                    cb = -(an[qn, 0] * d0 + an[qn, 1] * d1 + an[qn, 2] * d2)
-                    if ca > 0 and cb > 0:
-                        v = area[e] * lc[t] * ca * cb / max(r2 * r2, 1e-300)
-                        if v > 0:
-                            cnt = _push(kv, ki, cnt, v, j)
+                for t in range(gp[node], gp[node + 1]):
+                    l = op[t]
+                    cnt = _cluster_source(kv, ki, cnt, e, np.int64(Lq[l]), np.float64(Lc[l]), cen, nrm, area, an,
+                                          centre, rep, skip)
+                for t in range(gq[node], gq[node + 1]):
+                    l = oq[t]
+                    cnt = _cluster_source(kv, ki, cnt, e, np.int64(Lp[l]), np.float64(Lc[l]), cen, nrm, area, an,
+                                          centre, rep, skip)
                 node = parent[node]
             # sorted by element id, the padding (-1, weight 0) first
             for t in range(k):

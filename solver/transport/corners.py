@@ -46,6 +46,8 @@ KERNEL_RATIO = 6.0      # ... and beyond this many of its diameters an emitter e
                         # (summed over hundreds, a kernel's 1e-3 error at 3 diameters shows)
 FAR_PROBES = 16         # rays per corner that test how much of its element's far field it sees
 CHUNK = 1 << 15         # (point, element) pairs per batch (numpy path)
+POINTS_PER_BLOCK = 1 << 15   # corners gathered at a time (bounds the pairs' memory: ~200 MB a block on the floor)
+JOB_SLOTS = 1 << 20     # ray targets per job of the compiled path (bounds its buffers: ~50 MB a job)
 FAR_LEVEL = 3           # 9 ray targets a triangle on a far emitter too (user box mean corner error:
                         # 6 points halfway to its corners 4.8%, level 2 4.5%, 3 4.3%, 4 4.3%)
 
@@ -349,7 +351,6 @@ def _compiled(el, vis, rows, p, n, e, pi, pj, kind, start, members, B, many):
     nslot = np.empty(len(pi), np.int64)
     most = np.array([4 * 2, EMITTER_LEVEL ** 2 * 2, FAR_LEVEL ** 2 * 2])[kind]     # targets a pair may need
     soff = np.concatenate([[0], np.cumsum(most)])
-    sw, sv = np.empty(int(soff[-1])), np.empty(int(soff[-1]))
     tol = 1e-9 * el.diagonal
 
     def pairs(r):
@@ -358,12 +359,14 @@ def _compiled(el, vis, rows, p, n, e, pi, pj, kind, start, members, B, many):
         corner_kernels.corner_factors(p, n, pi[sl], pj[sl], kind[sl], tris, tri_w, cen, nrm, area, tol, 2 * FAR_LEVEL ** 2,
                                f[sl], nslot[sl])
         m = int(soff[hi] - soff[lo])
+        off = soff[sl] - soff[lo]              # this job's own slots
+        sw, sv = np.empty(m), np.empty(m)
         ro, rd, rt, rs = (np.empty((m, 3), np.float32), np.empty((m, 3), np.float32),
                           np.empty(m, np.float32), np.empty(m, np.int64))
-        c = corner_kernels.corner_rays(p, n, pi[sl], pj[sl], kind[sl], tris, tri_w, cen, nrm, soff[sl], nslot[sl],
+        c = corner_kernels.corner_rays(p, n, pi[sl], pj[sl], kind[sl], tris, tri_w, cen, nrm, off, nslot[sl],
                                 _bary(EMITTER_LEVEL), _bary(FAR_LEVEL), centre, unit, eps, sw, sv, ro, rd, rt, rs)
         sv[rs[:c][vis.segments_run(ro[:c], rd[:c], rt[:c])]] = 1.0
-        corner_kernels.corner_shares(f[sl], kind[sl], soff[sl], nslot[sl], sw, sv)
+        corner_kernels.corner_shares(f[sl], kind[sl], off, nslot[sl], sw, sv)
 
     def probes(r, top, w, inv, v):
         lo, hi = r
@@ -376,14 +379,18 @@ def _compiled(el, vis, rows, p, n, e, pi, pj, kind, start, members, B, many):
         v[lo * kk + rs[:c][vis.segments_run(ro[:c], rd[:c], rt[:c])]] = 1.0
 
     pv = np.empty(P * k)
-    cuts = np.searchsorted(soff, np.linspace(0, soff[-1], T + 1)).clip(0, len(pi))     # equal target counts
+    # jobs of equal target counts, at least one per ray thread and at most
+    # JOB_SLOTS targets each (a job's rays and targets take ~50 bytes a target)
+    parts = max(T, -(-int(soff[-1]) // JOB_SLOTS))
+    cuts = np.searchsorted(soff, np.linspace(0, soff[-1], parts + 1)).clip(0, len(pi))
     cuts[0], cuts[-1] = 0, len(pi)
-    jobs = [lambda r=r: pairs(r) for r in zip(cuts[:-1], cuts[1:])]
-    jobs += [lambda r=r: probes(r, top, wtop, inv, pv) for r in _chunks(P, T)]
+    jobs = [lambda r=r: pairs(r) for r in zip(cuts[:-1], cuts[1:]) if r[1] > r[0]]
+    corner_parts = _chunks(P, max(T, -(-P * k // JOB_SLOTS)))
+    jobs += [lambda r=r: probes(r, top, wtop, inv, pv) for r in corner_parts]
     if many:
         mv = np.empty(P * len(pick))
         ar = np.arange(P)
-        jobs += [lambda r=r: probes(r, picked, ks, ar, mv) for r in _chunks(P, T)]
+        jobs += [lambda r=r: probes(r, picked, ks, ar, mv) for r in _chunks(P, max(T, -(-P * len(pick) // JOB_SLOTS)))]
     vis.map(lambda job: job(), jobs)
 
     wp = wtop[inv]
@@ -404,22 +411,11 @@ def _bary(L):
                        for i in range(L) for j in range(L - i) for up in (True, False) if up or i + j < L - 1]) / L
 
 
-def gather_corners(el, vis, rows, lights, B, H, direct, pairs, open_frac, point_emitters=POINT_EMITTERS):
-    """(T,3,3) radiosity and (T,3,3) incident irradiance at the input triangle
-    corners (zeros where no element).
-
-    B (n,3) the solved radiosity, H (n,3) each element's incident irradiance,
-    direct (n,3) its lamp irradiance, rows a whole storage (iterate/rows.py),
-    pairs the (a, b) near-field pairs of the form-factor pass, open_frac (n,) the
-    elements' open fractions (the far field of an element is scaled by it).
-    point_emitters: up to this many emitter elements are gathered at every
-    corner one by one, more take the many-emitter path (_many_emitters).
-    With numba (kernels.AVAILABLE) the geometry runs in compiled kernels
-    (_compiled), else in numpy; both give the same numbers (tested).
-    """
-    p, e, index = corner_points(el)
+def _gather_points(el, vis, rows, lights, B, H, direct, open_frac, p, e, start, members, point_emitters,
+                   emitter_share):
+    """(P,3) incident irradiance at points p (nudged corners) of elements e:
+    gather_corners' work for one block of corners."""
     n = el.normal[e]
-    start, members = _neighbours(el.n, pairs)
     pi, pj = _pair_lists(el, e, start, members, point_emitters)
     # the far field: what the element gathers beyond S, rescaled to the corner's
     # own openness (a covered corner gets none, an open corner of a partly
@@ -428,17 +424,16 @@ def gather_corners(el, vis, rows, lights, B, H, direct, pairs, open_frac, point_
     is_emitter = el.emission.max(1) > 0
     emit = np.flatnonzero(is_emitter)
     many = len(emit) > point_emitters
-    entry_access = getattr(rows, "entry_access", True)
-    # storages without cheap entries (the hierarchy, hierarchy/gather.py): the
-    # near pairs' entries, and every emitter's share in one product
-    sub = np.ones(len(pi), bool) if entry_access else ~is_emitter[pj]
+    # storages without cheap entries (the hierarchy): the near pairs' entries
+    # here, every emitter's share from emitter_share
+    sub = np.ones(len(pi), bool) if emitter_share is None else ~is_emitter[pj]
     g = -(rows.entries(e[pi[sub]], pj[sub]) / el.area[e[pi[sub]]])
     if kernels.AVAILABLE:
         corner_kernels.scatter_rows(far, pi[sub], g, np.ascontiguousarray(B, np.float64), pj[sub])
     else:
         np.add.at(far, pi[sub], g[:, None] * B[pj[sub]])
-    if not entry_access and len(emit):
-        far -= (rows.times(B * is_emitter[:, None]) / el.area[:, None])[e]
+    if emitter_share is not None:
+        far -= emitter_share[e]
     elif many:                           # every emitter is gathered at the corner: none in the far field
         ue, inv = np.unique(e, return_inverse=True)
         for lo in range(0, len(ue), 2048):
@@ -476,7 +471,37 @@ def gather_corners(el, vis, rows, lights, B, H, direct, pairs, open_frac, point_
                 if mask.any():
                     f[mask] = _point_factors(el, vis, p[i[mask]], n[i[mask]], j[mask], emitter)
             np.add.at(Hp, i, f[:, None] * B[j])
-    Hp = np.maximum(Hp, 0.0)
+    return np.maximum(Hp, 0.0)
+
+
+def gather_corners(el, vis, rows, lights, B, H, direct, pairs, open_frac, point_emitters=POINT_EMITTERS):
+    """(T,3,3) radiosity and (T,3,3) incident irradiance at the input triangle
+    corners (zeros where no element).
+
+    B (n,3) the solved radiosity, H (n,3) each element's incident irradiance,
+    direct (n,3) its lamp irradiance, rows a whole storage (iterate/rows.py),
+    pairs the (a, b) near-field pairs of the form-factor pass, open_frac (n,) the
+    elements' open fractions (the far field of an element is scaled by it).
+    point_emitters: up to this many emitter elements are gathered at every
+    corner one by one, more take the many-emitter path (_many_emitters).
+    With numba (kernels.AVAILABLE) the geometry runs in compiled kernels
+    (_compiled), else in numpy; both give the same numbers (tested).
+    """
+    p, e, index = corner_points(el)
+    start, members = _neighbours(el.n, pairs)
+    is_emitter = el.emission.max(1) > 0
+    # storages without cheap entries (the hierarchy, hierarchy/gather.py) give
+    # every emitter's share of an element's light in one product
+    emitter_share = None
+    if not getattr(rows, "entry_access", True) and is_emitter.any():
+        emitter_share = rows.times(B * is_emitter[:, None]) / el.area[:, None]
+    # the corners in blocks: each block's pairs, targets and rays are freed
+    # before the next (every corner's sums are its own: the same numbers)
+    Hp = np.zeros((len(p), 3))
+    for lo in range(0, len(p), POINTS_PER_BLOCK):
+        sl = slice(lo, lo + POINTS_PER_BLOCK)
+        Hp[sl] = _gather_points(el, vis, rows, lights, B, H, direct, open_frac, p[sl], e[sl], start, members,
+                                point_emitters, emitter_share)
     Bp = el.emission[e] + el.reflectance[e] * Hp
     has = index >= 0
     out_B, out_H = np.zeros(index.shape + (3,)), np.zeros(index.shape + (3,))
