@@ -42,7 +42,8 @@ AGAIN = 2                 # an all-or-nothing answer that matters gets this many
                           # (4 gave the same errors on the Cornell box: 0.58% and 1.54% against 0.55% and 1.57%)
 BLOCKED_RAYS = 64         # rays more for a link all of whose rays were blocked, when a gap would matter
 CONFIRM_ROUNDS = (8, 16, 40)   # ... cast in these rounds, stopping at a free ray (they sum to BLOCKED_RAYS)
-CHUNK = 1 << 20           # candidate pairs per vectorised round
+CHUNK = 1 << 18           # candidate pairs per vectorised round (the pending ones, int32, stay a few
+                          # chunks a level deep: ~80 MB at 200k where 1 << 20 pairs in int64 took ~600 MB)
 CLUSTER_LINK_BYTES = 24   # as stored (Links): two int32 ids, a float32 factor, a float32 separation
 ELEMENT_LINK_BYTES = 12   # two int32 ids, a float32 G
 PAIR_CHUNK = 1 << 16      # element pairs per form-factor call
@@ -195,7 +196,7 @@ def refine(tree, ff, theta=0.5, tol=5e-4, rays=4, seed=0, max_bytes=None):
 
     out_p, out_q, out_c, out_d = [], [], [], []
     pa, pb = [], []
-    queue = [(np.zeros(1, np.int64), np.zeros(1, np.int64))]
+    queue = [(np.zeros(1, np.int32), np.zeros(1, np.int32))]
     stats = {"candidates": 0, "culled": 0, "occluded": 0, "partial_refined": 0, "rays": 0,
              "refined_near": 0, "refined_facing": 0, "refined_error": 0,
              # rays by what they were cast for (they sum to "rays")
@@ -239,8 +240,8 @@ def refine(tree, ff, theta=0.5, tol=5e-4, rays=4, seed=0, max_bytes=None):
         elem = code == lk.ELEM
         if elem.any():
             ea, eb = tree.order[tree.lo[P[elem]]], tree.order[tree.lo[Q[elem]]]
-            pa.append(np.minimum(ea, eb))
-            pb.append(np.maximum(ea, eb))
+            pa.append(np.minimum(ea, eb).astype(np.int32))
+            pb.append(np.maximum(ea, eb).astype(np.int32))
         # ---- cluster links: visibility from a few rays between random members
         accept = np.flatnonzero(code == lk.ACCEPT)
         if len(accept):
@@ -262,10 +263,11 @@ def refine(tree, ff, theta=0.5, tol=5e-4, rays=4, seed=0, max_bytes=None):
             keep = (free > 0) & ~partial
             stats["occluded"] += int((free == 0).sum())
             stats["partial_refined"] += int(partial.sum())
-            out_p.append(ip[keep])
-            out_q.append(iq[keep])
-            out_c.append(free[keep] / np.pi)
-            out_d.append(tree.centre[iq[keep]] - tree.centre[ip[keep]])
+            # stored compact as they come (Links' types): the links of a round
+            out_p.append(ip[keep].astype(np.int32))
+            out_q.append(iq[keep].astype(np.int32))
+            out_c.append((free[keep] / np.pi).astype(np.float32))
+            out_d.append((tree.centre[iq[keep]] - tree.centre[ip[keep]]).astype(np.float32))
             split[accept[partial]] = True
         # ---- refine the larger end (a leaf end stays)
         if split.any():
@@ -282,7 +284,7 @@ def refine(tree, ff, theta=0.5, tol=5e-4, rays=4, seed=0, max_bytes=None):
             new_p += [a, a]
             new_q += [tree.child[b, 0], tree.child[b, 1]]
         if new_p:
-            NP, NQ = np.concatenate(new_p), np.concatenate(new_q)
+            NP, NQ = np.concatenate(new_p).astype(np.int32), np.concatenate(new_q).astype(np.int32)
             if len(NP):
                 queue.append((NP, NQ))
         if max_bytes is not None:
