@@ -66,6 +66,7 @@ class GatherView:
         self._near = np.zeros(len(a), bool)
         self._near[k] = True
         self.near_pairs = (a[k], b[k])
+        self._groups = None           # far_sources' link orderings, made on first use
 
     entry_access = False      # entries() serves the near pairs only; far_sources() replaces rows
     whole = True
@@ -92,22 +93,20 @@ class GatherView:
         H, el = self.H, self.el
         t, L = H.tree, H.links
         ue = np.asarray(ue, np.int64)
-        # element links (near pairs flagged) and cluster links, grouped by each end
-        ga, oa = _by(L.a, el.n)
-        gb, ob = _by(L.b, el.n)
-        gp, op = _by(L.p, t.n_nodes)
-        gq, oq = _by(L.q, t.n_nodes)
-        an = area_normals(t, el.area[:, None] * el.normal)
-        rep = t.order[(t.lo + t.hi) // 2]
+        if self._groups is None:      # once: the gather asks block by block
+            self._groups = (_by(L.a, el.n) + _by(L.b, el.n) + _by(L.p, t.n_nodes) + _by(L.q, t.n_nodes),
+                            area_normals(t, el.area[:, None] * el.normal), t.order[(t.lo + t.hi) // 2])
+        (ga, oa, gb, ob, gp, op, gq, oq), an, rep = self._groups
         top = np.full((len(ue), k), -1, np.int64)
         w = np.zeros((len(ue), k))
-        args = (ue, t.leaf_of, t.parent, L.a, L.b, L.g, self._near, ga, oa, gb, ob,
+        args = (t.leaf_of, t.parent, L.a, L.b, L.g, self._near, ga, oa, gb, ob,
                 L.p, L.q, L.coef, gp, op, gq, oq, el.centroid, el.normal, el.area,
                 an, t.centre, rep, np.asarray(skip, bool))
-        if lk.AVAILABLE:
-            lk.far_sources(*args, top, w)
-        else:
-            _far_sources_numpy(*args, top, w)
+        run = lk.far_sources if lk.AVAILABLE else _far_sources_numpy
+        # on the ray threads (the kernel releases the GIL), a share of the elements each
+        cuts = np.linspace(0, len(ue), self.ff.vis.threads + 1).astype(np.int64)
+        self.ff.vis.map(lambda ab: run(ue[ab[0]:ab[1]], *args, top[ab[0]:ab[1]], w[ab[0]:ab[1]]),
+                        [(a, b) for a, b in zip(cuts[:-1], cuts[1:]) if b > a])
         return top, w
 
 
