@@ -205,11 +205,13 @@ def _harness(tmp_path, *extra, size=2500):
 
 
 def test_harness_kills_a_run_over_its_time_and_keeps_what_it_measured(tmp_path):
-    # 10k faces: the setup alone (form factors of 10,000 elements) takes several
-    # seconds here; at 2,500 faces a faster solver finished inside the 1.5 s cap
-    run, md = _harness(tmp_path, "--reference", "none", "--max-seconds", "1.5", size=10000)
+    # 20k faces: the setup alone (form factors of 20,000 elements) takes well over
+    # 8 s on 2 cores, while the child's start and the scene's build take ~1.5 s
+    # idle (a 1.5 s cap at 10k killed the child before it had built the scene
+    # on a machine loaded 5x)
+    run, md = _harness(tmp_path, "--reference", "none", "--max-seconds", "8", size=20000)
     assert run["status"].startswith("did not finish")
-    assert abs(run["faces"] - 10000) <= 1000 and run["build_seconds"] > 0
+    assert abs(run["faces"] - 20000) <= 2000 and run["build_seconds"] > 0
     assert run["peak_rss_mb"] > 50
     assert "did not finish" in md
 
