@@ -400,10 +400,13 @@ def _members(tree, cum, nodes, strata):
 
 
 def element_pairs(ff, a, b):
-    """G_ab for element pairs (a < b) by the full matrix's rules (float64)."""
+    """G_ab for element pairs (a < b) by the full matrix's rules (float64), in
+    chunks on the ray threads (the matrix computes its blocks the same way)."""
     g = np.zeros(len(a))
-    for lo in range(0, len(a), PAIR_CHUNK):
+
+    def run(lo):
         ia, ib = a[lo:lo + PAIR_CHUNK], b[lo:lo + PAIR_CHUNK]
         val = ff._pairs(ia[:, None], ib[:, None], ff._f[:, ia, None], ff._f[:, ib, None])
         g[lo:lo + PAIR_CHUNK] = val[:, 0]
+    ff.vis.map(run, range(0, len(a), PAIR_CHUNK))
     return g
