@@ -293,19 +293,30 @@ def refine(tree, ff, theta=0.5, tol=5e-4, rays=4, seed=0, max_bytes=None):
                 raise SceneError(
                     f"the hierarchy's links need more than the memory budget ({max_bytes / 2**20:,.0f} MB) "
                     f"after {stats['candidates']:,} pairs: use a larger Max Element Size or a larger budget")
-    cat = lambda xs, dt: np.concatenate(xs).astype(dt) if xs else np.zeros(0, dt)
-    a, b = cat(pa, np.int64), cat(pb, np.int64)
+    a, b = _drain(pa, np.int32), _drain(pb, np.int32)
     g = element_pairs(ff, a, b)
     nz = g != 0
     stats["element_pairs"] = int(len(a))
     # compact: 24 bytes a cluster link, 12 an element link (node and element ids
     # fit int32; the products accumulate in float64 whatever the stored type)
-    links = Links(p=cat(out_p, np.int32), q=cat(out_q, np.int32), coef=cat(out_c, np.float32),
-                  dvec=(np.concatenate(out_d) if out_d else np.zeros((0, 3))).astype(np.float32),
-                  a=a[nz].astype(np.int32), b=b[nz].astype(np.int32), g=g[nz].astype(np.float32), stats=stats)
+    links = Links(p=_drain(out_p, np.int32), q=_drain(out_q, np.int32), coef=_drain(out_c, np.float32),
+                  dvec=_drain(out_d, np.float32, (3,)),
+                  a=a[nz], b=b[nz], g=g[nz].astype(np.float32), stats=stats)
     stats["cluster_links"] = int(len(links.p))
     stats["element_links"] = int(len(links.a))
     return links
+
+
+def _drain(parts, dtype, tail=()):
+    """The arrays of list `parts` end to end, emptying the list as it copies:
+    the peak is the result and one part (a concatenation holds both whole)."""
+    out = np.empty((sum(len(x) for x in parts),) + tail, dtype)
+    pos = 0
+    while parts:
+        x = parts.pop(0)
+        out[pos:pos + len(x)] = x
+        pos += len(x)
+    return out
 
 
 class _Sampler:
