@@ -51,12 +51,14 @@ def _covered(pts, n, lamps, owner):
     return out
 
 
-def _near_pairs(c_r, e_r, c_s, d_s):
+def _near_pairs(c_r, e_r, c_s, d_s, keep=None):
     """(receiver, source) index pairs whose centres are within the reach of a
     close source (CLOSE d_s in front plus e_r + d_s aside), from a uniform grid
     of cells that size over the sources' centres: the 27 cells around each
     receiver. Every receiver against every lamp triangle was 24 s on a
-    200,000-face floor with 2,600 lamp triangles."""
+    200,000-face floor with 2,600 lamp triangles. `keep(r, j)` -> bool mask
+    filters each cell offset's pairs as they are found (all of them at once
+    took 600 MB on that floor)."""
     reach = 1.01 * ((1 + CLOSE) * d_s.max() + e_r.max())
     lo = np.minimum(c_s.min(0), c_r.min(0))
     cell_s = np.floor((c_s - lo) / reach).astype(np.int64)
@@ -74,8 +76,12 @@ def _near_pairs(c_r, e_r, c_s, d_s):
             continue
         r = np.repeat(np.arange(len(c_r)), n)
         start = np.repeat(a - np.concatenate([[0], np.cumsum(n)[:-1]]), n)
+        j = order[start + np.arange(len(r))]
+        if keep is not None:
+            m = keep(r, j)
+            r, j = r[m], j[m]
         rs.append(r)
-        js.append(order[start + np.arange(len(r))])
+        js.append(j)
     if not rs:
         return np.zeros(0, np.int64), np.zeros(0, np.int64)
     return np.concatenate(rs), np.concatenate(js)
@@ -113,13 +119,13 @@ def emitter_split(scene) -> np.ndarray | None:
         return None
     bary = _sample_bary(SAMPLES_SIDE)
     k = np.ones(len(T), int)
-    r_of, j_of = _near_pairs(centre[recv], edge[recv], s_c, s_d)
-    rel = s_c[j_of] - centre[recv[r_of]]
-    nr = normal[recv[r_of]]
-    h = np.einsum("pk,pk->p", rel, nr)                                # height in front of the face
-    lateral = np.linalg.norm(rel - h[:, None] * nr, axis=1)
-    close = (h > 0) & (h < CLOSE * s_d[j_of]) & (lateral < edge[recv[r_of]] + s_d[j_of])
-    r_of, j_of = r_of[close], j_of[close]                 # few: the faces right above a lamp
+    def close(r_of, j_of):
+        rel = s_c[j_of] - centre[recv[r_of]]
+        nr = normal[recv[r_of]]
+        h = np.einsum("pk,pk->p", rel, nr)                            # height in front of the face
+        lateral = np.linalg.norm(rel - h[:, None] * nr, axis=1)
+        return (h > 0) & (h < CLOSE * s_d[j_of]) & (lateral < edge[recv[r_of]] + s_d[j_of])
+    r_of, j_of = _near_pairs(centre[recv], edge[recv], s_c, s_d, keep=close)   # few: the faces right above a lamp
     if len(r_of):
         rows, owner = np.unique(r_of, return_inverse=True)
         t = recv[rows]
