@@ -86,3 +86,20 @@ def test_a_lamp_far_from_every_receiver_splits_nothing():
     lamp = [(50, 50, 5), (50, 51, 5), (51, 51, 5), (51, 50, 5)]
     arr = quads_to_arrays([floor, lamp], emission=np.array([[0.0] * 3, [5.0] * 3])).validated()
     assert emitter_split(arr) is None
+
+
+def test_blocks_of_receivers_and_lamps_give_the_same_splits(monkeypatch):
+    """The grid search and the inside test run in blocks to bound memory
+    (RECEIVER_BLOCK, LAMP_BLOCK); blocks of a few give the splits of one block."""
+    from interleaved_radiosity.solver.geometry import emitter_split as es
+    one, _ = room(False)
+    whole = es.emitter_split(one.validated())
+    monkeypatch.setattr(es, "RECEIVER_BLOCK", 3)
+    monkeypatch.setattr(es, "LAMP_BLOCK", 2)
+    np.testing.assert_array_equal(es.emitter_split(one.validated()), whole)
+    c_r = np.random.default_rng(1).uniform(0, 10, (500, 3))
+    c_s = np.random.default_rng(2).uniform(0, 10, (40, 3))
+    r1, j1 = es._near_pairs(c_r, np.full(500, 0.3), c_s, np.full(40, 0.5))
+    monkeypatch.setattr(es, "RECEIVER_BLOCK", 1 << 14)
+    r2, j2 = es._near_pairs(c_r, np.full(500, 0.3), c_s, np.full(40, 0.5))
+    assert set(zip(r1.tolist(), j1.tolist())) == set(zip(r2.tolist(), j2.tolist())) and len(r1) > 10

@@ -22,6 +22,8 @@ SIZE = 0.25          # element edge: this fraction of the lamp's size
 SAMPLES_SIDE = 6     # a receiving triangle is tested at ~21 points: under the lamp's outline or not
 MAX_K = 32           # at most MAX_K x MAX_K elements from one input triangle
 BUDGET = 20_000      # extra elements this may add in all
+LAMP_BLOCK = 1 << 13       # (receiver, lamp triangle) pairs per round of the inside test (173k at once: 560 MB)
+RECEIVER_BLOCK = 1 << 14   # receivers per round of the grid search (its pairs took 564 MB at once on a 200k floor)
 
 
 def _sample_bary(m):
@@ -37,17 +39,19 @@ def _covered(pts, n, lamps, owner):
     (L,3,3), lamp l belonging to receiver owner[l] (several receivers at once: one
     per face right above a lamp; 903 on the user box, a Python loop over them
     took 0.2 s)."""
-    # project onto the receiver's plane: drop the normal component
-    nl = n[owner]
-    q = lamps - np.einsum("lkc,lc->lk", lamps - pts[owner, 0][:, None, :], nl)[..., None] * nl[:, None, :]
-    A, B, C = q[:, 0][:, None, :], q[:, 1][:, None, :], q[:, 2][:, None, :]
-    x = pts[owner]                                                    # (L,P,3)
-    s1 = np.einsum("lpk,lk->lp", np.cross(B - A, x - A), nl)
-    s2 = np.einsum("lpk,lk->lp", np.cross(C - B, x - B), nl)
-    s3 = np.einsum("lpk,lk->lp", np.cross(A - C, x - C), nl)
-    inside = ((s1 >= 0) & (s2 >= 0) & (s3 >= 0)) | ((s1 <= 0) & (s2 <= 0) & (s3 <= 0))
     out = np.zeros(pts.shape[:2], bool)
-    np.logical_or.at(out, owner, inside)
+    for lo in range(0, len(owner), LAMP_BLOCK):       # (L,P,3) temporaries: a block of lamps at a time
+        own, lam = owner[lo:lo + LAMP_BLOCK], lamps[lo:lo + LAMP_BLOCK]
+        # project onto the receiver's plane: drop the normal component
+        nl = n[own]
+        q = lam - np.einsum("lkc,lc->lk", lam - pts[own, 0][:, None, :], nl)[..., None] * nl[:, None, :]
+        A, B, C = q[:, 0][:, None, :], q[:, 1][:, None, :], q[:, 2][:, None, :]
+        x = pts[own]                                                  # (L,P,3)
+        s1 = np.einsum("lpk,lk->lp", np.cross(B - A, x - A), nl)
+        s2 = np.einsum("lpk,lk->lp", np.cross(C - B, x - B), nl)
+        s3 = np.einsum("lpk,lk->lp", np.cross(A - C, x - C), nl)
+        inside = ((s1 >= 0) & (s2 >= 0) & (s3 >= 0)) | ((s1 <= 0) & (s2 <= 0) & (s3 <= 0))
+        np.logical_or.at(out, own, inside)
     return out
 
 
@@ -69,19 +73,20 @@ def _near_pairs(c_r, e_r, c_s, d_s, keep=None):
     keys = key(cell_s + 1)[order]
     rs, js = [], []
     for off in np.array(np.meshgrid([0, 1, 2], [0, 1, 2], [0, 1, 2], indexing="ij")).reshape(3, -1).T:
-        kq = key(cell_r + off)
-        a, b = np.searchsorted(keys, kq, "left"), np.searchsorted(keys, kq, "right")
-        n = b - a
-        if not n.any():
-            continue
-        r = np.repeat(np.arange(len(c_r)), n)
-        start = np.repeat(a - np.concatenate([[0], np.cumsum(n)[:-1]]), n)
-        j = order[start + np.arange(len(r))]
-        if keep is not None:
-            m = keep(r, j)
-            r, j = r[m], j[m]
-        rs.append(r)
-        js.append(j)
+        for lo in range(0, len(c_r), RECEIVER_BLOCK):         # a block of receivers at a time
+            kq = key(cell_r[lo:lo + RECEIVER_BLOCK] + off)
+            a, b = np.searchsorted(keys, kq, "left"), np.searchsorted(keys, kq, "right")
+            n = b - a
+            if not n.any():
+                continue
+            r = lo + np.repeat(np.arange(len(kq)), n)
+            start = np.repeat(a - np.concatenate([[0], np.cumsum(n)[:-1]]), n)
+            j = order[start + np.arange(len(r))]
+            if keep is not None:
+                m = keep(r, j)
+                r, j = r[m], j[m]
+            rs.append(r)
+            js.append(j)
     if not rs:
         return np.zeros(0, np.int64), np.zeros(0, np.int64)
     return np.concatenate(rs), np.concatenate(js)
