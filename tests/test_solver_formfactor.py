@@ -189,3 +189,53 @@ def test_lamp_straddling_a_block_face(backend):
                                                 np.broadcast_to(t, (len(q), 3, 3)))).sum()
     got = G[face][:, src].sum()
     assert got == pytest.approx(want, rel=0.02)
+
+
+def _grid(o, u, v, n, m):
+    o, u, v = (np.asarray(x, float) for x in (o, u, v))
+    return [[o + i / n * u + j / m * v, o + (i + 1) / n * u + j / m * v,
+             o + (i + 1) / n * u + (j + 1) / m * v, o + i / n * u + (j + 1) / m * v]
+            for i in range(n) for j in range(m)]
+
+
+def _parallel_rectangles(a, b, c):
+    """Catalogue (Howell C-11): two directly opposed a x b rectangles c apart."""
+    X, Y = a / c, b / c
+    return 2 / (np.pi * X * Y) * (0.5 * np.log((1 + X * X) * (1 + Y * Y) / (1 + X * X + Y * Y))
+                                  + X * np.sqrt(1 + Y * Y) * np.arctan(X / np.sqrt(1 + Y * Y))
+                                  + Y * np.sqrt(1 + X * X) * np.arctan(Y / np.sqrt(1 + X * X))
+                                  - X * np.arctan(X) - Y * np.arctan(Y))
+
+
+def test_light_leaves_the_gap_over_a_lamp(backend):
+    """A two-sided lamp 5 mm under the ceiling of a closed box, the ceiling gridded
+    along its outline: the ceiling above it sees the lamp's back with the catalogue's
+    factor and the rest of the room (through the slit) with 1 minus that. One
+    centre ray per pair was blocked by the lamp for each of those elements, so the
+    light they reflect never left the gap (0 instead of 4.4%; issue 11's user box
+    3-5% too dark in its indirect light)."""
+    z = 1.0 - 0.005
+    ceiling = _grid((0, 0, 1), (0, 1, 0), (1, 0, 0), 20, 20)          # 5 cm cells, facing down
+    walls = (_grid((0, 0, 0), (1, 0, 0), (0, 1, 0), 8, 8) + _grid((0, 1, 0), (1, 0, 0), (0, 0, 1), 8, 8)
+             + _grid((0, 0, 0), (0, 0, 1), (1, 0, 0), 8, 8) + _grid((0, 0, 0), (0, 1, 0), (0, 0, 1), 8, 8)
+             + _grid((1, 0, 0), (0, 0, 1), (0, 1, 0), 8, 8))
+    lamp = [(0.4, 0.4, z), (0.4, 0.65, z), (0.6, 0.65, z), (0.6, 0.4, z)]   # faces down, 0.2 x 0.25
+    quads = ceiling + walls + [lamp]
+    F = len(quads)
+    arr = quads_to_arrays(quads, reflectance=[[0.5] * 3] * (F - 1) + [[0.0] * 3],
+                          emission=[[0.0] * 3] * (F - 1) + [[1.0] * 3])
+    arr.face_two_sided = np.arange(F) == F - 1
+    arr = arr.validated()
+    el = build_elements(arr)
+    G = FormFactors(el, Visibility(arr.vertices[arr.triangles]), cache_memory_mb=0).dense()
+    lamp_el = np.flatnonzero(el.face == F - 1)
+    back = lamp_el[el.normal[lamp_el, 2] > 0]
+    c = el.centroid
+    patch = np.flatnonzero((el.face < 400) & (c[:, 0] > 0.4) & (c[:, 0] < 0.6) & (c[:, 1] > 0.4) & (c[:, 1] < 0.65))
+    assert len(back) == 1 and len(patch) == 20
+    A = el.area[patch].sum()
+    to_back = G[patch][:, back].sum() / A
+    to_room = (G[patch].sum() - G[patch][:, back].sum()) / A
+    want = _parallel_rectangles(0.2, 0.25, 0.005)
+    assert to_back == pytest.approx(want, abs=0.01)
+    assert to_room == pytest.approx(1 - want, rel=0.1), (to_room, 1 - want)

@@ -51,7 +51,7 @@ def _covered(pts, n, lamps, owner):
     return out
 
 
-def _near_pairs(c_r, e_r, c_s, d_s):
+def near_pairs(c_r, e_r, c_s, d_s):
     """(receiver, source) index pairs whose centres are within the reach of a
     close source (CLOSE d_s in front plus e_r + d_s aside), from a uniform grid
     of cells that size over the sources' centres: the 27 cells around each
@@ -113,7 +113,7 @@ def emitter_split(scene) -> np.ndarray | None:
         return None
     bary = _sample_bary(SAMPLES_SIDE)
     k = np.ones(len(T), int)
-    r_of, j_of = _near_pairs(centre[recv], edge[recv], s_c, s_d)
+    r_of, j_of = near_pairs(centre[recv], edge[recv], s_c, s_d)
     rel = s_c[j_of] - centre[recv[r_of]]
     nr = normal[recv[r_of]]
     h = np.einsum("pk,pk->p", rel, nr)                                # height in front of the face
