@@ -54,10 +54,14 @@ def corner_values(res, face=0):
     return out
 
 
-@pytest.mark.parametrize("lamp,c", [((0.0, 0.4, 0.0, 0.3), 0.5), ((0.3, 0.6, 0.2, 0.9), 0.25)])
+@pytest.mark.parametrize("lamp,c", [((0.0, 0.4, 0.0, 0.3), 0.5), ((0.3, 0.6, 0.2, 0.9), 0.25),
+                                    ((0.1, 0.35, 0.2, 0.4), 1.0)])
 def test_corner_sees_the_lamp_as_the_catalogue_says(lamp, c):
     """One floor element under a lamp: each corner gets rho E F(corner -> lamp), the
-    exact point factor, where the element itself holds only their mean."""
+    exact point factor, where the element itself holds only their mean. The third
+    lamp is more than corners.FAR_RATIO of its diameters from every corner: its
+    centroid's point kernel alone was 0.6-0.9% high there (issue 11's user box:
+    the floor's direct light)."""
     res = solve(floor_and_lamp(lamp, c), SolveOptions(method="exact"))
     assert res.corners is not None
     x0, x1, y0, y1 = lamp

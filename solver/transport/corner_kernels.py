@@ -212,8 +212,13 @@ if AVAILABLE:
                         qx = b0 * t0[0] + b1 * t1[0] + b2 * t2[0]
                         qy = b0 * t0[1] + b1 * t1[1] + b2 * t2[1]
                         qz = b0 * t0[2] + b1 * t1[2] + b2 * t2[2]
-                        front = (qx - p[i, 0]) * n[i, 0] + (qy - p[i, 1]) * n[i, 1] + (qz - p[i, 2]) * n[i, 2] > 0
-                        w[s] = ww if front else 0.0
+                        rx, ry, rz = qx - p[i, 0], qy - p[i, 1], qz - p[i, 2]
+                        cp = rx * n[i, 0] + ry * n[i, 1] + rz * n[i, 2]
+                        w[s] = ww if cp > 0 else 0.0
+                        if kind[m] == 2 and cp > 0:    # far: the point kernel at this target
+                            cj = -(rx * normal[j, 0] + ry * normal[j, 1] + rz * normal[j, 2])
+                            r2 = rx * rx + ry * ry + rz * rz
+                            w[s] = ww * cp * cj / (np.pi * r2 * r2) if cj > 0 else 0.0
                         v[s] = 0.0
                         if w[s] == 0.0:
                             continue
@@ -226,7 +231,8 @@ if AVAILABLE:
 
     @njit(nogil=True, cache=True)
     def corner_shares(f, kind, off, nslot, w, v):
-        """f[m] *= the weighted free share of its targets."""
+        """f[m] *= the weighted free share of its targets; far emitters (kind 2,
+        whose weights are the point kernel at each target) f[m] = the free sum."""
         for m in range(len(f)):
             if nslot[m] == 0:
                 continue
@@ -235,7 +241,10 @@ if AVAILABLE:
             for s in range(s0, s0 + nslot[m]):
                 num += v[s] * w[s]
                 den += w[s]
-            f[m] *= num / den if den > 0 else 0.0
+            if kind[m] == 2:
+                f[m] = num
+            else:
+                f[m] *= num / den if den > 0 else 0.0
 
     @njit(nogil=True, cache=True)
     def scatter_rows(out, i, f, B, j):

@@ -14,7 +14,7 @@ near e (the near-field pairs of the form-factor pass) plus every emitter
 F(p, j) is the point-to-polygon contour factor (exact for an unoccluded
 polygon, concave edges included) times the fraction of free rays from p to
 points on the part of j in front of p (8 on a near quad, 18 on an emitter;
-far emitters: the point kernel and rays to the same 18 points). The far field (the last term)
+far emitters: the point kernel at each of the same 18 points whose ray is free). The far field (the last term)
 keeps the element's own factors, which are accurate there, rescaled from the
 element's open fraction o_e to o(p), the share of its strongest far sources
 that the corner itself sees (_far_openness): a corner under a block, or on a
@@ -130,9 +130,9 @@ def _poly_area(poly):
 
 def _far_factors(el, vis, p, n, j):
     """F(p, j) for an emitter element far from p (distance >= FAR_RATIO of its
-    diameter): the point kernel (accurate there) times the share of free rays to
-    the FAR_LEVEL subtriangle midpoints of the part of j in front of p
-    (area-weighted, as `_targets` takes an emitter's)."""
+    diameter): the point kernel summed over the FAR_LEVEL subtriangle midpoints
+    of the part of j in front of p (each weighted by its area), those with a
+    free ray; pairs whose centroid kernel is 0 get 0."""
     r = el.centroid[j] - p
     d2 = np.einsum("ij,ij->i", r, r)
     d = np.sqrt(d2)
@@ -146,12 +146,17 @@ def _far_factors(el, vis, p, n, j):
     q, w = subtriangle_points(el.tris[jl], FAR_LEVEL)                         # (L,2,s,3)
     w = (w * el.tri_weight[jl][:, :, None]).reshape(len(jl), -1)
     q = q.reshape(len(jl), -1, 3)
-    w = w * (np.einsum("lkc,lc->lk", q - p[live][:, None, :], n[live]) > 0)
+    rq = q - p[live][:, None, :]
+    cq = np.einsum("lkc,lc->lk", rq, n[live])
+    cjq = -np.einsum("lkc,lc->lk", rq, el.normal[jl])
+    r2 = np.einsum("lkc,lkc->lk", rq, rq)
+    # the point kernel at each target (the centroid's alone was 0.8% high under
+    # the user box's lamp, 3 of its diameters away: the floor's direct light)
+    w = np.where((cq > 0) & (cjq > 0), w * cq * cjq / (np.pi * r2 * r2), 0.0)
     k = q.shape[1]
     v = vis.visible(np.repeat(p[live], k, axis=0), np.repeat(n[live], k, axis=0), q.reshape(-1, 3),
                     np.repeat(el.normal[jl], k, axis=0)).reshape(-1, k)
-    wsum = w.sum(1)
-    f[live] *= np.where(wsum > 0, (v * w).sum(1) / np.where(wsum > 0, wsum, 1), 0.0)
+    f[live] = (v * w).sum(1)
     return f
 
 
