@@ -121,3 +121,46 @@ def test_light_only_corners_are_the_incident_light():
 def test_corner_gather_can_be_switched_off():
     res = solve(floor_and_lamp((0.2, 0.8, 0.2, 0.8), 0.4), SolveOptions(method="exact", corner_gather=False))
     assert res.corners is None
+
+
+def _grid(o, u, v, n):
+    o, u, v = (np.asarray(x, float) for x in (o, u, v))
+    return [[o + i / n * u + j / n * v, o + (i + 1) / n * u + j / n * v,
+             o + (i + 1) / n * u + (j + 1) / n * v, o + i / n * u + (j + 1) / n * v]
+            for i in range(n) for j in range(n)]
+
+
+@pytest.mark.parametrize("compiled", [True, False])
+def test_gather_of_a_uniform_closed_box_is_the_whole_hemisphere(compiled, monkeypatch):
+    """A closed box of 6 x 12 x 12 separate quads (as users build rooms), every element
+    at radiosity 1 and incident light its row sum: each corner must gather exactly its
+    whole hemisphere, 1, on the room's concave edges too. There the adjacent wall's near
+    cells fill half the corner's hemisphere, and the part of that wall beyond them,
+    which the element sees through its far field, was counted again: the edges gathered
+    6.5% too much (issue 11's user box: its room edges 10-36% brighter than Cycles)."""
+    from interleaved_radiosity.solver.solve import Solver
+    from interleaved_radiosity.solver.transport import corners, kernels
+    if compiled and not kernels.AVAILABLE:
+        pytest.fail(f"numba did not import ({kernels.WHY_NOT}): make venv installs it")
+    n = 12
+    quads = (_grid((0, 0, 0), (1, 0, 0), (0, 1, 0), n) + _grid((0, 0, 1), (0, 1, 0), (1, 0, 0), n)
+             + _grid((0, 1, 0), (1, 0, 0), (0, 0, 1), n) + _grid((0, 0, 0), (0, 1, 0), (0, 0, 1), n)
+             + _grid((1, 0, 0), (0, 0, 1), (0, 1, 0), n) + _grid((0, 0, 0), (0, 0, 1), (1, 0, 0), n))
+    em = np.zeros((len(quads), 3))
+    em[n * n // 2] = 1.0                                   # one floor cell lights the box (a near emitter)
+    arr = quads_to_arrays(quads, reflectance=RHO, emission=em).validated()
+    s = Solver(arr, SolveOptions(method="exact"))
+    s.advance()
+    el = s.elements
+    ones = np.ones((el.n, 3))
+    rowsum = np.array([s.rows.row(i).sum() / el.area[i] for i in range(el.n)])
+    np.testing.assert_allclose(rowsum, 1.0, atol=1e-6)     # closed: the elements see their whole hemisphere
+    monkeypatch.setattr(kernels, "AVAILABLE", compiled)
+    _, H = corners.gather_corners(el, s.visibility, s.rows, [], ones, rowsum[:, None] * ones,
+                                  np.zeros((el.n, 3)), s.ff.near_pairs, s.ff.open_frac)
+    has = el.corner_element >= 0
+    P = el.input_vertices[el.input_triangles][has]
+    on_edge = (np.isclose(P, 0) | np.isclose(P, 1)).sum(1) >= 2
+    assert on_edge.sum() > 500
+    np.testing.assert_allclose(H[has][on_edge], 1.0, atol=2e-3)
+    np.testing.assert_allclose(H[has][~on_edge], 1.0, atol=2e-3)

@@ -46,6 +46,8 @@ KERNEL_RATIO = 6.0      # ... and beyond this many of its diameters an emitter e
                         # (summed over hundreds, a kernel's 1e-3 error at 3 diameters shows)
 FAR_PROBES = 16         # rays per corner that test how much of its element's far field it sees
 CHUNK = 1 << 15         # (point, element) pairs per batch (numpy path)
+SEEN_NEAR = 0.5        # a corner seeing less of its element's near field than this is hidden, not open (_far_share)
+FAR_REST = 1e-3        # elements whose near field leaves less of their hemisphere keep their far term as it is
 FAR_LEVEL = 3           # 9 ray targets a triangle on a far emitter too (user box mean corner error:
                         # 6 points halfway to its corners 4.8%, level 2 4.5%, 3 4.3%, 4 4.3%)
 
@@ -390,6 +392,30 @@ def _compiled(el, vis, rows, p, n, e, pi, pj, kind, start, members, B, many):
     return seen, Hmany, pi, pj, f
 
 
+def _far_share(near_e, near_p, open_):
+    """(P,) the part of its hemisphere a corner leaves to the far field, over its
+    element's: (1 - sum_S F(p, j)) / (1 - sum_S F_ej).
+
+    The far term is what the element gathers beyond S; a corner whose near
+    elements fill more of its hemisphere than they fill the element's sees less
+    of it. On a concave edge the adjacent wall's near cells fill half the
+    corner's hemisphere, so the part of that wall beyond S, which the element
+    sees (~0.07 of its hemisphere on the user box), is seen by the corner
+    through them: counted twice, the edges came out 6-9% too bright in a
+    closed box of uniform radiosity (and 10-36% against Cycles, issue 11).
+    Elements whose near field fills (almost) their whole hemisphere keep 1.
+    Above 1 only for corners that see at least SEEN_NEAR of their element's near
+    share (open_): one whose near elements are hidden from it (a wall's rim
+    behind the wall it overlaps) sees less near light, not more far light (the
+    subdivided room's 816 rim corners went from 47% to 97% error with the ratio
+    unbounded there; their far probes are all near partners, so the openness
+    test does not catch them)."""
+    rest_e = 1.0 - near_e
+    ok = rest_e > FAR_REST
+    r = np.clip((1.0 - near_p) / np.where(ok, rest_e, 1.0), 0.0, None)
+    return np.where(ok, np.where(open_, r, np.minimum(r, 1.0)), 1.0)
+
+
 def _bary(L):
     """(L^2, 2) barycentric (b1, b2) of `analytic.subtriangle_points`' midpoints."""
     return np.asarray([((i + 1 / 3), (j + 1 / 3)) if up else ((i + 2 / 3), (j + 2 / 3))
@@ -418,13 +444,17 @@ def gather_corners(el, vis, rows, lights, B, H, direct, pairs, open_frac, point_
     # covered element all of it)
     far = H[e] - direct[e]
     g = -(rows.entries(e[pi], pj) / el.area[e[pi]])
+    is_emitter = el.emission.max(1) > 0
+    many = int(is_emitter.sum()) > point_emitters
+    # the near field's share of the element's hemisphere (_far_share); with many
+    # emitters those are gathered apart (Hmany) and left out of both shares
+    cnt = ~is_emitter[pj] if many else np.ones(len(pj), bool)
+    near_e = np.bincount(pi[cnt], weights=-g[cnt], minlength=len(e))
     if kernels.AVAILABLE:
         corner_kernels.scatter_rows(far, pi, g, np.ascontiguousarray(B, np.float64), pj)
     else:
         np.add.at(far, pi, g[:, None] * B[pj])
-    is_emitter = el.emission.max(1) > 0
     emit = np.flatnonzero(is_emitter)
-    many = len(emit) > point_emitters
     if many:                             # every emitter is gathered at the corner: none in the far field
         ue, inv = np.unique(e, return_inverse=True)
         for lo in range(0, len(ue), 2048):
@@ -441,27 +471,30 @@ def gather_corners(el, vis, rows, lights, B, H, direct, pairs, open_frac, point_
         seen, Hmany, pi, pj, f = _compiled(el, vis, rows, p, n, e, pi, pj, kind, start, members, B, many)
     else:
         seen = _far_openness(el, vis, rows, p, n, e, pi, pj)
-    scale = np.where(open_frac[e] > 0, seen / np.maximum(open_frac[e], 1e-12), 0.0)
-    Hp = np.maximum(far, 0.0) * scale[:, None]
-    if lights:
-        Hp += irradiance_at(p, n, vis, lights, el.diagonal)
-    if kernels.AVAILABLE:
-        if many:
-            Hp += Hmany
-        corner_kernels.scatter_rows(Hp, pi, f, np.ascontiguousarray(B, np.float64), pj)
-    else:
-        if many:
-            Hp += _many_emitters(el, vis, p, n, B)
+        f = np.empty(len(pi))
         for lo in range(0, len(pi), CHUNK):
             i, j = pi[lo:lo + CHUNK], pj[lo:lo + CHUNK]
             em, fe = to_emitter[lo:lo + CHUNK], far_emitter[lo:lo + CHUNK]
-            f = np.empty(len(i))
+            fc = np.empty(len(i))
             if fe.any():
-                f[fe] = _far_factors(el, vis, p[i[fe]], n[i[fe]], j[fe])
+                fc[fe] = _far_factors(el, vis, p[i[fe]], n[i[fe]], j[fe])
             for mask, emitter in ((em & ~fe, True), (~em, False)):
                 if mask.any():
-                    f[mask] = _point_factors(el, vis, p[i[mask]], n[i[mask]], j[mask], emitter)
-            np.add.at(Hp, i, f[:, None] * B[j])
+                    fc[mask] = _point_factors(el, vis, p[i[mask]], n[i[mask]], j[mask], emitter)
+            f[lo:lo + CHUNK] = fc
+    scale = np.where(open_frac[e] > 0, seen / np.maximum(open_frac[e], 1e-12), 0.0)
+    cnt = ~is_emitter[pj] if many else np.ones(len(pj), bool)
+    near_p = np.bincount(pi[cnt], weights=f[cnt], minlength=len(e))
+    scale = scale * _far_share(near_e, near_p, near_p >= SEEN_NEAR * near_e)
+    Hp = np.maximum(far, 0.0) * scale[:, None]
+    if lights:
+        Hp += irradiance_at(p, n, vis, lights, el.diagonal)
+    if many:
+        Hp += Hmany if kernels.AVAILABLE else _many_emitters(el, vis, p, n, B)
+    if kernels.AVAILABLE:
+        corner_kernels.scatter_rows(Hp, pi, f, np.ascontiguousarray(B, np.float64), pj)
+    else:
+        np.add.at(Hp, pi, f[:, None] * B[pj])
     Hp = np.maximum(Hp, 0.0)
     Bp = el.emission[e] + el.reflectance[e] * Hp
     has = index >= 0
