@@ -18,7 +18,10 @@ far emitters: the point kernel at each of the same 18 points whose ray is free).
 keeps the element's own factors, which are accurate there, rescaled from the
 element's open fraction o_e to o(p), the share of its strongest far sources
 that the corner itself sees (_far_openness): a corner under a block, or on a
-wall's rim behind the wall it overlaps, gets none of it. The corner's
+wall's rim behind the wall it overlaps, gets none of it; and by the part of the
+hemisphere the corner's near field leaves to it, over the element's
+(_far_share): on a concave edge the adjacent wall's near cells fill half the
+corner's hemisphere, so it sees less of the far field than its element. The corner's
 radiosity is then E_e + rho_e H(p).
 
 Each corner point is nudged into its face first (corner_points), as Cycles
