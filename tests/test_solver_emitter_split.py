@@ -65,11 +65,11 @@ def test_only_faces_the_lamp_outline_crosses_are_split():
 def test_the_grid_finds_every_pair_within_reach():
     """emitter_split looks only at (receiver, lamp) pairs from a grid of cells:
     none within a lamp's reach may be missed (every pair was tested before)."""
-    from interleaved_radiosity.solver.geometry.emitter_split import CLOSE, _near_pairs
+    from interleaved_radiosity.solver.geometry.emitter_split import CLOSE, near_pairs
     rng = np.random.default_rng(5)
     c_r, c_s = rng.uniform(0, 10, (3000, 3)), rng.uniform(0, 10, (200, 3))
     e_r, d_s = rng.uniform(0.05, 0.5, 3000), rng.uniform(0.05, 0.8, 200)
-    r, j = _near_pairs(c_r, e_r, c_s, d_s)
+    r, j = near_pairs(c_r, e_r, c_s, d_s)
     got = set(zip(r.tolist(), j.tolist()))
     assert len(got) == len(r)                       # no pair twice
     dist = np.linalg.norm(c_r[:, None] - c_s[None], axis=2)
@@ -99,7 +99,7 @@ def test_blocks_of_receivers_and_lamps_give_the_same_splits(monkeypatch):
     np.testing.assert_array_equal(es.emitter_split(one.validated()), whole)
     c_r = np.random.default_rng(1).uniform(0, 10, (500, 3))
     c_s = np.random.default_rng(2).uniform(0, 10, (40, 3))
-    r1, j1 = es._near_pairs(c_r, np.full(500, 0.3), c_s, np.full(40, 0.5))
+    r1, j1 = es.near_pairs(c_r, np.full(500, 0.3), c_s, np.full(40, 0.5))
     monkeypatch.setattr(es, "RECEIVER_BLOCK", 1 << 14)
-    r2, j2 = es._near_pairs(c_r, np.full(500, 0.3), c_s, np.full(40, 0.5))
+    r2, j2 = es.near_pairs(c_r, np.full(500, 0.3), c_s, np.full(40, 0.5))
     assert set(zip(r1.tolist(), j1.tolist())) == set(zip(r2.tolist(), j2.tolist())) and len(r1) > 10

@@ -55,7 +55,7 @@ def _covered(pts, n, lamps, owner):
     return out
 
 
-def _near_pairs(c_r, e_r, c_s, d_s, keep=None):
+def near_pairs(c_r, e_r, c_s, d_s, keep=None):
     """(receiver, source) index pairs whose centres are within the reach of a
     close source (CLOSE d_s in front plus e_r + d_s aside), from a uniform grid
     of cells that size over the sources' centres: the 27 cells around each
@@ -130,7 +130,7 @@ def emitter_split(scene) -> np.ndarray | None:
         h = np.einsum("pk,pk->p", rel, nr)                            # height in front of the face
         lateral = np.linalg.norm(rel - h[:, None] * nr, axis=1)
         return (h > 0) & (h < CLOSE * s_d[j_of]) & (lateral < edge[recv[r_of]] + s_d[j_of])
-    r_of, j_of = _near_pairs(centre[recv], edge[recv], s_c, s_d, keep=close)   # few: the faces right above a lamp
+    r_of, j_of = near_pairs(centre[recv], edge[recv], s_c, s_d, keep=close)   # few: the faces right above a lamp
     if len(r_of):
         rows, owner = np.unique(r_of, return_inverse=True)
         t = recv[rows]

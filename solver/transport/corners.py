@@ -14,11 +14,14 @@ near e (the near-field pairs of the form-factor pass) plus every emitter
 F(p, j) is the point-to-polygon contour factor (exact for an unoccluded
 polygon, concave edges included) times the fraction of free rays from p to
 points on the part of j in front of p (8 on a near quad, 18 on an emitter;
-far emitters: the point kernel and rays to the same 18 points). The far field (the last term)
+far emitters: the point kernel at each of the same 18 points whose ray is free). The far field (the last term)
 keeps the element's own factors, which are accurate there, rescaled from the
 element's open fraction o_e to o(p), the share of its strongest far sources
 that the corner itself sees (_far_openness): a corner under a block, or on a
-wall's rim behind the wall it overlaps, gets none of it. The corner's
+wall's rim behind the wall it overlaps, gets none of it; and by the part of the
+hemisphere the corner's near field leaves to it, over the element's
+(_far_share): on a concave edge the adjacent wall's near cells fill half the
+corner's hemisphere, so it sees less of the far field than its element. The corner's
 radiosity is then E_e + rho_e H(p).
 
 Each corner point is nudged into its face first (corner_points), as Cycles
@@ -48,6 +51,8 @@ FAR_PROBES = 16         # rays per corner that test how much of its element's fa
 CHUNK = 1 << 15         # (point, element) pairs per batch (numpy path)
 POINTS_PER_BLOCK = 1 << 15   # corners gathered at a time (bounds the pairs' memory: ~200 MB a block on the floor)
 JOB_SLOTS = 1 << 20     # ray targets per job of the compiled path (bounds its buffers: ~50 MB a job)
+SEEN_NEAR = 0.5        # a corner seeing less of its element's near field than this is hidden, not open (_far_share)
+FAR_REST = 1e-3        # elements whose near field leaves less of their hemisphere keep their far term as it is
 FAR_LEVEL = 3           # 9 ray targets a triangle on a far emitter too (user box mean corner error:
                         # 6 points halfway to its corners 4.8%, level 2 4.5%, 3 4.3%, 4 4.3%)
 
@@ -132,9 +137,9 @@ def _poly_area(poly):
 
 def _far_factors(el, vis, p, n, j):
     """F(p, j) for an emitter element far from p (distance >= FAR_RATIO of its
-    diameter): the point kernel (accurate there) times the share of free rays to
-    the FAR_LEVEL subtriangle midpoints of the part of j in front of p
-    (area-weighted, as `_targets` takes an emitter's)."""
+    diameter): the point kernel summed over the FAR_LEVEL subtriangle midpoints
+    of the part of j in front of p (each weighted by its area), those with a
+    free ray; pairs whose centroid kernel is 0 get 0."""
     r = el.centroid[j] - p
     d2 = np.einsum("ij,ij->i", r, r)
     d = np.sqrt(d2)
@@ -148,12 +153,17 @@ def _far_factors(el, vis, p, n, j):
     q, w = subtriangle_points(el.tris[jl], FAR_LEVEL)                         # (L,2,s,3)
     w = (w * el.tri_weight[jl][:, :, None]).reshape(len(jl), -1)
     q = q.reshape(len(jl), -1, 3)
-    w = w * (np.einsum("lkc,lc->lk", q - p[live][:, None, :], n[live]) > 0)
+    rq = q - p[live][:, None, :]
+    cq = np.einsum("lkc,lc->lk", rq, n[live])
+    cjq = -np.einsum("lkc,lc->lk", rq, el.normal[jl])
+    r2 = np.einsum("lkc,lkc->lk", rq, rq)
+    # the point kernel at each target (the centroid's alone was 0.8% high under
+    # the user box's lamp, 3 of its diameters away: the floor's direct light)
+    w = np.where((cq > 0) & (cjq > 0), w * cq * cjq / (np.pi * r2 * r2), 0.0)
     k = q.shape[1]
     v = vis.visible(np.repeat(p[live], k, axis=0), np.repeat(n[live], k, axis=0), q.reshape(-1, 3),
                     np.repeat(el.normal[jl], k, axis=0)).reshape(-1, k)
-    wsum = w.sum(1)
-    f[live] *= np.where(wsum > 0, (v * w).sum(1) / np.where(wsum > 0, wsum, 1), 0.0)
+    f[live] = (v * w).sum(1)
     return f
 
 
@@ -405,6 +415,30 @@ def _compiled(el, vis, rows, p, n, e, pi, pj, kind, start, members, B, many):
     return seen, Hmany, pi, pj, f
 
 
+def _far_share(near_e, near_p, open_):
+    """(P,) the part of its hemisphere a corner leaves to the far field, over its
+    element's: (1 - sum_S F(p, j)) / (1 - sum_S F_ej).
+
+    The far term is what the element gathers beyond S; a corner whose near
+    elements fill more of its hemisphere than they fill the element's sees less
+    of it. On a concave edge the adjacent wall's near cells fill half the
+    corner's hemisphere, so the part of that wall beyond S, which the element
+    sees (~0.07 of its hemisphere on the user box), is seen by the corner
+    through them: counted twice, the edges came out 6-9% too bright in a
+    closed box of uniform radiosity (and 10-36% against Cycles, issue 11).
+    Elements whose near field fills (almost) their whole hemisphere keep 1.
+    Above 1 only for corners that see at least SEEN_NEAR of their element's near
+    share (open_): one whose near elements are hidden from it (a wall's rim
+    behind the wall it overlaps) sees less near light, not more far light (the
+    subdivided room's 816 rim corners went from 47% to 97% error with the ratio
+    unbounded there; their far probes are all near partners, so the openness
+    test does not catch them)."""
+    rest_e = 1.0 - near_e
+    ok = rest_e > FAR_REST
+    r = np.clip((1.0 - near_p) / np.where(ok, rest_e, 1.0), 0.0, None)
+    return np.where(ok, np.where(open_, r, np.minimum(r, 1.0)), 1.0)
+
+
 def _bary(L):
     """(L^2, 2) barycentric (b1, b2) of `analytic.subtriangle_points`' midpoints."""
     return np.asarray([((i + 1 / 3), (j + 1 / 3)) if up else ((i + 2 / 3), (j + 2 / 3))
@@ -414,7 +448,10 @@ def _bary(L):
 def _gather_points(el, vis, rows, lights, B, H, direct, open_frac, p, e, start, members, point_emitters,
                    emitter_share):
     """(P,3) incident irradiance at points p (nudged corners) of elements e:
-    gather_corners' work for one block of corners."""
+    gather_corners' work for one block of corners. `emitter_share` (n,3) or
+    None: each element's light from every emitter, for storages without cheap
+    entries (the hierarchy), whose emitters are then left out of the pairs'
+    entries and of both near shares (_far_share), as with many emitters."""
     n = el.normal[e]
     pi, pj = _pair_lists(el, e, start, members, point_emitters)
     # the far field: what the element gathers beyond S, rescaled to the corner's
@@ -424,10 +461,13 @@ def _gather_points(el, vis, rows, lights, B, H, direct, open_frac, p, e, start, 
     is_emitter = el.emission.max(1) > 0
     emit = np.flatnonzero(is_emitter)
     many = len(emit) > point_emitters
-    # storages without cheap entries (the hierarchy): the near pairs' entries
-    # here, every emitter's share from emitter_share
+    apart = many or emitter_share is not None         # emitters out of the near shares
     sub = np.ones(len(pi), bool) if emitter_share is None else ~is_emitter[pj]
     g = -(rows.entries(e[pi[sub]], pj[sub]) / el.area[e[pi[sub]]])
+    # the near field's share of the element's hemisphere (_far_share); with many
+    # emitters those are gathered apart (Hmany) and left out of both shares
+    cnt = ~is_emitter[pj[sub]] if apart else np.ones(int(sub.sum()), bool)
+    near_e = np.bincount(pi[sub][cnt], weights=-g[cnt], minlength=len(e))
     if kernels.AVAILABLE:
         corner_kernels.scatter_rows(far, pi[sub], g, np.ascontiguousarray(B, np.float64), pj[sub])
     else:
@@ -450,27 +490,30 @@ def _gather_points(el, vis, rows, lights, B, H, direct, open_frac, p, e, start, 
         seen, Hmany, pi, pj, f = _compiled(el, vis, rows, p, n, e, pi, pj, kind, start, members, B, many)
     else:
         seen = _far_openness(el, vis, rows, p, n, e, pi, pj)
-    scale = np.where(open_frac[e] > 0, seen / np.maximum(open_frac[e], 1e-12), 0.0)
-    Hp = np.maximum(far, 0.0) * scale[:, None]
-    if lights:
-        Hp += irradiance_at(p, n, vis, lights, el.diagonal)
-    if kernels.AVAILABLE:
-        if many:
-            Hp += Hmany
-        corner_kernels.scatter_rows(Hp, pi, f, np.ascontiguousarray(B, np.float64), pj)
-    else:
-        if many:
-            Hp += _many_emitters(el, vis, p, n, B)
+        f = np.empty(len(pi))
         for lo in range(0, len(pi), CHUNK):
             i, j = pi[lo:lo + CHUNK], pj[lo:lo + CHUNK]
             em, fe = to_emitter[lo:lo + CHUNK], far_emitter[lo:lo + CHUNK]
-            f = np.empty(len(i))
+            fc = np.empty(len(i))
             if fe.any():
-                f[fe] = _far_factors(el, vis, p[i[fe]], n[i[fe]], j[fe])
+                fc[fe] = _far_factors(el, vis, p[i[fe]], n[i[fe]], j[fe])
             for mask, emitter in ((em & ~fe, True), (~em, False)):
                 if mask.any():
-                    f[mask] = _point_factors(el, vis, p[i[mask]], n[i[mask]], j[mask], emitter)
-            np.add.at(Hp, i, f[:, None] * B[j])
+                    fc[mask] = _point_factors(el, vis, p[i[mask]], n[i[mask]], j[mask], emitter)
+            f[lo:lo + CHUNK] = fc
+    scale = np.where(open_frac[e] > 0, seen / np.maximum(open_frac[e], 1e-12), 0.0)
+    cnt = ~is_emitter[pj] if apart else np.ones(len(pj), bool)
+    near_p = np.bincount(pi[cnt], weights=f[cnt], minlength=len(e))
+    scale = scale * _far_share(near_e, near_p, near_p >= SEEN_NEAR * near_e)
+    Hp = np.maximum(far, 0.0) * scale[:, None]
+    if lights:
+        Hp += irradiance_at(p, n, vis, lights, el.diagonal)
+    if many:
+        Hp += Hmany if kernels.AVAILABLE else _many_emitters(el, vis, p, n, B)
+    if kernels.AVAILABLE:
+        corner_kernels.scatter_rows(Hp, pi, f, np.ascontiguousarray(B, np.float64), pj)
+    else:
+        np.add.at(Hp, pi, f[:, None] * B[pj])
     return np.maximum(Hp, 0.0)
 
 
