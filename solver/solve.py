@@ -8,6 +8,7 @@ not the reference solve nor the p-error bookkeeping, which only measure.
 """
 from __future__ import annotations
 
+import threading
 import time
 
 import numpy as np
@@ -26,6 +27,7 @@ from .transport.closure import CLOSED_TOL, is_closed, takes_part
 from .transport.corners import gather_corners
 from .transport.dense import DenseMatrix
 from .transport.direct import direct_irradiance
+from .transport.first_bounce import emitter_bounce
 from .transport.formfactor import FormFactors
 from .transport.packed import packed_bytes
 
@@ -42,23 +44,76 @@ HIERARCHY_CLOSED_TOL = 0.03
 
 
 class Solver:
-    def __init__(self, scene: SceneArrays, options: SolveOptions | None = None, split=None):
+    """`defer=True` stops the constructor after the preview (the stages that need
+    no form factors or links); `build()` then does the rest (the long stage,
+    interruptible on the hierarchy). Otherwise the constructor does both."""
+
+    def __init__(self, scene: SceneArrays, options: SolveOptions | None = None, split=None,
+                 defer: bool = False):
         self.options = opts = (options or SolveOptions()).validate()
         self._t0 = time.perf_counter()
         self._paused = 0.0
         self.timings = {}
+        self._stop = threading.Event()
+        self._lock = threading.Lock()
+        self.built = False
+        self.stop_reason = None
+        self.reference = None
+        self.preview = None
         scene = scene.validated()
         self.warnings = list(scene.warnings)
         self._build_elements(scene, split)
-        self._build_visibility(scene)
+        self.storage = self._choose_storage()
+        if self.storage == "hierarchy":
+            # the preview's stages trace against the input triangles (an Embree build
+            # of well under a second); the simplified occluders come after it
+            self._build_visibility(scene, simplified=False)
+        else:
+            self._build_visibility(scene)
         self._direct_light(scene)
         self._drop_blind_backs()
         if opts.reference or opts.method == "exact":
             self._check_exact_size()
-        self.ff = FormFactors(self.elements, self.visibility, opts.cache_memory_mb)
-        self.rows = self._whole_matrix()
+        self._preview(bounce=self.storage == "hierarchy")
+        self._scene = scene
+        if not defer:
+            self.build()
+
+    def build(self, progress=None) -> bool:
+        """Form factors or links, the reference, the iteration's start. False when
+        stopped first (cancel(), or `progress(stats)` returning True during the
+        links): the preview then stays the result and nothing else is set."""
+        if self.built:
+            return True
+        if self._stop.is_set():
+            return False
+        opts = self.options
+        scene, self._scene = self._scene, None
+        if self.storage == "hierarchy":
+            quick = self.visibility
+            self._build_visibility(scene)
+            self.visibility.rays_cast += quick.rays_cast
+            self.visibility.trace_seconds += quick.trace_seconds
+            if quick._pool is not None:
+                quick._pool.shutdown(wait=False)
+        ff = FormFactors(self.elements, self.visibility, opts.cache_memory_mb)
+
+        def hook(stats):
+            return self._stop.is_set() or bool(progress is not None and progress(stats))
+        rows = self._whole_matrix(ff, hook)
+        if rows is None or self._stop.is_set():
+            self._stop.set()
+            self.stop_reason = "cancelled"
+            return False
+        self.ff, self.rows = ff, rows
         self.reference = self._reference() if opts.reference else None
         self._start_iteration()
+        with self._lock:       # cancel() from another thread: either before this (stopped) or after (built)
+            if self._stop.is_set():
+                self.stop_reason = "cancelled"
+                return False
+            self.built = True
+        return True
 
     # ------------------------------------------------------------- stages
     def _build_elements(self, scene, split):
@@ -74,13 +129,44 @@ class Solver:
         if el.n == 0:
             raise SceneError("nothing to bake: the scene has no receiving faces with area")
 
-    def _build_visibility(self, scene):
+    def _build_visibility(self, scene, simplified=True):
         t = time.perf_counter()
         tri = scene.vertices[scene.triangles]
         area2 = np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
-        occluders, self.stats_occluders = simplify(tri[area2 > 0])
+        if simplified:
+            occluders, self.stats_occluders = simplify(tri[area2 > 0])
+        else:
+            occluders = tri[area2 > 0]
+            self.stats_occluders = {"triangles_in": len(occluders), "triangles_out": len(occluders)}
         self.visibility = Visibility(occluders, threads=self.options.threads)
-        self.timings["bvh"] = time.perf_counter() - t
+        self.timings["bvh"] = self.timings.get("bvh", 0.0) + time.perf_counter() - t
+
+    def _preview(self, bounce):
+        """What a bake shows before its links or form factors: the direct light
+        of the lamps (self.initial) plus, with `bounce` (the hierarchy), the
+        first bounce of the emitting elements (first_bounce.py); U is what that
+        leaves unshot (docs/solver.md, "The preview"). Kept apart from the
+        iteration's state: build() never touches it, so another thread may read
+        it while the links build."""
+        t = time.perf_counter()
+        el = self.elements
+        st = methods.State(None, el.area, el.reflectance, self.initial)
+        if bounce:
+            H1 = emitter_bounce(el, self.visibility)
+            B = self.initial + el.reflectance * H1
+            U = self.initial - el.emission + el.reflectance * H1
+            kind = "preview"
+            self.timings["preview"] = time.perf_counter() - t
+        else:              # nothing shot yet: the iteration's own start
+            H1, B, U, kind = 0.0, self.initial.copy(), self.initial.copy(), "start"
+        seconds = self.elapsed()
+        st.U = U
+        row = {"step": 0, "kind": kind, "seconds": seconds, "unshot": st.unshot_fraction(),
+               "shots": 0, "gathers": 0, "rays": self.visibility.rays_cast}
+        self.preview = {"B": B, "U": U, "incident": self.irradiance + H1, "row": row,
+                        "timings": dict(self.timings, total=seconds), "warnings": list(self.warnings),
+                        "occluder_triangles": self.stats_occluders["triangles_out"],
+                        "ambient": st.ambient() if self.options.ambient else None}
 
     def _drop_blind_backs(self):
         """Back elements that see nothing (geometry/blind.py) get none of the work."""
@@ -104,21 +190,23 @@ class Solver:
         if not np.any(self.initial > 0):
             raise SceneError("no light: no face emits and no light reaches any face")
 
-    def _whole_matrix(self):
+    def _whole_matrix(self, ff, progress=None):
         """The storage the iteration reads: the whole matrix when it fits (the
         fastest route for every method: one batched computation, no recomputed
         rows), as float32 (4 n^2 bytes) or else float16 tiles (packed.py);
         otherwise the form factors' own rows on demand."""
-        ff, el, opts = self.ff, self.elements, self.options
+        el, opts = self.elements, self.options
         self.closed = None
         self.rows_capped = 0
         self.takes_part = None     # rows on demand: no row sums, every element counts
-        self.storage = self._choose_storage()
         if self.storage == "hierarchy":
             t = time.perf_counter()
             rows = hierarchy.build(el, ff, self.initial, theta=opts.link_theta, tol=opts.link_tolerance,
-                                   rays=opts.link_rays, max_bytes=opts.memory_budget_mb * 2**20)
+                                   rays=opts.link_rays, max_bytes=opts.memory_budget_mb * 2**20,
+                                   progress=progress)
             self.timings["links"] = time.perf_counter() - t
+            if rows is None:
+                return None
             self._close_or_cap(rows)
             return rows
         if ff.fits_dense() or opts.method == "exact":
@@ -152,7 +240,8 @@ class Solver:
         # 55,000: at 50,000 the tiles and the links take about as long, the
         # tiles with twice the memory); rows on demand are far slower
         # (benchmarks/README.md, "Large scenes")
-        return "hierarchy" if n > HIERARCHY_FROM or not self.ff.fits_packed() else "matrix"
+        fits_packed = packed_bytes(n) <= int(opts.cache_memory_mb * 2**20)    # FormFactors.fits_packed
+        return "hierarchy" if n > HIERARCHY_FROM or not fits_packed else "matrix"
 
     def _close_or_cap(self, rows):
         """Closed rooms: rows of F made to sum to exactly 1 (closure.py); otherwise
@@ -192,7 +281,7 @@ class Solver:
         self.history = []
         self._stride = 1
         self.step = 0
-        self.stop_reason = None
+        self.stop_reason = "cancelled" if self._stop.is_set() else None   # cancel() from another thread
         self._iter_seconds = 0.0
         self._ff_seconds_before_iterations = self.ff.seconds
         self._steps = None if opts.method == "exact" else methods.make_steps(
@@ -268,6 +357,8 @@ class Solver:
         """Run steps for up to `seconds`; True when the bake has finished."""
         if self.done():
             return True
+        if not self.built and not self.build():
+            return True
         opts = self.options
         if opts.method == "exact":
             t = time.perf_counter()
@@ -312,6 +403,13 @@ class Solver:
         return self.done()
 
     def cancel(self):
+        """Stop: the iteration at its current step, or, from any thread while
+        build() runs, the links at their next round (the preview stays the result)."""
+        with self._lock:
+            if not self.built:
+                self._stop.set()
+                self.stop_reason = "cancelled"
+                return
         if not self.done():
             self.stop_reason = "cancelled"
             if self.history[-1]["step"] != self.step:
@@ -319,7 +417,12 @@ class Solver:
 
     def result(self, corners: bool = False) -> Result:
         """A consistent snapshot (copies), finished or not. `corners`: also the final
-        gather at the corners (for the final write; previews show element values)."""
+        gather at the corners (for the final write; previews show element values).
+        Before build() has finished (or when it was stopped) that is the preview:
+        it reads only what the preview stage set, so another thread may be
+        building meanwhile."""
+        if not self.built:
+            return self._preview_result()
         st = self.state
         timings = dict(self.timings)
         timings["form_factors"] = self.ff.seconds
@@ -359,6 +462,22 @@ class Solver:
         if self.options.method == "auto":
             stats["auto_choice"] = getattr(st, "auto_choice", None)
         return res
+
+    def _preview_result(self):
+        pv, el = self.preview, self.elements
+        stats = {"elements": el.n, "triangles": int(len(el.input_triangles)),
+                 "element_triangles": int(len(el.tri_vertices)), "steps": 0, "shots": 0, "gathers": 0,
+                 "rays": pv["row"]["rays"], "rows_computed": 0, "rows_cached": 0,
+                 "degenerate_triangles": el.degenerate, "occluder_triangles": pv["occluder_triangles"],
+                 "blind_backs_skipped": self.blind_dropped, "closed": None, "storage": self.storage,
+                 "rows_capped": 0, "seeing_nothing": 0, "preview": pv["row"]["kind"] == "preview"}
+        timings = dict(pv["timings"])
+        timings["total"] = self.elapsed()
+        return Result(radiosity=pv["B"].copy(), elements=el, history=[dict(pv["row"])],
+                      stop_reason=self.stop_reason or "running", timings=timings, stats=stats,
+                      unshot=pv["U"].copy(), ffa=np.zeros(el.n), reference=None,
+                      ambient=None if pv["ambient"] is None else pv["ambient"].copy(),
+                      warnings=list(pv["warnings"]), incident=pv["incident"].copy())
 
     def incident(self):
         """Irradiance H arriving at each element: direct light plus F B.

@@ -22,6 +22,7 @@ from ..bridge.records import record_written
 from . import pipeline
 from .state import MAX_RUNS, Run, mean_estimated, session, set_stats
 
+CANCEL_WAIT = 1.0        # seconds Esc waits for a worker past its last stop check (form factors, element pairs)
 WRITE_EVERY = 0.5        # seconds between live colour writes: writing costs, the eye needs ~2 Hz
 SLICE = 0.1              # seconds of solver work per timer tick: keeps the UI responsive
 
@@ -77,10 +78,15 @@ class LiveBake:
             self.update_stats(self.adaptive_result)
             return
         self._built = self._build_error = None
+        self._preview = None            # the worker's solver once its preview is ready
+        self._preview_written = False
 
         def build():
             try:
-                self._built = pipeline.make_solver(prep)
+                s = pipeline.make_solver(prep, defer=True)
+                self._preview = s
+                s.build()                # False when cancel() stopped it: the preview is its result
+                self._built = s
             except BaseException as e:   # re-raised on the main thread by _adopt_solver
                 self._build_error = e
 
@@ -94,6 +100,15 @@ class LiveBake:
     def _adopt_solver(self, wait=None):
         """Take the worker's solver once it is done (waiting up to `wait` s, None =
         until done); False while it still runs. Its errors surface here."""
+        pv = self._preview
+        if pv is not None and not self._preview_written and pv.preview["row"]["kind"] == "preview":
+            # the links build on: show the preview (Solver.result reads only what
+            # the preview stage set, so the worker may go on meanwhile)
+            self._preview_written = True
+            res = pv.result()
+            self.update_stats(res)
+            self.write(res, final=False)
+            self.last_write = time.perf_counter()
         self._builder.join(wait)
         if self._builder.is_alive():
             return False
@@ -123,10 +138,19 @@ class LiveBake:
         return done
 
     def cancel(self):
-        """Stop at a consistent state: during the form factors that means waiting
-        for them (the solver's first state, direct light only, is the result)."""
+        """Stop at a consistent state. While the worker builds: wait for its
+        preview (elements, BVH, direct light, first bounce: seconds), stop the
+        links at their next round, and give the worker CANCEL_WAIT to notice;
+        a worker still busy past it (form factors, element pairs: no stop
+        check) is left to finish alone, its work dropped. The preview is then
+        the result."""
         if self.building:
-            self._adopt_solver()
+            while self._preview is None and self._builder.is_alive():
+                self._builder.join(0.05)
+            if self._preview is not None:
+                self._preview.cancel()
+            if not self._adopt_solver(wait=CANCEL_WAIT):
+                self.solver = self.prepared.solver = self._preview
         if self.solver is not None:
             self.solver.cancel()
 
@@ -135,8 +159,9 @@ class LiveBake:
         waiting for the form factors (the worker's result is dropped) and without
         the final write; live writes already made stay, recorded, for Clear."""
         self.stop_requested = True
-        if self.solver is not None:
-            self.solver.cancel()
+        for s in (self.solver, getattr(self, "_preview", None)):
+            if s is not None:
+                s.cancel()
 
     def result(self, corners=False):
         return self.adaptive_result if self.solver is None else self.solver.result(corners=corners)
@@ -184,9 +209,9 @@ class LiveBake:
         O(n), no copies."""
         st = getattr(self.scene, "radiosity_stats", None)
         sv = self.solver
-        if sv is not None:
+        if sv is not None and sv.built:
             unshot = float(sv.state.unshot_fraction())
-        else:       # adaptive: the last level's Result is all there is
+        else:       # adaptive, or the preview: the Result is all there is
             unshot = float(res.history[-1]["unshot"]) if res.history else 0.0
         if res is None:
             el = sv.elements
@@ -220,7 +245,8 @@ class LiveBake:
 
     def progress_line(self):
         if self.building:
-            return f"radiosity: computing form factors ({time.perf_counter() - self.t0:.1f} s)"
+            what = "preview shown, computing links" if self._preview_written else "computing form factors"
+            return f"radiosity: {what} ({time.perf_counter() - self.t0:.1f} s)"
         st = self.scene.radiosity_stats
         return (f"radiosity: step {st.steps} ({st.shots} shots, {st.gathers} gathers) "
                 f"unshot {st.unshot:.3e} est. error {st.estimated_error:.3e} at {st.seconds:.1f} s")

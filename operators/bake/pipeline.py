@@ -175,10 +175,11 @@ def prepare(settings: BakeSettings, depsgraph=None, write_only=None, record=None
     return prep
 
 
-def make_solver(prep: Prepared):
+def make_solver(prep: Prepared, defer: bool = False):
     """The solver of a prepared bake: numpy and Embree only, no bpy, so it may run
-    on a worker thread while Blender's UI stays responsive."""
-    return Solver(prep.export.arrays, prep.options)
+    on a worker thread while Blender's UI stays responsive. `defer`: stop after
+    the preview (Solver.build() does the rest)."""
+    return Solver(prep.export.arrays, prep.options, defer=defer)
 
 
 def solve_blocking(prep: Prepared, callback=None):

@@ -98,11 +98,13 @@ def _link_error(tree, p, q, r, ap, aq, spread):
     return np.minimum(np.maximum(to_q, to_p), 1e30)
 
 
-def refine(tree, ff, theta=0.5, tol=5e-4, rays=4, seed=0, max_bytes=None):
+def refine(tree, ff, theta=0.5, tol=5e-4, rays=4, seed=0, max_bytes=None, progress=None):
     """Links for the whole scene. `ff`: the element form factors (FormFactors),
     which also give the ray end points; `tree` carries the exitance estimates
     (Tree.with_estimates); theta, tol and rays as in the module docstring
-    (SolveOptions link_theta, link_tolerance, link_rays). Returns Links."""
+    (SolveOptions link_theta, link_tolerance, link_rays). Returns Links.
+    `progress(stats)`, called once per round with the counts so far: True
+    stops the refinement, which then returns None (nothing is kept)."""
     rng = np.random.default_rng(seed)
     vis = ff.vis
     eps = 1e-7 * ff.el.diagonal
@@ -125,6 +127,8 @@ def refine(tree, ff, theta=0.5, tol=5e-4, rays=4, seed=0, max_bytes=None):
     queue = [(np.zeros(1, np.int64), np.zeros(1, np.int64))]
     stats = {"candidates": 0, "culled": 0, "occluded": 0, "partial_refined": 0, "rays": 0}
     while queue:
+        if progress is not None and progress(stats):
+            return None
         P, Q = queue.pop()
         if len(P) > CHUNK:
             for lo in range(0, len(P), CHUNK):

@@ -5,6 +5,12 @@ throughput A_i F_ij as a float64 vector), the element areas, reflectances and
 initial exitances. Each `next()` performs one step (one row of work) and yields
 its kind. The driver in solve.py decides when to stop.
 
+Storages without cheap rows (`rows.entry_access` False: the hierarchy, whose
+row is a whole product) run *batched*: a session's S shots are one product
+G @ X with X the S shooters' unshot (and an indicator channel for ffa), a
+session's gathers one product G @ U read at the gatherers (State.shoot_many,
+gather_many; docs/solver.md, "Batched sessions").
+
 Bookkeeping (docs/solver.md, "Keeping the interleaving exact"): B radiosity,
 U unshot, K credit. After any
 sequence of shots and gathers the true residual E + P F B - B equals
@@ -61,6 +67,40 @@ class State:
         self.shots += 1
         return F_ji
 
+    def shoot_many(self, idx, amounts=None):
+        """Shoot from every element of `idx` at once, `amounts` (k,3) (default: their U),
+        with one product: what the sequential shots would send, except that a
+        shooter does not re-send, in the same batch, what another just sent it
+        (it stays in its U for a later shot). ffa gains every F_ji, as there."""
+        idx = np.asarray(idx, np.int64)
+        u = self.U[idx].copy() if amounts is None else np.asarray(amounts, float)
+        X = np.zeros((len(self.A), 4))
+        X[idx, :3] = u            # idx distinct (State.shooters)
+        X[idx, 3] = 1.0
+        Y = self.rows.times(X) / self.A[:, None]
+        d = self.rho * Y[:, :3]
+        if self.K.any():
+            s = np.minimum(self.K, d)
+            self.K -= s
+            d -= s
+        self.B += d
+        self.U += d
+        self.U[idx] -= u
+        self.ffa += Y[:, 3]
+        self.shots += len(idx)
+
+    def gather_many(self, rs):
+        """Every element of `rs` gathers what it is still owed, all from the same U
+        (one product): the bookkeeping of `gather`, one gatherer not seeing what
+        another of the batch just took."""
+        rs = np.asarray(rs, np.int64)
+        FU = self.rows.times(self.U)[rs] / self.A[rs, None]
+        g = np.maximum(self.rho[rs] * FU - self.K[rs], 0.0)
+        self.B[rs] += g
+        self.U[rs] += g
+        self.K[rs] += g
+        self.gathers += len(rs)
+
     def gather(self, r):
         """Element r takes the first bounce of all unshot energy it is still owed."""
         F_rj = self.rows.row(r) / self.A[r]
@@ -75,6 +115,20 @@ class State:
         """The element with the most unshot energy among those that take part."""
         return int(np.argmax(np.abs(self.U).sum(1) * self._A_active))
 
+    def shooters(self, count):
+        """The `count` elements with the most unshot energy (as `shooter`), most first;
+        those with none are left out unless nothing has any."""
+        power = np.abs(self.U).sum(1) * self._A_active
+        k = min(count, len(power))
+        top = np.argpartition(-power, k - 1)[:k] if k < len(power) else np.arange(len(power))
+        top = top[np.argsort(-power[top], kind="stable")]
+        return top[power[top] > 0] if power[top[0]] > 0 else top[:1]
+
+    @property
+    def batched(self):
+        """True on storages whose rows cost a product (entry_access False)."""
+        return not getattr(self.rows, "entry_access", True)
+
     def unshot_fraction(self):
         """Unshot energy of the elements that take part / what they emitted."""
         return float((np.abs(self.U) * self._A_active[:, None]).sum()) / self.emitted
@@ -87,13 +141,19 @@ class State:
         return rho * (mean_unshot / (1 - self._mean_rho))
 
 
-def shooting(st: State):
+def shooting(st: State, batch: int = 1):
+    """One shot a step; batched (st.batched), the `batch` largest a product."""
     while True:
+        if st.batched:
+            idx = st.shooters(batch)
+            st.shoot_many(idx)
+            yield ("shot", len(idx))
+            continue
         st.shoot(st.shooter())
         yield "shot"
 
 
-def overshooting(st: State):
+def overshooting(st: State, batch: int = 1):
     """Feda & Purgathofer: shoot the unshot plus an estimate of what is still to come.
 
     The shooter sends U_i + o_i and keeps -o_i as (negative) unshot, so the
@@ -104,6 +164,12 @@ def overshooting(st: State):
     unshot is shot back as it is.
     """
     while True:
+        if st.batched:
+            idx = st.shooters(batch)
+            o = np.clip(st.ambient()[idx], 0.0, np.maximum(st.U[idx], 0.0))
+            st.shoot_many(idx, st.U[idx] + o)
+            yield ("shot", len(idx))
+            continue
         i = st.shooter()
         o = np.clip(st.ambient(i), 0.0, np.maximum(st.U[i], 0.0))
         st.shoot(i, st.U[i] + o)
@@ -116,6 +182,11 @@ def shoot_session(st: State, shots):
     ffa restarts at 0 so that it covers this session only (least_covered).
     """
     st.ffa[:] = 0.0
+    if st.batched:
+        idx = st.shooters(shots)
+        st.shoot_many(idx)
+        yield ("shot", len(idx))
+        return idx
     shooters = []
     for _ in range(shots):
         i = st.shooter()
@@ -143,9 +214,19 @@ def interleaved(st: State, shots_per_session: int, gathers_per_session: int):
     can_gather = (st.rho.sum(1) > 0) & st.active
     while True:
         shooters = yield from shoot_session(st, shots_per_session)
-        for r in least_covered(st, shooters, can_gather, gathers_per_session):
-            st.gather(int(r))
-            yield "gather"
+        yield from gather_session(st, least_covered(st, shooters, can_gather, gathers_per_session))
+
+
+def gather_session(st: State, picks):
+    """The gathers at `picks`: one step each, or batched one product for all."""
+    if st.batched:
+        if len(picks):
+            st.gather_many(picks)
+            yield ("gather", len(picks))
+        return
+    for r in picks:
+        st.gather(int(r))
+        yield "gather"
 
 
 def _log_gain(st, before, floor):
@@ -161,7 +242,8 @@ def auto_balance(st: State, shots_per_session: int, gathers_per_session: int):
     row): the area-weighted rise of log B, i.e. of perceived brightness, the
     quantity p-error measures. The next session's gathers scale by the
     ratio of the two (within x0.5..x2, between 1 and S), so the balance
-    settles where the last gather is worth the last shot.
+    settles where the last gather is worth the last shot. Batched (st.batched)
+    a whole session costs one product, so the gains compared are per session.
     """
     S = max(1, shots_per_session)
     G = max(1, min(gathers_per_session, S))
@@ -171,15 +253,14 @@ def auto_balance(st: State, shots_per_session: int, gathers_per_session: int):
         floor = 1e-3 * (st.B * st.A[:, None]).sum(0) / st.A.sum()
         before = st.B.copy()
         shooters = yield from shoot_session(st, S)
-        shot_gain = _log_gain(st, before, floor) / S
+        per = 1 if st.batched else None      # batched: a session is one product, whatever its size
+        shot_gain = _log_gain(st, before, floor) / (per or S)
         picks = least_covered(st, shooters, can_gather, G)
         if len(picks) == 0:
             continue
         before = st.B.copy()
-        for r in picks:
-            st.gather(int(r))
-            yield "gather"
-        gather_gain = _log_gain(st, before, floor) / len(picks)
+        yield from gather_session(st, picks)
+        gather_gain = _log_gain(st, before, floor) / (per or len(picks))
         ratio = gather_gain / shot_gain if shot_gain > 0 else 2.0
         G = int(np.clip(round(G * np.clip(ratio, 0.5, 2.0)), 1, S))
         st.balance.append((S, len(picks), shot_gain, gather_gain))
@@ -218,9 +299,9 @@ def exact(F, rho, emission):
 
 def make_steps(method, st: State, shots_per_session=100, gathers_per_session=25):
     if method == "shooting":
-        return shooting(st)
+        return shooting(st, shots_per_session)
     if method == "overshooting":
-        return overshooting(st)
+        return overshooting(st, shots_per_session)
     if method == "interleaved":
         return interleaved(st, shots_per_session, gathers_per_session)
     if method == "gathering":
