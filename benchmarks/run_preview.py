@@ -27,6 +27,9 @@ import numpy as np
 from interleaved_radiosity.solver.iterate.error import perror_stats
 from interleaved_radiosity.solver.options import SolveOptions
 from interleaved_radiosity.solver.solve import Solver
+import importlib
+
+solve_module = importlib.import_module("interleaved_radiosity.solver.solve")
 
 from .floor_scene import furnished_floor
 
@@ -58,7 +61,7 @@ def run(arrays, method, tolerance, every, time_limit=np.inf, ref=None):
     trace = [(round(x, 2), perror_stats(B, ref, A)["all"]["mean"]) for x, B in seen]
     reach = {f"{int(100 * q)}%": next((x for x, e in trace if e <= q), None) for q in (0.02, 0.01)}
     rnd = lambda d: {k: round(v, 4) for k, v in d.items()}
-    return {"method": method, "elements": el.n, "preview_s": round(pv.timings["total"], 2),
+    return {"method": method, "warm_start": solve_module.WARM_START, "elements": el.n, "preview_s": round(pv.timings["total"], 2),
             "preview_wall_s": round(wall_preview, 2),
             "preview_stages": {k: round(v, 2) for k, v in pv.timings.items()},
             "preview_vs_converged": rnd(perror_stats(pv.radiosity, ref, A)["all"]),
@@ -78,8 +81,12 @@ def main(argv=None):
     ap.add_argument("--tolerance", type=float, default=1e-5)
     ap.add_argument("--every", type=float, default=1.0, help="seconds between error samples")
     ap.add_argument("--time-limit", type=float, default=np.inf, help="seconds of iteration per method")
+    ap.add_argument("--cold", action="store_true",
+                    help="conjugate gradients from the direct light, not from the preview (solve.WARM_START)")
     ap.add_argument("--json", help="append the rows here")
     a = ap.parse_args(argv)
+    if a.cold:
+        solve_module.WARM_START = False
     floor = furnished_floor(a.size)
     ref = None
     for m in a.methods.split(","):

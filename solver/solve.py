@@ -41,6 +41,8 @@ ROW_SUM_ROUNDING = 1e-6
 HIERARCHY_FROM = 60_000
 # closure test of the hierarchy's rows: every element within this of 1
 HIERARCHY_CLOSED_TOL = 0.03
+# the hierarchy's conjugate gradients start from the preview (benchmarks/README.md)
+WARM_START = True
 
 
 class Solver:
@@ -278,6 +280,9 @@ class Solver:
     def _start_iteration(self):
         opts, el = self.options, self.elements
         self.state = methods.State(self.rows, el.area, el.reflectance, self.initial, active=self.takes_part)
+        if WARM_START and self.storage == "hierarchy" and opts.method in ("gathering", "auto"):
+            # conjugate gradients may start from any guess: the preview's is nearer
+            self.state.B = np.where(el.reflectance > 0, self.preview["B"], self.state.B)
         self.history = []
         self._stride = 1
         self.step = 0
