@@ -371,9 +371,9 @@ def test_form_factors_run_off_the_main_thread(ui_scene, monkeypatch):
     gate = threading.Event()
     real = live.pipeline.make_solver
 
-    def slow(prep):
+    def slow(prep, **kw):
         gate.wait(10)
-        return real(prep)
+        return real(prep, **kw)
 
     monkeypatch.setattr(live.pipeline, "make_solver", slow)
     d = Driver(ui_scene.radiosity.bake_settings())
@@ -478,7 +478,7 @@ def test_cancel_during_form_factors_does_not_wait(ui_scene, monkeypatch):
     import time
     gate = threading.Event()
     real = live.pipeline.make_solver
-    monkeypatch.setattr(live.pipeline, "make_solver", lambda prep: (gate.wait(10), real(prep))[1])
+    monkeypatch.setattr(live.pipeline, "make_solver", lambda prep, **kw: (gate.wait(10), real(prep, **kw))[1])
     d, ctx, timer = _start(ui_scene.radiosity.bake_settings())
     assert d._live.building
     t = time.perf_counter()
@@ -488,6 +488,59 @@ def test_cancel_during_form_factors_does_not_wait(ui_scene, monkeypatch):
     assert any("nothing was written" in m for _, m in d.reports)
     gate.set()
     d._live._builder.join(10)
+
+
+def test_the_preview_is_written_while_the_links_build_and_esc_keeps_it(ui_scene, monkeypatch):
+    """On the hierarchy the worker's preview (first bounce without links) is
+    written live while the links build; Esc stops the links at their next
+    round, promptly, and the preview is the bake's result."""
+    import threading
+    import time
+    from interleaved_radiosity.solver.hierarchy import matrix
+    gate = threading.Event()
+    rounds = []
+    real = matrix.refine
+
+    def held(*a, progress=None, **k):
+        def hook(stats):              # the links hold here (a long build) until Esc stops them
+            rounds.append(1)
+            while not gate.is_set():
+                if progress(stats):
+                    return True
+                time.sleep(0.01)
+            return progress(stats)
+        return real(*a, progress=hook, **k)
+
+    monkeypatch.setattr(matrix, "refine", held)
+    monkeypatch.setattr(live, "SLICE", 0.02)
+    writes = []
+    real_write = live.LiveBake.write
+    monkeypatch.setattr(live.LiveBake, "write",
+                        lambda self, res, final: (writes.append((final, res.stats["steps"], res.history[-1]["kind"])),
+                                                  real_write(self, res, final)))
+    d, ctx, timer = _start(ui_scene.radiosity.bake_settings(storage="hierarchy"))
+    t = time.perf_counter()
+    while not d._live._preview_written:
+        assert d.modal(ctx, timer) == {"RUNNING_MODAL"} and time.perf_counter() - t < 60
+    assert d._live.building and writes == [(False, 0, "preview")]
+    while not rounds:
+        assert d.modal(ctx, timer) == {"RUNNING_MODAL"}
+    assert any(s and "preview shown" in s for s in ctx.workspace.status)
+    d.modal(ctx, types.SimpleNamespace(type="ESC", value="PRESS", timer=None))
+    t = time.perf_counter()
+    assert d.modal(ctx, timer) == {"FINISHED"}
+    assert time.perf_counter() - t < 1.0
+    gate.set()
+    st = ui_scene.radiosity_stats
+    assert st.stop_reason == "cancelled" and st.steps == 0 and st.elements > 0
+    assert writes[-1] == (True, 0, "preview")
+    assert not d._live.solver.built
+    lit = 0
+    for o in meshes():
+        c = attribute(o)[:, :3]
+        assert np.isfinite(c).all() and (c >= 0).all()
+        lit += c.max() > 0
+    assert lit >= len(meshes()) - 1      # the first bounce: all but the ceiling (it cannot see the lamp)
 
 
 def test_modal_error_after_live_writes_does_not_say_nothing_written(ui_scene, monkeypatch):
