@@ -246,3 +246,14 @@ def test_batched_furnace_on_the_hierarchy():
     r = solve(sc, SolveOptions(method="interleaved", tolerance=1e-9, max_steps=10**8, **HIER))
     assert r.stats["closed"] and r.converged
     assert np.allclose(r.radiosity, r.elements.emission / (1 - rho), rtol=1e-6)
+
+
+def test_the_compiled_selection_casts_the_numpy_rays(box):
+    """numba's one-pass selection and the numpy chunks: the same clusters, the
+    same draws, the same first bounce (RADIOSITY_NO_JIT runs the numpy one)."""
+    from interleaved_radiosity.solver.transport import first_bounce, kernels
+    assert (first_bounce._select_compiled is not None) == kernels.AVAILABLE   # else compiled=True is numpy
+    _, s, _, _ = box
+    a = emitter_bounce(s.elements, s.visibility, compiled=False)
+    b = emitter_bounce(s.elements, s.visibility, compiled=True)
+    assert np.allclose(a, b, rtol=1e-9, atol=1e-12 * np.abs(a).max())

@@ -23,13 +23,15 @@ estimated in a time that grows with the elements, not their pairs.
   probability, so the estimate is unbiased and its noise is only that of
   the far clusters' visibility.
 
-Cost at n receivers and C clusters: n C kernel terms (numpy, chunked) and
+Cost at n receivers and C clusters: n C kernel terms (one compiled pass with
+numba, `_select_pass`; numpy in chunks otherwise, the same draws) and
 n (TOP + SAMPLES) rays.
 """
 from __future__ import annotations
 
 import numpy as np
 
+from . import kernels
 from .analytic import point_triangles_factor
 
 MAX_CLUSTERS = 256      # emitter clusters of the far field
@@ -37,7 +39,7 @@ NEAR = 2.0              # receivers within this many cluster radii take the memb
 NEAR_ELEMENT = 2.0      # ... and within this many of a member's diameters, its exact unoccluded factor
 TOP = 4                 # the strongest clusters of each receiver: one ray each
 SAMPLES = 4             # rays shared by the rest, drawn by what they send
-CHUNK = 2048            # receivers per vectorised chunk
+CHUNK = 4096            # receivers per chunk (its 32k rays are traced on both ray threads)
 
 
 def emitter_clusters(el, emit):
@@ -68,11 +70,12 @@ def _kernel(x, nx, c, nc, area):
     return np.where((ci > 0) & (cc > 0), ci * cc / (np.pi * d2 + area[None, :]), 0.0), d2
 
 
-def emitter_bounce(el, vis, receive=None, seed=0):
+def emitter_bounce(el, vis, receive=None, seed=0, compiled=True):
     """(n,3) irradiance from the emitting elements (E > 0) at every element.
 
     `receive` (n,) bool: the elements to compute (default: those with some
     reflectance; the rest get 0). `vis`: geometry.visibility.Visibility.
+    `compiled`: the numba selection when numba imports (False: numpy).
     """
     n = el.n
     H = np.zeros((n, 3))
@@ -108,46 +111,38 @@ def emitter_bounce(el, vis, receive=None, seed=0):
         return members[np.clip(j, start[c], start[c + 1] - 1)]
 
     top = min(TOP, C)
+    near_r2 = (NEAR * radius) ** 2
+    # every draw's uniform up front, one per slot: the compiled and numpy
+    # selections then cast the same rays
+    u_top = rng.random((len(rec), top))
+    u_samp = (np.arange(SAMPLES)[None, :] + rng.random((len(rec), SAMPLES))) / SAMPLES
+    u_mem = rng.random((len(rec), SAMPLES))
+    select = _select_compiled if (compiled and kernels.AVAILABLE) else _select
     for lo in range(0, len(rec), CHUNK):
         r = rec[lo:lo + CHUNK]
         m = len(r)
         x, nx = el.centroid[r], el.normal[r]
-        k, d2 = _kernel(x, nx, centre, nrm, area)                     # (m,C)
-        near = d2 < (NEAR * radius[None, :]) ** 2
-        k[near] = 0.0
-        w = k * Ps[None, :]
-        # ---- the strongest clusters: one ray each
-        best = np.argpartition(-w, top - 1, axis=1)[:, :top] if top < C else np.tile(np.arange(C), (m, 1))
-        wb = np.take_along_axis(w, best, 1)
-        rows = np.repeat(np.arange(m), best.shape[1])
-        cb = best.reshape(-1)
-        live = wb.reshape(-1) > 0
-        v = np.zeros(len(cb))
-        if live.any():
-            j = draw_member(cb[live], rng.random(int(live.sum())))
-            v[live] = vis.visible(x[rows[live]], nx[rows[live]], el.centroid[j], el.normal[j])
-        contrib = (k[rows, cb] * v)[:, None] * P[cb]
+        ct, kt, cs, rest, near = select(x, nx, centre, nrm, area, Ps, near_r2, top, u_samp[lo:lo + m])
         Hc = np.zeros((m, 3))
-        np.add.at(Hc, rows, contrib)
+        # ---- the strongest clusters: one ray each
+        rows = np.repeat(np.arange(m), top)
+        cb, kb = ct.reshape(-1), kt.reshape(-1)
+        live = (cb >= 0) & (kb > 0)
+        if live.any():
+            j = draw_member(cb[live], u_top[lo:lo + m].reshape(-1)[live])
+            v = vis.visible(x[rows[live]], nx[rows[live]], el.centroid[j], el.normal[j])
+            np.add.at(Hc, rows[live], (kb[live] * v)[:, None] * P[cb[live]])
         # ---- the rest: SAMPLES stratified draws by what they send
-        np.put_along_axis(w, best, 0.0, 1)
-        rest = w.sum(1)
-        if C > top and rest.any():
-            cw = np.cumsum(w, 1) / np.maximum(rest, 1e-300)[:, None]      # each row's CDF, 0..1
-            u = (np.arange(SAMPLES)[None, :] + rng.random((m, SAMPLES))) / SAMPLES
-            pick = np.minimum(_rowwise_search(cw, u), C - 1)
-            rows = np.repeat(np.arange(m), SAMPLES)
-            cs = pick.reshape(-1)
-            ws = w[rows, cs]
-            live = (ws > 0) & (rest[rows] > 0)
-            v = np.zeros(len(cs))
-            if live.any():
-                j = draw_member(cs[live], rng.random(int(live.sum())))
-                v[live] = vis.visible(x[rows[live]], nx[rows[live]], el.centroid[j], el.normal[j])
+        rows = np.repeat(np.arange(m), SAMPLES)
+        cs = cs.reshape(-1)
+        live = cs >= 0
+        if live.any():
+            j = draw_member(cs[live], u_mem[lo:lo + m].reshape(-1)[live])
+            v = vis.visible(x[rows[live]], nx[rows[live]], el.centroid[j], el.normal[j])
             # w / p with p = w / rest: each sample stands for rest / SAMPLES of what is sent,
             # split among the channels as its cluster's power is
-            share = np.where(live, v * rest[rows] / SAMPLES / np.maximum(Ps[cs], 1e-300), 0.0)
-            np.add.at(Hc, rows, share[:, None] * P[cs])
+            share = v * rest[rows[live]] / SAMPLES / np.maximum(Ps[cs[live]], 1e-300)
+            np.add.at(Hc, rows[live], share[:, None] * P[cs[live]])
         H[r] = Hc
         # ---- near clusters member by member (no rays)
         a, c = np.nonzero(near)
@@ -162,6 +157,108 @@ def emitter_bounce(el, vis, receive=None, seed=0):
             np.add.at(Hn, ia, kk[:, None] * el.emission[j])
             H[r] += Hn
     return H
+
+
+def _select(x, nx, centre, nrm, area, Ps, near_r2, top, u):
+    """Per receiver (x, nx: (m,3)): its `top` strongest far clusters (ids, -1 for
+    none, and their kernel), SAMPLES clusters of the rest drawn by what they
+    send with the stratified uniforms u (m,SAMPLES) (-1: none), what the rest
+    send in all (m,), and the near clusters (m,C) bool. numpy; _select_compiled
+    is the same in one compiled pass."""
+    m, C = len(x), len(centre)
+    k, d2 = _kernel(x, nx, centre, nrm, area)                     # (m,C)
+    near = d2 < near_r2[None, :]
+    k[near] = 0.0
+    w = k * Ps[None, :]
+    best = np.argpartition(-w, top - 1, axis=1)[:, :top] if top < C else np.tile(np.arange(C), (m, 1))
+    kt = np.take_along_axis(k, best, 1)
+    ct = np.where(kt > 0, best, -1)
+    np.put_along_axis(w, best, 0.0, 1)
+    rest = w.sum(1)
+    cs = np.full((m, SAMPLES), -1, np.int64)
+    ok = rest > 0
+    if C > top and ok.any():
+        cw = np.cumsum(w[ok], 1) / rest[ok][:, None]                    # each row's CDF, 0..1
+        pick = np.minimum(_rowwise_search(cw, u[ok]), C - 1)
+        cs[ok] = np.where(np.take_along_axis(w[ok], pick, 1) > 0, pick, -1)
+    return ct, kt, cs, rest, near
+
+
+if kernels.AVAILABLE:
+    from numba import njit
+
+    @njit(nogil=True, cache=True)
+    def _select_pass(x, nx, centre, nrm, area, Ps, near_r2, top, u, ct, kt, cs, rest, near):
+        m, C = x.shape[0], centre.shape[0]
+        S = u.shape[1]
+        w = np.empty(C)
+        for i in range(m):
+            for t in range(top):
+                ct[i, t] = -1
+                kt[i, t] = 0.0
+            total = 0.0
+            for c in range(C):
+                rx = centre[c, 0] - x[i, 0]
+                ry = centre[c, 1] - x[i, 1]
+                rz = centre[c, 2] - x[i, 2]
+                d2 = rx * rx + ry * ry + rz * rz
+                w[c] = 0.0
+                if d2 < near_r2[c]:
+                    near[i, c] = True
+                    continue
+                inv = 1.0 / np.sqrt(max(d2, 1e-300))
+                ci = (rx * nx[i, 0] + ry * nx[i, 1] + rz * nx[i, 2]) * inv
+                cc = -(rx * nrm[c, 0] + ry * nrm[c, 1] + rz * nrm[c, 2]) * inv
+                if ci > 0 and cc > 0:
+                    k = ci * cc / (np.pi * d2 + area[c])
+                    wc = k * Ps[c]
+                    w[c] = wc
+                    total += wc
+                    # keep the `top` largest, largest first (insertion)
+                    if wc > 0 and (ct[i, top - 1] < 0 or wc > kt[i, top - 1] * Ps[ct[i, top - 1]]):
+                        t = top - 1
+                        while t > 0 and (ct[i, t - 1] < 0 or wc > kt[i, t - 1] * Ps[ct[i, t - 1]]):
+                            ct[i, t] = ct[i, t - 1]
+                            kt[i, t] = kt[i, t - 1]
+                            t -= 1
+                        ct[i, t] = c
+                        kt[i, t] = k
+            for t in range(top):
+                if ct[i, t] >= 0:
+                    total -= w[ct[i, t]]
+                    w[ct[i, t]] = 0.0
+            r = 0.0
+            for c in range(C):
+                r += w[c]
+            rest[i] = r
+            for s in range(S):
+                cs[i, s] = -1
+            if r <= 0 or C <= top:
+                continue
+            acc, c = 0.0, 0
+            for s in range(S):
+                target = u[i, s] * r
+                while c < C - 1 and acc + w[c] <= target:
+                    acc += w[c]
+                    c += 1
+                if w[c] > 0:
+                    cs[i, s] = c
+
+    def _select_compiled(x, nx, centre, nrm, area, Ps, near_r2, top, u):
+        m, C = len(x), len(centre)
+        ct = np.empty((m, top), np.int64)
+        kt = np.empty((m, top))
+        cs = np.empty((m, SAMPLES), np.int64)
+        rest = np.empty(m)
+        near = np.zeros((m, C), np.bool_)
+        _select_pass(np.ascontiguousarray(x, np.float64), np.ascontiguousarray(nx, np.float64),
+                     np.ascontiguousarray(centre, np.float64), np.ascontiguousarray(nrm, np.float64),
+                     np.ascontiguousarray(area, np.float64), np.ascontiguousarray(Ps, np.float64),
+                     np.ascontiguousarray(near_r2, np.float64), top,
+                     np.ascontiguousarray(u, np.float64), ct, kt, cs, rest, near)
+        return ct, kt, cs, rest, near
+else:
+    _select_compiled = None
 
 
 def _near_factors(el, x, nx, j):
