@@ -68,6 +68,9 @@ def run(arrays, method, tolerance, every, time_limit=np.inf, ref=None):
             "first_bounce_vs_converged": rnd(perror_stats(first, ref, A)["all"]),
             "final_vs_converged": rnd(perror_stats(r.radiosity, ref, A)["all"]),
             "preview_vs_first_bounce": rnd(perror_stats(pv.radiosity, first, A)["all"]),
+            # reflected power (B - E, area-weighted, all channels) of the preview over the reference's
+            "preview_power_ratio": round(float((A[:, None] * (pv.radiosity - el.emission)).sum()
+                                               / (A[:, None] * (ref - el.emission)).sum()), 4),
             "built_wall_s": round(wall_built, 2), "converged_wall_s": round(total, 2),
             "stop": r.stop_reason, "steps": r.stats["steps"], "shots": r.stats["shots"],
             "gathers": r.stats["gathers"], "reach_wall_s": reach, "trace": trace[:: max(1, len(trace) // 12)],
