@@ -76,9 +76,19 @@ def main(argv=None):
     ap.add_argument("--tolerance", type=float, default=1e-5)
     ap.add_argument("--every", type=float, default=1.0, help="seconds between error samples")
     ap.add_argument("--time-limit", type=float, default=np.inf, help="seconds of iteration per method (not the first)")
+    ap.add_argument("--preview-only", type=int, default=0, metavar="K",
+                    help="only the preview, K times in this process (seconds per stage, then the medians)")
     ap.add_argument("--json", help="append the rows here")
     a = ap.parse_args(argv)
     floor = furnished_floor(a.size)
+    if a.preview_only:
+        runs = []
+        for _ in range(a.preview_only):
+            pv = Solver(floor.arrays, SolveOptions(storage="hierarchy", corner_gather=False), defer=True).result()
+            runs.append({k: round(v, 2) for k, v in pv.timings.items()})
+            print(json.dumps(runs[-1]), flush=True)
+        print(json.dumps({"median": {k: float(np.median([r[k] for r in runs])) for k in runs[0]}}))
+        return
     t = time.perf_counter()
     s = Solver(floor.arrays, SolveOptions(storage="hierarchy", corner_gather=False, tolerance=a.tolerance,
                                           max_steps=10**9), defer=True)
