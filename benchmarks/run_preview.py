@@ -25,6 +25,7 @@ import time
 
 import numpy as np
 
+from interleaved_radiosity.solver.iterate import methods
 from interleaved_radiosity.solver.iterate.error import perror_stats
 from interleaved_radiosity.solver.options import SolveOptions
 from interleaved_radiosity.solver.solve import Solver
@@ -94,6 +95,9 @@ def main(argv=None):
                                           max_steps=10**9), defer=True)
     wall_preview = time.perf_counter() - t
     pv = s.result()
+    st = methods.State(None, s.elements.area, s.elements.reflectance, s.initial)
+    st.U = pv.unshot
+    ambient = st.ambient()
     s.build()
     wall_built = time.perf_counter() - t
     el = s.elements
@@ -115,6 +119,8 @@ def main(argv=None):
             # reflected power (B - E, area-weighted, all channels) of the preview over the reference's
             "preview_power_ratio": round(float((A[:, None] * (pv.radiosity - el.emission)).sum()
                                                / (A[:, None] * (ref - el.emission)).sum()), 4),
+            # Cohen's ambient term on the preview's unshot (what ambient=True would display)
+            "preview_ambient_vs_reference": rnd(perror_stats(pv.radiosity + ambient, ref, A)["all"]),
             "built_wall_s": round(wall_built, 2), "links_s": round(s.timings["links"], 2),
             "peak_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)}
     out = {**head, "methods": rows}
