@@ -161,11 +161,13 @@ def _classify(tree, P, Q, leaf, planar, eps, theta, tol):
     return code, reason, moves
 
 
-def refine(tree, ff, theta=0.5, tol=5e-4, rays=4, seed=0, max_bytes=None):
+def refine(tree, ff, theta=0.5, tol=5e-4, rays=4, seed=0, max_bytes=None, progress=None):
     """Links for the whole scene. `ff`: the element form factors (FormFactors),
     which also give the ray end points; `tree` carries the exitance estimates
     (Tree.with_estimates); theta, tol and rays as in the module docstring
-    (SolveOptions link_theta, link_tolerance, link_rays). Returns Links."""
+    (SolveOptions link_theta, link_tolerance, link_rays). Returns Links.
+    `progress(stats)`, called once per round with the counts so far: True
+    stops the refinement, which then returns None (nothing is kept)."""
     vis = ff.vis
     eps = 1e-7 * ff.el.diagonal
     leaf = tree.child[:, 0] < 0
@@ -203,6 +205,8 @@ def refine(tree, ff, theta=0.5, tol=5e-4, rays=4, seed=0, max_bytes=None):
              "rays_shafts": 0, "rays_shafts_confirm": 0, "rays_links": 0, "rays_links_again": 0,
              "rays_links_confirm": 0}
     while queue:
+        if progress is not None and progress(stats):
+            return None
         P, Q = queue.pop()
         if len(P) > CHUNK:
             for lo in range(0, len(P), CHUNK):
