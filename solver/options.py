@@ -8,6 +8,7 @@ import numpy as np
 
 METHODS = ("interleaved", "auto", "shooting", "overshooting", "gathering", "exact")
 STORAGES = ("auto", "matrix", "hierarchy")
+REFERENCE_KINDS = ("auto", "exact", "hierarchy")
 
 
 @dataclass
@@ -25,7 +26,12 @@ class SolveOptions:
                                         # ~55,000), else rows on demand in an LRU cache
     memory_budget_mb: float = 8192.0    # refuse work (exact solve) that needs more than this
     closure_correction: bool = True     # closed rooms: rows of F sum to exactly 1 (closure.py)
-    reference: bool = False             # also compute the exact solution and p-error
+    reference: bool = False             # also compute a reference solution and p-error against it
+    reference_kind: str = "auto"        # "exact": the dense direct solve (refused over memory_budget_mb);
+                                        # "hierarchy": the hierarchy with link_tolerance / reference_link_factor,
+                                        # converged tight; "auto": exact where it fits and the bake's storage
+                                        # is the matrix, else the tight hierarchy
+    reference_link_factor: float = 10.0  # the tight hierarchy's link_tolerance is the bake's divided by this
     ambient: bool = False               # add Cohen's ambient term to the displayed result
     corner_gather: bool = True          # final gather: each corner at its own point (transport/corners.py)
     skip_blind_backs: bool = True       # back elements that see nothing get no work (geometry/blind.py)
@@ -49,6 +55,10 @@ class SolveOptions:
             raise ValueError(f"max_steps must be a non-negative integer, got {self.max_steps}")
         if self.storage not in STORAGES:
             raise ValueError(f"unknown storage {self.storage!r}; choose one of {', '.join(STORAGES)}")
+        if self.reference_kind not in REFERENCE_KINDS:
+            raise ValueError(f"unknown reference_kind {self.reference_kind!r}; choose one of {', '.join(REFERENCE_KINDS)}")
+        if not (self.reference_link_factor >= 1):
+            raise ValueError(f"reference_link_factor must be >= 1, got {self.reference_link_factor}")
         if not (0 < self.link_theta < 1):
             raise ValueError(f"link_theta must be in (0, 1), got {self.link_theta}")
         if not (self.link_tolerance > 0):

@@ -20,6 +20,7 @@ from .geometry.visibility import Visibility
 from .hierarchy import matrix as hierarchy
 from .iterate import methods
 from .iterate.error import floors, perror_stats
+from . import reference
 from .options import Progress, Result, SolveOptions
 from .scene import SceneArrays, SceneError
 from .transport.closure import CLOSED_TOL, is_closed, takes_part
@@ -174,15 +175,22 @@ class Solver:
             self._row_sum_max = float(min(sums.max(), 1.0 + ROW_SUM_ROUNDING))
 
     def _reference(self):
-        """The exact solution of the same discrete system, timed apart from the bake."""
+        """The reference solution, timed apart from the bake: the exact solve of the
+        same discrete system where it fits, else the tight hierarchy (reference.py)."""
         self._pause()
         t = time.perf_counter()
-        if isinstance(self.rows, DenseMatrix):
-            G = self.rows.G
-        else:  # rows computed afresh, outside the timed bake and its cache
-            G = FormFactors(self.elements, self.visibility, cache_memory_mb=0).dense()
-        ref = self._exact(G)
-        self.timings["reference"] = time.perf_counter() - t
+        kind = reference.choose_kind(self.options, self.elements.n, self.storage)
+        if kind == "hierarchy":
+            ref, self.reference_info = reference.tight_hierarchy(self.elements, self.visibility, self.initial,
+                                                                 self.options)
+        else:
+            if isinstance(self.rows, DenseMatrix):
+                G = self.rows.G
+            else:  # rows computed afresh, outside the timed bake and its cache
+                G = FormFactors(self.elements, self.visibility, cache_memory_mb=0).dense()
+            ref = self._exact(G)
+            self.reference_info = {"kind": "exact"}
+        self.timings["reference"] = self.reference_info["seconds"] = time.perf_counter() - t
         self._resume()
         return ref
 
@@ -232,13 +240,20 @@ class Solver:
 
     # --------------------------------------------------------------- exact
     def _check_exact_size(self):
-        n = self.elements.n
-        need_mb = 3 * 8 * n * n / 2**20   # G, F and the LU copy, float64
-        if need_mb > self.options.memory_budget_mb:
-            raise SceneError(f"the exact solve of {n} elements needs about {need_mb:,.3g} MB "
+        """Refuse an exact solve over the memory budget: the exact method, or a
+        reference that must be exact (reference_kind "exact"). A reference of
+        kind "auto" falls back to the tight hierarchy instead (reference.py)."""
+        n, opts = self.elements.n, self.options
+        need_mb = reference.exact_need_mb(n)
+        must = opts.method == "exact" or (opts.reference and opts.reference_kind == "exact")
+        if must and need_mb > opts.memory_budget_mb:
+            what = "the exact solve" if opts.method == "exact" else "the exact reference"
+            fix = ("another Method with Reference off" if opts.method == "exact"
+                   else "reference_kind 'auto' (the tight hierarchy)")
+            raise SceneError(f"{what} of {n} elements needs about {need_mb:,.3g} MB "
                              f"(three dense {n} x {n} float64 matrices), over the memory budget "
-                             f"of {self.options.memory_budget_mb:,.3g} MB: use a larger Max Element "
-                             "Size, a larger budget, or another Method with Reference off")
+                             f"of {opts.memory_budget_mb:,.3g} MB: use a larger Max Element "
+                             f"Size, a larger budget, or {fix}")
 
     def _exact(self, G):
         F = G / self.elements.area[:, None]
@@ -253,6 +268,7 @@ class Solver:
         if self.reference is not None:
             self._pause()
             entry["perror"] = perror_stats(st.B, self.reference, self.elements.area)
+            entry["reference"] = self.reference_info["kind"]
             self._resume()
         self.history.append(entry)
         if len(self.history) > self.options.history_limit:
@@ -355,6 +371,8 @@ class Solver:
         if self.storage == "hierarchy":
             stats["links"] = dict(self.rows.links.stats, bytes=self.rows.nbytes, nodes=self.rows.tree.n_nodes)
         stats["rows_capped"] = self.rows_capped
+        if self.reference is not None:
+            stats["reference"] = dict(self.reference_info)
         stats["seeing_nothing"] = 0 if self.takes_part is None else int((~self.takes_part).sum())
         if self.options.method == "auto":
             stats["auto_choice"] = getattr(st, "auto_choice", None)

@@ -1,0 +1,115 @@
+"""The reference a bake's p-error is measured against: which kind, and the tight hierarchy.
+
+Two kinds (SolveOptions.reference_kind):
+
+- "exact": the dense direct solve of the bake's own discrete system (three
+  n x n float64 matrices; refused over the memory budget);
+- "hierarchy": for scenes where that does not fit, or whose bake used the
+  hierarchy, a run of the same hierarchical solver on the same elements with
+  a much tighter refinement threshold (link_tolerance divided by
+  reference_link_factor) iterated far past the bake's tolerance. It is not
+  exact: its distance from the exact solve shrinks with the threshold
+  (benchmarks/README.md, "The tight reference"), so p-errors below that
+  distance do not mean anything.
+
+"auto" takes the exact solve where it fits and the bake's storage is the
+matrix, and the tight hierarchy otherwise.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+
+import numpy as np
+
+from .hierarchy import matrix as hierarchy
+from .iterate import methods
+from .iterate.sweeps import conjugate_gradients
+from .options import SolveOptions
+from .scene import SceneError
+from .transport.closure import is_closed, takes_part
+from .transport.formfactor import FormFactors
+
+# the tight hierarchy iterates until the change of a step is this share of the emitted energy
+REFERENCE_UNSHOT = 1e-7
+REFERENCE_MAX_ITERATIONS = 2000
+# closure test of the hierarchy's rows (as the bake's: solve.py HIERARCHY_CLOSED_TOL)
+CLOSED_TOL = 0.03
+
+
+def exact_need_mb(n: int) -> float:
+    """Memory of the exact solve: G, F and the LU copy, float64."""
+    return 3 * 8 * n * n / 2**20
+
+
+def choose_kind(options: SolveOptions, n: int, storage: str) -> str:
+    """"exact" or "hierarchy" for a bake of `n` elements whose rows were `storage`."""
+    if options.reference_kind != "auto":
+        return options.reference_kind
+    fits = exact_need_mb(n) <= options.memory_budget_mb
+    return "exact" if fits and storage != "hierarchy" else "hierarchy"
+
+
+def tight_tolerance(options: SolveOptions) -> float:
+    return options.link_tolerance / options.reference_link_factor
+
+
+def tight_options(options: SolveOptions) -> SolveOptions:
+    """The options of a whole Solver run that is the tight reference (the panel's
+    Compute Reference runs one): the hierarchy at the tight threshold, conjugate
+    gradients to REFERENCE_UNSHOT, no limits, no reference of its own."""
+    return dataclasses.replace(
+        options, storage="hierarchy", link_tolerance=tight_tolerance(options), method="gathering",
+        tolerance=REFERENCE_UNSHOT, max_steps=REFERENCE_MAX_ITERATIONS, time_limit=math.inf,
+        reference=False, corner_gather=False, ambient=False).validate()
+
+
+def _close_or_cap(rows, area, closure_correction):
+    """As the bake treats its rows (solve.py _close_or_cap): closed rooms made to
+    sum to 1, rows over 1 otherwise scaled down. Returns the elements taking part."""
+    sums = rows.row_sums(area)
+    active = takes_part(sums)
+    if closure_correction and is_closed(sums, tol=CLOSED_TOL):
+        rows.normalise_closed(area, active=active)
+    elif (sums > 1.0).any():
+        rows.scale_symmetric(np.where(sums > 1.0, 1.0 / np.maximum(sums, 1.0), 1.0))
+    return active
+
+
+def tight_hierarchy(elements, visibility, initial, options: SolveOptions):
+    """(B, info): the tight-hierarchy reference of the bake's elements.
+
+    Its own form-factor object (no cache) and links; the rays it traces are
+    not counted in the bake's statistics. `info`: kind, link_tolerance,
+    links and their bytes, iterations, the last step's change (unshot) and
+    seconds."""
+    t = time.perf_counter()
+    rays_before = visibility.rays_cast
+    tol = tight_tolerance(options)
+    try:
+        ff = FormFactors(elements, visibility, cache_memory_mb=0)
+        rows = hierarchy.build(elements, ff, initial, theta=options.link_theta, tol=tol, rays=options.link_rays,
+                               max_bytes=options.memory_budget_mb * 2**20)
+        t_links = time.perf_counter() - t
+        active = _close_or_cap(rows, elements.area, options.closure_correction)
+        st = methods.State(rows, elements.area, elements.reflectance, initial, active=active)
+        steps = conjugate_gradients(st, rows.times)
+        iterations = 0
+        while st.unshot_fraction() > REFERENCE_UNSHOT and iterations < REFERENCE_MAX_ITERATIONS:
+            next(steps)
+            iterations += 1
+    except SceneError as e:
+        n, budget = elements.n, options.memory_budget_mb
+        raise SceneError(f"no reference fits the memory budget of {budget:,.3g} MB: the exact solve of {n} elements "
+                         f"needs about {exact_need_mb(n):,.3g} MB, and the tight hierarchy (link tolerance "
+                         f"{tol:.3g}): {e}") from e
+    finally:
+        visibility.rays_cast = rays_before
+    links = rows.links.stats
+    info = {"kind": "hierarchy", "link_tolerance": tol, "factor": options.reference_link_factor,
+            "cluster_links": int(links["cluster_links"]), "element_links": int(links["element_links"]),
+            "bytes": int(rows.nbytes), "iterations": iterations, "unshot": st.unshot_fraction(),
+            "converged": st.unshot_fraction() <= REFERENCE_UNSHOT,
+            "links_seconds": t_links, "seconds": time.perf_counter() - t}
+    return st.B.copy(), info
