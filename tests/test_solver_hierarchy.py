@@ -165,8 +165,9 @@ def test_furnace(rho):
 
 def test_agrees_with_the_dense_exact_solve(cornell):
     sc, s, _ = cornell
-    r = solve(sc, SolveOptions(storage="hierarchy", reference=True, tolerance=1e-7, corner_gather=False))
-    assert r.stats["storage"] == "hierarchy"
+    r = solve(sc, SolveOptions(storage="hierarchy", reference=True, reference_kind="exact", tolerance=1e-7,
+                               corner_gather=False))
+    assert r.stats["storage"] == "hierarchy" and r.stats["reference"]["kind"] == "exact"
     assert r.perror["all"]["mean"] < 0.01, r.perror["all"]
 
 
@@ -178,7 +179,8 @@ def test_floor_under_a_block_stays_dark(cornell):
     inside = apart.partly_inside(el, s.visibility)
     under = inside & (el.normal[:, 2] > 0.9) & (el.centroid[:, 2] < 1e-6)
     assert under.sum() >= 4
-    r = solve(sc, SolveOptions(storage="hierarchy", reference=True, tolerance=1e-7, corner_gather=False))
+    r = solve(sc, SolveOptions(storage="hierarchy", reference=True, reference_kind="exact", tolerance=1e-7,
+                               corner_gather=False))
     lit = r.reference[~under & (el.normal[:, 2] > 0.9)].mean()
     dark = under & (r.reference.max(1) < 0.005 * lit)         # wholly under a block
     assert dark.sum() >= 4
