@@ -93,7 +93,8 @@ def _add_solver_args(p, reference_default=False):
                    help="adaptive element budget")
     g.add_argument("--memory-budget", dest="memory_budget_mb", type=_positive_float,
                    default=d.memory_budget_mb, metavar="MB",
-                   help="refuse an exact solve or --reference that needs more memory than this")
+                   help="refuse an exact solve that needs more memory than this (--reference then "
+                        "falls back to the tight hierarchy)")
     g.add_argument("--receivers", type=str.upper, choices=("ALL", "SELECTED"), default=d.receivers,
                    help="SELECTED: only objects selected in the file get light; the rest cast shadows")
     g.add_argument("--two-sided", type=str.upper, choices=("AUTO", "ALWAYS", "NEVER"), default=d.two_sided,
@@ -106,10 +107,11 @@ def _add_solver_args(p, reference_default=False):
                    help="write element-level copies into the 'Radiosity Bake' collection")
     if reference_default:
         g.add_argument("--no-reference", dest="reference", action="store_false",
-                       help="skip the exact solution (no p-error history)")
+                       help="skip the reference solution (no p-error history)")
     else:
         g.add_argument("--reference", action="store_true",
-                       help="also solve exactly; history entries carry the p-error")
+                       help="also compute a reference (the exact solve where it fits, else the hierarchy "
+                            "at a tenfold tighter link tolerance); history entries carry the p-error")
     g.add_argument("--report", metavar="REPORT.json", help="write a JSON report")
 
 
@@ -183,7 +185,9 @@ def _summary(report, out=None):
     out = sys.stdout if out is None else out       # the stream at call time (captured in tests)
     sc, r, t = report["scene"], report["result"], report["timings"]
     err = r.get("perror")
-    err_s = f"final p-error mean {err['all']['mean']:.3e}" if err else "final p-error n/a (no --reference)"
+    kind = ((r.get("stats") or {}).get("reference") or {}).get("kind")
+    err_s = (f"final p-error mean {err['all']['mean']:.3e} (against the {'tight hierarchy' if kind == 'hierarchy' else 'exact solve'})"
+             if err else "final p-error n/a (no --reference)")
     unshot = r.get("final_unshot")
     tol = r.get("tolerance")
     tol_s = "" if tol is None else f" of tolerance {tol:.0e}"

@@ -101,9 +101,9 @@ def tight_hierarchy(elements, visibility, initial, options: SolveOptions):
             iterations += 1
     except SceneError as e:
         n, budget = elements.n, options.memory_budget_mb
-        raise SceneError(f"no reference fits the memory budget of {budget:,.3g} MB: the exact solve of {n} elements "
-                         f"needs about {exact_need_mb(n):,.3g} MB, and the tight hierarchy (link tolerance "
-                         f"{tol:.3g}): {e}") from e
+        raise SceneError(f"no reference fits: the exact solve of {n} elements needs about {exact_need_mb(n):,.3g} MB "
+                         f"and the tight hierarchy (link tolerance {tol:.3g}) stopped ({e}), with a memory "
+                         f"budget of {budget:,.3g} MB: use a larger Max Element Size or a larger budget") from e
     finally:
         visibility.rays_cast = rays_before
     links = rows.links.stats

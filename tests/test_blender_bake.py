@@ -207,6 +207,7 @@ def test_cli_bake(cornell_blend, tmp_path):
     r = run_cli("bake", cornell_blend, "--out", out, "--report", rep, "--reference", *FAST)
     assert r.returncode == 0, r.stderr
     assert "elements" in r.stdout and "solver: full matrix" in r.stdout
+    assert "(against the exact solve)" in r.stdout
     assert sorted(os.listdir(tmp_path)) == ["baked.blend", "report.json"]
     data = json.loads(rep.read_text())
     assert {"scene", "settings", "timings", "history", "result"} <= set(data)
@@ -214,6 +215,7 @@ def test_cli_bake(cornell_blend, tmp_path):
     assert {"export", "bvh", "form_factors", "iterations", "writeback", "total"} <= set(data["timings"])
     h = data["history"]
     assert h and all({"step", "kind", "seconds", "unshot", "perror"} <= set(e) for e in h)
+    assert all(e["reference"] == "exact" for e in h) and data["result"]["stats"]["reference"]["kind"] == "exact"
     secs = [e["seconds"] for e in h]
     assert secs == sorted(secs) and secs[0] >= data["timings"]["export"]
     assert data["settings"]["reference"] is True
@@ -223,14 +225,18 @@ def test_cli_bake(cornell_blend, tmp_path):
 
 def test_cli_bake_with_the_hierarchy(cornell_blend, tmp_path):
     out, rep = tmp_path / "h.blend", tmp_path / "h.json"
-    r = run_cli("bake", cornell_blend, "--out", out, "--report", rep, "--storage", "hierarchy", *FAST)
+    r = run_cli("bake", cornell_blend, "--out", out, "--report", rep, "--storage", "hierarchy", "--reference", *FAST)
     assert r.returncode == 0, r.stderr
     assert "solver: hierarchy (" in r.stdout and "cluster links" in r.stdout
+    assert "(against the tight hierarchy)" in r.stdout
     data = json.loads(rep.read_text())
     assert data["settings"]["storage"] == "hierarchy"
     assert data["result"]["stats"]["storage"] == "hierarchy"
     links = data["result"]["stats"]["links"]
     assert links["cluster_links"] + links["element_links"] > 0 and links["bytes"] > 0
+    ref = data["result"]["stats"]["reference"]
+    assert ref["kind"] == "hierarchy" and ref["link_tolerance"] < 5e-4 and ref["converged"]
+    assert data["history"] and all(e["reference"] == "hierarchy" and "perror" in e for e in data["history"])
     bpy.ops.wm.open_mainfile(filepath=str(out))
     check_baked()
 

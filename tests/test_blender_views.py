@@ -86,7 +86,24 @@ def test_reference_matches_the_bake_when_converged(baked):
     n, mb, secs = reference.cost(ses)
     assert n == ses.result.elements.n and mb == pytest.approx(3 * 8 * n * n / 2**20) and secs >= 0
     stats = reference.compute_reference(ses)
-    assert stats["all"]["max"] < 1e-4
+    assert stats["all"]["max"] < 1e-4 and ses.reference_kind == "exact"
+
+
+def test_reference_of_a_hierarchy_bake_is_the_tight_hierarchy(baked):
+    """A bake that used the hierarchy gets the hierarchy at a tighter link
+    tolerance as its reference (solver/reference.py), from the same elements."""
+    assert bpy.ops.radiosity.bake(method="auto", storage="hierarchy", tolerance=1e-7,
+                                  max_element_size=0.1) == {"FINISHED"}
+    ses = state.SESSIONS[baked.name]
+    assert ses.result.stats["storage"] == "hierarchy"
+    assert reference.kind(ses) == "hierarchy"
+    n, mb, secs = reference.cost(ses)
+    assert n == ses.result.elements.n and 0 < mb < 3 * 8 * n * n / 2**20 and secs > 0
+    stats = reference.compute_reference(ses)
+    assert ses.reference_kind == "hierarchy" and ses.reference.shape == ses.result.radiosity.shape
+    # converged bake, tighter links: close (on a box this small most links are element pairs either way)
+    assert stats["all"]["mean"] < 0.02
+    assert bpy.ops.radiosity.view(view="PERROR") == {"FINISHED"}
 
 
 def test_reference_with_the_bake_gives_perror_history(baked):

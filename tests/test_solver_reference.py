@@ -76,8 +76,8 @@ def test_an_exact_request_over_the_budget_is_refused_with_numbers():
     with pytest.raises(SceneError, match=r"exact solve of \d+ elements needs about .*budget of 5 MB"):
         solve(sc, SolveOptions(method="exact", memory_budget_mb=5))
     # nothing fits: both kinds named
-    with pytest.raises(SceneError, match=r"no reference fits the memory budget of 0\.01 MB.*exact solve.*"
-                                         r"needs about [\d.,]+ MB.*tight hierarchy"):
+    with pytest.raises(SceneError, match=r"no reference fits: the exact solve of \d+ elements needs about [\d.,]+ MB "
+                                         r"and the tight hierarchy .*budget of 0\.01 MB"):
         solve(sc, SolveOptions(reference=True, memory_budget_mb=0.01))
 
 

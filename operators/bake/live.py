@@ -235,6 +235,7 @@ def adopt(scene, settings, outcome, run=None):
     res = outcome.result
     ses = session(scene)
     ses.export, ses.result, ses.settings, ses.reference = outcome.export, res, settings, res.reference
+    ses.reference_kind = (res.stats.get("reference") or {}).get("kind")
     live_run = run is not None
     if not live_run:
         t_export = float(outcome.report["timings"].get("export") or 0.0)

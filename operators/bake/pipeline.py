@@ -290,6 +290,7 @@ def _report(prep, result, written, single, warnings, t_write):
                "seconds": t_export + float(h["seconds"]), "unshot": float(h["unshot"])}
         if h.get("perror") is not None:
             row["perror"] = h["perror"]
+            row["reference"] = h.get("reference")
         history.append(row)
     return {
         "schema": REPORT_SCHEMA,

@@ -1,10 +1,13 @@
-"""Compute reference: the exact solution B* of the last bake's discrete system,
-so the p-error view and statistics show the true error.
+"""Compute reference: a reference solution B* of the last bake's discrete system,
+so the p-error view and statistics show the error.
 
 It re-solves the bake's own exported arrays with the same element size (element
-building is deterministic, so the elements match one for one) by the dense
-direct solve: n^2 memory, n^3 time. On large scenes invoke() asks first, with an
-estimate of both.
+building is deterministic, so the elements match one for one). Which solve is
+solver/reference.py's choice: the dense direct solve (n^2 memory, n^3 time)
+where it fits the memory budget and the bake used the full matrix; otherwise
+(large scenes, hierarchy bakes) a run of the hierarchical solver with a tenfold
+tighter link tolerance, converged far past the bake's tolerance. On large
+scenes invoke() asks first, with an estimate of the memory and time.
 
 From the panel it runs like the bake: on a worker thread (numpy and Embree
 release the GIL), with the progress bar and status text kept by a timer, and
@@ -24,6 +27,7 @@ import numpy as np
 
 from ...solver.iterate.error import perror_stats
 from ...solver.iterate.methods import exact
+from ...solver.reference import choose_kind, tight_options
 from ...solver.scene import SceneError
 from ...solver.solve import Solver
 from . import state
@@ -33,17 +37,41 @@ from .preferences import solve_resources
 CONFIRM_ELEMENTS = 2000      # above this, ask before spending the memory and time
 FLOPS = 5e9                  # LU speed assumed for the time estimate (2 cores, numpy BLAS)
 ERRORS = (SceneError, ValueError, MemoryError)
+# the tight hierarchy against the bake's links, measured at 10k faces
+# (benchmarks/README.md, "The tight reference"): links memory (1.63x) and link-building
+# time (rays traced: 2.2x; the seconds under load were too noisy to use)
+TIGHT_BYTES = 1.6
+TIGHT_SECONDS = 2.2
+KIND_NAMES = {"exact": "exact solve", "hierarchy": "tight hierarchy"}
 
 
-def cost(ses):
-    """(n, MB, seconds) estimate for the exact solve of the session's elements."""
-    n, mb, ff, solve = _cost_parts(ses)
-    return n, mb, ff + solve
+def _options(ses, resources=None):
+    return dataclasses.replace(ses.settings.solve_options(), reference=False,
+                               **(resources if resources is not None else solve_resources()))
 
 
-def _cost_parts(ses):
+def kind(ses, resources=None):
+    """"exact" or "hierarchy": the reference this session's bake gets."""
+    return choose_kind(_options(ses, resources), int(ses.result.elements.n), ses.result.stats.get("storage", "matrix"))
+
+
+def cost(ses, resources=None):
+    """(n, MB, seconds) estimate for the session's reference."""
+    n, mb, first, rest = _cost_parts(ses, resources)
+    return n, mb, first + rest
+
+
+def _cost_parts(ses, resources=None):
+    """(n, MB, seconds of the first stage, seconds of the rest): the form factors
+    and the three channels' LU for the exact solve, the links and the iteration
+    for the tight hierarchy."""
     res = ses.result
     n = int(res.elements.n)
+    if kind(ses, resources) == "hierarchy":
+        links = res.stats.get("links") or {}
+        mb = TIGHT_BYTES * float(links.get("bytes") or 0) / 2**20
+        t_links = float(res.timings.get("links") or res.timings.get("form_factors") or 0.0)
+        return n, mb, TIGHT_SECONDS * t_links, 3 * float(res.timings.get("iterations") or 0.0)
     mb = 3 * 8 * n * n / 2**20           # G, F and the LU copy, float64 (as the solver counts)
     ff = float(res.timings.get("form_factors") or 0.0)
     rows = max(int(res.stats.get("rows_computed") or 0), 1)
@@ -53,11 +81,12 @@ def _cost_parts(ses):
 
 def solve_exact(ses, resources=None, cancelled=lambda: False, stage=lambda name, i: None):
     """B* of the session's elements, or None when `cancelled()` turned true between
-    stages. `stage(name, i)` is told each stage as it starts (0: form factors,
-    1-3: the channels). `resources`: threads and memory budget (default: the
-    add-on preferences)."""
-    opts = dataclasses.replace(ses.settings.solve_options(), method="exact", reference=False,
-                               **(resources if resources is not None else solve_resources()))
+    stages. `stage(name, i)` is told each stage as it starts (exact: 0 form
+    factors, 1-3 the channels; tight hierarchy: 0 links, 1 solving). `resources`:
+    threads and memory budget (default: the add-on preferences)."""
+    if kind(ses, resources) == "hierarchy":
+        return _solve_tight(ses, resources, cancelled, stage)
+    opts = dataclasses.replace(_options(ses, resources), method="exact")
     stage("form factors", 0)
     # the bake's own split: an adaptive bake refined some triangles beyond max_element_size
     s = Solver(ses.export.arrays, opts, split=getattr(ses.result.elements, "split", None))
@@ -74,16 +103,33 @@ def solve_exact(ses, resources=None, cancelled=lambda: False, stage=lambda name,
     return B
 
 
-def store(ses, ref):
+def _solve_tight(ses, resources, cancelled, stage):
+    """The tight hierarchy as a whole Solver run (solver/reference.py tight_options),
+    advanced in slices so Esc stops it between them."""
+    stage("links", 0)
+    s = Solver(ses.export.arrays, tight_options(_options(ses, resources)),
+               split=getattr(ses.result.elements, "split", None))
+    if s.elements.n != ses.result.elements.n:
+        raise ValueError("The scene's elements changed since the bake: bake again, then Compute Reference")
+    stage("solving", 1)
+    while not s.advance(seconds=0.2):
+        if cancelled():
+            return None
+    return s.state.B.copy()
+
+
+def store(ses, ref, resources=None):
     """Keep the reference in the session; the p-error statistics of the bake against it."""
     ses.reference = ref
+    ses.reference_kind = kind(ses, resources)
     el = ses.result.elements
     return perror_stats(ses.result.radiosity, ref, el.area)
 
 
 def compute_reference(ses, resources=None):
     """Blocking: solve, store, return the p-error statistics."""
-    return store(ses, solve_exact(ses, resources))
+    ref = solve_exact(ses, resources)
+    return store(ses, ref, resources)
 
 
 class ReferenceJob:
@@ -95,11 +141,13 @@ class ReferenceJob:
 
     def __init__(self, ses, resources=None):
         self.ses = ses
-        n, mb, ff, solve = _cost_parts(ses)
-        total = max(ff + solve, 1e-6)
+        self.resources = resources
+        n, mb, first, rest = _cost_parts(ses, resources)
+        total = max(first + rest, 1e-6)
+        parts = 1 if kind(ses, resources) == "hierarchy" else 3
         # progress weights of the stages (time estimates: the bar moves by time within each)
-        self.weights = [ff / total] + [solve / total / 3] * 3
-        self.estimates = [max(ff, 1e-3)] + [max(solve / 3, 1e-3)] * 3
+        self.weights = [first / total] + [rest / total / parts] * parts
+        self.estimates = [max(first, 1e-3)] + [max(rest / parts, 1e-3)] * parts
         self.stop_requested = False          # Esc or radiosity.stop
         self.stage, self.stage_name, self.stage_t0 = 0, "form factors", time.perf_counter()
         self.t0 = time.perf_counter()
@@ -150,7 +198,7 @@ class ReferenceJob:
             raise self._error
         if self._ref is None or self._cancel.is_set():
             return None
-        return store(self.ses, self._ref)
+        return store(self.ses, self._ref, self.resources)
 
 
 def _show(context, ses, stats):
@@ -161,7 +209,7 @@ def _show(context, ses, stats):
 
 
 class RADIOSITY_OT_reference(bpy.types.Operator):
-    """Exact solve of the last bake's elements (n^2 memory), for the true p-error; Esc cancels"""
+    """Reference solve of the last bake's elements (exact where it fits, else a tight hierarchy), for the p-error; Esc cancels"""
     bl_idname = "radiosity.reference"
     bl_label = "Compute Reference"
 
@@ -176,12 +224,15 @@ class RADIOSITY_OT_reference(bpy.types.Operator):
 
     def invoke(self, context, event):
         self.live = not bpy.app.background and context.window is not None
-        n, mb, secs = cost(state.SESSIONS[context.scene.name])
+        ses = state.SESSIONS[context.scene.name]
+        n, mb, secs = cost(ses, solve_resources(context))
         if n <= CONFIRM_ELEMENTS:
             return self.execute(context)
+        what = KIND_NAMES[kind(ses, solve_resources(context))]
         return context.window_manager.invoke_confirm(   # title, message: Blender 4.1+
             self, event, title="Compute Reference?",
-            message=f"{n:,} elements: about {mb:,.0f} MB and {secs:,.0f} s (Esc cancels)", confirm_text="Compute")
+            message=f"{n:,} elements, {what}: about {mb:,.0f} MB and {secs:,.0f} s (Esc cancels)",
+            confirm_text="Compute")
 
     def execute(self, context):
         ses = state.SESSIONS[context.scene.name]
@@ -196,7 +247,8 @@ class RADIOSITY_OT_reference(bpy.types.Operator):
 
     def _done(self, context, ses, stats):
         _show(context, ses, stats)
-        self.report({"INFO"}, f"Radiosity: reference computed, p-error mean {stats['all']['mean']:.3e}, "
+        what = KIND_NAMES.get(getattr(ses, "reference_kind", None), "reference")
+        self.report({"INFO"}, f"Radiosity: reference computed ({what}), p-error mean {stats['all']['mean']:.3e}, "
                               f"max {stats['all']['max']:.3e}")
         return {"FINISHED"}
 

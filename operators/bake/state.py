@@ -30,7 +30,8 @@ class Session:
     export: object = None
     result: object = None
     settings: object = None
-    reference: np.ndarray | None = None   # exact B* of the same elements (reference.py)
+    reference: np.ndarray | None = None   # reference B* of the same elements (reference.py)
+    reference_kind: str | None = None     # "exact" or "hierarchy" (solver/reference.py)
     runs: list = field(default_factory=list)
 
 
