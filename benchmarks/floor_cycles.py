@@ -1,0 +1,169 @@
+"""Every object's mean on the furnished floor: our hierarchy bake against Cycles (issue 13).
+
+    OPENBLAS_NUM_THREADS=1 .venv/bin/python -m benchmarks.floor_cycles --target 50000 --samples 64 --seeds 1,2
+
+The floor (benchmarks/floor_scene.py) is solved by our solver straight from its
+arrays (`--opt`, default the hierarchy to the default tolerance, no corner
+gather: element values), and brought into Blender through the OBJ importer
+(floor_import.import_floor: one object per floor object, purely diffuse) and
+baked by Cycles (operators/bridge/oracle.cycles_bake: COMBINED into a corner
+FLOAT_COLOR attribute, 64 diffuse bounces, no clamping, no denoising, no
+adaptive sampling) once per seed in `--seeds`.
+
+Per object: ours = the area-weighted mean of its front elements' exitance / pi
+(radiance, what both bakes store); Cycles = the mean of its corners weighted by
+area / 3 of every triangle at them (corner_weights). Compared per channel:
+rel = ours / Cycles - 1; an object's figure is the channel mean of rel, and
+its worst channel. Two seeds give each object's Cycles noise: the mean of the
+two has a standard error of |a - b| / 2. Lamps (emitters) are left out.
+
+Each stage is cached in `--out` (floor_cycles_<what><target>...npz) and reused
+unless `--fresh`; timings are wall seconds of the bake calls.
+Output: <out>/floor_cycles<target>.json (every object) and a summary on stdout.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+
+import numpy as np
+
+from interleaved_radiosity.solver.options import SolveOptions
+from interleaved_radiosity.solver.solve import Solver
+
+from .common import machine
+from .floor_scene import furnished_floor
+from .run_hierarchy import parse_opts
+
+
+def ours(floor, opts: dict):
+    """(O,3) per-object mean radiance of our bake, and the run's facts."""
+    t = time.perf_counter()
+    s = Solver(floor.arrays, SolveOptions(corner_gather=False, **opts))
+    s.advance()
+    r = s.result()
+    wall = time.perf_counter() - t
+    el = r.elements
+    front = ~el.back
+    obj = floor.face_object[el.face[front]]
+    w = el.area[front]
+    O = len(floor.object_names)
+    num = np.zeros((O, 3))
+    np.add.at(num, obj, r.radiosity[front] * w[:, None])
+    den = np.bincount(obj, weights=w, minlength=O)
+    means = num / np.where(den > 0, den, 1.0)[:, None] / np.pi
+    facts = {"seconds": wall, "elements": r.stats["elements"], "storage": r.stats["storage"],
+             "stop": r.stop_reason, "links": r.stats.get("links"), "unshot": r.history[-1]["unshot"]}
+    return means, facts
+
+
+def cycles(floor, samples: int, seed: int, workdir: str):
+    """(O,3) per-object mean radiance of a Cycles bake of the imported floor, and seconds."""
+    import bpy
+
+    from interleaved_radiosity.operators.bridge.oracle import attribute_colours, corner_weights, cycles_bake
+
+    from .floor_import import import_floor
+    import_floor(floor, workdir, name=f"floor_cycles{floor.params['target_faces']}")
+    objs = [o for o in bpy.context.scene.objects if o.type == "MESH"]
+    seconds = cycles_bake(objs, samples=samples, seed=seed)
+    index = {n: k for k, n in enumerate(floor.object_names)}
+    means = np.full((len(floor.object_names), 3), np.nan)
+    for o in objs:
+        w = corner_weights(o.data)
+        c = attribute_colours(o, "Cycles")[:, :3].astype(float)
+        means[index[o.name]] = (w @ c) / w.sum()
+    return means, seconds
+
+
+def _cached(path, fresh, make):
+    if os.path.exists(path) and not fresh:
+        z = np.load(path, allow_pickle=True)
+        return z["means"], json.loads(str(z["facts"]))
+    means, facts = make()
+    np.savez(path, means=means, facts=json.dumps(facts))
+    return means, facts
+
+
+def compare(floor, mine, cyc):
+    """Per-object relative difference against the mean of the Cycles seeds, and the seeds' noise."""
+    c = np.nanmean(cyc, axis=0)
+    rel = mine / c - 1.0                                   # (O,3)
+    noise = (np.abs(cyc[0] - cyc[1]) / 2 / c) if len(cyc) > 1 else np.full_like(c, np.nan)
+    keep = np.asarray(floor.object_strength) == 0
+    area = np.bincount(floor.face_object, weights=floor.face_area(), minlength=len(floor.object_names))
+    faces = np.bincount(floor.face_object, minlength=len(floor.object_names))
+    rows = []
+    for k in np.flatnonzero(keep):
+        rows.append({"object": floor.object_names[k], "kind": floor.object_kind[k], "faces": int(faces[k]),
+                     "area": float(area[k]), "ours": mine[k].tolist(), "cycles": c[k].tolist(),
+                     "rel": float(rel[k].mean()), "rel_worst_channel": float(rel[k][np.argmax(np.abs(rel[k]))]),
+                     "cycles_noise": float(noise[k].mean())})
+    return rows
+
+
+def summary(rows):
+    a = np.array([abs(r["rel"]) for r in rows])
+    wc = np.array([abs(r["rel_worst_channel"]) for r in rows])
+    nz = np.array([r["cycles_noise"] for r in rows])
+    kinds = sorted({r["kind"] for r in rows})
+    per_kind = {}
+    for k in kinds:
+        sel = [r for r in rows if r["kind"] == k]
+        v = np.array([r["rel"] for r in sel])
+        per_kind[k] = {"objects": len(sel), "mean_rel": float(v.mean()), "max_abs_rel": float(np.abs(v).max()),
+                       "over_3pct": int((np.abs(v) > 0.03).sum())}
+    worst = sorted(rows, key=lambda r: -abs(r["rel"]))[:12]
+    return {"objects": len(rows),
+            "abs_rel_percentiles": {q: float(np.percentile(a, q)) for q in (50, 90, 99, 100)},
+            "over_3pct": int((a > 0.03).sum()), "over_3pct_worst_channel": int((wc > 0.03).sum()),
+            "cycles_noise_median": float(np.nanmedian(nz)), "cycles_noise_max": float(np.nanmax(nz)),
+            "per_kind": per_kind, "worst": worst}
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--target", type=int, default=50000)
+    ap.add_argument("--samples", type=int, default=64)
+    ap.add_argument("--seeds", default="1,2")
+    ap.add_argument("--opt", default="storage=hierarchy", help="our SolveOptions, e.g. 'link_tolerance=1e-3'")
+    ap.add_argument("--stage", default="all", choices=("all", "ours", "cycles"))
+    ap.add_argument("--out", default="benchmarks/out")
+    ap.add_argument("--fresh", action="store_true", help="recompute cached stages")
+    a = ap.parse_args(argv)
+    os.makedirs(a.out, exist_ok=True)
+    floor = furnished_floor(a.target)
+    opts = parse_opts(a.opt)
+    tag = a.opt.replace("=", "").replace(",", "_")
+    report = {"machine": machine(), "target": a.target, "faces": floor.n_faces,
+              "objects": len(floor.object_names), "options": opts}
+    if a.stage in ("all", "ours"):
+        mine, facts = _cached(os.path.join(a.out, f"floor_cycles_ours{a.target}_{tag}.npz"), a.fresh,
+                              lambda: ours(floor, opts))
+        report["ours"] = facts
+        print("ours", json.dumps(facts, default=str), flush=True)
+    cyc = []
+    if a.stage in ("all", "cycles"):
+        report["cycles"] = []
+        for seed in map(int, a.seeds.split(",")):
+            def bake(seed=seed):
+                m, sec = cycles(floor, a.samples, seed, a.out)
+                return m, {"seconds": sec, "samples": a.samples, "seed": seed}
+            m, facts = _cached(os.path.join(a.out, f"floor_cycles_cycles{a.target}_s{a.samples}_seed{seed}.npz"),
+                               a.fresh, bake)
+            cyc.append(m)
+            report["cycles"].append(facts)
+            print("cycles", json.dumps(facts), flush=True)
+    if a.stage == "all":
+        rows = compare(floor, mine, np.array(cyc))
+        report["summary"] = summary(rows)
+        report["rows"] = rows
+        print(json.dumps(report["summary"], indent=1))
+        with open(os.path.join(a.out, f"floor_cycles{a.target}_{tag}_s{a.samples}.json"), "w") as f:
+            json.dump(report, f, indent=1)
+
+
+if __name__ == "__main__":
+    main()
