@@ -37,11 +37,11 @@ from .preferences import solve_resources
 CONFIRM_ELEMENTS = 2000      # above this, ask before spending the memory and time
 FLOPS = 5e9                  # LU speed assumed for the time estimate (2 cores, numpy BLAS)
 ERRORS = (SceneError, ValueError, MemoryError)
-# the tight hierarchy against the bake's links, measured at 10k faces
-# (benchmarks/README.md, "The tight reference"): links memory (1.63x) and link-building
-# time (rays traced: 2.2x; the seconds under load were too noisy to use)
-TIGHT_BYTES = 1.6
-TIGHT_SECONDS = 2.2
+# the tight hierarchy against the bake's links (benchmarks/README.md, "The tight
+# reference"): links memory 1.63x at 10k faces, 2.9x at 50k; rays 2.2x and 2.8x
+# (the seconds under load were too noisy to use): the larger ratios
+TIGHT_BYTES = 2.9
+TIGHT_SECONDS = 2.8
 KIND_NAMES = {"exact": "exact solve", "hierarchy": "tight hierarchy"}
 
 
