@@ -106,6 +106,19 @@ def test_reference_of_a_hierarchy_bake_is_the_tight_hierarchy(baked):
     assert bpy.ops.radiosity.view(view="PERROR") == {"FINISHED"}
 
 
+def test_reference_over_the_budget_falls_back_to_the_tight_hierarchy(baked):
+    """A matrix bake whose exact solve does not fit the memory budget."""
+    assert bpy.ops.radiosity.bake(method="gathering", tolerance=1e-7) == {"FINISHED"}
+    ses = state.SESSIONS[baked.name]
+    n = ses.result.elements.n
+    small = {"threads": 2, "memory_budget_mb": 3 * 8 * n * n / 2**20 / 2}
+    assert ses.result.stats["storage"] == "matrix"
+    assert reference.kind(ses) == "exact" and reference.kind(ses, small) == "hierarchy"
+    assert reference.cost(ses, small)[1] > 0
+    stats = reference.compute_reference(ses, small)
+    assert ses.reference_kind == "hierarchy" and stats["all"]["mean"] < 0.02
+
+
 def test_reference_with_the_bake_gives_perror_history(baked):
     assert bpy.ops.radiosity.bake(method="interleaved", tolerance=1e-4, reference=True) == {"FINISHED"}
     st = baked.radiosity_stats

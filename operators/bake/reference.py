@@ -42,6 +42,7 @@ ERRORS = (SceneError, ValueError, MemoryError)
 # (the seconds under load were too noisy to use): the larger ratios
 TIGHT_BYTES = 2.9
 TIGHT_SECONDS = 2.8
+TIGHT_BYTES_PER_ELEMENT = 6050   # a matrix bake has no links to scale: the 50k floor's tight links / elements
 KIND_NAMES = {"exact": "exact solve", "hierarchy": "tight hierarchy"}
 
 
@@ -69,7 +70,7 @@ def _cost_parts(ses, resources=None):
     n = int(res.elements.n)
     if kind(ses, resources) == "hierarchy":
         links = res.stats.get("links") or {}
-        mb = TIGHT_BYTES * float(links.get("bytes") or 0) / 2**20
+        mb = (TIGHT_BYTES * float(links["bytes"]) if links.get("bytes") else TIGHT_BYTES_PER_ELEMENT * n) / 2**20
         t_links = float(res.timings.get("links") or res.timings.get("form_factors") or 0.0)
         return n, mb, TIGHT_SECONDS * t_links, 3 * float(res.timings.get("iterations") or 0.0)
     mb = 3 * 8 * n * n / 2**20           # G, F and the LU copy, float64 (as the solver counts)
