@@ -180,7 +180,10 @@ def build_elements(scene: SceneArrays, max_element_size: float = np.inf, split=N
     diam = np.max(np.linalg.norm(tris - tris[:, :, [1, 2, 0]], axis=3), axis=(1, 2))
     # one-element faces of two triangles: the diameter is the longest span of the quad
     pts = tris.reshape(-1, 6, 3)
-    span = np.linalg.norm(pts[:, :, None] - pts[:, None], axis=3).max(axis=(1, 2))
+    span = np.empty(len(pts))
+    for lo in range(0, len(pts), 1 << 15):      # (m,6,6,3) temporaries: 1 KB an element at once
+        b = pts[lo:lo + (1 << 15)]
+        span[lo:lo + len(b)] = np.linalg.norm(b[:, :, None] - b[:, None], axis=3).max(axis=(1, 2))
     diam = np.maximum(diam, span)
 
     real = tri_weight.reshape(-1) > 0
