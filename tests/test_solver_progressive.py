@@ -257,3 +257,24 @@ def test_the_compiled_selection_casts_the_numpy_rays(box):
     a = emitter_bounce(s.elements, s.visibility, compiled=False)
     b = emitter_bounce(s.elements, s.visibility, compiled=True)
     assert np.allclose(a, b, rtol=1e-9, atol=1e-12 * np.abs(a).max())
+
+
+def test_a_stop_during_the_element_pairs_leaves_the_preview(monkeypatch):
+    """The links' last stage, the element pairs' form factors, asks the same
+    stop check between batches: a stop there keeps the preview too."""
+    from interleaved_radiosity.solver.hierarchy import links
+    monkeypatch.setattr(links, "PAIR_CHUNK", 256)           # many batches on a small box
+    sc = to_arrays(cornell_box(cell_size=0.05))
+    s = Solver(sc, SolveOptions(**HIER), defer=True)
+    pv = s.result()
+    seen = {"pairs": False}
+    orig = links.element_pairs
+
+    def spy(ff, a, b, stop=None):
+        seen["pairs"] = True
+        return orig(ff, a, b, stop=stop)
+    monkeypatch.setattr(links, "element_pairs", spy)
+    assert s.build(lambda stats: seen["pairs"]) is False     # stop once the element pairs began
+    assert seen["pairs"] and not s.built
+    r = s.result()
+    assert r.stop_reason == "cancelled" and np.array_equal(r.radiosity, pv.radiosity)

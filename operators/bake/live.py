@@ -141,9 +141,9 @@ class LiveBake:
         """Stop at a consistent state. While the worker builds: wait for its
         preview (elements, BVH, direct light, first bounce: seconds), stop the
         links at their next round, and give the worker CANCEL_WAIT to notice;
-        a worker still busy past it (form factors, element pairs: no stop
-        check) is left to finish alone, its work dropped. The preview is then
-        the result."""
+        a worker still busy past it (the matrix's form factors have no stop
+        check; the links' element pairs check between batches) is left to
+        finish alone, its work dropped. The preview is then the result."""
         if self.building:
             while self._preview is None and self._builder.is_alive():
                 self._builder.join(0.05)

@@ -298,7 +298,11 @@ def refine(tree, ff, theta=0.5, tol=5e-4, rays=4, seed=0, max_bytes=None, progre
                     f"the hierarchy's links need more than the memory budget ({max_bytes / 2**20:,.0f} MB) "
                     f"after {stats['candidates']:,} pairs: use a larger Max Element Size or a larger budget")
     a, b = _drain(pa, np.int32), _drain(pb, np.int32)
-    g = element_pairs(ff, a, b)
+    # the element pairs, in batches with the same stop check between them
+    stop = None if progress is None else (lambda: progress(stats))
+    g = element_pairs(ff, a, b, stop=stop)
+    if g is None:
+        return None
     nz = g != 0
     stats["element_pairs"] = int(len(a))
     # compact: 24 bytes a cluster link, 12 an element link (node and element ids
@@ -414,14 +418,20 @@ def _members(tree, cum, nodes, strata):
     return np.clip(pos, lo, hi - 1)
 
 
-def element_pairs(ff, a, b):
+def element_pairs(ff, a, b, stop=None):
     """G_ab for element pairs (a < b) by the full matrix's rules (float64), in
-    chunks on the ray threads (the matrix computes its blocks the same way)."""
+    chunks on the ray threads (the matrix computes its blocks the same way).
+    `stop()`, asked on this thread between batches of chunks: True returns None."""
     g = np.zeros(len(a))
 
     def run(lo):
         ia, ib = a[lo:lo + PAIR_CHUNK], b[lo:lo + PAIR_CHUNK]
         val = ff._pairs(ia[:, None], ib[:, None], ff._f[:, ia, None], ff._f[:, ib, None])
         g[lo:lo + PAIR_CHUNK] = val[:, 0]
-    ff.vis.map(run, range(0, len(a), PAIR_CHUNK))
+    starts = list(range(0, len(a), PAIR_CHUNK))
+    per = 4 * ff.vis.threads                      # chunks between two stop checks
+    for k in range(0, len(starts), per):
+        if stop is not None and stop():
+            return None
+        ff.vis.map(run, starts[k:k + per])
     return g
