@@ -55,17 +55,21 @@ class State:
         """Shoot `amount` (default: all of U_i) from element i to everyone."""
         u = self.U[i].copy() if amount is None else np.asarray(amount, float)
         F_ji = self.rows.row(i) / self.A
-        d = self.rho * F_ji[:, None] * u[None, :]
-        if self.K.any():
-            s = np.minimum(self.K, d)
-            self.K -= s
-            d -= s
-        self.B += d
-        self.U += d
+        self._receive(self.rho * F_ji[:, None] * u[None, :])
         self.U[i] -= u
         self.ffa += F_ji
         self.shots += 1
         return F_ji
+
+    def _receive(self, d):
+        """Light d (n,3) arriving from shots: what gathers already took ahead of
+        it (K) is paid back first, the rest adds to B and to the unshot U."""
+        if self.K.any():
+            s = np.minimum(self.K, d)
+            self.K -= s
+            d = d - s
+        self.B += d
+        self.U += d
 
     def shoot_many(self, idx, amounts=None):
         """Shoot from every element of `idx` at once, `amounts` (k,3) (default: their U),
@@ -78,13 +82,7 @@ class State:
         X[idx, :3] = u            # idx distinct (State.shooters)
         X[idx, 3] = 1.0
         Y = self.rows.times(X) / self.A[:, None]
-        d = self.rho * Y[:, :3]
-        if self.K.any():
-            s = np.minimum(self.K, d)
-            self.K -= s
-            d -= s
-        self.B += d
-        self.U += d
+        self._receive(self.rho * Y[:, :3])
         self.U[idx] -= u
         self.ffa += Y[:, 3]
         self.shots += len(idx)
