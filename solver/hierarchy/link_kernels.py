@@ -140,13 +140,13 @@ if AVAILABLE:
         return min(max(pos, a), b - 1)
 
     @njit(nogil=True, cache=True)
-    def link_rays(ip, iq, n, lo, hi, even, cum, order, ends, base, o, d):
+    def link_rays(ip, iq, rows, n, lo, hi, even, cum, order, ends, base, o, d):
         """links._rays_numpy: n segments per link (ip, iq), float32 origins o and
-        vectors d ((m n, 3)), from the counters base + 3 (i n + j) + c."""
+        vectors d ((m n, 3)), from the counters base + 3 (rows[i] n + j) + c."""
         perm = np.empty(n, np.int64)
         key = np.empty(n)
         for i in range(len(ip)):
-            row = np.uint64(i * n)
+            row = np.uint64(rows[i] * n)
             for j in range(n):                       # a random permutation: argsort of n keys (stable)
                 key[j] = _mix64(base + np.uint64(3) * (row + np.uint64(j)) + np.uint64(2))
                 t = j

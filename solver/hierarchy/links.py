@@ -37,6 +37,7 @@ import numpy as np
 from ..scene import SceneError
 from ..transport.kernels import AVAILABLE
 from . import link_kernels as lk
+from .blockers import Blockers
 
 AGAIN = 2                 # an all-or-nothing answer that matters gets this many times the rays again
                           # (4 gave the same errors on the Cornell box: 0.58% and 1.54% against 0.55% and 1.57%)
@@ -161,29 +162,53 @@ def _classify(tree, P, Q, leaf, planar, eps, theta, tol):
     return code, reason, moves
 
 
-def refine(tree, ff, theta=0.5, tol=5e-4, rays=4, seed=0, max_bytes=None, progress=None):
+def refine(tree, ff, theta=0.5, tol=5e-4, rays=4, seed=0, max_bytes=None, progress=None, prove_closed=True):
     """Links for the whole scene. `ff`: the element form factors (FormFactors),
     which also give the ray end points; `tree` carries the exitance estimates
     (Tree.with_estimates); theta, tol and rays as in the module docstring
     (SolveOptions link_theta, link_tolerance, link_rays). Returns Links.
     `progress(stats)`, called once per round with the counts so far: True
-    stops the refinement, which then returns None (nothing is kept)."""
+    stops the refinement, which then returns None (nothing is kept).
+    `prove_closed`: pairs that blockers.py proves closed cast no rays (their
+    rays would all be blocked: the same links, fewer rays)."""
     vis = ff.vis
     eps = 1e-7 * ff.el.diagonal
     leaf = tree.child[:, 0] < 0
     planar = tree.planar(np.arange(tree.n_nodes), eps)
     sample = _Sampler(tree, ff, vis, seed)
+    blockers = Blockers(tree, ff.el) if prove_closed else None
 
-    def more(ip, iq, free, k, again, n, why):
+    def proved(ip, iq, ask, name):
+        """(m,) bool: the links `ask` whose shafts blockers.py proves closed, counted
+        under `name`. Asked only of links all of whose first rays were blocked and
+        that would get more (the proof costs about what a few rays do)."""
+        c = np.zeros(len(ip), bool)
+        if blockers is not None and ask.any():
+            a, b = ip[ask], iq[ask]
+            per = -(-len(a) // vis.threads)              # the kernel releases the GIL: one part a thread
+            parts = vis.map(lambda lo: blockers.closed(a[lo:lo + per], b[lo:lo + per]), range(0, len(a), per))
+            c[ask] = np.concatenate(parts)
+            stats[name] += int(c.sum())
+        return c
+
+    def cast(ip, iq, n, closed, why):
+        """sample() for links with shafts `closed` proved blocked: their rays are
+        drawn (the counter stays that of a run without the proof) but not traced,
+        and count as blocked; only the traced ones go to the report's counts."""
+        free, k, traced = sample(ip, iq, n, closed)
+        stats[why] += traced
+        stats["rays"] += traced
+        return free, k
+
+    def more(ip, iq, free, k, again, n, why, closed):
         """n more rays for the links `again`, merged into their free fraction and
         count; `why` names the report's ray count they add to."""
         if again.any():
-            f2, k2 = sample(ip[again], iq[again], n)
-            stats[why] += int(k2.sum())
+            f2, k2 = cast(ip[again], iq[again], n, closed[again], why)
             free[again] = (free[again] * k[again] + f2 * k2) / (k[again] + k2)
             k[again] += k2
 
-    def confirm_blocked(ip, iq, free, k, mv, why):
+    def confirm_blocked(ip, iq, free, k, mv, why, closed):
         """BLOCKED_RAYS more for links all of whose rays were blocked and for
         which a gap would matter (mv > tol k), in rounds that stop at the first
         free ray: the same rule (dropped only if every ray is blocked) as all
@@ -193,7 +218,7 @@ def refine(tree, ff, theta=0.5, tol=5e-4, rays=4, seed=0, max_bytes=None, progre
         for n in CONFIRM_ROUNDS:
             if not todo.any():
                 break
-            more(ip, iq, free, k, todo, n, why)
+            more(ip, iq, free, k, todo, n, why, closed)
             todo &= free == 0
 
     out_p, out_q, out_c, out_d = [], [], [], []
@@ -203,7 +228,9 @@ def refine(tree, ff, theta=0.5, tol=5e-4, rays=4, seed=0, max_bytes=None, progre
              "refined_near": 0, "refined_facing": 0, "refined_error": 0,
              # rays by what they were cast for (they sum to "rays")
              "rays_shafts": 0, "rays_shafts_confirm": 0, "rays_links": 0, "rays_links_again": 0,
-             "rays_links_confirm": 0}
+             "rays_links_confirm": 0,
+             # pairs whose shaft blockers.py proved closed (no rays traced for them)
+             "shafts_closed": 0, "links_closed": 0}
     while queue:
         if progress is not None and progress(stats):
             return None
@@ -229,10 +256,9 @@ def refine(tree, ff, theta=0.5, tol=5e-4, rays=4, seed=0, max_bytes=None, progre
         shaft = np.flatnonzero(code == lk.SHAFT)
         if len(shaft):
             ip, iq = P[shaft], Q[shaft]
-            free, k = sample(ip, iq, rays)
-            stats["rays_shafts"] += int(k.sum())
-            confirm_blocked(ip, iq, free, k, moves[shaft], "rays_shafts_confirm")
-            stats["rays"] += int(k.sum())
+            free, k = cast(ip, iq, rays, None, "rays_shafts")
+            closed = proved(ip, iq, (free == 0) & (moves[shaft] > tol * k), "shafts_closed")
+            confirm_blocked(ip, iq, free, k, moves[shaft], "rays_shafts_confirm", closed)
             blocked = free == 0
             stats["occluded"] += int(blocked.sum())
             code[shaft] = np.where(blocked, lk.CULL, lk.SPLIT)
@@ -251,14 +277,14 @@ def refine(tree, ff, theta=0.5, tol=5e-4, rays=4, seed=0, max_bytes=None, progre
         if len(accept):
             ip, iq = P[accept], Q[accept]
             mv = moves[accept]
-            free, k = sample(ip, iq, rays)
-            stats["rays_links"] += int(k.sum())
+            free, k = cast(ip, iq, rays, None, "rays_links")
+            closed = proved(ip, iq, (free == 0) & (mv > tol * k), "links_closed")
             # an all-or-nothing answer that could matter gets AGAIN times the rays:
             # a shadow over a fifth of a cluster escapes 4 rays 41% of the time
-            more(ip, iq, free, k, ((free == 0) | (free == 1)) & (mv > tol * k), AGAIN * rays, "rays_links_again")
+            more(ip, iq, free, k, ((free == 0) | (free == 1)) & (mv > tol * k), AGAIN * rays, "rays_links_again",
+                 closed)
             # still all blocked, and a gap would matter: BLOCKED_RAYS more before believing it
-            confirm_blocked(ip, iq, free, k, mv, "rays_links_confirm")
-            stats["rays"] += int(k.sum())
+            confirm_blocked(ip, iq, free, k, mv, "rays_links_confirm", closed)
             # a partly visible link moves up to mv * min(V, 1 - V) wrongly. One
             # that all its rays (up to AGAIN + 1 times as many, then BLOCKED_RAYS more) found
             # blocked is taken as blocked: refining those took a lamp's links
@@ -329,7 +355,8 @@ def _drain(parts, dtype, tail=()):
 
 class _Sampler:
     """Visibility of links by a few rays between their members
-    (`sampler(ip, iq, n)` -> free fraction per link, ray count per link).
+    (`sampler(ip, iq, n, closed)` -> free fraction per link, ray count per
+    link, rays traced; links `closed` are blocked without tracing).
 
     Members are drawn by open area (a member covered by a block or a lamp
     carries nothing, and its blocked rays must not close the link),
@@ -345,38 +372,45 @@ class _Sampler:
         self.ends = ray_ends(ff)
         self.counter = int(seed) << 48
 
-    def __call__(self, ip, iq, n):
+    def __call__(self, ip, iq, n, closed=None):
         m = len(ip)
         base = self.counter
-        self.counter += 3 * m * n
+        self.counter += 3 * m * n                  # closed links too: the others keep their draws
         per = max(1, RAY_BATCH // n)
         parts = [(lo, min(lo + per, m)) for lo in range(0, m, per)]
+        trace = np.ones(m, bool) if closed is None else ~np.asarray(closed, bool)
 
         def run(ab):
             a, b = ab
-            o, d = self.rays(ip[a:b], iq[a:b], n, base + 3 * a * n)
-            return self.vis.segments_free(o, d)
+            hit = np.zeros((b - a, n), bool)
+            t = np.flatnonzero(trace[a:b])
+            if len(t):
+                o, d = self.rays(ip[a:b][t], iq[a:b][t], n, base + 3 * a * n, rows=t)
+                hit[t] = self.vis.segments_free(o, d).reshape(len(t), n)
+            return hit
         out = self.vis.map(run, parts)
-        hit = np.concatenate(out) if out else np.zeros(0, bool)
-        return hit.reshape(m, n).mean(1), np.full(m, n)
+        hit = np.concatenate(out) if out else np.zeros((0, n), bool)
+        return hit.mean(1), np.full(m, n), int(trace.sum()) * n
 
-    def rays(self, ip, iq, n, base):
-        """float32 origins and vectors ((m n, 3)) of n segments per link."""
+    def rays(self, ip, iq, n, base, rows=None):
+        """float32 origins and vectors ((m n, 3)) of n segments per link; link i
+        draws from the counters of row `rows[i]` (default i) after `base`."""
         t = self.tree
+        rows = np.arange(len(ip), dtype=np.int64) if rows is None else np.asarray(rows, np.int64)
         if AVAILABLE:
             o = np.empty((len(ip) * n, 3), np.float32)
             d = np.empty_like(o)
-            lk.link_rays(ip, iq, n, t.lo, t.hi, t.even, self.cum, t.order, self.ends,
+            lk.link_rays(ip, iq, rows, n, t.lo, t.hi, t.even, self.cum, t.order, self.ends,
                          np.uint64(base % 2**64), o, d)
             return o, d
-        return _rays_numpy(t, self.cum, self.ends, ip, iq, n, base)
+        return _rays_numpy(t, self.cum, self.ends, ip, iq, n, base, rows)
 
 
-def _rays_numpy(tree, cum, ends, ip, iq, n, base):
+def _rays_numpy(tree, cum, ends, ip, iq, n, base, rows=None):
     """The numpy path of link_kernels.link_rays (the same rays)."""
-    m = len(ip)
+    rows = np.arange(len(ip)) if rows is None else rows
     idx = np.uint64(base % 2**64) + np.uint64(3) * (
-        np.arange(m, dtype=np.uint64)[:, None] * np.uint64(n) + np.arange(n, dtype=np.uint64)[None, :])
+        np.asarray(rows, np.uint64)[:, None] * np.uint64(n) + np.arange(n, dtype=np.uint64)[None, :])
     with np.errstate(over="ignore"):
         u = [lk.mix64_numpy(idx + np.uint64(c)) for c in range(3)]
     perm = np.argsort(u[2], axis=1, kind="stable")

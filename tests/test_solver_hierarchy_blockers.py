@@ -1,0 +1,115 @@
+"""Shafts proved closed without rays (solver/hierarchy/blockers.py): every pair
+it proves closed has all its rays blocked, the refinement makes the same
+links with and without the proof (fewer rays with it), and the compiled and
+numpy paths prove the same pairs."""
+import numpy as np
+import pytest
+
+from interleaved_radiosity.benchmarks.floor_scene import furnished_floor
+from interleaved_radiosity.solver.hierarchy import blockers as bl
+from interleaved_radiosity.solver.hierarchy import links
+from interleaved_radiosity.solver.hierarchy.apart import clustered_apart
+from interleaved_radiosity.solver.hierarchy.matrix import exitance_estimate
+from interleaved_radiosity.solver.hierarchy.tree import build_tree
+from interleaved_radiosity.solver.options import SolveOptions
+from interleaved_radiosity.solver.solve import Solver
+from interleaved_radiosity.solver.transport import kernels
+
+
+@pytest.fixture(scope="module")
+def floor():
+    """Four rooms and the corridor of the furnished floor (walls with doors
+    between them, desks, shelves, lamps under the ceilings), its tree with
+    exitance estimates, and random pairs of its nodes."""
+    s = Solver(furnished_floor(3000).arrays, SolveOptions(storage="matrix", max_steps=1))
+    el, ff = s.elements, s.ff
+    tree = build_tree(el.centroid, el.normal, ff._area_open, el.tris.reshape(el.n, 6, 3),
+                      special=clustered_apart(el, ff.vis, ff.open_frac))
+    tree.with_estimates(exitance_estimate(el, s.initial), el.reflectance.max(1))
+    rng = np.random.default_rng(3)
+    P, Q = rng.integers(0, tree.n_nodes, 60_000), rng.integers(0, tree.n_nodes, 60_000)
+    return s, tree, P, Q
+
+
+def test_walls_are_found_and_whole(floor):
+    s, tree, _, _ = floor
+    b = bl.Blockers(tree, s.elements)
+    assert len(b) > 0 and np.all(np.diff(b.start) > 0), "planes along every axis (walls, floor, desks)"
+    # the largest covered rectangle of the floor's vertical planes spans a wall's
+    # height (3 m) though the tree cuts every wall into Morton pieces
+    heights = [b.ys[b.yo[k + 1] - 1] - b.ys[b.yo[k]] for k in range(b.start[0], b.start[2])]
+    assert max(heights) > 2.9
+
+
+def test_every_pair_proved_closed_has_all_its_rays_blocked(floor):
+    s, tree, P, Q = floor
+    b = bl.Blockers(tree, s.elements)
+    closed = b.closed(P, Q)
+    assert closed.sum() > 500, "the sample proves too little to test"
+    sampler = links._Sampler(tree, s.ff, s.ff.vis, seed=5)
+    free, k, traced = sampler(P[closed], Q[closed], 64)
+    assert traced == 64 * closed.sum()
+    assert np.all(free == 0)
+    # and the proof is not vacuous: many pairs it leaves open do have free rays
+    open_ = np.flatnonzero(~closed)[:20_000]
+    f2, _, _ = sampler(P[open_], Q[open_], 8)
+    assert (f2 > 0).mean() > 0.2
+
+
+def test_a_door_keeps_its_shafts_open(floor):
+    """The walls with doors: no pair whose rays find the gap is proved closed
+    (the coverage grid leaves the doorway's cells open)."""
+    s, tree, P, Q = floor
+    b = bl.Blockers(tree, s.elements)
+    sampler = links._Sampler(tree, s.ff, s.ff.vis, seed=9)
+    free, _, _ = sampler(P, Q, 16)
+    assert not (b.closed(P, Q) & (free > 0)).any()
+
+
+@pytest.mark.skipif(not kernels.AVAILABLE, reason="numba is not installed: nothing compiled to compare")
+def test_compiled_and_numpy_prove_the_same_pairs(floor, monkeypatch):
+    s, tree, P, Q = floor
+    b = bl.Blockers(tree, s.elements)
+    compiled = b.closed(P, Q)
+    monkeypatch.setattr(bl, "AVAILABLE", False)
+    assert np.array_equal(b.closed(P, Q), compiled)
+
+
+def test_the_links_are_the_same_with_and_without_the_proof(floor):
+    s, tree, _, _ = floor
+    ff = s.ff
+    with_proof = links.refine(tree, ff, prove_closed=True)
+    without = links.refine(tree, ff, prove_closed=False)
+    for f in ("p", "q", "coef", "dvec", "a", "b", "g"):
+        assert np.array_equal(getattr(with_proof, f), getattr(without, f)), f
+    a, b = with_proof.stats, without.stats
+    assert a["shafts_closed"] > 0 and b["shafts_closed"] == b["links_closed"] == 0
+    assert a["rays"] < 0.95 * b["rays"]
+    assert a["rays"] == sum(a[k] for k in ("rays_shafts", "rays_shafts_confirm", "rays_links",
+                                          "rays_links_again", "rays_links_confirm"))
+
+
+def _covers(cen, pts, query):
+    """Whether the pieces of 4 unit squares in the plane z = 0 cover `query`
+    (x0, x1, y0, y1) by blockers.py's grid."""
+    from types import SimpleNamespace
+    nrm = np.tile([0.0, 0.0, 1.0], (len(cen), 1))
+    tree = build_tree(cen, nrm, np.ones(len(cen)), pts)
+    el = SimpleNamespace(area=np.ones(len(cen)), centroid=cen, normal=nrm, diagonal=10.0)
+    axis, plane, rect = bl._pieces(tree, el)
+    g = SimpleNamespace(**dict(zip(("axis", "plane", "xs", "ys", "sat", "xo", "yo", "so"),
+                                   bl._grids(axis, plane, rect, 1e-9))))
+    return len(g.plane) == 1 and bool(bl._covered(g, 0, *(np.array([x]) for x in query))[0])
+
+
+def test_a_hole_hidden_by_a_duplicate_is_not_covered():
+    """A 2 x 2 grid of unit squares with the (1, 1) square replaced by a second
+    copy of (0, 0): the areas sum to the rectangle's, but the duplicate test
+    refuses the pieces holding both copies, so the hole stays open."""
+    sq = np.array([[-.5, -.5, 0], [.5, -.5, 0], [.5, .5, 0], [-.5, -.5, 0], [.5, .5, 0], [-.5, .5, 0]])
+    whole = np.array([[0.5, 0.5, 0], [1.5, 0.5, 0], [0.5, 1.5, 0], [1.5, 1.5, 0]], float)
+    holed = np.array([[0.5, 0.5, 0], [1.5, 0.5, 0], [0.5, 1.5, 0], [0.5, 0.5, 0]], float)
+    assert _covers(whole, whole[:, None] + sq[None], (0.1, 1.9, 0.1, 1.9))
+    assert not _covers(holed, holed[:, None] + sq[None], (0.1, 1.9, 0.1, 1.9))
+    assert not _covers(holed, holed[:, None] + sq[None], (1.1, 1.9, 1.1, 1.9))
+    assert _covers(holed, holed[:, None] + sq[None], (1.1, 1.9, 0.1, 0.9))     # beside the hole
