@@ -1,7 +1,8 @@
-"""Shafts proved closed without rays (solver/hierarchy/blockers.py): every pair
-it proves closed has all its rays blocked, the refinement makes the same
-links with and without the proof (fewer rays with it), and the compiled and
-numpy paths prove the same pairs."""
+"""The links' ray savings that keep the links: shafts proved closed without
+rays (solver/hierarchy/blockers.py; every pair it proves closed has all its
+rays blocked, the compiled and numpy paths prove the same pairs) and shaft
+tests whose rays stop at the first free one (links._Sampler's rounds). The
+refinement makes the same links bit for bit with and without them."""
 import numpy as np
 import pytest
 
@@ -78,13 +79,15 @@ def test_compiled_and_numpy_prove_the_same_pairs(floor, monkeypatch):
 def test_the_links_are_the_same_with_and_without_the_proof(floor):
     s, tree, _, _ = floor
     ff = s.ff
-    with_proof = links.refine(tree, ff, prove_closed=True)
-    without = links.refine(tree, ff, prove_closed=False)
+    with_proof = links.refine(tree, ff)
+    without = links.refine(tree, ff, prove_closed=False, stop_early=False)
     for f in ("p", "q", "coef", "dvec", "a", "b", "g"):
         assert np.array_equal(getattr(with_proof, f), getattr(without, f)), f
     a, b = with_proof.stats, without.stats
     assert a["shafts_closed"] > 0 and b["shafts_closed"] == b["links_closed"] == 0
-    assert a["rays"] < 0.95 * b["rays"]
+    assert a["rays"] < 0.8 * b["rays"]
+    assert a["rays_shafts"] < 0.8 * b["rays_shafts"]              # the rounds that stop at a free ray
+    assert a["rays_links"] == b["rays_links"]                     # the links' own first rays: all cast
     assert a["rays"] == sum(a[k] for k in ("rays_shafts", "rays_shafts_confirm", "rays_links",
                                           "rays_links_again", "rays_links_confirm"))
 
@@ -113,3 +116,33 @@ def test_a_hole_hidden_by_a_duplicate_is_not_covered():
     assert not _covers(holed, holed[:, None] + sq[None], (0.1, 1.9, 0.1, 1.9))
     assert not _covers(holed, holed[:, None] + sq[None], (1.1, 1.9, 1.1, 1.9))
     assert _covers(holed, holed[:, None] + sq[None], (1.1, 1.9, 0.1, 0.9))     # beside the hole
+
+
+@pytest.mark.parametrize("n", [4, 8, 40])
+def test_rounds_that_stop_at_a_free_ray_tell_the_same_shafts_open(floor, n):
+    s, tree, P, Q = floor
+    whole = links._Sampler(tree, s.ff, s.ff.vis, seed=2)
+    early = links._Sampler(tree, s.ff, s.ff.vis, seed=2)
+    f1, k1, c1 = whole(P[:20_000], Q[:20_000], n)
+    f2, k2, c2 = early(P[:20_000], Q[:20_000], n, any_free=True)
+    assert np.array_equal(f1 > 0, f2 > 0) and np.array_equal(k1, k2)
+    assert c1 == 20_000 * n and c2 < c1
+    assert early.counter == whole.counter                         # the next draws are the same too
+    # a link all of whose rays are blocked had every one of them traced
+    assert c2 >= n * int((f1 == 0).sum())
+
+
+@pytest.mark.parametrize("jit", [True, False])
+def test_a_range_of_a_link_s_rays_is_those_rays_of_the_whole_draw(floor, jit, monkeypatch):
+    s, tree, P, Q = floor
+    if not jit:
+        monkeypatch.setattr(links, "AVAILABLE", False)
+    elif not kernels.AVAILABLE:
+        pytest.skip("numba is not installed")
+    sampler = links._Sampler(tree, s.ff, s.ff.vis, seed=0)
+    ip, iq, n = P[:3000], Q[:3000], 16
+    rows = np.arange(7, 3007)
+    o, d = sampler.rays(ip, iq, n, 12345, rows=rows)
+    o2, d2 = sampler.rays(ip, iq, n, 12345, rows=rows, j0=3, j1=11)
+    assert np.array_equal(o2, o.reshape(-1, n, 3)[:, 3:11].reshape(-1, 3))
+    assert np.array_equal(d2, d.reshape(-1, n, 3)[:, 3:11].reshape(-1, 3))

@@ -140,9 +140,12 @@ if AVAILABLE:
         return min(max(pos, a), b - 1)
 
     @njit(nogil=True, cache=True)
-    def link_rays(ip, iq, rows, n, lo, hi, even, cum, order, ends, base, o, d):
-        """links._rays_numpy: n segments per link (ip, iq), float32 origins o and
-        vectors d ((m n, 3)), from the counters base + 3 (rows[i] n + j) + c."""
+    def link_rays(ip, iq, rows, n, j0, j1, lo, hi, even, cum, order, ends, base, o, d):
+        """links._rays_numpy: segments j0 <= j < j1 of the n per link (ip, iq),
+        float32 origins o and vectors d ((m (j1 - j0), 3)), from the counters
+        base + 3 (rows[i] n + j) + c (the permutation pairing the strata needs
+        all n keys, the members only the rays made)."""
+        w = j1 - j0
         perm = np.empty(n, np.int64)
         key = np.empty(n)
         for i in range(len(ip)):
@@ -154,14 +157,14 @@ if AVAILABLE:
                     perm[t] = perm[t - 1]
                     t -= 1
                 perm[t] = j
-            for j in range(n):
+            for j in range(j0, j1):
                 c = base + np.uint64(3) * (row + np.uint64(j))
                 sp = (j + _mix64(c)) / n
                 sq = (perm[j] + _mix64(c + np.uint64(1))) / n
                 ep = order[_member(ip[i], sp, lo, hi, even, cum)]
                 eq = order[_member(iq[i], sq, lo, hi, even, cum)]
                 col = j % 5
-                r = i * n + j
+                r = i * w + (j - j0)
                 for x in range(3):
                     a = ends[ep, col, x]
                     o[r, x] = a

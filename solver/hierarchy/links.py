@@ -151,18 +151,29 @@ def _classify_numpy(tree, P, Q, leaf, planar, eps, theta, tol):
     return code, reason, moves
 
 
-def _classify(tree, P, Q, leaf, planar, eps, theta, tol):
+def _classify(tree, P, Q, leaf, planar, eps, theta, tol, vis=None):
+    """`vis` (Visibility): the compiled pass is cut into one part per ray
+    thread (it releases the GIL; each pair's answer is its own)."""
     if not AVAILABLE:
         return _classify_numpy(tree, P, Q, leaf, planar, eps, theta, tol)
     n = len(P)
     code, reason, moves = np.empty(n, np.int8), np.empty(n, np.int8), np.empty(n)
     t = tree
-    lk.classify(P, Q, leaf, planar, t.apart, t.normal, t.cone, t.slab, t.centre, t.half, t.radius,
-                t.area, t.bmax, t.bmin, t.rho, eps, theta, tol, code, reason, moves)
+
+    def run(lo, hi):
+        lk.classify(P[lo:hi], Q[lo:hi], leaf, planar, t.apart, t.normal, t.cone, t.slab, t.centre, t.half,
+                    t.radius, t.area, t.bmax, t.bmin, t.rho, eps, theta, tol, code[lo:hi], reason[lo:hi],
+                    moves[lo:hi])
+    if vis is None or vis.threads == 1 or n < 4096:
+        run(0, n)
+    else:
+        per = -(-n // vis.threads)
+        vis.map(lambda lo: run(lo, min(n, lo + per)), range(0, n, per))
     return code, reason, moves
 
 
-def refine(tree, ff, theta=0.5, tol=5e-4, rays=4, seed=0, max_bytes=None, progress=None, prove_closed=True):
+def refine(tree, ff, theta=0.5, tol=5e-4, rays=4, seed=0, max_bytes=None, progress=None, prove_closed=True,
+           stop_early=True):
     """Links for the whole scene. `ff`: the element form factors (FormFactors),
     which also give the ray end points; `tree` carries the exitance estimates
     (Tree.with_estimates); theta, tol and rays as in the module docstring
@@ -170,7 +181,9 @@ def refine(tree, ff, theta=0.5, tol=5e-4, rays=4, seed=0, max_bytes=None, progre
     `progress(stats)`, called once per round with the counts so far: True
     stops the refinement, which then returns None (nothing is kept).
     `prove_closed`: pairs that blockers.py proves closed cast no rays (their
-    rays would all be blocked: the same links, fewer rays)."""
+    rays would all be blocked: the same links, fewer rays). `stop_early`: a
+    shaft test's rays stop at its first free one (only "any free?" decides it:
+    the same links, fewer rays)."""
     vis = ff.vis
     eps = 1e-7 * ff.el.diagonal
     leaf = tree.child[:, 0] < 0
@@ -191,24 +204,25 @@ def refine(tree, ff, theta=0.5, tol=5e-4, rays=4, seed=0, max_bytes=None, progre
             stats[name] += int(c.sum())
         return c
 
-    def cast(ip, iq, n, closed, why):
+    def cast(ip, iq, n, closed, why, any_free=False):
         """sample() for links with shafts `closed` proved blocked: their rays are
         drawn (the counter stays that of a run without the proof) but not traced,
-        and count as blocked; only the traced ones go to the report's counts."""
-        free, k, traced = sample(ip, iq, n, closed)
+        and count as blocked; only the traced ones go to the report's counts.
+        `any_free`: a shaft test (sample's rounds that stop at a free ray)."""
+        free, k, traced = sample(ip, iq, n, closed, any_free and stop_early)
         stats[why] += traced
         stats["rays"] += traced
         return free, k
 
-    def more(ip, iq, free, k, again, n, why, closed):
+    def more(ip, iq, free, k, again, n, why, closed, any_free=False):
         """n more rays for the links `again`, merged into their free fraction and
         count; `why` names the report's ray count they add to."""
         if again.any():
-            f2, k2 = cast(ip[again], iq[again], n, closed[again], why)
+            f2, k2 = cast(ip[again], iq[again], n, closed[again], why, any_free)
             free[again] = (free[again] * k[again] + f2 * k2) / (k[again] + k2)
             k[again] += k2
 
-    def confirm_blocked(ip, iq, free, k, mv, why, closed):
+    def confirm_blocked(ip, iq, free, k, mv, why, closed, any_free=False):
         """BLOCKED_RAYS more for links all of whose rays were blocked and for
         which a gap would matter (mv > tol k), in rounds that stop at the first
         free ray: the same rule (dropped only if every ray is blocked) as all
@@ -218,7 +232,7 @@ def refine(tree, ff, theta=0.5, tol=5e-4, rays=4, seed=0, max_bytes=None, progre
         for n in CONFIRM_ROUNDS:
             if not todo.any():
                 break
-            more(ip, iq, free, k, todo, n, why, closed)
+            more(ip, iq, free, k, todo, n, why, closed, any_free)
             todo &= free == 0
 
     out_p, out_q, out_c, out_d = [], [], [], []
@@ -240,7 +254,7 @@ def refine(tree, ff, theta=0.5, tol=5e-4, rays=4, seed=0, max_bytes=None, progre
                 queue.append((P[lo:lo + CHUNK], Q[lo:lo + CHUNK]))
             continue
         stats["candidates"] += len(P)
-        code, reason, moves = _classify(tree, P, Q, leaf, planar, eps, theta, tol)
+        code, reason, moves = _classify(tree, P, Q, leaf, planar, eps, theta, tol, vis)
         new_p, new_q = [], []
         # ---- a node with itself: its members' mutual exchange
         k = P[code == lk.SELF]
@@ -256,9 +270,9 @@ def refine(tree, ff, theta=0.5, tol=5e-4, rays=4, seed=0, max_bytes=None, progre
         shaft = np.flatnonzero(code == lk.SHAFT)
         if len(shaft):
             ip, iq = P[shaft], Q[shaft]
-            free, k = cast(ip, iq, rays, None, "rays_shafts")
+            free, k = cast(ip, iq, rays, None, "rays_shafts", any_free=True)
             closed = proved(ip, iq, (free == 0) & (moves[shaft] > tol * k), "shafts_closed")
-            confirm_blocked(ip, iq, free, k, moves[shaft], "rays_shafts_confirm", closed)
+            confirm_blocked(ip, iq, free, k, moves[shaft], "rays_shafts_confirm", closed, any_free=True)
             blocked = free == 0
             stats["occluded"] += int(blocked.sum())
             code[shaft] = np.where(blocked, lk.CULL, lk.SPLIT)
@@ -372,38 +386,76 @@ class _Sampler:
         self.ends = ray_ends(ff)
         self.counter = int(seed) << 48
 
-    def __call__(self, ip, iq, n, closed=None):
+    def __call__(self, ip, iq, n, closed=None, any_free=False):
+        """`any_free`: only whether a link has a free ray matters (a shaft test),
+        so each link's rays are traced in growing rounds (1, 1, 2, 4, ... of its
+        n) that stop at its first free one; its free fraction is then > 0
+        exactly when the n rays' would be, and its other rays are not traced."""
         m = len(ip)
         base = self.counter
         self.counter += 3 * m * n                  # closed links too: the others keep their draws
         per = max(1, RAY_BATCH // n)
         parts = [(lo, min(lo + per, m)) for lo in range(0, m, per)]
         trace = np.ones(m, bool) if closed is None else ~np.asarray(closed, bool)
+        rounds = _rounds(n) if any_free else [(0, n)]
 
         def run(ab):
             a, b = ab
             hit = np.zeros((b - a, n), bool)
             t = np.flatnonzero(trace[a:b])
+            cast = 0
             if len(t):
-                o, d = self.rays(ip[a:b][t], iq[a:b][t], n, base + 3 * a * n, rows=t)
-                hit[t] = self.vis.segments_free(o, d).reshape(len(t), n)
-            return hit
+                ia, ib = ip[a:b][t], iq[a:b][t]
+                live = np.arange(len(t))
+                rest = None                            # rays j >= 1 of the links still live after the first
+                for j0, j1 in rounds:
+                    if not len(live):
+                        break
+                    if j0 == 0:
+                        o, d = self.rays(ia, ib, n, base + 3 * a * n, rows=t, j0=0, j1=j1)
+                    else:
+                        if rest is None:               # drawn once: a draw sorts all n of a link's keys
+                            rest = (live, *self.rays(ia[live], ib[live], n, base + 3 * a * n, rows=t[live], j0=1))
+                        at = np.searchsorted(rest[0], live)
+                        pick = lambda x: np.ascontiguousarray(
+                            x.reshape(len(rest[0]), n - 1, 3)[at, j0 - 1:j1 - 1].reshape(-1, 3))
+                        o, d = pick(rest[1]), pick(rest[2])
+                    f = self.vis.segments_free(o, d).reshape(len(live), j1 - j0)
+                    hit[t[live], j0:j1] = f
+                    cast += f.size
+                    live = live[~f.any(1)]
+            return hit, cast
         out = self.vis.map(run, parts)
-        hit = np.concatenate(out) if out else np.zeros((0, n), bool)
-        return hit.mean(1), np.full(m, n), int(trace.sum()) * n
+        hit = np.concatenate([h for h, _ in out]) if out else np.zeros((0, n), bool)
+        return hit.mean(1), np.full(m, n), sum(c for _, c in out)
 
-    def rays(self, ip, iq, n, base, rows=None):
-        """float32 origins and vectors ((m n, 3)) of n segments per link; link i
-        draws from the counters of row `rows[i]` (default i) after `base`."""
+    def rays(self, ip, iq, n, base, rows=None, j0=0, j1=None):
+        """float32 origins and vectors ((m (j1 - j0), 3)) of segments j0 <= j < j1
+        of the n per link; link i draws from the counters of row `rows[i]`
+        (default i) after `base`."""
         t = self.tree
+        j1 = n if j1 is None else j1
         rows = np.arange(len(ip), dtype=np.int64) if rows is None else np.asarray(rows, np.int64)
         if AVAILABLE:
-            o = np.empty((len(ip) * n, 3), np.float32)
+            o = np.empty((len(ip) * (j1 - j0), 3), np.float32)
             d = np.empty_like(o)
-            lk.link_rays(ip, iq, rows, n, t.lo, t.hi, t.even, self.cum, t.order, self.ends,
+            lk.link_rays(ip, iq, rows, n, j0, j1, t.lo, t.hi, t.even, self.cum, t.order, self.ends,
                          np.uint64(base % 2**64), o, d)
             return o, d
-        return _rays_numpy(t, self.cum, self.ends, ip, iq, n, base, rows)
+        o, d = _rays_numpy(t, self.cum, self.ends, ip, iq, n, base, rows)
+        if (j0, j1) == (0, n):
+            return o, d
+        pick = lambda x: np.ascontiguousarray(x.reshape(len(ip), n, 3)[:, j0:j1].reshape(-1, 3))
+        return pick(o), pick(d)
+
+
+def _rounds(n):
+    """Ray ranges [j0, j1) of the growing rounds 1, 1, 2, 4, ... covering n rays."""
+    out, j, w = [], 0, 1
+    while j < n:
+        out.append((j, min(n, j + w)))
+        j, w = j + w, (w if j == 0 else 2 * w)
+    return out
 
 
 def _rays_numpy(tree, cum, ends, ip, iq, n, base, rows=None):
