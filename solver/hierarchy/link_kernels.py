@@ -135,8 +135,19 @@ if AVAILABLE:
         if even[k]:
             pos = a + np.int64(s * (b - a))
         else:
+            # searchsorted(cum, target, 'right') within [a, b]: cum is sorted and
+            # cum[a] <= target, so no index below a can hold a larger value, and
+            # any answer past b comes out as b - 1 after the clip either way;
+            # a node's few entries stay in cache where the whole array's did not
             target = cum[a] + s * (cum[b] - cum[a])
-            pos = np.searchsorted(cum, target, side="right") - 1
+            i, j = a, b + 1
+            while i < j:
+                m = (i + j) >> 1
+                if cum[m] <= target:
+                    i = m + 1
+                else:
+                    j = m
+            pos = i - 1
         return min(max(pos, a), b - 1)
 
     @njit(nogil=True, cache=True)

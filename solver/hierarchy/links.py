@@ -388,9 +388,8 @@ class _Sampler:
 
     def __call__(self, ip, iq, n, closed=None, any_free=False):
         """`any_free`: only whether a link has a free ray matters (a shaft test),
-        so each link's rays are traced in growing rounds (1, 1, 2, 4, ... of its
-        n) that stop at its first free one; its free fraction is then > 0
-        exactly when the n rays' would be, and its other rays are not traced."""
+        so its first ray is traced alone and the other n - 1 only if it was
+        blocked; its free fraction is then > 0 exactly when the n rays' would be."""
         m = len(ip)
         base = self.counter
         self.counter += 3 * m * n                  # closed links too: the others keep their draws
@@ -407,19 +406,10 @@ class _Sampler:
             if len(t):
                 ia, ib = ip[a:b][t], iq[a:b][t]
                 live = np.arange(len(t))
-                rest = None                            # rays j >= 1 of the links still live after the first
                 for j0, j1 in rounds:
                     if not len(live):
                         break
-                    if j0 == 0:
-                        o, d = self.rays(ia, ib, n, base + 3 * a * n, rows=t, j0=0, j1=j1)
-                    else:
-                        if rest is None:               # drawn once: a draw sorts all n of a link's keys
-                            rest = (live, *self.rays(ia[live], ib[live], n, base + 3 * a * n, rows=t[live], j0=1))
-                        at = np.searchsorted(rest[0], live)
-                        pick = lambda x: np.ascontiguousarray(
-                            x.reshape(len(rest[0]), n - 1, 3)[at, j0 - 1:j1 - 1].reshape(-1, 3))
-                        o, d = pick(rest[1]), pick(rest[2])
+                    o, d = self.rays(ia[live], ib[live], n, base + 3 * a * n, rows=t[live], j0=j0, j1=j1)
                     f = self.vis.segments_free(o, d).reshape(len(live), j1 - j0)
                     hit[t[live], j0:j1] = f
                     cast += f.size
@@ -450,12 +440,10 @@ class _Sampler:
 
 
 def _rounds(n):
-    """Ray ranges [j0, j1) of the growing rounds 1, 1, 2, 4, ... covering n rays."""
-    out, j, w = [], 0, 1
-    while j < n:
-        out.append((j, min(n, j + w)))
-        j, w = j + w, (w if j == 0 else 2 * w)
-    return out
+    """Ray ranges [j0, j1) of a shaft test's two rounds: its first ray, then the
+    rest (finer rounds cost more in calls and draws than they saved: each draw
+    sorts all n of a link's keys)."""
+    return [(0, 1), (1, n)] if n > 1 else [(0, n)]
 
 
 def _rays_numpy(tree, cum, ends, ip, iq, n, base, rows=None):
