@@ -436,9 +436,12 @@ class Solver:
             if self.history[-1]["step"] != self.step:
                 self._record("cancel")
 
-    def result(self, corners: bool = False) -> Result:
+    def result(self, corners: bool = False, on_block=None) -> Result:
         """A consistent snapshot (copies), finished or not. `corners`: also the final
-        gather at the corners (for the final write; previews show element values).
+        gather at the corners (for the final write; previews show element values);
+        on_block(done, total) is its progress, per block of corners, and True from
+        it stops the gather: the corners then take their element's value (None),
+        with a warning.
         Before build() has finished (or when it was stopped) that is the preview:
         it reads only what the preview stage set, so another thread may be
         building meanwhile."""
@@ -475,8 +478,14 @@ class Solver:
                 rows = self.rows.gather_view(el, self.ff)
                 pairs = rows.near_pairs
             pairs = pairs or (np.zeros(0, np.int64), np.zeros(0, np.int64))
-            res.corners, res.corner_incident = gather_corners(el, self.visibility, rows, self.lights, st.B, res.incident,
-                                         self.irradiance, pairs, self.ff.open_frac)
+            out = gather_corners(el, self.visibility, rows, self.lights, st.B, res.incident,
+                                 self.irradiance, pairs, self.ff.open_frac, on_block=on_block)
+            if out is None:
+                res.warnings.append("the final gather at the corners was stopped: "
+                                    "the corners show their element's value")
+            else:
+                res.corners, res.corner_incident = out
+            stats["corners_gathered"] = out is not None
             timings["corners"] = time.perf_counter() - t
             timings["total"] = self.elapsed()
         stats["closed"] = self.closed

@@ -139,8 +139,20 @@ def drive(settings, ticks, stop_with="ESC", after_start=None):
     else:
         assert bpy.ops.radiosity.stop.poll()
         assert bpy.ops.radiosity.stop() == {"FINISHED"}
-    outs.append(d.modal(ctx, timer))
+    outs.append(finish_ticks(d, ctx, timer))
     return d, ctx, outs
+
+
+def finish_ticks(d, ctx, timer, limit=60.0):
+    """Ticks until the modal ends (the corners' final gather runs on a worker
+    after the stop): its last return value."""
+    import time
+    t = time.perf_counter()
+    out = d.modal(ctx, timer)
+    while out == {"RUNNING_MODAL"}:
+        assert d._live.finishing and time.perf_counter() - t < limit
+        out = d.modal(ctx, timer)
+    return out
 
 
 def slow_settings(scene):
@@ -355,7 +367,7 @@ def test_file_saved_while_a_bake_runs(ui_scene, tmp_path, monkeypatch):
     assert bpy.ops.wm.save_as_mainfile(filepath=path, copy=True) == {"FINISHED"}
     assert d.modal(ctx, timer) == {"RUNNING_MODAL"}          # still baking after the save
     d.modal(ctx, types.SimpleNamespace(type="ESC", value="PRESS", timer=None))
-    assert d.modal(ctx, timer) == {"FINISHED"}
+    assert finish_ticks(d, ctx, timer) == {"FINISHED"}
     bpy.ops.wm.open_mainfile(filepath=path)
     saved = [o for o in bpy.context.scene.objects if o.type == "MESH"]
     assert saved
@@ -387,7 +399,7 @@ def test_form_factors_run_off_the_main_thread(ui_scene, monkeypatch):
     assert any(s and "computing form factors" in s for s in ctx.workspace.status)
     d.modal(ctx, types.SimpleNamespace(type="ESC", value="PRESS", timer=None))
     gate.set()
-    assert d.modal(ctx, timer) == {"FINISHED"}
+    assert finish_ticks(d, ctx, timer) == {"FINISHED"}
     st = ui_scene.radiosity_stats
     assert st.stop_reason == "cancelled" and st.elements > 0
     for o in meshes():
@@ -528,7 +540,7 @@ def test_the_preview_is_written_while_the_links_build_and_esc_keeps_it(ui_scene,
     assert any(s and "preview shown" in s for s in ctx.workspace.status)
     d.modal(ctx, types.SimpleNamespace(type="ESC", value="PRESS", timer=None))
     t = time.perf_counter()
-    assert d.modal(ctx, timer) == {"FINISHED"}
+    assert finish_ticks(d, ctx, timer) == {"FINISHED"}
     assert time.perf_counter() - t < 1.0
     gate.set()
     st = ui_scene.radiosity_stats
@@ -592,3 +604,55 @@ def test_ui_text_is_us_english_and_names_no_cli_flags(ui_scene):
 def test_refusals_name_the_control(ui_scene):
     with pytest.raises(RuntimeError, match="The attribute name is empty: type a name in Attribute"):
         bpy.ops.radiosity.bake(attribute=" ")
+
+
+def test_the_final_gather_runs_off_the_main_thread_and_esc_writes_element_values(ui_scene, monkeypatch):
+    """The corners' final gather (a minute on a 200k-face scene) runs on a worker:
+    ticks meanwhile return at once and show its progress; Esc during it stops it
+    at the next block, and the bake ends with the element values written and a
+    warning that says so."""
+    import threading
+    import time
+    import importlib
+    solve_mod = importlib.import_module("interleaved_radiosity.solver.solve")   # the package exports solve()
+    gate = threading.Event()
+    real = solve_mod.gather_corners
+
+    def held(*a, on_block=None, **k):
+        def hook(done, total):           # every block waits until Esc stops the gather
+            while not gate.is_set():
+                if on_block(done, total):
+                    return True
+                time.sleep(0.01)
+            return on_block(done, total)
+        return real(*a, on_block=hook, **k)
+
+    monkeypatch.setattr(solve_mod, "gather_corners", held)
+    monkeypatch.setattr(live, "SLICE", 0.02)
+    d, ctx, timer = _start(ui_scene.radiosity.bake_settings(tolerance=1e-3))
+    t = time.perf_counter()
+    while not d._live.finishing:
+        assert d.modal(ctx, timer) == {"RUNNING_MODAL"} and time.perf_counter() - t < 60
+    for _ in range(3):
+        t = time.perf_counter()
+        assert d.modal(ctx, timer) == {"RUNNING_MODAL"}
+        assert time.perf_counter() - t < 1.0
+    assert any(s and "final gather at the corners" in s and "Esc" in s for s in ctx.workspace.status)
+    d.modal(ctx, types.SimpleNamespace(type="ESC", value="PRESS", timer=None))
+    assert finish_ticks(d, ctx, timer, limit=5.0) == {"FINISHED"}
+    gate.set()
+    st = ui_scene.radiosity_stats
+    assert st.stop_reason == "converged"                 # the solve itself had finished
+    res = state.SESSIONS[ui_scene.name].result
+    assert res.corners is None
+    assert any("final gather at the corners was stopped" in m for _, m in d.reports), d.reports
+    _cleaned(d, ctx, timer)
+    for o in meshes():
+        c = attribute(o)[:, :3]
+        assert np.isfinite(c).all() and (c >= 0).all() and c.max() > 0
+
+
+def test_background_bake_prints_the_final_gather(ui_scene, capsys):
+    assert bpy.ops.radiosity.bake("INVOKE_DEFAULT", tolerance=1e-3) == {"FINISHED"}
+    out = capsys.readouterr().out
+    assert "radiosity: final gather at the corners" in out and out.index("step") < out.index("final gather")

@@ -164,3 +164,24 @@ def test_gather_of_a_uniform_closed_box_is_the_whole_hemisphere(compiled, monkey
     assert on_edge.sum() > 500
     np.testing.assert_allclose(H[has][on_edge], 1.0, atol=2e-3)
     np.testing.assert_allclose(H[has][~on_edge], 1.0, atol=2e-3)
+
+
+def test_the_gather_reports_its_blocks_and_stops_when_asked(monkeypatch):
+    """Solver.result(corners=True, on_block=...) hears the gather's progress block
+    by block (the live bake shows it and stops it on Esc); True stops it: the
+    corners then take their element's value (None) and a warning says so."""
+    from interleaved_radiosity.solver import Solver
+    from interleaved_radiosity.solver.transport import corners
+    monkeypatch.setattr(corners, "POINTS_PER_BLOCK", 5)
+    arr = to_arrays(closed_box(1.0, 4, reflectance=0.5, strength=1.0), two_sided_emitters=False)
+    s = Solver(arr, SolveOptions(method="exact"))
+    s.advance()
+    calls = []
+    full = s.result(corners=True, on_block=lambda done, total: calls.append((done, total)))
+    total = calls[0][1]
+    assert total > 20 and [d for d, _ in calls] == list(range(0, total, 5)) + [total]
+    assert full.corners is not None and not any("final gather" in w for w in full.warnings)
+    stopped = s.result(corners=True, on_block=lambda done, total: done >= 10)
+    assert stopped.corners is None and stopped.corner_incident is None
+    assert any("final gather at the corners was stopped" in w for w in stopped.warnings)
+    np.testing.assert_array_equal(stopped.radiosity, full.radiosity)

@@ -1,9 +1,12 @@
 """A bake in progress, driven in time slices: pipeline.prepare -> Solver slices
-(with lightweight colour updates) -> pipeline.finish.
+(with lightweight colour updates) -> the corners' final gather -> pipeline.finish.
 
-The modal operator (operator.py) calls `start()` and then `step()` from a timer and
-`finish()` at the end; the write-back, bake record and report are the
-pipeline's, as in the blocking path. `adopt()` does the Blender bookkeeping
+The modal operator (operator.py) calls `start()`, then `step()` from a timer,
+then `step_finish()` until it returns True; the write-back, bake record and
+report are the pipeline's, as in the blocking path. The long stages run on
+worker threads (the form factors or links, and the final gather at the
+corners: a minute on a 200k-face scene), so Blender stays responsive; Esc
+during the gather writes the element values instead. `adopt()` does the Blender bookkeeping
 after either path: the last result in `state.SESSIONS` for the error views and
 the convergence trace.
 """
@@ -49,6 +52,10 @@ class LiveBake:
         self.warnings = []
         self.stop_requested = False   # set by Esc or radiosity.stop; honoured at the next tick
         self.deferred = []            # object names in Edit Mode at the final write: written on leaving
+        self._finisher = None         # the worker of the corners' final gather (begin_finish)
+        self._final = self._final_error = None
+        self._corners_stop = threading.Event()
+        self.corner_progress = None   # (corners done, total) of the final gather
         self.run = Run(f"{settings.method}"
                        + (f" S={settings.shots_per_session} G={settings.gathers_per_session}"
                           if settings.method == "interleaved" else ""))
@@ -137,6 +144,45 @@ class LiveBake:
             self.update_stats(None)
         return done
 
+    @property
+    def finishing(self):
+        return self._finisher is not None
+
+    def begin_finish(self):
+        """The final result, with the corners' final gather, on a worker thread
+        (numpy and Embree only: it reads the stopped solver, which nothing on the
+        main thread changes meanwhile). A stop request from here on stops the
+        gather at its next block of corners."""
+        self.stop_requested = False      # an earlier one was honoured: the solver stopped
+
+        def on_block(done, total):
+            self.corner_progress = (done, total)
+            return self._corners_stop.is_set()
+
+        def work():
+            try:
+                self._final = self.result(corners=True, on_block=on_block)
+            except BaseException as e:   # re-raised on the main thread by step_finish
+                self._final_error = e
+
+        self._finisher = threading.Thread(target=work, name="radiosity-corners", daemon=True)
+        self._finisher.start()
+
+    def step_finish(self, seconds=SLICE):
+        """Begin the final result if not begun, wait up to `seconds` for it, and
+        when it is there, write it (finish()). True when the bake is over."""
+        if self._finisher is None:
+            self.begin_finish()
+        if self.stop_requested:
+            self._corners_stop.set()
+        self._finisher.join(seconds)
+        if self._finisher.is_alive():
+            return False
+        if self._final_error is not None:
+            raise self._final_error
+        self.finish(self._final)
+        return True
+
     def cancel(self):
         """Stop at a consistent state. While the worker builds: wait for its
         preview (elements, BVH, direct light, first bounce: seconds), stop the
@@ -159,16 +205,21 @@ class LiveBake:
         waiting for the form factors (the worker's result is dropped) and without
         the final write; live writes already made stay, recorded, for Clear."""
         self.stop_requested = True
+        self._corners_stop.set()
         for s in (self.solver, getattr(self, "_preview", None)):
             if s is not None:
                 s.cancel()
 
-    def result(self, corners=False):
-        return self.adaptive_result if self.solver is None else self.solver.result(corners=corners)
+    def result(self, corners=False, on_block=None):
+        if self.solver is None:
+            return self.adaptive_result
+        return self.solver.result(corners=corners, on_block=on_block)
 
-    def finish(self):
-        """The final write (pipeline.finish), the session for the views, the report."""
-        res = self.result(corners=True)          # a stopped bake is written too: its corners as well
+    def finish(self, res=None):
+        """The final write (pipeline.finish), the session for the views, the report.
+        `res`: the final result (step_finish's), else computed here, blocking."""
+        if res is None:
+            res = self.result(corners=True)      # a stopped bake is written too: its corners as well
         self.update_stats(res)
         self.write(res, final=True)
         adopt(self.scene, self.settings, self.outcome, run=self.run)
@@ -244,6 +295,10 @@ class LiveBake:
         set_stats(st, stats, secs, unshot, est, pe, stop, progress)
 
     def progress_line(self):
+        if self.finishing:
+            done, total = self.corner_progress or (0, 0)
+            what = (f"{done:,} of {total:,} corners" if total else "starting")
+            return f"radiosity: final gather at the corners, {what} ({time.perf_counter() - self.t0:.1f} s)"
         if self.building:
             what = "preview shown, computing links" if self._preview_written else "computing form factors"
             return f"radiosity: {what} ({time.perf_counter() - self.t0:.1f} s)"

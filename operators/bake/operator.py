@@ -9,8 +9,10 @@ the memory budget come from the add-on preferences (preferences.py).
 Called from Python or in ``--background`` (execute), it runs to completion and
 prints progress lines. Invoked from the UI (the panel's button), it runs
 modally: a timer gives the solver 0.1 s slices (live.py), colours are written
-at most every 0.5 s, Esc or Stop ends it with the partial result kept; it
-returns FINISHED either way, so the whole bake is one undo step. When Blender
+at most every 0.5 s, Esc or Stop ends it with the partial result kept; the
+corners' final gather then runs on a worker thread too (Esc during it writes
+the element values instead); it returns FINISHED either way, so the whole
+bake is one undo step. When Blender
 ends it (a file is opened, the window closes) cancel() stops the solver and
 removes the timer, progress and status text; live writes already made stay.
 Both paths honour the subset (Objects: All, Selected Only, Collection;
@@ -100,6 +102,7 @@ class RADIOSITY_OT_bake(bpy.types.Operator):
             if not background:     # blocking: the cursor's progress number only
                 wm.progress_update(int(100 * (1.0 - min(1.0, max(0.0, p.unshot)))))
             return False
+        progress.corners = printer.corners      # the final gather's lines (pipeline.solve_blocking)
 
         if not background:
             wm.progress_begin(0, 100)
@@ -160,20 +163,21 @@ class RADIOSITY_OT_bake(bpy.types.Operator):
                 lb.start(context.evaluated_depsgraph_get())
                 self._started = True
                 done = False
+            elif lb.finishing:           # the corners' final gather runs on a worker
+                done = lb.step_finish()
             elif lb.stop_requested:
                 lb.cancel()
-                done = True
+                done = lb.step_finish()
             else:
-                done = lb.step()
-            if done:
-                lb.finish()
+                done = lb.step() and lb.step_finish()
         except BAKE_ERRORS as e:      # the final write is transactional: only live writes can be left
             self._end(context)
             self.report({"ERROR"}, _error_text(e, lb))
             # live writes changed the meshes: FINISHED, so the change is one undo step
             return {"FINISHED"} if lb.live_written else {"CANCELLED"}
         context.window_manager.progress_update(int(1000 * context.scene.radiosity_stats.progress))
-        status_text(context, lb.progress_line().replace("radiosity: ", "Radiosity: ") + "  (Esc to stop)")
+        esc = "  (Esc: write the element values)" if lb.finishing else "  (Esc to stop)"
+        status_text(context, lb.progress_line().replace("radiosity: ", "Radiosity: ") + esc)
         redraw(context)
         if not done:
             return {"RUNNING_MODAL"}

@@ -65,6 +65,15 @@ class ProgressPrinter:
                   file=self.stream, flush=True)
         return False
 
+    def corners(self, done, total):
+        """The final gather's progress (Solver.result's on_block): at most a line
+        every `every` seconds, and the last block's."""
+        now = time.perf_counter()
+        if self.enabled and total and (now - self._last >= self.every or done == total):
+            self._last = now
+            print(f"radiosity: final gather at the corners, {done:,} of {total:,}", file=self.stream, flush=True)
+        return False
+
 
 def _finite(x):
     if isinstance(x, float) and not math.isfinite(x):
@@ -190,7 +199,9 @@ def solve_blocking(prep: Prepared, callback=None):
                               float(s.adaptive_threshold), float(s.min_element_size),
                               int(s.max_elements), callback)
     prep.solver.advance(callback=callback)
-    return prep.solver.result(corners=prep.solver.stop_reason != "cancelled")
+    # a callback with a `corners` method (ProgressPrinter) also hears the final gather
+    return prep.solver.result(corners=prep.solver.stop_reason != "cancelled",
+                              on_block=getattr(callback, "corners", None))
 
 
 def _write(prep: Prepared, result, defer=None):

@@ -517,9 +517,10 @@ def _gather_points(el, vis, rows, lights, B, H, direct, open_frac, p, e, start, 
     return np.maximum(Hp, 0.0)
 
 
-def gather_corners(el, vis, rows, lights, B, H, direct, pairs, open_frac, point_emitters=POINT_EMITTERS):
+def gather_corners(el, vis, rows, lights, B, H, direct, pairs, open_frac, point_emitters=POINT_EMITTERS,
+                   on_block=None):
     """(T,3,3) radiosity and (T,3,3) incident irradiance at the input triangle
-    corners (zeros where no element).
+    corners (zeros where no element), or None when `on_block` stopped it.
 
     B (n,3) the solved radiosity, H (n,3) each element's incident irradiance,
     direct (n,3) its lamp irradiance, rows a whole storage (iterate/rows.py),
@@ -529,6 +530,8 @@ def gather_corners(el, vis, rows, lights, B, H, direct, pairs, open_frac, point_
     corner one by one, more take the many-emitter path (_many_emitters).
     With numba (kernels.AVAILABLE) the geometry runs in compiled kernels
     (_compiled), else in numpy; both give the same numbers (tested).
+    on_block(done, total): called before each block of corner points and after
+    the last (a big scene's gather takes a minute); True stops the gather.
     """
     p, e, index = corner_points(el)
     start, members = _neighbours(el.n, pairs)
@@ -542,9 +545,13 @@ def gather_corners(el, vis, rows, lights, B, H, direct, pairs, open_frac, point_
     # before the next (every corner's sums are its own: the same numbers)
     Hp = np.zeros((len(p), 3))
     for lo in range(0, len(p), POINTS_PER_BLOCK):
+        if on_block is not None and on_block(lo, len(p)):
+            return None
         sl = slice(lo, lo + POINTS_PER_BLOCK)
         Hp[sl] = _gather_points(el, vis, rows, lights, B, H, direct, open_frac, p[sl], e[sl], start, members,
                                 point_emitters, emitter_share)
+    if on_block is not None:
+        on_block(len(p), len(p))
     Bp = el.emission[e] + el.reflectance[e] * Hp
     has = index >= 0
     out_B, out_H = np.zeros(index.shape + (3,)), np.zeros(index.shape + (3,))
