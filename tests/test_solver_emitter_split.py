@@ -103,3 +103,34 @@ def test_blocks_of_receivers_and_lamps_give_the_same_splits(monkeypatch):
     monkeypatch.setattr(es, "RECEIVER_BLOCK", 1 << 14)
     r2, j2 = es.near_pairs(c_r, np.full(500, 0.3), c_s, np.full(40, 0.5))
     assert set(zip(r1.tolist(), j1.tolist())) == set(zip(r2.tolist(), j2.tolist())) and len(r1) > 10
+
+
+def test_the_inside_test_agrees_with_barycentric_coordinates():
+    """_covered's edge signs (no projection onto the receiver's plane) against
+    barycentric coordinates of the points projected along the receiver's
+    normal, on random tilted receivers and lamps (points near an edge, where
+    rounding may decide, left out)."""
+    from interleaved_radiosity.solver.geometry.emitter_split import _covered
+    rng = np.random.default_rng(3)
+    R, P, L = 40, 30, 200
+    n = rng.normal(size=(R, 3))
+    n /= np.linalg.norm(n, axis=1)[:, None]
+    pts = rng.uniform(-1, 1, (R, P, 3))
+    owner = rng.integers(0, R, L)
+    lamps = rng.uniform(-1, 1, (L, 3, 3)) + 0.3 * n[owner][:, None, :]
+    want = np.zeros((R, P), bool)
+    near_edge = np.zeros((R, P), bool)
+    for l in range(L):
+        r = owner[l]
+        e1, e2 = np.linalg.svd(np.eye(3) - np.outer(n[r], n[r]))[0][:, :2].T   # a basis of the plane
+        to2 = lambda v: np.stack([v @ e1, v @ e2], -1)
+        a, b, c = to2(lamps[l])
+        x = to2(pts[r])
+        T = np.array([b - a, c - a]).T
+        uv = np.linalg.solve(T, (x - a).T).T
+        bary = np.stack([1 - uv.sum(1), uv[:, 0], uv[:, 1]], 1)
+        want[r] |= (bary >= 0).all(1)
+        near_edge[r] |= (np.abs(bary) < 1e-6).any(1)
+    got = _covered(pts, n, lamps, owner)
+    assert want.sum() > 50 and (~want).sum() > 50
+    np.testing.assert_array_equal(got[~near_edge], want[~near_edge])

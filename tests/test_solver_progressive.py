@@ -259,6 +259,22 @@ def test_the_compiled_selection_casts_the_numpy_rays(box):
     assert np.allclose(a, b, rtol=1e-9, atol=1e-12 * np.abs(a).max())
 
 
+def test_the_first_bounce_in_chunks_on_two_threads_is_the_one_thread_bounce(box, monkeypatch):
+    """The receivers' chunks run on the visibility pool's threads in any order:
+    every chunk's rows and draws are its own, so small chunks on two threads
+    give bit for bit the one-thread numbers."""
+    from interleaved_radiosity.solver.geometry.visibility import Visibility
+    from interleaved_radiosity.solver.transport import first_bounce
+    _, s, _, _ = box
+    tri = s.elements.input_vertices[s.elements.input_triangles]
+    one, two = Visibility(tri, threads=1), Visibility(tri, threads=2)
+    a = emitter_bounce(s.elements, one)
+    monkeypatch.setattr(first_bounce, "CHUNK", 37)
+    b = emitter_bounce(s.elements, two)
+    assert two._pool is not None and two.rays_cast == one.rays_cast > 0
+    np.testing.assert_array_equal(a, b)
+
+
 def test_a_stop_during_the_element_pairs_leaves_the_preview(monkeypatch):
     """The links' last stage, the element pairs' form factors, asks the same
     stop check between batches: a stop there keeps the preview too."""

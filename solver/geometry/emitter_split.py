@@ -38,20 +38,27 @@ def _covered(pts, n, lamps, owner):
     """(R,P) bool: point pts[r, p] lies under (along n[r]) one of the lamp triangles
     (L,3,3), lamp l belonging to receiver owner[l] (several receivers at once: one
     per face right above a lamp; 903 on the user box, a Python loop over them
-    took 0.2 s)."""
+    took 0.2 s).
+
+    Point x is inside the lamp's outline seen along n when the three edge signs
+    (x - A) . (n x (B - A)) agree. n x (B - A) is perpendicular to n, so neither
+    the lamp nor the points need projecting onto the receiver's plane: three
+    (L,P) products, no (L,P,3) temporaries (this took 0.66 s for 173k pairs of a
+    200k-face floor when it projected and crossed per point)."""
     out = np.zeros(pts.shape[:2], bool)
-    for lo in range(0, len(owner), LAMP_BLOCK):       # (L,P,3) temporaries: a block of lamps at a time
+    order = np.argsort(owner, kind="stable")           # each block's pairs by receiver: OR-reduced in runs
+    owner, lamps = owner[order], lamps[order]
+    for lo in range(0, len(owner), LAMP_BLOCK):       # (L,P) temporaries: a block of lamps at a time
         own, lam = owner[lo:lo + LAMP_BLOCK], lamps[lo:lo + LAMP_BLOCK]
-        # project onto the receiver's plane: drop the normal component
-        nl = n[own]
-        q = lam - np.einsum("lkc,lc->lk", lam - pts[own, 0][:, None, :], nl)[..., None] * nl[:, None, :]
-        A, B, C = q[:, 0][:, None, :], q[:, 1][:, None, :], q[:, 2][:, None, :]
-        x = pts[own]                                                  # (L,P,3)
-        s1 = np.einsum("lpk,lk->lp", np.cross(B - A, x - A), nl)
-        s2 = np.einsum("lpk,lk->lp", np.cross(C - B, x - B), nl)
-        s3 = np.einsum("lpk,lk->lp", np.cross(A - C, x - C), nl)
+        nl, x = n[own], pts[own]                                      # (L,3), (L,P,3)
+        sign = []
+        for a, b in ((0, 1), (1, 2), (2, 0)):
+            w = np.cross(nl, lam[:, b] - lam[:, a])                   # (L,3), in the receiver's plane
+            sign.append(np.einsum("lpk,lk->lp", x, w) - np.einsum("lk,lk->l", lam[:, a], w)[:, None])
+        s1, s2, s3 = sign
         inside = ((s1 >= 0) & (s2 >= 0) & (s3 >= 0)) | ((s1 <= 0) & (s2 <= 0) & (s3 <= 0))
-        np.logical_or.at(out, own, inside)
+        rows, first = np.unique(own, return_index=True)
+        out[rows] |= np.logical_or.reduceat(inside, first, axis=0)
     return out
 
 

@@ -118,7 +118,12 @@ def emitter_bounce(el, vis, receive=None, seed=0, compiled=True):
     u_samp = (np.arange(SAMPLES)[None, :] + rng.random((len(rec), SAMPLES))) / SAMPLES
     u_mem = rng.random((len(rec), SAMPLES))
     select = _select_compiled if (compiled and kernels.AVAILABLE) else _select
-    for lo in range(0, len(rec), CHUNK):
+
+    def chunk(lo):
+        """The receivers rec[lo:lo + CHUNK]: their rows of H are theirs alone, and
+        their draws were made up front, so chunks may run on any thread in any
+        order and give the same numbers (the compiled selection and Embree
+        release the GIL: both ray threads work)."""
         r = rec[lo:lo + CHUNK]
         m = len(r)
         x, nx = el.centroid[r], el.normal[r]
@@ -130,7 +135,7 @@ def emitter_bounce(el, vis, receive=None, seed=0, compiled=True):
         live = (cb >= 0) & (kb > 0)
         if live.any():
             j = draw_member(cb[live], u_top[lo:lo + m].reshape(-1)[live])
-            v = vis.visible(x[rows[live]], nx[rows[live]], el.centroid[j], el.normal[j])
+            v = vis.visible(x[rows[live]], nx[rows[live]], el.centroid[j], el.normal[j], threads=1)
             np.add.at(Hc, rows[live], (kb[live] * v)[:, None] * P[cb[live]])
         # ---- the rest: SAMPLES stratified draws by what they send
         rows = np.repeat(np.arange(m), SAMPLES)
@@ -138,7 +143,7 @@ def emitter_bounce(el, vis, receive=None, seed=0, compiled=True):
         live = cs >= 0
         if live.any():
             j = draw_member(cs[live], u_mem[lo:lo + m].reshape(-1)[live])
-            v = vis.visible(x[rows[live]], nx[rows[live]], el.centroid[j], el.normal[j])
+            v = vis.visible(x[rows[live]], nx[rows[live]], el.centroid[j], el.normal[j], threads=1)
             # w / p with p = w / rest: each sample stands for rest / SAMPLES of what is sent,
             # split among the channels as its cluster's power is
             share = v * rest[rows[live]] / SAMPLES / np.maximum(Ps[cs[live]], 1e-300)
@@ -156,6 +161,8 @@ def emitter_bounce(el, vis, receive=None, seed=0, compiled=True):
             Hn = np.zeros((m, 3))
             np.add.at(Hn, ia, kk[:, None] * el.emission[j])
             H[r] += Hn
+
+    vis.map(chunk, range(0, len(rec), CHUNK))
     return H
 
 
