@@ -36,6 +36,8 @@ class SolveOptions:
     corner_gather: bool = True          # final gather: each corner at its own point (transport/corners.py)
     skip_blind_backs: bool = True       # back elements that see nothing get no work (geometry/blind.py)
     split_near_emitters: bool = True    # faces with a lamp just in front split finely (geometry/emitter_split.py)
+    open_slits: bool = True             # the gap between a lamp and the ceiling over it lets its light out
+                                        # through the slit at its rim (transport/gap.py; the full matrix)
     storage: str = "auto"               # "matrix": every pair's form factor; "hierarchy": links between
                                         # clusters (solver/hierarchy/); "auto": the hierarchy where the matrix does not fit
     link_theta: float = 0.5             # hierarchy: (R_p + R_q) / distance below which two clusters may link

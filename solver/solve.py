@@ -26,6 +26,7 @@ from .options import Progress, Result, SolveOptions
 from .scene import SceneArrays, SceneError
 from .transport.closure import CLOSED_TOL, is_closed, takes_part
 from .transport.corners import gather_corners
+from .transport.gap import find_cavities, open_slits_dense
 from .transport.dense import DenseMatrix
 from .transport.direct import direct_irradiance
 from .transport.first_bounce import emitter_bounce
@@ -201,6 +202,7 @@ class Solver:
         el, opts = self.elements, self.options
         self.closed = None
         self.rows_capped = 0
+        self.slits = {"elements": 0, "share": 0.0}    # transport/gap.py: what the lamp gaps' slits let out
         self.takes_part = None     # rows on demand: no row sums, every element counts
         if self.storage == "hierarchy":
             t = time.perf_counter()
@@ -210,12 +212,20 @@ class Solver:
             self.timings["links"] = time.perf_counter() - t
             if rows is None:
                 return None
+            if opts.open_slits:
+                cav = find_cavities(el)
+                if not cav.empty:
+                    self.slits["elements"], self.slits["share"] = rows.open_slits(el, cav)
             self._close_or_cap(rows)
             return rows
         if ff.fits_dense() or opts.method == "exact":
             G = ff.precompute() if ff.fits_dense() else ff.dense()
             ff.release_whole()
-            rows = DenseMatrix(G, ff.G_row_sums)
+            sums = ff.G_row_sums
+            if opts.open_slits:
+                self.slits["elements"], self.slits["share"] = open_slits_dense(G, el.area, find_cavities(el), el)
+                sums = None if self.slits["elements"] else sums
+            rows = DenseMatrix(G, sums)
         elif ff.fits_packed():
             rows = ff.packed()
             if rows.clipped:
@@ -493,6 +503,7 @@ class Solver:
         if self.storage == "hierarchy":
             stats["links"] = dict(self.rows.links.stats, bytes=self.rows.nbytes, nodes=self.rows.tree.n_nodes)
         stats["rows_capped"] = self.rows_capped
+        stats["slits"] = dict(self.slits)
         if self.reference is not None:
             stats["reference"] = dict(self.reference_info)
         stats["seeing_nothing"] = 0 if self.takes_part is None else int((~self.takes_part).sum())

@@ -24,6 +24,7 @@ from ..iterate.rows import Rows
 from ..iterate.sweeps import conjugate_gradients
 from ..transport import kernels
 from ..transport.closure import sinkhorn
+from ..transport.gap import SlitOperator, set_cover_pairs
 from .apart import clustered_apart
 from .gather import GatherView
 from .links import refine
@@ -75,6 +76,7 @@ class HierarchyMatrix(Rows):
         self.n = n = len(area_open)
         self.rows_computed = 0
         self.c = np.ones(n)
+        self.slits = None         # gap.SlitOperator once open_slits() ran
         t = tree
         # per leaf node: its element's open area times normal
         self._leaf = t.leaf_of
@@ -142,8 +144,20 @@ class HierarchyMatrix(Rows):
     def times(self, X):
         X = np.asarray(X, float)
         cX = X * (self.c if X.ndim == 1 else self.c[:, None])
-        out = self._raw_times(cX)
+        if self.slits is not None:
+            out = self.slits.times(cX, self._raw_times)
+        else:
+            out = self._raw_times(cX)
         return out * (self.c if out.ndim == 1 else self.c[:, None])
+
+    def open_slits(self, el, cav):
+        """The lamp gaps' slits (transport/gap.py): the cavity pairs' G from the
+        graded rule into the element links, then the slit operator beside the
+        product. Before the closure and the cap (they scale the whole)."""
+        L = self.links
+        L.a, L.b, L.g = set_cover_pairs(el, cav, L.a, L.b, L.g)
+        self.slits = SlitOperator(el, cav, L.a, L.b, L.g, self._raw_times)
+        return len(self.slits.c), self.slits.share
 
     def row(self, i):
         """G_i. by a product with a unit vector: O(links), for the rare caller."""

@@ -1,0 +1,289 @@
+"""Light that leaves the thin gap between a lamp and the ceiling it hangs under.
+
+A lamp 1 cm under a ceiling and the ceiling above it form a cavity that is
+closed but for a slit around the lamp's rim. Each face of the cavity sees
+the other with F_cover (0.968 for 0.6 m squares 1 cm apart: the catalogue's
+parallel rectangles), and the rest of its hemisphere, 1 - F_cover, is the
+slit: light that leaves for the room at grazing angles. The form factors
+sample that with a few rays between points of the two elements, and from
+points 10-30 cm in from the rim every ray to the room meets the lamp: the
+cells above a lamp had no row to the room at all, and a lamp's back a
+third of its share (the furnished floor's rooms 3-5% dark against Cycles).
+
+The near field gives F_cover well; what is missing is the slit. Each cavity
+element c (a face with a close parallel face in front of it over its
+outline, one of the two an emitter) misses m_c = 1 - F_cover(c) - R_c,
+R_c being what its row already sends beyond the cover. It is sent where the
+slit sends light: along the room row of the cavity's emitter element s (its
+rays that passed the slit are a sample of the slit's directions), scaled to
+m_c; G stays symmetric (G_ck += m_c A_c W_sk and G_kc likewise, with W_s
+the room row of s over its sum).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..geometry.emitter_split import CLOSE, near_pairs
+from .analytic import point_polygon_factor
+from .nearfield import outlines
+
+GRADED_POINTS = 24     # per side of a cavity pair's graded quadrature (cover_G)
+PARALLEL = 0.99        # -n_c . n_j at least this: the two faces of a cavity are parallel and face each other
+COVERED = 0.5          # a cavity element's cover takes at least this much of its hemisphere
+
+
+@dataclass
+class Cavities:
+    c: np.ndarray         # (P,) cavity elements, one entry per covering element
+    j: np.ndarray         # (P,) the element covering c (close in front, facing it)
+    source: np.ndarray    # (C,) per cavity element (unique c, sorted): the emitter whose room row is the slit's
+    elements: np.ndarray  # (C,) the cavity elements, sorted
+    twin_of: np.ndarray = None   # (T,) sorted emitter elements with a twin: the other side of a two-sided lamp
+    twins: np.ndarray = None     # (T,) that twin
+    twin: np.ndarray = None      # per source of slit_terms: its twin or -1
+
+    @property
+    def empty(self):
+        return len(self.elements) == 0
+
+
+def find_cavities(el) -> Cavities:
+    """Pairs (c, j): j close in front of c (nearer than CLOSE of the larger
+    diameter), parallel and facing it, over its outline (lateral offset under
+    half the two diameters), and one of the two emits."""
+    none = Cavities(*(np.zeros(0, np.int64) for _ in range(6)))
+    emits = el.emission.max(1) > 0
+    if not emits.any():
+        return none
+    r, j = near_pairs(el.centroid, el.diameter, el.centroid, el.diameter)
+    keep = (r != j) & (emits[r] | emits[j])
+    r, j = r[keep], j[keep]
+    rel = el.centroid[j] - el.centroid[r]
+    h = np.einsum("pk,pk->p", rel, el.normal[r])
+    lateral = np.linalg.norm(rel - h[:, None] * el.normal[r], axis=1)
+    facing = np.einsum("pk,pk->p", el.normal[r], el.normal[j]) <= -PARALLEL
+    dmax = np.maximum(el.diameter[r], el.diameter[j])
+    ok = facing & (h > 0) & (h < CLOSE * dmax) & (lateral < 0.5 * (el.diameter[r] + el.diameter[j]))
+    c, j = r[ok], j[ok]
+    if not len(c):
+        return none
+    cells = np.unique(c)
+    # the slit's emitter: c itself when it emits, else its covering emitter (the first)
+    source = np.where(emits[cells], cells, -1)
+    cov_emit = emits[j]
+    first = np.full(el.n, -1)
+    first[c[cov_emit][::-1]] = j[cov_emit][::-1]
+    source = np.where(source >= 0, source, first[cells])
+    ok = source >= 0
+    twin_of, twins = _twins(el, np.unique(source[ok]))
+    return Cavities(c, j, source[ok], cells[ok], twin_of, twins)
+
+
+def _twins(el, src):
+    """The other side of each two-sided emitter in `src` (the same centroid, the
+    opposite normal): sorted (src with a twin, its twin)."""
+    emit = np.flatnonzero(el.emission.max(1) > 0)
+    r, j = near_pairs(el.centroid[src], el.diameter[src], el.centroid[emit], el.diameter[emit])
+    s, t = src[r], emit[j]
+    same = (np.linalg.norm(el.centroid[s] - el.centroid[t], axis=1) <= 1e-9 * el.diagonal) \
+        & (np.einsum("pk,pk->p", el.normal[s], el.normal[t]) <= -PARALLEL)
+    s, t = s[same], t[same]
+    first = np.unique(s, return_index=True)[1]
+    return s[first], t[first]
+
+
+def slit_terms(G_rows, area, cav: Cavities):
+    """What the slits add, from the rows of G (a callable i -> float64 row G_i.):
+    per cavity element its missing share m (C,) (0 where its cover is under
+    COVERED of its hemisphere: a face beside the lamp, not over it), and per
+    source (S,) its room row over its sum, W (S,n); `which` (C,) the source of
+    each cavity element. A source none of whose rays passed the slit gives its
+    cavity elements nothing (there is nothing to follow)."""
+    src, which = np.unique(cav.source, return_inverse=True)
+    cav.twin = cav.twins[np.searchsorted(cav.twin_of, src)] if len(cav.twin_of) else np.full(len(src), -1)
+    order = np.argsort(cav.c, kind="stable")
+    cs, js = cav.c[order], cav.j[order]
+    cover_of = lambda i: js[np.searchsorted(cs, i, "left"):np.searchsorted(cs, i, "right")]
+    inside = np.unique(np.concatenate([cav.c, cav.j]))      # the cavities: the slits' light goes elsewhere
+    W = np.zeros((len(src), len(area)))
+    for k, s in enumerate(src.tolist()):
+        # the source's own rays through the slit, else (none passed: a lamp
+        # wide against its gap) its other side's view of the room, which at
+        # least puts the light where the lamp is
+        for t in (s, int(cav.twin[k]) if cav.twin is not None else -1):
+            if t < 0:
+                continue
+            row = G_rows(t) / area[t]
+            row[inside] = 0.0
+            row[[s, t]] = 0.0
+            tot = row.sum()
+            if tot > 0:
+                W[k] = row / tot
+                break
+    m = np.zeros(len(cav.elements))
+    for k, c in enumerate(cav.elements.tolist()):
+        row = G_rows(c) / area[c]
+        f_cover = row[cover_of(c)].sum()
+        if f_cover >= COVERED and W[which[k]].any():
+            m[k] = max(0.0, 1.0 - row.sum())
+    return m, src, W, which
+
+
+def _graded(N=GRADED_POINTS):
+    """Nodes and weights on [0, 1] crowded towards both ends (Gauss-Legendre
+    through s = t^3 / (t^3 + (1 - t)^3)): the point factor to a polygon 1 cm
+    away falls from 1 to 1/2 within a centimetre of its outline, a layer the
+    uniform midpoints of the near field step over (F 0.974 for 0.1 m cells
+    3.3 mm from the lamp, against the catalogue's 0.968)."""
+    x, w = np.polynomial.legendre.leggauss(N)
+    t = 0.5 * (x + 1)
+    a, b = t ** 3, (1 - t) ** 3
+    s = a / (a + b)
+    ds = 3 * t * t * (1 - t) ** 2 / (a + b) ** 2
+    return s, 0.5 * w * ds
+
+
+def cover_G(el, c, j, chunk=256):
+    """G_cj for cavity pairs, unoccluded (nothing stands in a gap this thin),
+    integrated over the smaller element of each pair with graded points and
+    exactly (Lambert's contour formula) over the other."""
+    poly, _ = outlines(el)
+    small = np.where(el.area[c] <= el.area[j], c, j)
+    other = np.where(el.area[c] <= el.area[j], j, c)
+    s, ws = _graded()
+    S, T = np.meshgrid(s, s, indexing="ij")
+    WST = np.outer(ws, ws).reshape(-1)
+    S, T = S.reshape(-1), T.reshape(-1)
+    out = np.zeros(len(c))
+    for lo in range(0, len(c), chunk):
+        q = poly[small[lo:lo + chunk]]                                 # (P,4,3) bilinear patches
+        v0, v1, v2, v3 = q[:, 0, None], q[:, 1, None], q[:, 2, None], q[:, 3, None]
+        Sx, Tx = S[None, :, None], T[None, :, None]
+        pts = (1 - Sx) * (1 - Tx) * v0 + Sx * (1 - Tx) * v1 + Sx * Tx * v2 + (1 - Sx) * Tx * v3
+        du = (1 - Tx) * (v1 - v0) + Tx * (v2 - v3)
+        dv = (1 - Sx) * (v3 - v0) + Sx * (v2 - v1)
+        jac = np.linalg.norm(np.cross(du, dv), axis=-1)                # (P,K): collapses on a triangle's repeated vertex
+        n = el.normal[small[lo:lo + chunk]]
+        f = point_polygon_factor(pts, n[:, None, :], poly[other[lo:lo + chunk]][:, None, :, :])
+        out[lo:lo + chunk] = (f * jac * WST[None, :]).sum(1)
+    return out
+
+
+def open_slits_dense(G, area, cav: Cavities, el=None):
+    """Add the slits' share to a dense G in place, symmetrically (with `el`, the
+    cavity pairs' own G first, from cover_G). Returns (cavity elements given a
+    share, sum of m_c A_c)."""
+    if cav.empty:
+        return 0, 0.0
+    if el is not None:
+        g = cover_G(el, cav.c, cav.j).astype(G.dtype)
+        G[cav.c, cav.j] = g
+        G[cav.j, cav.c] = g
+    m, src, W, which = slit_terms(lambda i: G[i].astype(np.float64), area, cav)
+    for k in np.flatnonzero(m > 0):
+        c = int(cav.elements[k])
+        add = ((m[k] * area[c]) * W[which[k]]).astype(G.dtype)
+        G[c] += add
+        G[:, c] += add
+    return int((m > 0).sum()), float((m * area[cav.elements]).sum())
+
+
+class SlitOperator:
+    """The slits' share beside a product without cheap rows (the hierarchy's).
+
+    G' x = G x + sum_c m_c A_c (e_c (W_v . x) + W_v x_c), with W_v = G_v. / N_v
+    over the room (not inside any cavity) and N_v its sum, costs one product:
+    with u_v = sum_{c: v(c) = v} m_c A_c x_c / N_v, G (x + u) holds G x plus
+    the scatter G u, and the gather W_v . x comes from its row v. The parts
+    of G u and of row v inside the cavities are taken from the element pairs
+    there (`E`); cluster links of those few elements are left out of them.
+    """
+
+    def __init__(self, el, cav: Cavities, a, b, g, raw_times):
+        """`a`, `b`, `g`: the element pairs (a < b) and their G, with the cavity
+        pairs' G already set (set_cover_pairs); raw_times(X): G X."""
+        n = el.n
+        self.n = n
+        inside = np.zeros(n, bool)
+        inside[cav.c] = inside[cav.j] = True
+        src, which = np.unique(cav.source, return_inverse=True)
+        twin = np.full(len(src), -1)
+        if len(cav.twin_of):
+            pos = np.clip(np.searchsorted(cav.twin_of, src), 0, len(cav.twin_of) - 1)
+            twin = np.where(cav.twin_of[pos] == src, cav.twins[pos], -1)
+        keep = np.zeros(n, bool)
+        keep[inside] = True
+        keep[src] = True
+        keep[twin[twin >= 0]] = True
+        m = keep[a] & keep[b]
+        ea, eb, eg = a[m].astype(np.int64), b[m].astype(np.int64), g[m].astype(np.float64)
+        self._E = (np.concatenate([ea, eb]), np.concatenate([eb, ea]), np.concatenate([eg, eg]))
+        self.inside = inside
+        sums = raw_times(np.ones(n))
+        room = sums - self._E_times(inside.astype(float))          # N: what each row sends outside the cavities
+        view = np.where(room[src] > 0, src, twin)                    # the source's rays, else its twin's view
+        ok_v = (view >= 0)
+        view = np.where(ok_v, view, 0)
+        N = np.where(ok_v, room[view], 0.0)
+        ok_v &= N > 0
+        S = sums[cav.elements] / el.area[cav.elements]
+        f_cover = self._E_times(np.ones(n), rows=cav.elements, cols=inside) / el.area[cav.elements]
+        m_c = np.where((f_cover >= COVERED) & ok_v[which], np.maximum(0.0, 1.0 - S), 0.0)
+        live = m_c > 0
+        self.c = cav.elements[live]
+        self.v = view[which[live]]
+        self.mA = (m_c * el.area[cav.elements])[live]
+        self.N = N[which[live]]
+        self.share = float(self.mA.sum())
+
+    def _E_times(self, x, rows=None, cols=None):
+        """(E x) over every element (or at `rows`), E's columns limited to the mask `cols`."""
+        r, k, g = self._E
+        if cols is not None:
+            m = cols[k]
+            r, k, g = r[m], k[m], g[m]
+        x = np.asarray(x, float)
+        if x.ndim == 1:
+            out = np.bincount(r, g * x[k], minlength=self.n)
+        else:
+            out = np.stack([np.bincount(r, g * x[k, j], minlength=self.n) for j in range(x.shape[1])], 1)
+        return out if rows is None else out[rows]
+
+    def times(self, X, raw_times):
+        """G' X from one raw product."""
+        X = np.asarray(X, float)
+        one = X.ndim == 1
+        X2 = X[:, None] if one else X
+        u = np.zeros_like(X2)
+        np.add.at(u, self.v, (self.mA / self.N)[:, None] * X2[self.c])
+        y = raw_times(X2 + u)
+        Eu = self._E_times(u)
+        Gx_v = y[self.v] - Eu[self.v]
+        in_v = self._E_times(X2, rows=self.v, cols=self.inside)
+        out = y
+        out[self.inside] -= Eu[self.inside]                # slit light lands outside the cavities
+        np.add.at(out, self.c, (self.mA / self.N)[:, None] * (Gx_v - in_v))
+        return out[:, 0] if one else out
+
+
+def set_cover_pairs(el, cav: Cavities, a, b, g):
+    """The element pairs (a < b, G) with each cavity pair's G from cover_G:
+    replaced where the pair is there, appended where it is not."""
+    lo, hi = np.minimum(cav.c, cav.j), np.maximum(cav.c, cav.j)
+    key_new = lo.astype(np.int64) * el.n + hi
+    key_new, first = np.unique(key_new, return_index=True)
+    lo, hi = lo[first], hi[first]
+    val = cover_G(el, lo, hi)
+    key = a.astype(np.int64) * el.n + b
+    order = np.argsort(key, kind="stable")
+    pos = np.searchsorted(key[order], key_new)
+    pos_c = np.clip(pos, 0, len(key) - 1)
+    found = (pos < len(key)) & (key[order][pos_c] == key_new) if len(key) else np.zeros(len(key_new), bool)
+    g = g.copy()
+    g[order[pos_c[found]]] = val[found].astype(g.dtype)
+    a = np.concatenate([a, lo[~found].astype(a.dtype)])
+    b = np.concatenate([b, hi[~found].astype(b.dtype)])
+    g = np.concatenate([g, val[~found].astype(g.dtype)])
+    return a, b, g
