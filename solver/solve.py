@@ -26,7 +26,7 @@ from .options import Progress, Result, SolveOptions
 from .scene import SceneArrays, SceneError
 from .transport.closure import CLOSED_TOL, is_closed, takes_part
 from .transport.corners import gather_corners
-from .transport.gap import find_cavities, open_slits_dense
+from .transport.gap import find_cavities, open_slits_dense, open_slits_packed
 from .transport.dense import DenseMatrix
 from .transport.direct import direct_irradiance
 from .transport.first_bounce import emitter_bounce
@@ -228,6 +228,8 @@ class Solver:
             rows = DenseMatrix(G, sums)
         elif ff.fits_packed():
             rows = ff.packed()
+            if opts.open_slits:
+                self.slits["elements"], self.slits["share"] = open_slits_packed(rows, el.area, find_cavities(el), el)
             if rows.clipped:
                 self.warnings.append(f"{rows.clipped} form factor(s) above the float16 range were clipped")
         else:

@@ -122,3 +122,38 @@ def test_the_hierarchy_opens_the_slits_as_the_matrix_does():
     e[over] = 1
     to_room = (room @ h.rows.times(e)) / el.area[over].sum()
     assert to_room == pytest.approx(want, rel=0.05), (to_room, want)
+
+
+def test_the_float16_tiles_open_the_slits_as_the_dense_matrix(monkeypatch):
+    from interleaved_radiosity.solver.transport.formfactor import FormFactors
+    from interleaved_radiosity.solver.transport.packed import PackedMatrix
+    arr, first_lamp = lamp_box()
+    opts = SolveOptions(storage="matrix", method="gathering", corner_gather=False, closure_correction=False)
+    d = Solver(arr, opts)
+    monkeypatch.setattr(FormFactors, "fits_dense", lambda self: False)
+    p = Solver(arr, opts)
+    assert isinstance(p.rows, PackedMatrix)
+    assert p.slits["elements"] == d.slits["elements"] == 8
+    # m = 1 - S: float16's 2^-11 on the cover's 0.968 is 1.5% of the 0.032 left
+    assert p.slits["share"] == pytest.approx(d.slits["share"], rel=0.02)
+    el = d.elements
+    Gd = d.rows.G.astype(np.float64)
+    for i in np.flatnonzero(el.face >= first_lamp)[:4].tolist() + [44, 45]:
+        np.testing.assert_allclose(p.rows.row(i), Gd[i], rtol=2e-3, atol=2e-3 * Gd[i].max())
+
+
+def test_the_two_sides_of_a_lamp_are_no_cavity():
+    """A two-sided lamp's back and front share a place with opposite normals:
+    facing and parallel, but no gap between them (on the Cornell box their
+    offset rounds to 1e-17 > 0, and a cover factor of 1 there took the lamp's
+    rows over 1). Its lamp hangs 0.1 mm under the ceiling: cells over it are
+    cavities, with the catalogue's factor to the lamp above them."""
+    from interleaved_radiosity.solver.geometry.elements import build_elements
+    from interleaved_radiosity.solver.scenes import cornell_box, to_arrays
+    from interleaved_radiosity.solver.transport.gap import cover_G
+    el = build_elements(to_arrays(cornell_box(cell_size=0.05)).validated())
+    cav = find_cavities(el)
+    emits = el.emission.max(1) > 0
+    assert len(cav.c) > 0 and not (emits[cav.c] & emits[cav.j]).any()
+    f = cover_G(el, cav.c, cav.j) / el.area[cav.c]
+    assert f.max() < 1.0 and f.max() == pytest.approx(_parallel_rectangles(*[np.sqrt(el.area[cav.c][np.argmax(f)])] * 2, 1e-4), rel=1e-3)

@@ -260,4 +260,15 @@ def test_the_hierarchy_serves_the_solve_s_own_element_entries(cornell):
     assert len(a) > 100
     got = view.entries(a, b)
     want = G[a, b] * s.rows.c[a] * s.rows.c[b]
-    assert np.allclose(got, want, rtol=1e-5, atol=1e-12 * G.max())
+    # the lamp gap's pairs (0.1 mm under the ceiling) carry the graded cover
+    # factor of transport/gap.py, the rest the form factors' own
+    from interleaved_radiosity.solver.transport.gap import cover_G, find_cavities
+    cav = find_cavities(s.elements)
+    n = s.elements.n
+    gap_key = np.minimum(cav.c, cav.j) * n + np.maximum(cav.c, cav.j)
+    in_gap = np.isin(np.minimum(a, b) * n + np.maximum(a, b), gap_key)
+    assert in_gap.any()
+    assert np.allclose(got[~in_gap], want[~in_gap], rtol=1e-5, atol=1e-12 * G.max())
+    k = np.flatnonzero(in_gap)
+    graded = cover_G(s.elements, a[k], b[k]) * s.rows.c[a[k]] * s.rows.c[b[k]]
+    assert np.allclose(got[k], graded, rtol=1e-5)

@@ -65,7 +65,9 @@ def find_cavities(el) -> Cavities:
     lateral = np.linalg.norm(rel - h[:, None] * el.normal[r], axis=1)
     facing = np.einsum("pk,pk->p", el.normal[r], el.normal[j]) <= -PARALLEL
     dmax = np.maximum(el.diameter[r], el.diameter[j])
-    ok = facing & (h > 0) & (h < CLOSE * dmax) & (lateral < 0.5 * (el.diameter[r] + el.diameter[j]))
+    # h > 0 with room to spare: the two sides of a two-sided lamp (one place,
+    # opposite normals) are no cavity
+    ok = facing & (h > 1e-6 * dmax) & (h < CLOSE * dmax) & (lateral < 0.5 * (el.diameter[r] + el.diameter[j]))
     c, j = r[ok], j[ok]
     if not len(c):
         return none
@@ -169,6 +171,24 @@ def cover_G(el, c, j, chunk=256):
         f = point_polygon_factor(pts, n[:, None, :], poly[other[lo:lo + chunk]][:, None, :, :])
         out[lo:lo + chunk] = (f * jac * WST[None, :]).sum(1)
     return out
+
+
+def open_slits_packed(P, area, cav: Cavities, el):
+    """open_slits_dense on the float16 tiles (packed.PackedMatrix), through its
+    entries, rows and add_pairs, before any scaling (w = 1)."""
+    if cav.empty:
+        return 0, 0.0
+    lo, hi = np.minimum(cav.c, cav.j), np.maximum(cav.c, cav.j)
+    key, first = np.unique(lo.astype(np.int64) * el.n + hi, return_index=True)
+    lo, hi = lo[first], hi[first]
+    P.add_pairs(lo, hi, cover_G(el, lo, hi) - P.entries(lo, hi))
+    m, src, W, which = slit_terms(P.row, area, cav)
+    for k in np.flatnonzero(m > 0):
+        c = int(cav.elements[k])
+        add = (m[k] * area[c]) * W[which[k]]
+        nz = np.flatnonzero(add)
+        P.add_pairs(np.full(len(nz), c), nz, add[nz])
+    return int((m > 0).sum()), float((m * area[cav.elements]).sum())
 
 
 def open_slits_dense(G, area, cav: Cavities, el=None):

@@ -104,6 +104,20 @@ class PackedMatrix(Rows):
             np.add.at(self._vsum, a, v * self.sqrtA[b])
             np.add.at(self._vsum, b, v * self.sqrtA[a])
 
+    def add_pairs(self, a, b, dg):
+        """G_ab += dg for pairs a != b (either order; repeats add up), both halves:
+        the lamp gaps' slits (gap.py), after the blocks are stored."""
+        a, b = np.asarray(a, np.int64), np.asarray(b, np.int64)
+        lo, hi = np.minimum(a, b), np.maximum(a, b)
+        T = self.T
+        dv = SCALE * np.asarray(dg, float) / (self.sqrtA[lo] * self.sqrtA[hi])
+        flat = (self.tid(lo // T, hi // T) * T + lo % T) * T + hi % T
+        tiles = self.tiles.reshape(-1)
+        np.add.at(tiles, flat, dv.astype(np.float16))
+        with self._lock:
+            np.add.at(self._vsum, lo, dv * self.sqrtA[hi])
+            np.add.at(self._vsum, hi, dv * self.sqrtA[lo])
+
     # ---------------------------------------------------------- reading
     def _v_row(self, i):
         T, I, r = self.T, i // self.T, i % self.T
