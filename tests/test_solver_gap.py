@@ -54,12 +54,16 @@ def test_the_slit_lets_out_what_the_catalogue_leaves():
     catalogue's F; 1 - F of their hemisphere is the slit. Without the slit term
     the ceiling's share was 0 (every ray met the lamp) and the near field's F
     0.974 (its uniform points miss the centimetre at the rim where the point
-    factor falls); with it, F within 0.1% and both shares within 3% of 1 - F."""
+    factor falls); with it, F within 0.1% and the ceiling's share within 3% of
+    1 - F."""
     want = 1 - _parallel_rectangles(0.2, 0.2, GAP)
     before, *_ = shares(False)
     after, s, G, cav = shares(True)
     assert before["ceiling"] < 0.2 * want, (before, want)
     assert after["ceiling"] == pytest.approx(want, rel=0.03), (after, want)
+    # the lamp's back: no slit term (its rays found 45% of its slit, gap.FAILED),
+    # but its pairs with the ceiling just beyond the rim, now from the graded
+    # rule, unoccluded, are the rest of it
     assert after["back"] == pytest.approx(want, rel=0.03), (after, want)
     el = s.elements
     back, over = cav[:4], cav[4:]
@@ -67,9 +71,9 @@ def test_the_slit_lets_out_what_the_catalogue_leaves():
     assert f == pytest.approx(1 - want, rel=1e-3)
     assert after["back"] > before["back"]
     np.testing.assert_allclose(G, G.T, rtol=1e-6, atol=1e-9)          # reciprocity kept
-    sums = G[cav].sum(1) / s.elements.area[cav]
-    assert np.abs(sums - 1).max() < 1e-3, sums                       # the cavity's rows are whole again
-    assert s.slits["elements"] == 8 and s.slits["share"] > 0
+    sums = G[cav[4:]].sum(1) / s.elements.area[cav[4:]]
+    assert np.abs(sums - 1).max() < 1e-3, sums                       # the ceiling cells' rows are whole again
+    assert s.slits["elements"] == 4 and s.slits["share"] > 0
 
 
 def test_faces_beside_the_lamp_get_nothing_and_lampless_scenes_no_cavities():
@@ -77,7 +81,7 @@ def test_faces_beside_the_lamp_get_nothing_and_lampless_scenes_no_cavities():
     room already); a scene without emitters close in front of a face has none."""
     arr, first_lamp = lamp_box()
     s = Solver(arr, SolveOptions(storage="matrix", method="gathering", corner_gather=False))
-    assert s.slits["elements"] == 8                 # 4 ceiling cells and the lamp's 4 back elements
+    assert s.slits["elements"] == 4                 # the 4 ceiling cells over the lamp
     far = quads_to_arrays(_grid((0, 0, 1), (0, 1, 0), (1, 0, 0), 4, 4) + _grid((0.4, 0.4, 0.5), (0, 0.2, 0), (0.2, 0, 0), 1, 1),
                           reflectance=0.5, emission=[[0.0] * 3] * 16 + [[1.0] * 3])
     assert find_cavities(Solver(far, SolveOptions(corner_gather=False)).elements).empty
@@ -104,8 +108,9 @@ def test_the_hierarchy_opens_the_slits_as_the_matrix_does():
     opts = dict(method="gathering", corner_gather=False)
     d = Solver(arr, SolveOptions(storage="matrix", **opts))
     h = Solver(arr, SolveOptions(storage="hierarchy", **opts))
-    assert h.slits["elements"] == d.slits["elements"] == 8
-    assert h.slits["share"] == pytest.approx(d.slits["share"], rel=0.03)
+    # the ceiling cells over the lamp in both; the lamp's back too where the
+    # links' rays found under FAILED of its slit (they are not the matrix's rays)
+    assert d.slits["elements"] == 4 and h.slits["elements"] in (4, 8)
     el = h.elements
     rng = np.random.default_rng(0)
     x, y = rng.random(el.n), rng.random(el.n)
@@ -118,10 +123,11 @@ def test_the_hierarchy_opens_the_slits_as_the_matrix_does():
     back = np.flatnonzero(lamp & (el.normal[:, 2] > 0))
     room = np.ones(el.n)
     room[over] = room[back] = 0
-    e = np.zeros(el.n)
-    e[over] = 1
-    to_room = (room @ h.rows.times(e)) / el.area[over].sum()
-    assert to_room == pytest.approx(want, rel=0.05), (to_room, want)
+    for part in (over, back):
+        e = np.zeros(el.n)
+        e[part] = 1
+        to_room = (room @ h.rows.times(e)) / el.area[part].sum()
+        assert to_room == pytest.approx(want, rel=0.05), (to_room, want)
 
 
 def test_the_float16_tiles_open_the_slits_as_the_dense_matrix(monkeypatch):
@@ -133,7 +139,7 @@ def test_the_float16_tiles_open_the_slits_as_the_dense_matrix(monkeypatch):
     monkeypatch.setattr(FormFactors, "fits_dense", lambda self: False)
     p = Solver(arr, opts)
     assert isinstance(p.rows, PackedMatrix)
-    assert p.slits["elements"] == d.slits["elements"] == 8
+    assert p.slits["elements"] == d.slits["elements"] == 4
     # m = 1 - S: float16's 2^-11 on the cover's 0.968 is 1.5% of the 0.032 left
     assert p.slits["share"] == pytest.approx(d.slits["share"], rel=0.02)
     el = d.elements

@@ -32,6 +32,8 @@ from .nearfield import outlines
 GRADED_POINTS = 24     # per side of a cavity pair's graded quadrature (cover_G)
 PARALLEL = 0.99        # -n_c . n_j at least this: the two faces of a cavity are parallel and face each other
 COVERED = 0.5          # a cavity element's cover takes at least this much of its hemisphere
+FAILED = 0.1           # ... and its rays found less than this share of the slit: the slit term is for it
+ROOM_FLOOR = 1e-3      # a hierarchy row sending less than this share outside the cavities sends nothing
 
 
 @dataclass
@@ -42,7 +44,6 @@ class Cavities:
     elements: np.ndarray  # (C,) the cavity elements, sorted
     twin_of: np.ndarray = None   # (T,) sorted emitter elements with a twin: the other side of a two-sided lamp
     twins: np.ndarray = None     # (T,) that twin
-    twin: np.ndarray = None      # per source of slit_terms: its twin or -1
 
     @property
     def empty(self):
@@ -96,41 +97,77 @@ def _twins(el, src):
     return s[first], t[first]
 
 
+def _twin(cav: Cavities, s):
+    """The other side of emitters s (array), -1 where none."""
+    if not len(cav.twin_of):
+        return np.full(len(s), -1)
+    pos = np.clip(np.searchsorted(cav.twin_of, s), 0, len(cav.twin_of) - 1)
+    return np.where(cav.twin_of[pos] == s, cav.twins[pos], -1)
+
+
+def _needs_slit(f_cover, room):
+    """Cavity elements the slit term is for: over the lamp (their cover at least
+    COVERED of their hemisphere) and whose rays missed the slit (they send less
+    than FAILED of 1 - cover beyond the cavity). Where cells are a few gap
+    heights across the rays do pass it (the user box's 3 cm cells 5 mm over
+    the lamp: 0.18-0.24 of 0.26-0.31 at the rim, 0.2 of it at the next row),
+    and what their rows still lack is not the slit's alone: the box is open
+    at the front, and sending the whole deficit into the room made its walls
+    1-2% brighter, away from Cycles (3.6% -> 3.9% per corner at FAILED 0.5,
+    4.6% with no test at all)."""
+    return (f_cover >= COVERED) & (room < FAILED * (1.0 - f_cover))
+
+
+def choose_views(cav: Cavities, room):
+    """Per cavity element, the element whose room row the slit's light from it
+    follows, or -1: its own rays that passed the slit where there are some
+    (`room` (n,): what each row sends outside the cavities); else the other
+    side of its lamp (the lamp's view of the room: at least the light lands
+    where the lamp is). Not the lamp's back for a ceiling cell: the back's
+    rays through the slit go up, to the ceiling just outside the rim, which a
+    cell's own light, going down, never reaches (that took the user box's
+    ceiling corners by the rim 3.7x too bright)."""
+    c = cav.elements
+    twin = _twin(cav, cav.source)          # the source is c itself where c emits
+    return np.where(room[c] > 0, c, np.where((twin >= 0) & (room[np.maximum(twin, 0)] > 0), twin, -1))
+
+
 def slit_terms(G_rows, area, cav: Cavities):
     """What the slits add, from the rows of G (a callable i -> float64 row G_i.):
     per cavity element its missing share m (C,) (0 where its cover is under
-    COVERED of its hemisphere: a face beside the lamp, not over it), and per
-    source (S,) its room row over its sum, W (S,n); `which` (C,) the source of
-    each cavity element. A source none of whose rays passed the slit gives its
-    cavity elements nothing (there is nothing to follow)."""
-    src, which = np.unique(cav.source, return_inverse=True)
-    cav.twin = cav.twins[np.searchsorted(cav.twin_of, src)] if len(cav.twin_of) else np.full(len(src), -1)
+    COVERED of its hemisphere: a face beside the lamp, not over it, or where
+    no view has a room row), the views (V,) and their room rows over their
+    sums W (V,n), and `which` (C,): each cavity element's view."""
     order = np.argsort(cav.c, kind="stable")
     cs, js = cav.c[order], cav.j[order]
     cover_of = lambda i: js[np.searchsorted(cs, i, "left"):np.searchsorted(cs, i, "right")]
     inside = np.unique(np.concatenate([cav.c, cav.j]))      # the cavities: the slits' light goes elsewhere
-    W = np.zeros((len(src), len(area)))
-    for k, s in enumerate(src.tolist()):
-        # the source's own rays through the slit, else (none passed: a lamp
-        # wide against its gap) its other side's view of the room, which at
-        # least puts the light where the lamp is
-        for t in (s, int(cav.twin[k]) if cav.twin is not None else -1):
-            if t < 0:
-                continue
-            row = G_rows(t) / area[t]
-            row[inside] = 0.0
-            row[[s, t]] = 0.0
-            tot = row.sum()
-            if tot > 0:
-                W[k] = row / tot
-                break
-    m = np.zeros(len(cav.elements))
+    rows, f_cover = {}, np.zeros(len(cav.elements))
+    room = np.zeros(len(area))
+
+    def room_row(i):
+        if i not in rows:
+            r = G_rows(i) / area[i]
+            r[inside] = 0.0
+            r[i] = 0.0
+            rows[i] = r
+            room[i] = r.sum()
+        return rows[i]
+
+    sums = np.zeros(len(cav.elements))
     for k, c in enumerate(cav.elements.tolist()):
-        row = G_rows(c) / area[c]
-        f_cover = row[cover_of(c)].sum()
-        if f_cover >= COVERED and W[which[k]].any():
-            m[k] = max(0.0, 1.0 - row.sum())
-    return m, src, W, which
+        full = G_rows(c) / area[c]
+        f_cover[k] = full[cover_of(c)].sum()
+        sums[k] = full.sum()
+        room_row(c)
+    for t in _twin(cav, cav.source):
+        if t >= 0:
+            room_row(int(t))
+    view = choose_views(cav, room)
+    m = np.where(_needs_slit(f_cover, room[cav.elements]) & (view >= 0), np.maximum(0.0, 1.0 - sums), 0.0)
+    views, which = np.unique(np.where(view >= 0, view, cav.elements), return_inverse=True)
+    W = np.stack([rows[int(v)] / room[v] if room[v] > 0 else np.zeros(len(area)) for v in views])
+    return m, views, W, which
 
 
 def _graded(N=GRADED_POINTS):
@@ -228,34 +265,28 @@ class SlitOperator:
         self.n = n
         inside = np.zeros(n, bool)
         inside[cav.c] = inside[cav.j] = True
-        src, which = np.unique(cav.source, return_inverse=True)
-        twin = np.full(len(src), -1)
-        if len(cav.twin_of):
-            pos = np.clip(np.searchsorted(cav.twin_of, src), 0, len(cav.twin_of) - 1)
-            twin = np.where(cav.twin_of[pos] == src, cav.twins[pos], -1)
+        twin = _twin(cav, cav.source)
         keep = np.zeros(n, bool)
         keep[inside] = True
-        keep[src] = True
         keep[twin[twin >= 0]] = True
         m = keep[a] & keep[b]
         ea, eb, eg = a[m].astype(np.int64), b[m].astype(np.int64), g[m].astype(np.float64)
         self._E = (np.concatenate([ea, eb]), np.concatenate([eb, ea]), np.concatenate([eg, eg]))
         self.inside = inside
         sums = raw_times(np.ones(n))
-        room = sums - self._E_times(inside.astype(float))          # N: what each row sends outside the cavities
-        view = np.where(room[src] > 0, src, twin)                    # the source's rays, else its twin's view
-        ok_v = (view >= 0)
-        view = np.where(ok_v, view, 0)
-        N = np.where(ok_v, room[view], 0.0)
-        ok_v &= N > 0
+        room = sums - self._E_times(inside.astype(float))          # what each row sends outside the cavities
+        # under a thousandth of the row: the links' rounding, not rays that passed the slit
+        room[inside & (room < ROOM_FLOOR * np.maximum(sums, 1e-300))] = 0.0
+        view = choose_views(cav, np.maximum(room, 0.0))
         S = sums[cav.elements] / el.area[cav.elements]
         f_cover = self._E_times(np.ones(n), rows=cav.elements, cols=inside) / el.area[cav.elements]
-        m_c = np.where((f_cover >= COVERED) & ok_v[which], np.maximum(0.0, 1.0 - S), 0.0)
+        m_c = np.where(_needs_slit(f_cover, room[cav.elements] / el.area[cav.elements]) & (view >= 0),
+                       np.maximum(0.0, 1.0 - S), 0.0)
         live = m_c > 0
         self.c = cav.elements[live]
-        self.v = view[which[live]]
+        self.v = view[live]
         self.mA = (m_c * el.area[cav.elements])[live]
-        self.N = N[which[live]]
+        self.N = room[self.v]
         self.share = float(self.mA.sum())
 
     def _E_times(self, x, rows=None, cols=None):
