@@ -33,6 +33,8 @@ GRADED_POINTS = 24     # per side of a cavity pair's graded quadrature (cover_G)
 PARALLEL = 0.99        # -n_c . n_j at least this: the two faces of a cavity are parallel and face each other
 COVERED = 0.5          # a cavity element's cover takes at least this much of its hemisphere
 FAILED = 0.1           # ... and its rays found less than this share of the slit: the slit term is for it
+MIN_SHARE = 1e-3       # ... and it misses at least this share of its row
+FILL_MARGIN = 1e-5     # the row is filled to 1 less this
 ROOM_FLOOR = 1e-3      # a hierarchy row sending less than this share outside the cavities sends nothing
 
 
@@ -67,8 +69,11 @@ def find_cavities(el) -> Cavities:
     facing = np.einsum("pk,pk->p", el.normal[r], el.normal[j]) <= -PARALLEL
     dmax = np.maximum(el.diameter[r], el.diameter[j])
     # h > 0 with room to spare: the two sides of a two-sided lamp (one place,
-    # opposite normals) are no cavity
-    ok = facing & (h > 1e-6 * dmax) & (h < CLOSE * dmax) & (lateral < 0.5 * (el.diameter[r] + el.diameter[j]))
+    # opposite normals) are no cavity. The lateral bound with a margin: grid
+    # neighbours sit exactly on it, and rounding decided them differently for
+    # the same box at 1 mm and at 1 m
+    reach = 0.5 * (el.diameter[r] + el.diameter[j]) * (1 - 1e-6)
+    ok = facing & (h > 1e-6 * dmax) & (h < CLOSE * dmax) & (lateral < reach)
     c, j = r[ok], j[ok]
     if not len(c):
         return none
@@ -105,6 +110,18 @@ def _twin(cav: Cavities, s):
     return np.where(cav.twin_of[pos] == s, cav.twins[pos], -1)
 
 
+def _share(sums):
+    """The missing share 1 - S of rows summing to S, 0 under MIN_SHARE: a slit
+    that narrow (the Cornell box's lamp 0.1 mm under its ceiling: 5e-4) moves
+    nothing, and 1 - S there is mostly float32 rounding of the row (the same
+    box at 1 mm and at 1 m differed by 3e-4 of it)."""
+    m = 1.0 - np.asarray(sums, float)
+    # filled to 1 - FILL_MARGIN, not 1: a row sum of exactly 1 sits on the
+    # row-sum cap's edge, where float32 rounding decides (the box at 1 mm and
+    # 1 m capped 2 and 3 rows)
+    return np.where(m >= MIN_SHARE, m - FILL_MARGIN, 0.0)
+
+
 def _needs_slit(f_cover, room):
     """Cavity elements the slit term is for: over the lamp (their cover at least
     COVERED of their hemisphere) and whose rays missed the slit (they send less
@@ -120,16 +137,20 @@ def _needs_slit(f_cover, room):
 
 def choose_views(cav: Cavities, room):
     """Per cavity element, the element whose room row the slit's light from it
-    follows, or -1: its own rays that passed the slit where there are some
-    (`room` (n,): what each row sends outside the cavities); else the other
-    side of its lamp (the lamp's view of the room: at least the light lands
-    where the lamp is). Not the lamp's back for a ceiling cell: the back's
-    rays through the slit go up, to the ceiling just outside the rim, which a
-    cell's own light, going down, never reaches (that took the user box's
-    ceiling corners by the rim 3.7x too bright)."""
+    follows, or -1: the other side of its lamp where it has one and that side
+    sees the room (`room` (n,): what each row sends outside the cavities),
+    else the element's own rays that passed. Only elements whose rays missed
+    the slit get the term (_needs_slit), and their few rays through it are a
+    poor sample: scaled up 5x they lit single elements, and which rays pass
+    a slit that thin flips with rounding (the Cornell box at 1 mm and at 1 m
+    differed by 4e-5 at its corners). Never the lamp's back for a ceiling
+    cell: the back's rays through the slit go up, to the ceiling just outside
+    the rim, which the cell's own light, going down, never reaches (that took
+    the user box's ceiling corners by the rim 3.7x too bright)."""
     c = cav.elements
     twin = _twin(cav, cav.source)          # the source is c itself where c emits
-    return np.where(room[c] > 0, c, np.where((twin >= 0) & (room[np.maximum(twin, 0)] > 0), twin, -1))
+    has_twin = (twin >= 0) & (room[np.maximum(twin, 0)] > 0)
+    return np.where(has_twin, twin, np.where(room[c] > 0, c, -1))
 
 
 def slit_terms(G_rows, area, cav: Cavities):
@@ -164,7 +185,7 @@ def slit_terms(G_rows, area, cav: Cavities):
         if t >= 0:
             room_row(int(t))
     view = choose_views(cav, room)
-    m = np.where(_needs_slit(f_cover, room[cav.elements]) & (view >= 0), np.maximum(0.0, 1.0 - sums), 0.0)
+    m = np.where(_needs_slit(f_cover, room[cav.elements]) & (view >= 0), _share(sums), 0.0)
     views, which = np.unique(np.where(view >= 0, view, cav.elements), return_inverse=True)
     W = np.stack([rows[int(v)] / room[v] if room[v] > 0 else np.zeros(len(area)) for v in views])
     return m, views, W, which
@@ -281,7 +302,7 @@ class SlitOperator:
         S = sums[cav.elements] / el.area[cav.elements]
         f_cover = self._E_times(np.ones(n), rows=cav.elements, cols=inside) / el.area[cav.elements]
         m_c = np.where(_needs_slit(f_cover, room[cav.elements] / el.area[cav.elements]) & (view >= 0),
-                       np.maximum(0.0, 1.0 - S), 0.0)
+                       _share(S), 0.0)
         live = m_c > 0
         self.c = cav.elements[live]
         self.v = view[live]
