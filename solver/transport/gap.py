@@ -122,35 +122,41 @@ def _share(sums):
     return np.where(m >= MIN_SHARE, m - FILL_MARGIN, 0.0)
 
 
-def _needs_slit(f_cover, room):
-    """Cavity elements the slit term is for: over the lamp (their cover at least
-    COVERED of their hemisphere) and whose rays missed the slit (they send less
-    than FAILED of 1 - cover beyond the cavity). Where cells are a few gap
-    heights across the rays do pass it (the user box's 3 cm cells 5 mm over
-    the lamp: 0.18-0.24 of 0.26-0.31 at the rim, 0.2 of it at the next row),
-    and what their rows still lack is not the slit's alone: the box is open
-    at the front, and sending the whole deficit into the room made its walls
-    1-2% brighter, away from Cycles (3.6% -> 3.9% per corner at FAILED 0.5,
-    4.6% with no test at all)."""
-    return (f_cover >= COVERED) & (room < FAILED * (1.0 - f_cover))
+def _needs_slit(f_cover, room, emits):
+    """Cavity elements the slit term is for: over the lamp or under the
+    ceiling (their cover at least COVERED of their hemisphere), and for a
+    ceiling cell only where its rays missed the slit (it sends under FAILED
+    of 1 - cover beyond the cavity). Where cells are a few gap heights across
+    their rays do pass it (the user box's 3 cm cells 5 mm over the lamp found
+    0.18-0.24 of 0.26-0.31 at the rim, 0.2 of it one row in), and what their
+    rows still lack is not the slit's alone: a cell's slit looks down and out,
+    and the user box is open at the front, so sending the whole deficit into
+    the room made its walls 1-2% brighter, away from Cycles (3.6% -> 3.9% per
+    corner with FAILED 0.5, 4.6% with no test). A lamp's back looks up
+    through the slit at the ceiling beyond the rim, which is there in any
+    room: its whole deficit is the slit's."""
+    return (f_cover >= COVERED) & (emits | (room < FAILED * (1.0 - f_cover)))
 
 
-def choose_views(cav: Cavities, room):
+def choose_views(cav: Cavities, room, emits):
     """Per cavity element, the element whose room row the slit's light from it
-    follows, or -1: the other side of its lamp where it has one and that side
-    sees the room (`room` (n,): what each row sends outside the cavities),
-    else the element's own rays that passed. Only elements whose rays missed
-    the slit get the term (_needs_slit), and their few rays through it are a
-    poor sample: scaled up 5x they lit single elements, and which rays pass
-    a slit that thin flips with rounding (the Cornell box at 1 mm and at 1 m
-    differed by 4e-5 at its corners). Never the lamp's back for a ceiling
-    cell: the back's rays through the slit go up, to the ceiling just outside
-    the rim, which the cell's own light, going down, never reaches (that took
-    the user box's ceiling corners by the rim 3.7x too bright)."""
+    follows, or -1 (`room` (n,): what each row sends outside the cavities).
+    A lamp's back: its own rays through the slit (up, to the ceiling just
+    beyond the rim, where its light goes), else its other side. A ceiling
+    cell: the lamp's other side, which sees the room where the lamp is, else
+    its own rays. Not its own first: it gets the term only where its rays
+    missed the slit, and the few that passed are a poor sample (scaled up 5x
+    they lit single elements; which of them pass a slit that thin flips with
+    rounding). Never the back's: they go up, to the ceiling beyond the rim,
+    which the cell's light, going down, never reaches (that took the user
+    box's ceiling corners by the rim 3.7x too bright)."""
     c = cav.elements
     twin = _twin(cav, cav.source)          # the source is c itself where c emits
-    has_twin = (twin >= 0) & (room[np.maximum(twin, 0)] > 0)
-    return np.where(has_twin, twin, np.where(room[c] > 0, c, -1))
+    t_ok = (twin >= 0) & (room[np.maximum(twin, 0)] > 0)
+    own = room[c] > 0
+    first = np.where(emits[c], np.where(own, c, -1), np.where(t_ok, twin, -1))
+    second = np.where(emits[c], np.where(t_ok, twin, -1), np.where(own, c, -1))
+    return np.where(first >= 0, first, second)
 
 
 def slit_terms(G_rows, area, cav: Cavities):
@@ -184,8 +190,10 @@ def slit_terms(G_rows, area, cav: Cavities):
     for t in _twin(cav, cav.source):
         if t >= 0:
             room_row(int(t))
-    view = choose_views(cav, room)
-    m = np.where(_needs_slit(f_cover, room[cav.elements]) & (view >= 0), _share(sums), 0.0)
+    emits = np.zeros(len(area), bool)
+    emits[cav.elements[cav.source == cav.elements]] = True     # a cavity element emitting is its own source
+    view = choose_views(cav, room, emits)
+    m = np.where(_needs_slit(f_cover, room[cav.elements], emits[cav.elements]) & (view >= 0), _share(sums), 0.0)
     views, which = np.unique(np.where(view >= 0, view, cav.elements), return_inverse=True)
     W = np.stack([rows[int(v)] / room[v] if room[v] > 0 else np.zeros(len(area)) for v in views])
     return m, views, W, which
@@ -298,10 +306,12 @@ class SlitOperator:
         room = sums - self._E_times(inside.astype(float))          # what each row sends outside the cavities
         # under a thousandth of the row: the links' rounding, not rays that passed the slit
         room[inside & (room < ROOM_FLOOR * np.maximum(sums, 1e-300))] = 0.0
-        view = choose_views(cav, np.maximum(room, 0.0))
+        emits = el.emission.max(1) > 0
+        view = choose_views(cav, np.maximum(room, 0.0), emits)
         S = sums[cav.elements] / el.area[cav.elements]
         f_cover = self._E_times(np.ones(n), rows=cav.elements, cols=inside) / el.area[cav.elements]
-        m_c = np.where(_needs_slit(f_cover, room[cav.elements] / el.area[cav.elements]) & (view >= 0),
+        m_c = np.where(_needs_slit(f_cover, room[cav.elements] / el.area[cav.elements], emits[cav.elements])
+                       & (view >= 0),
                        _share(S), 0.0)
         live = m_c > 0
         self.c = cav.elements[live]
