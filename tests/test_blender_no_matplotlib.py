@@ -72,7 +72,9 @@ def test_panel_buttons_without_matplotlib(tmp_path):
     r = subprocess.run([sys.executable, "-c", SCRIPT, str(tmp_path)], capture_output=True, text=True,
                        env=env, timeout=600)
     assert r.returncode == 0 and "OK" in r.stdout, r.stdout[-2000:] + r.stderr[-4000:]
-    words = dict(zip(r.stdout.split()[::2], r.stdout.split()[1::2]))
+    # the script's own "KEY value ..." lines (the bake prints its progress lines too)
+    keyed = [ln.split() for ln in r.stdout.splitlines() if ln.split() and ln.split()[0].isupper()]
+    words = {k: v for parts in keyed for k, v in zip(parts[::2], parts[1::2])}
     assert int(words["NONWHITE"]) > 2000 and int(words["COLOURED"]) > 200
     assert _png_pixels(tmp_path / "convergence.png").min() < 128
 
