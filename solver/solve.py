@@ -13,6 +13,7 @@ import time
 
 import numpy as np
 
+from . import allocator
 from .geometry.blind import blind_backs
 from .geometry.elements import build_elements
 from .geometry.emitter_split import emitter_split
@@ -54,6 +55,7 @@ class Solver:
     def __init__(self, scene: SceneArrays, options: SolveOptions | None = None, split=None,
                  defer: bool = False):
         self.options = opts = (options or SolveOptions()).validate()
+        allocator.configure()          # large buffers mapped apart, returned when freed (allocator.py)
         self._t0 = time.perf_counter()
         self._paused = 0.0
         self.timings = {}
@@ -99,6 +101,10 @@ class Solver:
             self.visibility.trace_seconds += quick.trace_seconds
             if quick._pool is not None:
                 quick._pool.shutdown(wait=False)
+            # the preview's BVH over the input triangles: nothing traces it from here
+            # (this frame would otherwise hold it through the links)
+            del quick
+        allocator.trim()
         ff = FormFactors(self.elements, self.visibility, opts.cache_memory_mb)
 
         def hook(stats):
@@ -109,6 +115,7 @@ class Solver:
             self.stop_reason = "cancelled"
             return False
         self.ff, self.rows = ff, rows
+        allocator.trim()               # what the links' refinement freed
         self.reference = self._reference() if opts.reference else None
         self._start_iteration()
         with self._lock:       # cancel() from another thread: either before this (stopped) or after (built)
@@ -478,6 +485,7 @@ class Solver:
             res.corners, res.corner_incident = gather_corners(el, self.visibility, rows, self.lights, st.B, res.incident,
                                          self.irradiance, pairs, self.ff.open_frac)
             timings["corners"] = time.perf_counter() - t
+            allocator.trim()
             timings["total"] = self.elapsed()
         stats["closed"] = self.closed
         stats["storage"] = self.storage

@@ -23,6 +23,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..transport.nearfield import NEAR_RATIO, facing
+from ..transport import kernels
 from . import link_kernels as lk
 from .links import element_pairs
 
@@ -37,13 +38,46 @@ def area_normals(tree, an):
     return out
 
 
-def _by(keys, n):
+NEAR_CHUNK = 1 << 20       # element links per pass of the near test (its float64 temporaries: ~50 bytes a link)
+
+
+def group_by(keys, n):
     """(start, order) of links grouped by `keys` in [0, n): links order[start[k]:start[k+1]]
-    have key k (int32 order: 4 bytes a link, where a CSR copy of the links took 24)."""
-    order = np.argsort(keys, kind="stable").astype(np.int32)
+    have key k. int32 order: 4 bytes a link, where a CSR copy of the links took 24;
+    compiled, a counting pass (argsort's int64 result took 8 bytes a link more)."""
     start = np.zeros(n + 1, np.int64)
     np.cumsum(np.bincount(keys, minlength=n), out=start[1:])
+    if kernels.AVAILABLE:
+        order = np.empty(len(keys), np.int32)
+        kernels.group_order(keys, start, order)
+    else:
+        order = np.argsort(keys, kind="stable").astype(np.int32)
     return start, order
+
+
+def _starts(keys, n):
+    """The offsets (n + 1,) of sorted `keys` in [0, n)."""
+    start = np.zeros(n + 1, np.int64)
+    np.cumsum(np.bincount(keys, minlength=n), out=start[1:])
+    return start
+
+
+def _find(start, b, lo, hi):
+    """Positions of the element links (lo, hi) among links sorted by (a, b) with
+    a's offsets `start`, and whether each is there: a binary search of hi inside
+    lo's run of b, all queries at once (the runs are a few hundred links)."""
+    left, right = start[lo], start[lo + 1]
+    end = right.copy()
+    act = np.flatnonzero(left < right)
+    while len(act):
+        mid = (left[act] + right[act]) // 2
+        go = b[mid] < hi[act]
+        left[act[go]] = mid[go] + 1
+        right[act[~go]] = mid[~go]
+        act = act[left[act] < right[act]]
+    found = left < end
+    found[found] = b[left[found]] == hi[found]
+    return left, found
 
 
 class GatherView:
@@ -52,20 +86,26 @@ class GatherView:
     def __init__(self, H, el, ff):
         self.H, self.el, self.ff = H, el, ff
         L, n = H.links, el.n
-        a, b = L.a.astype(np.int64), L.b.astype(np.int64)
-        order = np.argsort(a * n + b)
-        self._key = (a * n + b)[order]
-        self._g = L.g[order].astype(np.float64)
-        # near: the matrix's near tier among the element links, facing
-        d2 = ((el.centroid[a] - el.centroid[b]) ** 2).sum(1)
-        span = el.diameter[a] + el.diameter[b]
-        near = d2 < (NEAR_RATIO * span) ** 2
-        k = np.flatnonzero(near)
-        if len(k):
-            k = k[facing(el, ff._pts, ff._plane_d, a[k], b[k])]
-        self._near = np.zeros(len(a), bool)
-        self._near[k] = True
-        self.near_pairs = (a[k], b[k])
+        # the element links are sorted by (a, b) (HierarchyMatrix): entries() searches
+        # them in place, where a sorted int64 key and a float64 copy of G took 16 bytes a link
+        self._start = _starts(L.a, n)
+        # near: the matrix's near tier among the element links, facing (in passes:
+        # int64 ids and float64 distances of every link at once took ~50 bytes a link)
+        self._near = np.zeros(len(L.a), bool)
+        ka, kb = [], []
+        for lo in range(0, len(L.a), NEAR_CHUNK):
+            a = L.a[lo:lo + NEAR_CHUNK].astype(np.int64)
+            b = L.b[lo:lo + NEAR_CHUNK].astype(np.int64)
+            d2 = ((el.centroid[a] - el.centroid[b]) ** 2).sum(1)
+            span = el.diameter[a] + el.diameter[b]
+            k = np.flatnonzero(d2 < (NEAR_RATIO * span) ** 2)
+            if len(k):
+                k = k[facing(el, ff._pts, ff._plane_d, a[k], b[k])]
+            self._near[lo + k] = True
+            ka.append(a[k])
+            kb.append(b[k])
+        z = np.zeros(0, np.int64)
+        self.near_pairs = (np.concatenate(ka) if ka else z, np.concatenate(kb) if kb else z)
         self._groups = None           # far_sources' link orderings, made on first use
 
     entry_access = False      # entries() serves the near pairs only; far_sources() replaces rows
@@ -77,10 +117,10 @@ class GatherView:
     def entries(self, a, b):
         a, b = np.asarray(a, np.int64), np.asarray(b, np.int64)
         lo, hi = np.minimum(a, b), np.maximum(a, b)
-        key = lo * self.el.n + hi
-        pos = np.clip(np.searchsorted(self._key, key), 0, max(len(self._key) - 1, 0))
-        found = (self._key[pos] == key) if len(self._key) else np.zeros(len(key), bool)
-        g = np.where(found, self._g[pos] if len(self._key) else 0.0, 0.0)
+        L = self.H.links
+        pos, found = _find(self._start, L.b, lo, hi)
+        g = np.zeros(len(lo))
+        g[found] = L.g[pos[found]]
         miss = np.flatnonzero(~found & (lo != hi))
         if len(miss):
             g[miss] = element_pairs(self.ff, lo[miss], hi[miss])
@@ -94,12 +134,13 @@ class GatherView:
         t, L = H.tree, H.links
         ue = np.asarray(ue, np.int64)
         if self._groups is None:      # once: the gather asks block by block
-            self._groups = (_by(L.a, el.n) + _by(L.b, el.n) + _by(L.p, t.n_nodes) + _by(L.q, t.n_nodes),
+            # (the element links are sorted by a: their a-side needs only the offsets)
+            self._groups = ((self._start,) + group_by(L.b, el.n) + group_by(L.p, t.n_nodes) + group_by(L.q, t.n_nodes),
                             area_normals(t, el.area[:, None] * el.normal), t.order[(t.lo + t.hi) // 2])
-        (ga, oa, gb, ob, gp, op, gq, oq), an, rep = self._groups
+        (ga, gb, ob, gp, op, gq, oq), an, rep = self._groups
         top = np.full((len(ue), k), -1, np.int64)
         w = np.zeros((len(ue), k))
-        args = (t.leaf_of, t.parent, L.a, L.b, L.g, self._near, ga, oa, gb, ob,
+        args = (t.leaf_of, t.parent, L.a, L.b, L.g, self._near, ga, gb, ob,
                 L.p, L.q, L.coef, gp, op, gq, oq, el.centroid, el.normal, el.area,
                 an, t.centre, rep, np.asarray(skip, bool))
         run = lk.far_sources if lk.AVAILABLE else _far_sources_numpy
@@ -111,14 +152,15 @@ class GatherView:
 
 
 def _expand(start, order, keys):
-    """(row, link) for every link grouped under each of `keys` (rows 0..len(keys)-1)."""
+    """(row, link) for every link grouped under each of `keys` (rows 0..len(keys)-1);
+    order None: the links are sorted by key."""
     cnt = start[keys + 1] - start[keys]
     row = np.repeat(np.arange(len(keys)), cnt)
     pos = np.repeat(start[keys], cnt) + np.arange(len(row)) - np.repeat(np.cumsum(cnt) - cnt, cnt)
-    return row, order[pos].astype(np.int64)
+    return row, pos if order is None else order[pos].astype(np.int64)
 
 
-def _far_sources_numpy(ue, leaf_of, parent, La, Lb, Lg, near, ga, oa, gb, ob, Lp, Lq, Lc, gp, op, gq, oq,
+def _far_sources_numpy(ue, leaf_of, parent, La, Lb, Lg, near, ga, gb, ob, Lp, Lq, Lc, gp, op, gq, oq,
                        cen, nrm, area, an, centre, rep, skip, top, w):
     """link_kernels.far_sources in numpy, a block of elements at a time."""
     k = top.shape[1]
@@ -126,7 +168,7 @@ def _far_sources_numpy(ue, leaf_of, parent, La, Lb, Lg, near, ga, oa, gb, ob, Lp
         e = ue[lo:lo + 4096]
         rows, js, vals = [], [], []
         # element links: the other end, near pairs left out
-        for start, order, other in ((ga, oa, Lb), (gb, ob, La)):
+        for start, order, other in ((ga, None, Lb), (gb, ob, La)):
             r, l = _expand(start, order, e)
             keep = ~near[l]
             rows.append(r[keep]), js.append(other[l[keep]].astype(np.int64)), vals.append(Lg[l[keep]].astype(np.float64))

@@ -198,17 +198,17 @@ if AVAILABLE:
         return cnt
 
     @njit(nogil=True, cache=True)
-    def far_sources(ue, leaf_of, parent, La, Lb, Lg, near, ga, oa, gb, ob, Lp, Lq, Lc, gp, op, gq, oq,
+    def far_sources(ue, leaf_of, parent, La, Lb, Lg, near, ga, gb, ob, Lp, Lq, Lc, gp, op, gq, oq,
                     cen, nrm, area, an, centre, rep, skip, top, w):
-        """gather.GatherView.far_sources per element (gather._far_sources_numpy looped)."""
+        """gather.GatherView.far_sources per element (gather._far_sources_numpy looped);
+        the element links sorted by La (ga its offsets)."""
         k = top.shape[1]
         kv = np.empty(k)
         ki = np.empty(k, np.int64)
         for b in range(len(ue)):
             e = ue[b]
             cnt = 0
-            for t in range(ga[e], ga[e + 1]):
-                l = oa[t]
+            for l in range(ga[e], ga[e + 1]):
                 j = np.int64(Lb[l])
                 if not near[l] and not skip[j] and Lg[l] > 0:
                     cnt = _push(kv, ki, cnt, np.float64(Lg[l]), j)

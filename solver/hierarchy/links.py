@@ -300,16 +300,20 @@ def refine(tree, ff, theta=0.5, tol=5e-4, rays=4, seed=0, max_bytes=None, progre
     a, b = _drain(pa, np.int32), _drain(pb, np.int32)
     # the element pairs, in batches with the same stop check between them
     stop = None if progress is None else (lambda: progress(stats))
-    g = element_pairs(ff, a, b, stop=stop)
+    g = element_pairs(ff, a, b, stop=stop, dtype=np.float32)
     if g is None:
         return None
     nz = g != 0
     stats["element_pairs"] = int(len(a))
     # compact: 24 bytes a cluster link, 12 an element link (node and element ids
-    # fit int32; the products accumulate in float64 whatever the stored type)
+    # fit int32; the products accumulate in float64 whatever the stored type),
+    # one array at a time (the pairs' G stored float32 as computed: 4 bytes a pair, not 8)
+    a = a[nz]
+    b = b[nz]
+    g = g[nz]
+    del nz
     links = Links(p=_drain(out_p, np.int32), q=_drain(out_q, np.int32), coef=_drain(out_c, np.float32),
-                  dvec=_drain(out_d, np.float32, (3,)),
-                  a=a[nz], b=b[nz], g=g[nz].astype(np.float32), stats=stats)
+                  dvec=_drain(out_d, np.float32, (3,)), a=a, b=b, g=g, stats=stats)
     stats["cluster_links"] = int(len(links.p))
     stats["element_links"] = int(len(links.a))
     return links
@@ -418,11 +422,11 @@ def _members(tree, cum, nodes, strata):
     return np.clip(pos, lo, hi - 1)
 
 
-def element_pairs(ff, a, b, stop=None):
-    """G_ab for element pairs (a < b) by the full matrix's rules (float64), in
-    chunks on the ray threads (the matrix computes its blocks the same way).
-    `stop()`, asked on this thread between batches of chunks: True returns None."""
-    g = np.zeros(len(a))
+def element_pairs(ff, a, b, stop=None, dtype=np.float64):
+    """G_ab for element pairs (a < b) by the full matrix's rules (float64, stored
+    as `dtype`), in chunks on the ray threads (the matrix computes its blocks the
+    same way). `stop()`, asked on this thread between batches of chunks: True returns None."""
+    g = np.zeros(len(a), dtype)
 
     def run(lo):
         ia, ib = a[lo:lo + PAIR_CHUNK], b[lo:lo + PAIR_CHUNK]

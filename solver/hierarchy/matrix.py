@@ -25,7 +25,7 @@ from ..iterate.sweeps import conjugate_gradients
 from ..transport import kernels
 from ..transport.closure import sinkhorn
 from .apart import clustered_apart
-from .gather import GatherView
+from .gather import GatherView, group_by
 from .links import refine
 from .tree import build_tree
 
@@ -65,6 +65,29 @@ def _scatter(acc, idx, val):
         out[:, j] += np.bincount(idx, flat[:, j], minlength=N)
 
 
+def sort_element_links(links):
+    """The element links sorted by (a, b), in place: the corners' gather then finds
+    a pair by a search in a's run (gather.py) and groups them by a with offsets
+    alone. Compiled, two stable counting passes (by b, then by a) with int32
+    orders; else numpy's lexsort. The product sums them in another order, so
+    its rounding (1e-16) changes, not its value."""
+    a, b = links.a, links.b
+    if len(a) == 0:
+        return
+    if kernels.AVAILABLE:
+        _, by_b = group_by(b, int(b.max()) + 1)
+        _, by_a = group_by(a[by_b], int(a.max()) + 1)
+        order = by_b[by_a]
+        del by_a, by_b
+    else:
+        order = np.lexsort((b, a))
+    links.a = a[order]
+    del a
+    links.b = b[order]
+    del b
+    links.g = links.g[order]
+
+
 class HierarchyMatrix(Rows):
     whole = True              # times() and sweeps() work
     entry_access = False      # no cheap single entries: the corners' gather needs a matrix
@@ -72,6 +95,7 @@ class HierarchyMatrix(Rows):
     def __init__(self, tree, links, area_open, normal, centroid):
         self.tree = tree
         self.links = links
+        sort_element_links(links)
         self.n = n = len(area_open)
         self.rows_computed = 0
         self.c = np.ones(n)

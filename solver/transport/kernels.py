@@ -469,4 +469,16 @@ if AVAILABLE:
             out[i - lo, 1] = a1
             out[i - lo, 2] = a2
 
+    # ------------------------------------------------ grouping (hierarchy/gather.py)
+    @njit(nogil=True, cache=True)
+    def group_order(keys, start, out):
+        """out (int32): indices of `keys` grouped by key, stable (argsort(kind="stable")'s
+        order), given start = the groups' offsets (cumsum of bincount, n + 1). A
+        counting pass: no int64 argsort result (8 bytes a link) to hold."""
+        pos = start[:-1].copy()
+        for i in range(len(keys)):
+            k = keys[i]
+            out[pos[k]] = i
+            pos[k] += 1
+
     numba.config.CACHE_DIR = _cache_dir_before

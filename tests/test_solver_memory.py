@@ -1,0 +1,182 @@
+"""What keeps a hierarchy bake's memory down (issue 13) does not change its results:
+the int32 groupings and the element links sorted in place (hierarchy/gather.py,
+matrix.py), the pairs' G stored as computed, the preview's BVH let go before
+the links, and the allocator's settings (solver/allocator.py)."""
+import gc
+import weakref
+
+import numpy as np
+import pytest
+
+from interleaved_radiosity.solver import allocator
+from interleaved_radiosity.solver.hierarchy import gather, links as hl, matrix as hm
+from interleaved_radiosity.solver.options import SolveOptions
+from interleaved_radiosity.solver.scenes import cornell_box, to_arrays
+from interleaved_radiosity.solver.solve import Solver
+from interleaved_radiosity.solver.transport import kernels
+
+
+@pytest.fixture(scope="module")
+def box():
+    return Solver(to_arrays(cornell_box(cell_size=0.1)), SolveOptions(storage="hierarchy", corner_gather=True,
+                                                                      tolerance=1e-6))
+
+
+@pytest.fixture
+def numpy_path(monkeypatch):
+    monkeypatch.setattr(kernels, "AVAILABLE", False)
+
+
+def _keys(n, size, seed):
+    rng = np.random.default_rng(seed)
+    k = rng.integers(0, n, size).astype(np.int32)
+    k[:50] = n - 1                         # a crowded key, and some keys with no link
+    return k
+
+
+@pytest.mark.parametrize("path", ["compiled", "numpy"])
+def test_group_by_is_the_stable_argsort_in_int32(path, monkeypatch):
+    if path == "numpy":
+        monkeypatch.setattr(kernels, "AVAILABLE", False)
+    elif not kernels.AVAILABLE:
+        pytest.skip("numba is not installed")
+    keys = _keys(997, 200_000, 1)
+    start, order = gather.group_by(keys, 997)
+    assert order.dtype == np.int32
+    assert np.array_equal(order, np.argsort(keys, kind="stable"))
+    assert np.array_equal(start, np.concatenate([[0], np.cumsum(np.bincount(keys, minlength=997))]))
+
+
+def _random_element_links(n=500, k=20_000, seed=3):
+    rng = np.random.default_rng(seed)
+    a, b = rng.integers(0, n, k), rng.integers(0, n, k)
+    pair = np.unique(np.minimum(a, b) * n + np.maximum(a, b))
+    pair = pair[pair // n != pair % n]
+    rng.shuffle(pair)
+    z = np.zeros(0, np.int32)
+    return hl.Links(p=z, q=z, coef=np.zeros(0, np.float32), dvec=np.zeros((0, 3), np.float32),
+                    a=(pair // n).astype(np.int32), b=(pair % n).astype(np.int32),
+                    g=rng.random(len(pair)).astype(np.float32)), n
+
+
+@pytest.mark.parametrize("path", ["compiled", "numpy"])
+def test_element_links_sorted_in_place_keep_every_pair_and_its_g(path, monkeypatch):
+    if path == "numpy":
+        monkeypatch.setattr(kernels, "AVAILABLE", False)
+    elif not kernels.AVAILABLE:
+        pytest.skip("numba is not installed")
+    L, n = _random_element_links()
+    before = dict(zip((L.a.astype(np.int64) * n + L.b).tolist(), L.g.tolist()))
+    hm.sort_element_links(L)
+    key = L.a.astype(np.int64) * n + L.b
+    assert (np.diff(key) > 0).all(), "sorted by (a, b)"
+    assert L.a.dtype == L.b.dtype == np.int32 and L.g.dtype == np.float32
+    assert dict(zip(key.tolist(), L.g.tolist())) == before
+
+
+def test_the_search_in_a_s_run_finds_each_pair_and_only_those():
+    L, n = _random_element_links()
+    hm.sort_element_links(L)
+    start = gather._starts(L.a, n)
+    rng = np.random.default_rng(5)
+    have = rng.integers(0, len(L.a), 3000)
+    lo = np.concatenate([L.a[have], rng.integers(0, n, 3000)]).astype(np.int64)
+    hi = np.concatenate([L.b[have], rng.integers(0, n, 3000)]).astype(np.int64)
+    lo, hi = np.minimum(lo, hi), np.maximum(lo, hi)
+    pos, found = gather._find(start, L.b, lo, hi)
+    table = {(x, y): i for i, (x, y) in enumerate(zip(L.a.tolist(), L.b.tolist()))}
+    want = np.array([(x, y) in table for x, y in zip(lo.tolist(), hi.tolist())])
+    assert np.array_equal(found, want) and found[:3000].all() and not want.all()
+    assert np.array_equal(pos[found], [table[(x, y)] for x, y in zip(lo[found].tolist(), hi[found].tolist())])
+
+
+def test_the_product_does_not_depend_on_the_element_links_order(box):
+    H = box.rows
+    X = np.random.default_rng(2).random((H.n, 3))
+    want = H.times(X)
+    L = H.links
+    keep = (L.a.copy(), L.b.copy(), L.g.copy())
+    perm = np.random.default_rng(4).permutation(len(L.a))
+    try:
+        L.a, L.b, L.g = L.a[perm], L.b[perm], L.g[perm]
+        got = H.times(X)
+    finally:
+        L.a, L.b, L.g = keep
+    assert len(L.a) > 1000
+    assert np.allclose(got, want, rtol=1e-12, atol=1e-15 * np.abs(want).max())
+
+
+def test_the_gather_view_s_entries_are_the_links_own_g(box):
+    """entries() finds each element link (sorted, searched in place) and gives its
+    own stored G, scaled by the closure; a pair inside a cluster link is computed."""
+    H = box.rows
+    view = H.gather_view(box.elements, box.ff)
+    L = H.links
+    sel = np.arange(0, len(L.a), 7)
+    a, b = L.a[sel].astype(np.int64), L.b[sel].astype(np.int64)
+    got = view.entries(b, a)                          # either order
+    assert np.allclose(got, L.g[sel].astype(np.float64) * H.c[a] * H.c[b], rtol=1e-14, atol=0)
+    # a pair with no element link (inside a cluster link): the matrix's own rules
+    have = set(zip(L.a.tolist(), L.b.tolist()))
+    n = box.elements.n
+    miss = [(i, j) for i in range(0, n, 5) for j in range(i + 1, n, 3) if (i, j) not in have][:2000]
+    ma, mb = np.array(miss).T
+    want = hl.element_pairs(box.ff, ma, mb) * H.c[ma] * H.c[mb]
+    assert (want > 0).sum() > 10
+    assert np.allclose(view.entries(ma, mb), want, rtol=1e-14, atol=0)
+
+
+def test_far_sources_on_sorted_links_equal_the_numpy_path(box, monkeypatch):
+    if not kernels.AVAILABLE:
+        pytest.skip("numba is not installed")
+    view = box.rows.gather_view(box.elements, box.ff)
+    view._groups = None
+    ue = np.arange(0, box.elements.n, 2)
+    skip = box.elements.emission.max(1) > 0
+    top, w = view.far_sources(ue, 16, skip)
+    monkeypatch.setattr(gather.lk, "AVAILABLE", False)
+    monkeypatch.setattr(kernels, "AVAILABLE", False)
+    view._groups = None                               # the orderings by argsort this time
+    t2, w2 = view.far_sources(ue, 16, skip)
+    assert (w > 0).sum() > 10 * len(ue)
+    assert np.array_equal(top, t2) and np.allclose(w, w2, rtol=1e-12, atol=0)
+
+
+def test_element_pairs_stored_float32_are_the_float64_values_rounded(box):
+    L = box.rows.links
+    a, b = L.a[:5000].copy(), L.b[:5000].copy()
+    g64 = hl.element_pairs(box.ff, a, b)
+    g32 = hl.element_pairs(box.ff, a, b, dtype=np.float32)
+    assert g32.dtype == np.float32 and np.array_equal(g32, g64.astype(np.float32))
+
+
+def test_the_preview_s_bvh_is_let_go_before_the_links():
+    """The hierarchy's preview traces the input triangles; build() swaps in the
+    simplified occluders, and nothing must hold the first BVH while the links build."""
+    s = Solver(to_arrays(cornell_box(cell_size=0.1)), SolveOptions(storage="hierarchy", corner_gather=False),
+               defer=True)
+    first = weakref.ref(s.visibility)
+    alive = []
+
+    def progress(stats):
+        gc.collect()
+        alive.append(first() is not None)
+        return False
+    assert s.build(progress=progress)
+    assert alive and not any(alive)
+    assert s.visibility is not None and s.visibility.rays_cast > 0
+
+
+def test_the_allocator_settings_take_and_trim_is_harmless(monkeypatch):
+    import sys
+    if not sys.platform.startswith("linux"):
+        assert allocator.configure() is False
+        return
+    monkeypatch.setattr(allocator, "configured", False)
+    monkeypatch.delenv("MALLOC_MMAP_THRESHOLD_", raising=False)
+    monkeypatch.delenv("MALLOC_ARENA_MAX", raising=False)
+    assert allocator.configure() is True
+    assert allocator.configure() is True              # once, then the same answer
+    allocator.trim()
+    x = np.ones(3 * allocator.MMAP_THRESHOLD // 8)    # still allocates and frees as before
+    assert x.sum() == len(x)
