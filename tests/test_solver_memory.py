@@ -180,3 +180,21 @@ def test_the_allocator_settings_take_and_trim_is_harmless(monkeypatch):
     allocator.trim()
     x = np.ones(3 * allocator.MMAP_THRESHOLD // 8)    # still allocates and frees as before
     assert x.sum() == len(x)
+
+
+def test_the_product_runs_a_channel_at_a_time(box):
+    """Three channels hold the pull and push arrays of one (not three at once),
+    and give each channel's own product."""
+    import tracemalloc
+    H = box.rows
+    X = np.random.default_rng(8).random((H.n, 3))
+    peaks = []
+    for x in (X[:, 0].copy(), X):
+        tracemalloc.start()
+        H.times(x)
+        peaks.append(tracemalloc.get_traced_memory()[1])
+        tracemalloc.stop()
+    assert peaks[1] < 1.5 * peaks[0]
+    got = H.times(X)
+    for j in range(3):
+        assert np.array_equal(got[:, j], H.times(X[:, j]))

@@ -118,6 +118,11 @@ class HierarchyMatrix(Rows):
     def _raw_times(self, X):
         t, L = self.tree, self.links
         X = np.asarray(X, float)
+        if X.ndim == 2 and X.shape[1] > 1:
+            # a channel at a time: the pull, transfer and push arrays (W, M, H, Gr:
+            # 200 bytes a node a channel) for one channel, not three; the same
+            # sums per channel, the product ~1.15x slower (benchmarks/README.md, "Memory")
+            return np.stack([self._raw_times(X[:, j]) for j in range(X.shape[1])], 1)
         one = X.ndim == 1
         if one:
             X = X[:, None]

@@ -49,7 +49,7 @@ KERNEL_RATIO = 6.0      # ... and beyond this many of its diameters an emitter e
                         # (summed over hundreds, a kernel's 1e-3 error at 3 diameters shows)
 FAR_PROBES = 16         # rays per corner that test how much of its element's far field it sees
 CHUNK = 1 << 15         # (point, element) pairs per batch (numpy path)
-POINTS_PER_BLOCK = 1 << 15   # corners gathered at a time (bounds the pairs' memory: ~200 MB a block on the floor)
+POINTS_PER_BLOCK = 1 << 14   # corners gathered at a time (bounds the pairs' memory: ~100 MB a block on the floor)
 JOB_SLOTS = 1 << 20     # ray targets per job of the compiled path (bounds its buffers: ~50 MB a job)
 SEEN_NEAR = 0.5        # a corner seeing less of its element's near field than this is hidden, not open (_far_share)
 FAR_REST = 1e-3        # elements whose near field leaves less of their hemisphere keep their far term as it is
