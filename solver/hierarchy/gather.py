@@ -38,7 +38,7 @@ def area_normals(tree, an):
     return out
 
 
-NEAR_CHUNK = 1 << 20       # element links per pass of the near test (its float64 temporaries: ~50 bytes a link)
+NEAR_CHUNK = 1 << 18       # element links per pass of the near test (its temporaries: ~100 bytes a link)
 
 
 def group_by(keys, n):
