@@ -115,7 +115,7 @@ class Solver:
             self.stop_reason = "cancelled"
             return False
         self.ff, self.rows = ff, rows
-        allocator.trim()               # what the links' refinement freed
+        allocator.trim()               # what the closure freed
         self.reference = self._reference() if opts.reference else None
         self._start_iteration()
         with self._lock:       # cancel() from another thread: either before this (stopped) or after (built)
@@ -217,6 +217,7 @@ class Solver:
             self.timings["links"] = time.perf_counter() - t
             if rows is None:
                 return None
+            allocator.trim()           # what the refinement freed, before the closure's products
             self._close_or_cap(rows)
             return rows
         if ff.fits_dense() or opts.method == "exact":
