@@ -270,9 +270,9 @@ def test_a_stop_during_the_element_pairs_leaves_the_preview(monkeypatch):
     seen = {"pairs": False}
     orig = links.element_pairs
 
-    def spy(ff, a, b, stop=None):
+    def spy(ff, a, b, stop=None, **kw):
         seen["pairs"] = True
-        return orig(ff, a, b, stop=stop)
+        return orig(ff, a, b, stop=stop, **kw)
     monkeypatch.setattr(links, "element_pairs", spy)
     assert s.build(lambda stats: seen["pairs"]) is False     # stop once the element pairs began
     assert seen["pairs"] and not s.built
