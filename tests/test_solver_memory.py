@@ -198,3 +198,25 @@ def test_the_product_runs_a_channel_at_a_time(box):
     got = H.times(X)
     for j in range(3):
         assert np.array_equal(got[:, j], H.times(X[:, j]))
+
+
+def test_parts_merged_as_they_come_are_the_same_arrays_end_to_end(monkeypatch):
+    monkeypatch.setattr(hl, "MERGE_BYTES", 4000)
+    rng = np.random.default_rng(9)
+    parts, plain = hl._Parts(), []
+    for _ in range(300):
+        x = rng.integers(0, 1 << 30, rng.integers(0, 200)).astype(np.int32)
+        parts.append(x)
+        plain.append(x)
+    big = rng.integers(0, 9, 5000).astype(np.int32)       # a large part stays as it is
+    parts.append(big)
+    plain.append(big)
+    assert len(parts) < len(plain) / 5              # ~120 kB in merged arrays of >= 4000 bytes
+    assert sum(len(x) for x in parts) == sum(len(x) for x in plain)
+    assert parts[-1] is big
+    want = np.concatenate(plain)
+    assert np.array_equal(hl._drain(parts, np.int32), want) and len(parts) == 0
+    d = hl._Parts()
+    for _ in range(50):
+        d.append(rng.random((30, 3)).astype(np.float32))
+    assert hl._drain(d, np.float32, (3,)).shape == (1500, 3)

@@ -196,8 +196,8 @@ def refine(tree, ff, theta=0.5, tol=5e-4, rays=4, seed=0, max_bytes=None, progre
             more(ip, iq, free, k, todo, n, why)
             todo &= free == 0
 
-    out_p, out_q, out_c, out_d = [], [], [], []
-    pa, pb = [], []
+    out_p, out_q, out_c, out_d = _Parts(), _Parts(), _Parts(), _Parts()
+    pa, pb = _Parts(), _Parts()
     queue = [(np.zeros(1, np.int32), np.zeros(1, np.int32))]
     stats = {"candidates": 0, "culled": 0, "occluded": 0, "partial_refined": 0, "rays": 0,
              "refined_near": 0, "refined_facing": 0, "refined_error": 0,
@@ -317,6 +317,27 @@ def refine(tree, ff, theta=0.5, tol=5e-4, rays=4, seed=0, max_bytes=None, progre
     stats["cluster_links"] = int(len(links.p))
     stats["element_links"] = int(len(links.a))
     return links
+
+
+MERGE_BYTES = 8 << 20     # a list's small trailing parts are merged into one array at this size
+
+
+class _Parts(list):
+    """The arrays of each round, in order; the small ones merged into one array
+    as they reach MERGE_BYTES. A round's links (often under the allocator's
+    1 MB mmap threshold, allocator.py) come from the heap, where what is freed
+    stays resident: at 200k, draining 400 MB of such parts into the final
+    arrays held both (+220 MB at the links' end). Merged, they are mapped on
+    their own and returned when freed; the same arrays end to end."""
+
+    def append(self, x):
+        super().append(x)
+        k, small = len(self), 0
+        while k > 0 and self[k - 1].nbytes < MERGE_BYTES:
+            k -= 1
+            small += self[k].nbytes
+        if small >= MERGE_BYTES and len(self) - k > 1:
+            self[k:] = [np.concatenate(self[k:])]
 
 
 def _drain(parts, dtype, tail=()):
