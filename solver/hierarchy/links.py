@@ -235,8 +235,8 @@ def refine(tree, ff, theta=0.5, tol=5e-4, rays=4, seed=0, max_bytes=None, progre
             more(ip, iq, free, k, todo, n, why, closed, any_free)
             todo &= free == 0
 
-    out_p, out_q, out_c, out_d = [], [], [], []
-    pa, pb = [], []
+    out_p, out_q, out_c, out_d = _Parts(), _Parts(), _Parts(), _Parts()
+    pa, pb = _Parts(), _Parts()
     queue = [(np.zeros(1, np.int32), np.zeros(1, np.int32))]
     stats = {"candidates": 0, "culled": 0, "occluded": 0, "partial_refined": 0, "rays": 0,
              "refined_near": 0, "refined_facing": 0, "refined_error": 0,
@@ -340,19 +340,44 @@ def refine(tree, ff, theta=0.5, tol=5e-4, rays=4, seed=0, max_bytes=None, progre
     a, b = _drain(pa, np.int32), _drain(pb, np.int32)
     # the element pairs, in batches with the same stop check between them
     stop = None if progress is None else (lambda: progress(stats))
-    g = element_pairs(ff, a, b, stop=stop)
+    g = element_pairs(ff, a, b, stop=stop, dtype=np.float32)
     if g is None:
         return None
     nz = g != 0
     stats["element_pairs"] = int(len(a))
     # compact: 24 bytes a cluster link, 12 an element link (node and element ids
-    # fit int32; the products accumulate in float64 whatever the stored type)
+    # fit int32; the products accumulate in float64 whatever the stored type),
+    # one array at a time (the pairs' G stored float32 as computed: 4 bytes a pair, not 8)
+    a = a[nz]
+    b = b[nz]
+    g = g[nz]
+    del nz
     links = Links(p=_drain(out_p, np.int32), q=_drain(out_q, np.int32), coef=_drain(out_c, np.float32),
-                  dvec=_drain(out_d, np.float32, (3,)),
-                  a=a[nz], b=b[nz], g=g[nz].astype(np.float32), stats=stats)
+                  dvec=_drain(out_d, np.float32, (3,)), a=a, b=b, g=g, stats=stats)
     stats["cluster_links"] = int(len(links.p))
     stats["element_links"] = int(len(links.a))
     return links
+
+
+MERGE_BYTES = 8 << 20     # a list's small trailing parts are merged into one array at this size
+
+
+class _Parts(list):
+    """The arrays of each round, in order; the small ones merged into one array
+    as they reach MERGE_BYTES. A round's links (often under the allocator's
+    1 MB mmap threshold, allocator.py) come from the heap, where what is freed
+    stays resident: at 200k, draining 400 MB of such parts into the final
+    arrays held both (+220 MB at the links' end). Merged, they are mapped on
+    their own and returned when freed; the same arrays end to end."""
+
+    def append(self, x):
+        super().append(x)
+        k, small = len(self), 0
+        while k > 0 and self[k - 1].nbytes < MERGE_BYTES:
+            k -= 1
+            small += self[k].nbytes
+        if small >= MERGE_BYTES and len(self) - k > 1:
+            self[k:] = [np.concatenate(self[k:])]
 
 
 def _drain(parts, dtype, tail=()):
@@ -492,11 +517,11 @@ def _members(tree, cum, nodes, strata):
     return np.clip(pos, lo, hi - 1)
 
 
-def element_pairs(ff, a, b, stop=None):
-    """G_ab for element pairs (a < b) by the full matrix's rules (float64), in
-    chunks on the ray threads (the matrix computes its blocks the same way).
-    `stop()`, asked on this thread between batches of chunks: True returns None."""
-    g = np.zeros(len(a))
+def element_pairs(ff, a, b, stop=None, dtype=np.float64):
+    """G_ab for element pairs (a < b) by the full matrix's rules (float64, stored
+    as `dtype`), in chunks on the ray threads (the matrix computes its blocks the
+    same way). `stop()`, asked on this thread between batches of chunks: True returns None."""
+    g = np.zeros(len(a), dtype)
 
     def run(lo):
         ia, ib = a[lo:lo + PAIR_CHUNK], b[lo:lo + PAIR_CHUNK]

@@ -26,7 +26,7 @@ from ..transport import kernels
 from ..transport.closure import sinkhorn
 from ..transport.gap import SlitOperator, set_cover_pairs
 from .apart import clustered_apart
-from .gather import GatherView
+from .gather import GatherView, group_by
 from .links import refine
 from .tree import build_tree
 
@@ -66,6 +66,29 @@ def _scatter(acc, idx, val):
         out[:, j] += np.bincount(idx, flat[:, j], minlength=N)
 
 
+def sort_element_links(links):
+    """The element links sorted by (a, b), in place: the corners' gather then finds
+    a pair by a search in a's run (gather.py) and groups them by a with offsets
+    alone. Compiled, two stable counting passes (by b, then by a) with int32
+    orders; else numpy's lexsort. The product sums them in another order, so
+    its rounding (1e-16) changes, not its value."""
+    a, b = links.a, links.b
+    if len(a) == 0:
+        return
+    if kernels.AVAILABLE:
+        _, by_b = group_by(b, int(b.max()) + 1)
+        _, by_a = group_by(a[by_b], int(a.max()) + 1)
+        order = by_b[by_a]
+        del by_a, by_b
+    else:
+        order = np.lexsort((b, a))
+    links.a = a[order]
+    del a
+    links.b = b[order]
+    del b
+    links.g = links.g[order]
+
+
 class HierarchyMatrix(Rows):
     whole = True              # times() and sweeps() work
     entry_access = False      # no cheap single entries: the corners' gather needs a matrix
@@ -73,6 +96,7 @@ class HierarchyMatrix(Rows):
     def __init__(self, tree, links, area_open, normal, centroid):
         self.tree = tree
         self.links = links
+        sort_element_links(links)
         self.n = n = len(area_open)
         self.rows_computed = 0
         self.c = np.ones(n)
@@ -96,6 +120,11 @@ class HierarchyMatrix(Rows):
     def _raw_times(self, X):
         t, L = self.tree, self.links
         X = np.asarray(X, float)
+        if X.ndim == 2 and X.shape[1] > 1:
+            # a channel at a time: the pull, transfer and push arrays (W, M, H, Gr:
+            # 200 bytes a node a channel) for one channel, not three; the same
+            # sums per channel, the product ~1.15x slower (benchmarks/README.md, "Memory")
+            return np.stack([self._raw_times(X[:, j]) for j in range(X.shape[1])], 1)
         one = X.ndim == 1
         if one:
             X = X[:, None]
@@ -156,6 +185,7 @@ class HierarchyMatrix(Rows):
         product. Before the closure and the cap (they scale the whole)."""
         L = self.links
         L.a, L.b, L.g = set_cover_pairs(el, cav, L.a, L.b, L.g)
+        sort_element_links(L)          # pairs appended at the end: sorted again for the gather's searches
         self.slits = SlitOperator(el, cav, L.a, L.b, L.g, self._raw_times)
         return len(self.slits.c), self.slits.share
 
