@@ -33,6 +33,14 @@ from .common import machine, save
 SAMPLES = (16, 32, 64, 128, 256, 512, 1024)
 TARGETS = (0.20, 0.10, 0.07, 0.05, 0.035, 0.025)
 TRUTH_SEED = 7919                 # not a sample count: Cycles points are seeded by their count
+# a truth of another sample count gets its own seed: with one seed Cycles' sample
+# sequence is progressive, so an 8,192-sample truth would repeat the 2,048 one's
+# first samples and their noises would not be independent
+TRUTH_SEEDS = {2048: TRUTH_SEED}
+
+
+def truth_seed(samples):
+    return TRUTH_SEEDS.get(samples, TRUTH_SEED + samples)
 CACHE_VERSION = 1                 # bump when the truth settings change
 
 # our bake's configurations: operator keyword arguments (property names of
@@ -104,7 +112,7 @@ def _material_key(obj):
 
 def truth_key(scene, geo, samples):
     h = hashlib.sha1()
-    h.update(json.dumps([CACHE_VERSION, scene.name, scene.params, samples, TRUTH_SEED, bpy.app.version_string,
+    h.update(json.dumps([CACHE_VERSION, scene.name, scene.params, samples, truth_seed(samples), bpy.app.version_string,
                          [o.name for o in scene.objects], [_material_key(o) for o in scene.objects]],
                         default=str).encode())
     h.update(np.round(geo["pos"], 5).astype(np.float32).tobytes())
@@ -119,7 +127,7 @@ def truth(scene, geo, samples, cache_dir):
         return z["truth"], float(z["seconds"]), True
     bake, _, _ = _oracle()
     print(f"  truth: Cycles {samples} samples ...", flush=True)
-    dt = bake(scene.objects, "Truth", samples, seed=TRUTH_SEED)
+    dt = bake(scene.objects, "Truth", samples, seed=truth_seed(samples))
     t = read_corners(scene.objects, "Truth")
     drop_attribute(scene.objects, "Truth")
     os.makedirs(cache_dir, exist_ok=True)
@@ -215,8 +223,40 @@ def run_scene(key, args, samples, configs):
               f"mean {st['all']['mean']:.4f}", flush=True)
     res["reach"] = reach_table(res)
     res["truth_noise"] = truth_noise(res["cycles"], args.truth_samples)
+    res["other_truths"] = other_truths(scene, geo, t_true, corners, args)
     np.savez_compressed(os.path.join(args.out, f"truth_{key}_corners.npz"), names=np.array(names), **corners)
     return res
+
+
+def other_truths(scene, geo, t_true, corners, args):
+    """Every bake of the scene (and the truth itself) against each --also-truth
+    truth (cached like the main one, baked if missing): {samples: {bake: stats}}.
+
+    Two truths of N1 < N2 samples with independent seeds differ per corner by
+    their two noises in quadrature, n1^2 (1 + N1 / N2) for noise falling as
+    1 / sqrt(N): so the main truth's own noise is that difference over
+    sqrt(1 + N1 / N2) (in the 'noise' entry, and the other truth's n1 sqrt(N1 / N2))."""
+    if not args.also_truth:
+        return {}
+    names = [o.name for o in scene.objects]
+    _, _, weights_of = _oracle()
+    weights = np.concatenate([weights_of(o.data) for o in scene.objects])
+    out = {}
+    for n2 in args.also_truth:
+        t2, sec, cached = truth(scene, geo, n2, os.path.join(args.out, "truth_cache"))
+        corners[f"truth_{n2}"] = t2.astype(np.float32)
+        def brief(x):
+            st = tm.summarise(x.astype(np.float64), t2, geo, names, scene.emitters, weights)
+            return {**st["all"], "near_edge": (st["near_edge"] or {}).get("mean"),
+                    "away_from_edges": (st["away_from_edges"] or {}).get("mean")}
+        rows = {k: brief(v) for k, v in corners.items() if k.startswith(("ours_", "cycles_"))}
+        rows["truth"] = brief(t_true)
+        st = {"all": rows["truth"]}
+        n1 = args.truth_samples
+        noise = st["all"]["mean"] / np.sqrt(1 + n1 / n2)
+        out[str(n2)] = {"seconds": sec, "cached": cached, "bakes": rows,
+                        "noise": {str(n1): noise, str(n2): noise * np.sqrt(n1 / n2)}}
+    return out
 
 
 def restat(res, args):
@@ -322,6 +362,21 @@ def markdown(res):
             f"<= {r['cycles_seconds']:.2f}" if r["cycles_how"] == "first" else f"{r['cycles_seconds']:.2f}")
         ours = "not reached" if r["ours_seconds"] is None else f"{r['ours_seconds']:.2f} ({r['ours_config']})"
         md.append(f"| {_pct(r['target'])} | {cs} | {ours} |")
+    for n2, o in (res.get("other_truths") or {}).items():
+        nz = o["noise"]
+        md += ["", f"Against a second truth, Cycles {n2} samples ({o['seconds']:.1f} s{', cached' if o['cached'] else ''}; "
+               f"seed {truth_seed(int(n2))}). The two truths differ by {_pct(o['bakes']['truth']['mean'])} per corner: "
+               f"the {res['truth_samples']}-sample truth's own noise {_pct(nz[str(res['truth_samples'])])}, "
+               f"this one's {_pct(nz[n2])} (noise falling as 1 / sqrt(samples)).", "",
+               f"| bake | mean vs {res['truth_samples']} | mean vs {n2} | median | p90 | signed | within 5 mm | elsewhere |",
+               "|---|---|---|---|---|---|---|---|"]
+        first = {f"ours_{x['config']}": x["stats"]["all"] for x in res["ours"]}
+        first.update({f"cycles_{x['samples']}": x["stats"]["all"] for x in res["cycles"]})
+        for k, st in o["bakes"].items():
+            a = first.get(k)
+            md.append(f"| {k} | {_pct(a['mean']) if a else '-'} | {_pct(st['mean'])} | {_pct(st['median'])} "
+                      f"| {_pct(st['p90'])} | {_pct(st['signed_mean'])} | {_pct(st['near_edge'])} "
+                      f"| {_pct(st['away_from_edges'])} |")
     return md + [""]
 
 
@@ -331,6 +386,9 @@ def main(argv=None):
     ap.add_argument("--scenes", default=",".join(user_scenes.BUILDERS))
     ap.add_argument("--quick", action="store_true", help="256-sample truth, Cycles 16/64, auto configs only")
     ap.add_argument("--truth-samples", type=int, default=None)
+    ap.add_argument("--also-truth", default="",
+                    help="sample counts of further truths (e.g. 8192), comma-separated: every bake is also "
+                         "measured against each, and the truths against each other (their noise)")
     ap.add_argument("--samples", default=None, help="Cycles sample counts, comma-separated")
     ap.add_argument("--configs", default=None, help="our configurations (names in CONFIGS), comma-separated")
     ap.add_argument("--render", action="store_true", help="only rewrite truth*.md from truth*.json")
@@ -339,6 +397,7 @@ def main(argv=None):
     args = ap.parse_args(argv)
     if args.truth_samples is None:
         args.truth_samples = 256 if args.quick else 2048
+    args.also_truth = [int(x) for x in args.also_truth.split(",") if x]
     samples = [int(s) for s in args.samples.split(",")] if args.samples else ([16, 64] if args.quick else SAMPLES)
     os.makedirs(args.out, exist_ok=True)
     tag = "_quick" if args.quick else ""

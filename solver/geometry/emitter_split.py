@@ -92,6 +92,38 @@ def near_pairs(c_r, e_r, c_s, d_s, keep=None):
     return np.concatenate(rs), np.concatenate(js)
 
 
+def lit_gap(e, heights=False):
+    """(n,) elements with an emitter element close in front of them, over its outline
+    (with heights: also (n,) the nearest such emitter's height in front, inf if none).
+
+    A lamp hung 5 mm under a ceiling lights the ceiling above it with its
+    back, and that light leaves the gap through the slit at grazing angles
+    (4.3% of it for a 0.25 x 0.2 m lamp at 5 mm: the catalogue's parallel
+    rectangles). One centre-to-centre ray per pair is blocked by the lamp for
+    every element above it, so that light was lost from the room (the user
+    box's indirect light 3-5% low, issue 11). Such elements are a second
+    lamp: their form-factor pairs get the emitters' sigma rays, whose free
+    share samples the slit (transport/formfactor.py), and the corners near
+    them gather them point by point (transport/corners.py)."""
+    n = len(e.area)
+    out = np.zeros(n, bool)
+    height = np.full(n, np.inf)
+    emit = np.flatnonzero(e.emission.max(1) > 0)
+    recv = np.flatnonzero(e.emission.max(1) <= 0)
+    if not len(emit) or not len(recv):
+        return (out, height) if heights else out
+    r, j = near_pairs(e.centroid[recv], e.diameter[recv], e.centroid[emit], e.diameter[emit])
+    i, j = recv[r], emit[j]
+    rel = e.centroid[j] - e.centroid[i]
+    h = np.einsum("pk,pk->p", rel, e.normal[i])                 # the emitter's height in front of i
+    lateral = np.linalg.norm(rel - h[:, None] * e.normal[i], axis=1)
+    faces = np.einsum("pk,pk->p", rel, e.normal[j]) < 0           # i is on the emitter's lit side
+    close = (h > 0) & (h < CLOSE * e.diameter[j]) & faces & (lateral < 0.5 * (e.diameter[i] + e.diameter[j]))
+    out[i[close]] = True
+    np.minimum.at(height, i[close], h[close])
+    return (out, height) if heights else out
+
+
 def emitter_split(scene) -> np.ndarray | None:
     """(T,) k per input triangle, or None when no face has a lamp close in front."""
     V, T, tf = scene.vertices, scene.triangles, scene.tri_face

@@ -376,4 +376,78 @@ if AVAILABLE:
                     pi[k], pj[k] = i, j
                     k += 1
 
+    @njit(nogil=True, cache=True)
+    def seen_offsets(p, n, pi, pj, tris, tri_w, centroid, out):
+        """out[k] = x - centroid[pj[k]]: element pj[k]'s centroid as point pi[k]
+        sees it (near_slope.seen_centroids: each triangle cut in 4 at its edge
+        midpoints, clipped to the point's hemisphere as analytic.clip_triangles
+        clips, weighted by its contour factor; the clipped polygon's 4-vertex mean).
+        0 where the point sees none of it."""
+        sub = np.empty((4, 3, 3))
+        tri = np.empty((3, 3))
+        poly = np.empty((1, 1, 4, 3))
+        wt = np.ones((1, 1))
+        u = np.empty((4, 3))
+        d = np.empty(3)
+        for k in range(pi.shape[0]):
+            i, j = pi[k], pj[k]
+            px, py, pz = p[i, 0], p[i, 1], p[i, 2]
+            nx, ny, nz = n[i, 0], n[i, 1], n[i, 2]
+            ftot, sx, sy, sz = 0.0, 0.0, 0.0, 0.0
+            for t in range(2):
+                w = tri_w[j, t]
+                if w == 0.0:
+                    continue
+                for c in range(3):
+                    a, b, m = tris[j, t, 0, c], tris[j, t, 1, c], tris[j, t, 2, c]
+                    ab, bc, ca = 0.5 * (a + b), 0.5 * (b + m), 0.5 * (m + a)
+                    sub[0, 0, c], sub[0, 1, c], sub[0, 2, c] = a, ab, ca
+                    sub[1, 0, c], sub[1, 1, c], sub[1, 2, c] = ab, b, bc
+                    sub[2, 0, c], sub[2, 1, c], sub[2, 2, c] = ca, bc, m
+                    sub[3, 0, c], sub[3, 1, c], sub[3, 2, c] = ab, bc, ca
+                for q in range(4):
+                    cnt = 0
+                    for v in range(3):
+                        d[v] = (sub[q, v, 0] - px) * nx + (sub[q, v, 1] - py) * ny + (sub[q, v, 2] - pz) * nz
+                        if d[v] > 0:
+                            cnt += 1
+                    if cnt == 0:
+                        continue
+                    lone_in, lone_out = 0, 0
+                    for v in range(2, -1, -1):
+                        if d[v] > 0:
+                            lone_in = v
+                        else:
+                            lone_out = v
+                    st = (lone_out + 1) % 3 if cnt == 2 else lone_in
+                    if cnt == 3:
+                        st = 0
+                    for v in range(3):
+                        for c in range(3):
+                            tri[v, c] = sub[q, (st + v) % 3, c]
+                    da, db, dc = d[st], d[(st + 1) % 3], d[(st + 2) % 3]
+                    for c in range(3):
+                        a, b, m = tri[0, c], tri[1, c], tri[2, c]
+                        if cnt == 3:
+                            poly[0, 0, 0, c], poly[0, 0, 1, c], poly[0, 0, 2, c], poly[0, 0, 3, c] = a, b, m, m
+                        elif cnt == 1:
+                            ab = a + (da / (da - db if da - db != 0 else 1.0)) * (b - a)
+                            ca = m + (dc / (dc - da if dc - da != 0 else 1.0)) * (a - m)
+                            poly[0, 0, 0, c], poly[0, 0, 1, c], poly[0, 0, 2, c], poly[0, 0, 3, c] = a, ab, ca, ca
+                        else:
+                            bc = b + (db / (db - dc if db - dc != 0 else 1.0)) * (m - b)
+                            ca = m + (dc / (dc - da if dc - da != 0 else 1.0)) * (a - m)
+                            poly[0, 0, 0, c], poly[0, 0, 1, c], poly[0, 0, 2, c], poly[0, 0, 3, c] = a, b, bc, ca
+                    f = w * _contour(px, py, pz, nx, ny, nz, poly, wt, 0, u)
+                    ftot += f
+                    sx += f * 0.25 * (poly[0, 0, 0, 0] + poly[0, 0, 1, 0] + poly[0, 0, 2, 0] + poly[0, 0, 3, 0])
+                    sy += f * 0.25 * (poly[0, 0, 0, 1] + poly[0, 0, 1, 1] + poly[0, 0, 2, 1] + poly[0, 0, 3, 1])
+                    sz += f * 0.25 * (poly[0, 0, 0, 2] + poly[0, 0, 1, 2] + poly[0, 0, 2, 2] + poly[0, 0, 3, 2])
+            if ftot > 0:
+                out[k, 0] = sx / ftot - centroid[j, 0]
+                out[k, 1] = sy / ftot - centroid[j, 1]
+                out[k, 2] = sz / ftot - centroid[j, 2]
+            else:
+                out[k, 0], out[k, 1], out[k, 2] = 0.0, 0.0, 0.0
+
     numba.config.CACHE_DIR = _cache_dir_before

@@ -36,7 +36,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import corner_kernels, kernels
+from ..geometry.emitter_split import lit_gap
+from . import corner_kernels, kernels, near_slope
 from .analytic import clip_triangles, point_polygon_factor, subtriangle_points
 from .direct import irradiance_at
 
@@ -53,6 +54,9 @@ POINTS_PER_BLOCK = 1 << 15   # corners gathered at a time (bounds the pairs' mem
 JOB_SLOTS = 1 << 20     # ray targets per job of the compiled path (bounds its buffers: ~50 MB a job)
 SEEN_NEAR = 0.5        # a corner seeing less of its element's near field than this is hidden, not open (_far_share)
 FAR_REST = 1e-3        # elements whose near field leaves less of their hemisphere keep their far term as it is
+GAP_SHARE = 0.01        # corners of elements that get more of their far light than this from a lamp's gap gather it
+SLOPE_TOL = 1e-2        # ... for the pairs whose slope can change their point's light by this much
+SLOPE_PASSES = 2        # near cells linear in their plane from their corners' values (near_slope.py); 0: flat
 FAR_LEVEL = 3           # 9 ray targets a triangle on a far emitter too (user box mean corner error:
                         # 6 points halfway to its corners 4.8%, level 2 4.5%, 3 4.3%, 4 4.3%)
 
@@ -439,6 +443,47 @@ def _far_share(near_e, near_p, open_):
     return np.where(ok, np.where(open_, r, np.minimum(r, 1.0)), 1.0)
 
 
+def _gap_corners(el, rows, B, H, direct):
+    """(cells, wants) or None: the elements with a lamp close in front of them
+    (geometry.emitter_split.lit_gap: the ceiling over a lamp hung just under
+    it), and the elements that get more than GAP_SHARE of their far light
+    from them.
+
+    The gap's light leaves through the slit at grazing angles and lands on the
+    walls below the lamp's plane; an element that straddles the plane holds it
+    in its far term, and its corners above the plane (between it and the
+    ceiling) got it too: user box, back wall's top edge, 0.016 of its radiance
+    0.070 against the truth's 0.054. Those corners (_with_gap_pairs) gather
+    the gap's cells point by point instead: contour factor and rays."""
+    cells, height = lit_gap(el, heights=True)
+    cells = np.flatnonzero(cells)
+    if not len(cells) or not getattr(rows, "entry_access", True):
+        return None
+    gl = np.zeros((el.n, B.shape[1]))
+    for lo in range(0, el.n, 4096):
+        ee = np.arange(lo, min(el.n, lo + 4096))
+        g = rows.entries(np.repeat(ee, len(cells)), np.tile(cells, len(ee))).reshape(len(ee), -1)
+        gl[ee] = (g / el.area[ee][:, None]) @ B[cells]
+    far = np.maximum(H - direct, 0.0).mean(1)
+    wants = (gl.mean(1) > GAP_SHARE * far) & (el.emission.max(1) <= 0)
+    wants[cells] = False
+    return cells, height[cells], wants
+
+
+def _with_gap_pairs(el, p, e, pi, pj, cells, height, wants):
+    """The pairs plus (corner, gap cell) for the corners of `wants` elements
+    that lie between a gap cell's plane and its lamp's (in front of the cell,
+    nearer than the lamp)."""
+    w = np.flatnonzero(wants[e])
+    if not len(w):
+        return pi, pj
+    hp = np.einsum("pgc,gc->pg", p[w][:, None, :] - el.centroid[cells][None], el.normal[cells])
+    w = w[((hp > -1e-6 * el.diagonal) & (hp < height[None])).any(1)]
+    gi, gj = np.repeat(w, len(cells)), np.tile(cells, len(w))
+    new = ~np.isin(gi * el.n + gj, pi * el.n + pj) & (e[gi] != gj)
+    return np.concatenate([pi, gi[new]]), np.concatenate([pj, gj[new]])
+
+
 def _bary(L):
     """(L^2, 2) barycentric (b1, b2) of `analytic.subtriangle_points`' midpoints."""
     return np.asarray([((i + 1 / 3), (j + 1 / 3)) if up else ((i + 2 / 3), (j + 2 / 3))
@@ -446,14 +491,18 @@ def _bary(L):
 
 
 def _gather_points(el, vis, rows, lights, B, H, direct, open_frac, p, e, start, members, point_emitters,
-                   emitter_share):
+                   emitter_share, gap=None):
     """(P,3) incident irradiance at points p (nudged corners) of elements e:
     gather_corners' work for one block of corners. `emitter_share` (n,3) or
     None: each element's light from every emitter, for storages without cheap
     entries (the hierarchy), whose emitters are then left out of the pairs'
-    entries and of both near shares (_far_share), as with many emitters."""
+    entries and of both near shares (_far_share), as with many emitters.
+    gap: None or (cells, their lamps' heights, wants) from _gap_corners:
+    the lit gap's cells, gathered as near elements (_with_gap_pairs)."""
     n = el.normal[e]
     pi, pj = _pair_lists(el, e, start, members, point_emitters)
+    if gap is not None:
+        pi, pj = _with_gap_pairs(el, p, e, pi, pj, *gap)
     # the far field: what the element gathers beyond S, rescaled to the corner's
     # own openness (a covered corner gets none, an open corner of a partly
     # covered element all of it)
@@ -514,7 +563,9 @@ def _gather_points(el, vis, rows, lights, B, H, direct, open_frac, p, e, start, 
         corner_kernels.scatter_rows(Hp, pi, f, np.ascontiguousarray(B, np.float64), pj)
     else:
         np.add.at(Hp, pi, f[:, None] * B[pj])
-    return np.maximum(Hp, 0.0)
+    # the pairs a slope can change (near_slope): lit, not emitters
+    link = np.flatnonzero((f > 0) & ~is_emitter[pj])
+    return np.maximum(Hp, 0.0), (pi[link], pj[link], f[link])
 
 
 def gather_corners(el, vis, rows, lights, B, H, direct, pairs, open_frac, point_emitters=POINT_EMITTERS):
@@ -540,12 +591,30 @@ def gather_corners(el, vis, rows, lights, B, H, direct, pairs, open_frac, point_
         emitter_share = rows.times(B * is_emitter[:, None]) / el.area[:, None]
     # the corners in blocks: each block's pairs, targets and rays are freed
     # before the next (every corner's sums are its own: the same numbers)
+    gap = _gap_corners(el, rows, B, H, direct) if GAP_SHARE is not None else None
     Hp = np.zeros((len(p), 3))
+    links = []
     for lo in range(0, len(p), POINTS_PER_BLOCK):
         sl = slice(lo, lo + POINTS_PER_BLOCK)
-        Hp[sl] = _gather_points(el, vis, rows, lights, B, H, direct, open_frac, p[sl], e[sl], start, members,
-                                point_emitters, emitter_share)
+        Hp[sl], (li, lj, lf) = _gather_points(el, vis, rows, lights, B, H, direct, open_frac, p[sl], e[sl], start,
+                                              members, point_emitters, emitter_share, gap)
+        links.append((li + lo, lj, lf))
     Bp = el.emission[e] + el.reflectance[e] * Hp
+    if SLOPE_PASSES and links:
+        # the near cells linear, from the corners' own values (near_slope.py);
+        # only the pairs whose correction can reach SLOPE_TOL of their point's light
+        li, lj, lf = (np.concatenate(x) for x in zip(*links))
+        g = near_slope.slopes(el, p, e, Bp)
+        bound = lf * np.abs(g[lj]).max((1, 2)) * 0.5 * el.diameter[lj]
+        keep = np.flatnonzero(bound > SLOPE_TOL * np.maximum(Hp[li].max(1), 1e-30))
+        li, lj, lf = li[keep], lj[keep], lf[keep]
+        dx = near_slope.seen_offsets(el, p, el.normal[e], li, lj, vis.map, vis.threads)
+        H0 = Hp
+        for k in range(SLOPE_PASSES):
+            if k:
+                g = near_slope.slopes(el, p, e, Bp)
+            Hp = np.maximum(H0 + near_slope.correction(B, g, len(p), li, lj, lf, dx), 0.0)
+            Bp = el.emission[e] + el.reflectance[e] * Hp
     has = index >= 0
     out_B, out_H = np.zeros(index.shape + (3,)), np.zeros(index.shape + (3,))
     out_B[has] = Bp[index[has]]

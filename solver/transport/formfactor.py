@@ -31,7 +31,7 @@ from collections import OrderedDict
 
 import numpy as np
 
-from ..geometry.emitter_split import CLOSE, near_pairs
+from ..geometry.emitter_split import CLOSE, lit_gap, near_pairs
 from ..geometry.visibility import quantise
 from ..iterate.rows import Rows
 from . import fields, kernels
@@ -132,37 +132,10 @@ class FormFactors(Rows):
         # per pair shows most: a lamp kept as one element had its form factor
         # to the floor 6% high (penumbra behind the block all "visible"). Such
         # pairs get EMITTER_RAYS rays between sigma points on both elements.
-        self._emit = (e.emission.max(1) > 0) | self._lit_gap()
+        self._emit = (e.emission.max(1) > 0) | lit_gap(e)
         self._sig_pts = quantise(
             vis.local(np.concatenate([e.centroid[:, None] + h * s, e.centroid[:, None] - h * s], axis=1))
             + vis.eps_local * nq[:, None, :])                      # (n,4,3), eps off the surface, local frame
-
-    def _lit_gap(self):
-        """(n,) elements with an emitter element close in front of them, over its outline.
-
-        A lamp hung 5 mm under a ceiling lights the ceiling above it with its
-        back, and that light leaves the gap through the slit at grazing angles
-        (4.3% of it for a 0.25 x 0.2 m lamp at 5 mm: the catalogue's parallel
-        rectangles). One centre-to-centre ray per pair is blocked by the lamp for
-        every element above it, so that light was lost from the room (the user
-        box's indirect light 3-5% low, issue 11). Such elements are a second
-        lamp: their pairs get the emitters' sigma rays, whose free share
-        samples the slit."""
-        e = self.el
-        out = np.zeros(self.n, bool)
-        emit = np.flatnonzero(e.emission.max(1) > 0)
-        recv = np.flatnonzero(e.emission.max(1) <= 0)
-        if not len(emit) or not len(recv):
-            return out
-        r, j = near_pairs(e.centroid[recv], e.diameter[recv], e.centroid[emit], e.diameter[emit])
-        i, j = recv[r], emit[j]
-        rel = e.centroid[j] - e.centroid[i]
-        h = np.einsum("pk,pk->p", rel, e.normal[i])                 # the emitter's height in front of i
-        lateral = np.linalg.norm(rel - h[:, None] * e.normal[i], axis=1)
-        faces = np.einsum("pk,pk->p", rel, e.normal[j]) < 0           # i is on the emitter's lit side
-        close = (h > 0) & (h < CLOSE * e.diameter[j]) & faces & (lateral < 0.5 * (e.diameter[i] + e.diameter[j]))
-        out[i[close]] = True
-        return out
 
     # ------------------------------------------------------------ public
     def fits_dense(self) -> bool:
