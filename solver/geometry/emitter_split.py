@@ -92,6 +92,19 @@ def near_pairs(c_r, e_r, c_s, d_s, keep=None):
     return np.concatenate(rs), np.concatenate(js)
 
 
+def _inside(x, tris, weight, tol=1e-9):
+    """(P,) points x (P,3), in the plane of their polygon, inside one of its
+    triangles tris (P,2,3,3) of weight > 0."""
+    a = tris[:, :, 0]
+    u, v, w = tris[:, :, 1] - a, tris[:, :, 2] - a, x[:, None, :] - a
+    uu, uv, vv = (np.einsum("ptk,ptk->pt", s, t) for s, t in ((u, u), (u, v), (v, v)))
+    wu, wv = np.einsum("ptk,ptk->pt", w, u), np.einsum("ptk,ptk->pt", w, v)
+    den = uu * vv - uv * uv
+    den = np.where(den != 0, den, 1.0)
+    b1, b2 = (vv * wu - uv * wv) / den, (uu * wv - uv * wu) / den
+    return ((b1 >= -tol) & (b2 >= -tol) & (b1 + b2 <= 1 + tol) & (weight > 0)).any(1)
+
+
 def lit_gap(e, heights=False):
     """(n,) elements with an emitter element close in front of them, over its outline
     (with heights: also (n,) the nearest such emitter's height in front, inf if none).
@@ -119,6 +132,13 @@ def lit_gap(e, heights=False):
     lateral = np.linalg.norm(rel - h[:, None] * e.normal[i], axis=1)
     faces = np.einsum("pk,pk->p", rel, e.normal[j]) < 0           # i is on the emitter's lit side
     close = (h > 0) & (h < CLOSE * e.diameter[j]) & faces & (lateral < 0.5 * (e.diameter[i] + e.diameter[j]))
+    # over the outline: i's centroid, moved onto the emitter's plane, inside one of
+    # its triangles (a cell beside it sees the room past the lamp's edge with its
+    # centre ray; the rule above alone also took the ring around the lamp: 88
+    # cells on the user box, 45 over it)
+    k = np.flatnonzero(close)
+    x = e.centroid[i[k]] + h[k, None] * e.normal[i[k]]
+    close[k] = _inside(x, e.tris[j[k]], e.tri_weight[j[k]])
     out[i[close]] = True
     np.minimum.at(height, i[close], h[close])
     return (out, height) if heights else out
