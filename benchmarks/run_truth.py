@@ -2,6 +2,7 @@
 
     OPENBLAS_NUM_THREADS=1 .venv/bin/python -m benchmarks.run_truth --out benchmarks/out
     OPENBLAS_NUM_THREADS=1 .venv/bin/python -m benchmarks.run_truth --quick --scenes user_cornell
+    OPENBLAS_NUM_THREADS=1 .venv/bin/python -m benchmarks.run_truth --scenes user_cornell --also-truth 8192
 
 Scenes are built as users build them (benchmarks/user_scenes.py). The truth is
 a Cycles COMBINED bake (>= 2,048 samples, unbiased settings) into a corner
@@ -12,7 +13,9 @@ variants) into corner attributes of the same meshes. Both store radiance
 (B / pi), so corners compare directly: error per corner =
 mean over channels of |x - truth| / max(truth, 0.01) (truth_metrics.py).
 Seconds: wall time of the bake call (ours: export, solve, write-back).
-Writes truth.json, truth.md and truth_<scene>_corners.npz (every corner's
+--also-truth N,...: every bake (and the main truth) also against further
+truths (cached the same way, each with its own seed), which measures the main
+truth's own noise directly. Writes truth.json, truth.md and truth_<scene>_corners.npz (every corner's
 position, object, edge distance, truth and bakes, for digging in).
 """
 from __future__ import annotations

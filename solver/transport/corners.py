@@ -24,6 +24,17 @@ hemisphere the corner's near field leaves to it, over the element's
 corner's hemisphere, so it sees less of the far field than its element. The corner's
 radiosity is then E_e + rho_e H(p).
 
+Two refinements. A lamp hung just under a ceiling makes the ceiling over it a
+second, very bright source whose light leaves the gap through the slit at
+grazing angles and lands on the walls below the lamp's plane; an element that
+straddles that plane holds it in its far term, which its corners above the
+plane must not get: those corners gather the gap's cells point by point, as
+near elements (_gap_corners, _with_gap_pairs). And a near element is taken
+linear in its plane rather than flat at its mean: after the first pass, each
+element's slope is fitted to its own corners' values and each near pair reads
+the element at its centroid as the corner sees it (near_slope.py; two passes,
+reusing the first pass's factors and rays).
+
 Each corner point is nudged into its face first (corner_points), as Cycles
 nudges the corners it bakes.
 
