@@ -376,12 +376,24 @@ if AVAILABLE:
                     pi[k], pj[k] = i, j
                     k += 1
 
+    @njit(nogil=True, cache=True, inline="always")
+    def _tri_area(poly, i, j, k):
+        """Area x 2 of the triangle of poly[0, 0]'s vertices i, j, k."""
+        ux = poly[0, 0, j, 0] - poly[0, 0, i, 0]
+        uy = poly[0, 0, j, 1] - poly[0, 0, i, 1]
+        uz = poly[0, 0, j, 2] - poly[0, 0, i, 2]
+        vx = poly[0, 0, k, 0] - poly[0, 0, i, 0]
+        vy = poly[0, 0, k, 1] - poly[0, 0, i, 1]
+        vz = poly[0, 0, k, 2] - poly[0, 0, i, 2]
+        cx, cy, cz = uy * vz - uz * vy, uz * vx - ux * vz, ux * vy - uy * vx
+        return np.sqrt(cx * cx + cy * cy + cz * cz)
+
     @njit(nogil=True, cache=True)
     def seen_offsets(p, n, pi, pj, tris, tri_w, centroid, out):
         """out[k] = x - centroid[pj[k]]: element pj[k]'s centroid as point pi[k]
         sees it (near_slope.seen_centroids: each triangle cut in 4 at its edge
         midpoints, clipped to the point's hemisphere as analytic.clip_triangles
-        clips, weighted by its contour factor; the clipped polygon's 4-vertex mean).
+        clips, weighted by its contour factor; the clipped polygon's area centroid).
         0 where the point sees none of it."""
         sub = np.empty((4, 3, 3))
         tri = np.empty((3, 3))
@@ -389,6 +401,7 @@ if AVAILABLE:
         wt = np.ones((1, 1))
         u = np.empty((4, 3))
         d = np.empty(3)
+        cc = np.empty(3)
         for k in range(pi.shape[0]):
             i, j = pi[k], pj[k]
             px, py, pz = p[i, 0], p[i, 1], p[i, 2]
@@ -440,9 +453,19 @@ if AVAILABLE:
                             poly[0, 0, 0, c], poly[0, 0, 1, c], poly[0, 0, 2, c], poly[0, 0, 3, c] = a, b, bc, ca
                     f = w * _contour(px, py, pz, nx, ny, nz, poly, wt, 0, u)
                     ftot += f
-                    sx += f * 0.25 * (poly[0, 0, 0, 0] + poly[0, 0, 1, 0] + poly[0, 0, 2, 0] + poly[0, 0, 3, 0])
-                    sy += f * 0.25 * (poly[0, 0, 0, 1] + poly[0, 0, 1, 1] + poly[0, 0, 2, 1] + poly[0, 0, 3, 1])
-                    sz += f * 0.25 * (poly[0, 0, 0, 2] + poly[0, 0, 1, 2] + poly[0, 0, 2, 2] + poly[0, 0, 3, 2])
+                    # the area centroid (near_slope._area_centroid: fan from vertex 0)
+                    a1 = _tri_area(poly, 0, 1, 2)
+                    a2 = _tri_area(poly, 0, 2, 3)
+                    tot = a1 + a2
+                    for c in range(3):
+                        r0, r1, r2, r3 = poly[0, 0, 0, c], poly[0, 0, 1, c], poly[0, 0, 2, c], poly[0, 0, 3, c]
+                        if tot > 0:
+                            cc[c] = (a1 * (r0 + r1 + r2) + a2 * (r0 + r2 + r3)) / (3 * tot)
+                        else:
+                            cc[c] = 0.25 * (r0 + r1 + r2 + r3)
+                    sx += f * cc[0]
+                    sy += f * cc[1]
+                    sz += f * cc[2]
             if ftot > 0:
                 out[k, 0] = sx / ftot - centroid[j, 0]
                 out[k, 1] = sy / ftot - centroid[j, 1]

@@ -12,7 +12,7 @@ So after a first gather, each non-emitting element gets the slope g_j of the
 plane through its own corners' gathered values (least squares in its plane),
 and a pair (p, j) takes j at B_j + g_j . (x_p - c_j), with x_p the centroid of
 j as p sees it: the factor-weighted mean of the centroids of j's subtriangles
-(each triangle split in 4), clipped to p's hemisphere. Linear in j with value
+(each triangle split in 4), clipped to p's hemisphere, at their area centroids. Linear in j with value
 B_j at the centroid keeps j's mean (the solve's); the value is kept >= 0. The
 pairs' factors and visibility are the first gather's, so a further pass costs
 only the sums (corners.SLOPE_PASSES). Slopes from the neighbours' means instead
@@ -62,6 +62,19 @@ def _split4(tris):
     return sub.reshape(tris.shape[:-3] + (8, 3, 3))
 
 
+def _area_centroid(poly):
+    """(...,3) area centroids of (...,4,3) planar polygons (fan from vertex 0; a
+    clipped triangle repeats a vertex, which adds no area: the vertex mean would
+    depend on which one is repeated, and that flips with rounding); the vertex
+    mean where the area is 0."""
+    r0, r1, r2, r3 = (poly[..., k, :] for k in range(4))
+    a1 = np.linalg.norm(np.cross(r1 - r0, r2 - r0), axis=-1)[..., None]
+    a2 = np.linalg.norm(np.cross(r2 - r0, r3 - r0), axis=-1)[..., None]
+    tot = a1 + a2
+    c = (a1 * (r0 + r1 + r2) + a2 * (r0 + r2 + r3)) / (3 * np.where(tot > 0, tot, 1))
+    return np.where(tot > 0, c, poly.mean(-2))
+
+
 def seen_centroids(el, p, n, j):
     """(P,3) the centroid of element j as point p (normal n) sees it: subtriangle
     centroids weighted by their clipped point factors (j's centroid if none)."""
@@ -69,7 +82,7 @@ def seen_centroids(el, p, n, j):
     rec = clip_triangles(p[:, None, :], n[:, None, :], sub)                 # (P,8,4,3)
     rw = np.repeat(el.tri_weight[j], 4, axis=1)                             # (P,8)
     f = point_polygon_factor(p[:, None, :], n[:, None, :], rec) * rw
-    c = rec.mean(2)                                   # the clipped polygon's vertex mean
+    c = _area_centroid(rec)
     tot = f.sum(1)
     x = np.einsum("ps,psc->pc", f, c) / np.where(tot > 0, tot, 1)[:, None]
     return np.where((tot > 0)[:, None], x, el.centroid[j])
