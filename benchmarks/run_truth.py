@@ -367,11 +367,13 @@ def markdown(res):
         md.append(f"| {_pct(r['target'])} | {cs} | {ours} |")
     for n2, o in (res.get("other_truths") or {}).items():
         nz = o["noise"]
-        md += ["", f"Against a second truth, Cycles {n2} samples ({o['seconds']:.1f} s{', cached' if o['cached'] else ''}; "
+        cached = ", cached" if o["cached"] else ""
+        md += ["", f"Against a second truth, Cycles {n2} samples ({o['seconds']:.1f} s{cached}; "
                f"seed {truth_seed(int(n2))}). The two truths differ by {_pct(o['bakes']['truth']['mean'])} per corner: "
                f"the {res['truth_samples']}-sample truth's own noise {_pct(nz[str(res['truth_samples'])])}, "
                f"this one's {_pct(nz[n2])} (noise falling as 1 / sqrt(samples)).", "",
-               f"| bake | mean vs {res['truth_samples']} | mean vs {n2} | median | p90 | signed | within 5 mm | elsewhere |",
+               f"| bake | mean vs {res['truth_samples']} | mean vs {n2} | median | p90 | signed "
+               "| within 5 mm | elsewhere |",
                "|---|---|---|---|---|---|---|---|"]
         first = {f"ours_{x['config']}": x["stats"]["all"] for x in res["ours"]}
         first.update({f"cycles_{x['samples']}": x["stats"]["all"] for x in res["cycles"]})

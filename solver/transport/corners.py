@@ -463,9 +463,10 @@ def _gap_corners(el, rows, B, H, direct):
     The gap's light leaves through the slit at grazing angles and lands on the
     walls below the lamp's plane; an element that straddles the plane holds it
     in its far term, and its corners above the plane (between it and the
-    ceiling) got it too: user box, back wall's top edge, 0.016 of its radiance
-    0.070 against the truth's 0.054. Those corners (_with_gap_pairs) gather
-    the gap's cells point by point instead: contour factor and rays."""
+    ceiling) got it too (issue 11's user box: the walls' top edges too bright;
+    figures in benchmarks/README.md, session 6). Those corners (_with_gap_pairs) gather
+    the gap's cells point by point instead: contour factor and rays. Storages
+    without cheap entries (the hierarchy) keep the far term as it is."""
     cells, height = lit_gap(el, heights=True)
     cells = np.flatnonzero(cells)
     if not len(cells) or not getattr(rows, "entry_access", True):

@@ -5,20 +5,20 @@ radiosity changes steeply across j, the corner sees the wrong part of it: a
 corner on a concave edge weights the strip of the adjacent cell along the edge
 most (the kernel grows as 1/r^2 towards it), and under a lamp hung just below
 the ceiling the walls' radiosity falls to the lamp's plane within the top row of
-cells, so the ceiling's edge corners saw those cells' brighter mean (issue 11's
-user box: ceiling and walls +17-26% on the top edges).
+cells, so the ceiling's edge corners saw those cells' brighter mean.
 
 So after a first gather, each non-emitting element gets the slope g_j of the
 plane through its own corners' gathered values (least squares in its plane),
 and a pair (p, j) takes j at B_j + g_j . (x_p - c_j), with x_p the centroid of
-j as p sees it: the factor-weighted mean of the centroids of j's subtriangles
-(each triangle split in 4), clipped to p's hemisphere, at their area centroids. Linear in j with value
-B_j at the centroid keeps j's mean (the solve's); the value is kept >= 0. The
-pairs' factors and visibility are the first gather's, so a further pass costs
-only the sums (corners.SLOPE_PASSES). Slopes from the neighbours' means instead
-(a plane through the coplanar neighbours' centroids) took the user box from
-3.55% to 3.50% only: the top row's fall to the lamp's plane lies within the
-cell. Compiled (corner_kernels.seen_offsets) when numba is there, else numpy (same numbers).
+j as p sees it: the factor-weighted mean of the area centroids of j's
+subtriangles (each triangle split in 4), clipped to p's hemisphere. Linear in
+j with value B_j at the centroid keeps j's mean (the solve's); the value is
+kept >= 0. The pairs' factors and visibility are the first gather's, so a
+further pass costs only the sums (corners.SLOPE_PASSES). Slopes from the
+neighbours' means instead (a plane through the coplanar neighbours'
+centroids) did less on issue 11's user box (benchmarks/README.md, session 6):
+the top row's fall to the lamp's plane lies within the cell. Compiled
+(corner_kernels.seen_offsets) when numba is there, else numpy (same numbers).
 """
 from __future__ import annotations
 
