@@ -63,8 +63,8 @@ def test_the_slit_lets_out_what_the_catalogue_leaves():
     assert after["ceiling"] == pytest.approx(want, rel=0.03), (after, want)
     # the lamp's back: no slit term (its rays found 45% of its slit, gap.FAILED),
     # but its pairs with the ceiling just beyond the rim, now from the graded
-    # rule, unoccluded, are the rest of it
-    assert after["back"] == pytest.approx(want, rel=0.03), (after, want)
+    # rule, unoccluded, are the rest of it (within 5%: part of it is still rays)
+    assert after["back"] == pytest.approx(want, rel=0.05), (after, want)
     el = s.elements
     back, over = cav[:4], cav[4:]
     f = G[back][:, over].sum() / el.area[back].sum()
