@@ -55,14 +55,19 @@ class Cavities:
 def find_cavities(el) -> Cavities:
     """Pairs (c, j): j close in front of c (nearer than CLOSE of the larger
     diameter), parallel and facing it, over its outline (lateral offset under
-    half the two diameters), and one of the two emits."""
+    half the two diameters), one of the two an emitter and the other not."""
     none = Cavities(*(np.zeros(0, np.int64) for _ in range(6)))
     emits = el.emission.max(1) > 0
     if not emits.any():
         return none
-    r, j = near_pairs(el.centroid, el.diameter, el.centroid, el.diameter)
-    keep = (r != j) & (emits[r] | emits[j])
-    r, j = r[keep], j[keep]
+    # receivers near emitters (every element against every element took 0.8 s
+    # on the 4,802-element user box), then both ways round
+    emit, recv = np.flatnonzero(emits), np.flatnonzero(~emits)
+    if not len(recv):
+        return none
+    r, j = near_pairs(el.centroid[recv], el.diameter[recv], el.centroid[emit], el.diameter[emit])
+    r, j = recv[r], emit[j]
+    r, j = np.concatenate([r, j]), np.concatenate([j, r])
     rel = el.centroid[j] - el.centroid[r]
     h = np.einsum("pk,pk->p", rel, el.normal[r])
     lateral = np.linalg.norm(rel - h[:, None] * el.normal[r], axis=1)
