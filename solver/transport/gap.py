@@ -29,7 +29,7 @@ from ..geometry.emitter_split import CLOSE, near_pairs
 from .analytic import point_polygon_factor
 from .nearfield import outlines
 
-GRADED_POINTS = 24     # per side of a cavity pair's graded quadrature (cover_G)
+GRADED_POINTS = 16     # per side of a cavity pair's graded quadrature (cover_G)
 PARALLEL = 0.99        # -n_c . n_j at least this: the two faces of a cavity are parallel and face each other
 COVERED = 0.5          # a cavity element's cover takes at least this much of its hemisphere
 FAILED = 0.1           # ... and its rays found less than this share of the slit: the slit term is for it
