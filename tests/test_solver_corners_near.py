@@ -129,3 +129,22 @@ def test_near_cell_with_a_slope_is_seen_as_linear(compiled, monkeypatch):
     got = flat + near_slope.correction(B, g, 1, np.array([0]), np.array([j]), np.array([f]), dx)[0, 0]
     assert abs(got - want) < 0.5 * abs(flat - want), (got, want, flat)
     assert got > want
+
+
+def test_scenes_with_more_corner_pairs_than_the_cap_keep_their_cells_flat(monkeypatch):
+    """The slope passes hold every corner-cell pair of the scene at once (the 50k
+    floor's corners took 1.0 GB with them, 0.53 GB without): over
+    SLOPE_MAX_PAIRS they are skipped, and the corners are the flat gather's."""
+    from interleaved_radiosity.solver import SolveOptions, Solver
+    from interleaved_radiosity.solver.scenes import cornell_box, to_arrays
+    from interleaved_radiosity.solver.transport import corners
+    s = Solver(to_arrays(cornell_box(cell_size=0.1)), SolveOptions(method="exact"))
+    s.advance()
+    sloped = s.result(corners=True).corners
+    monkeypatch.setattr(corners, "SLOPE_PASSES", 0)
+    flat = s.result(corners=True).corners
+    monkeypatch.setattr(corners, "SLOPE_PASSES", 2)
+    monkeypatch.setattr(corners, "SLOPE_MAX_PAIRS", 10)
+    capped = s.result(corners=True).corners
+    assert not np.array_equal(sloped, flat)
+    np.testing.assert_array_equal(capped, flat)

@@ -182,10 +182,13 @@ def test_the_allocator_settings_take_and_trim_is_harmless(monkeypatch):
     assert x.sum() == len(x)
 
 
-def test_the_product_runs_a_channel_at_a_time(box):
-    """Three channels hold the pull and push arrays of one (not three at once),
-    and give each channel's own product."""
+def test_the_product_runs_a_channel_at_a_time(box, monkeypatch):
+    """On a big tree (over PER_CHANNEL_NODES: this small one with the bound
+    lowered), three channels hold the pull and push arrays of one (not three
+    at once), and give each channel's own product."""
     import tracemalloc
+    from interleaved_radiosity.solver.hierarchy import matrix as hm
+    monkeypatch.setattr(hm, "PER_CHANNEL_NODES", 0)
     H = box.rows
     X = np.random.default_rng(8).random((H.n, 3))
     peaks = []
@@ -198,6 +201,8 @@ def test_the_product_runs_a_channel_at_a_time(box):
     got = H.times(X)
     for j in range(3):
         assert np.array_equal(got[:, j], H.times(X[:, j]))
+    monkeypatch.setattr(hm, "PER_CHANNEL_NODES", 1 << 40)     # small trees: all channels at once, the same sums
+    np.testing.assert_allclose(H.times(X), got, rtol=1e-12)
 
 
 def test_parts_merged_as_they_come_are_the_same_arrays_end_to_end(monkeypatch):

@@ -89,6 +89,9 @@ def sort_element_links(links):
     links.g = links.g[order]
 
 
+PER_CHANNEL_NODES = 1 << 18   # trees with more nodes (from ~130k elements) take the product a channel at a time
+
+
 class HierarchyMatrix(Rows):
     whole = True              # times() and sweeps() work
     entry_access = False      # no cheap single entries: the corners' gather needs a matrix
@@ -120,10 +123,12 @@ class HierarchyMatrix(Rows):
     def _raw_times(self, X):
         t, L = self.tree, self.links
         X = np.asarray(X, float)
-        if X.ndim == 2 and X.shape[1] > 1:
+        if X.ndim == 2 and X.shape[1] > 1 and t.n_nodes > PER_CHANNEL_NODES:
             # a channel at a time: the pull, transfer and push arrays (W, M, H, Gr:
             # 200 bytes a node a channel) for one channel, not three; the same
-            # sums per channel, the product ~1.15x slower (benchmarks/README.md, "Memory")
+            # sums per channel. Only on big trees: on the 50k floor (100k nodes)
+            # the product took 1.46 s so against about half that at once, and
+            # its iterations 16.4 s against 10.9 (benchmarks/README.md, "Memory")
             return np.stack([self._raw_times(X[:, j]) for j in range(X.shape[1])], 1)
         one = X.ndim == 1
         if one:

@@ -67,6 +67,8 @@ SEEN_NEAR = 0.5        # a corner seeing less of its element's near field than t
 FAR_REST = 1e-3        # elements whose near field leaves less of their hemisphere keep their far term as it is
 GAP_SHARE = 0.01        # corners of elements that get more of their far light than this from a lamp's gap gather it
 SLOPE_TOL = 1e-2        # ... for the pairs whose slope can change their point's light by this much
+SLOPE_MAX_PAIRS = 1 << 20  # ... on scenes with at most this many corner-cell pairs (the user box has
+                           # 287k; the 50k floor's corners peaked at 1.0 GB with them, 0.53 GB without)
 SLOPE_PASSES = 2        # near cells linear in their plane from their corners' values (near_slope.py); 0: flat
 FAR_LEVEL = 3           # 9 ray targets a triangle on a far emitter too (user box mean corner error:
                         # 6 points halfway to its corners 4.8%, level 2 4.5%, 3 4.3%, 4 4.3%)
@@ -615,10 +617,13 @@ def gather_corners(el, vis, rows, lights, B, H, direct, pairs, open_frac, point_
         sl = slice(lo, lo + POINTS_PER_BLOCK)
         Hp[sl], (li, lj, lf) = _gather_points(el, vis, rows, lights, B, H, direct, open_frac, p[sl], e[sl], start,
                                               members, point_emitters, emitter_share, gap)
-        links.append((li + lo, lj, lf))
+        if SLOPE_PASSES:         # compact: a big scene's near pairs are millions
+            links.append(((li + lo).astype(np.int32), lj.astype(np.int32), lf.astype(np.float32)))
     if on_block is not None:
         on_block(len(p), len(p))
     Bp = el.emission[e] + el.reflectance[e] * Hp
+    if SLOPE_PASSES and links and sum(len(x[0]) for x in links) > SLOPE_MAX_PAIRS:
+        links = []               # a big scene: its cells are small against their light's slope, keep them flat
     if SLOPE_PASSES and links:
         # the near cells linear, from the corners' own values (near_slope.py);
         # only the pairs whose correction can reach SLOPE_TOL of their point's light
