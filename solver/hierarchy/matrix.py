@@ -89,7 +89,9 @@ def sort_element_links(links):
     links.g = links.g[order]
 
 
-PER_CHANNEL_NODES = 1 << 18   # trees with more nodes (from ~130k elements) take the product a channel at a time
+PER_CHANNEL_NODES = 1 << 21   # trees with more nodes (from ~1M elements) take the product a channel at a time:
+                              # at 200k (403k nodes) it doubled the iterations (96 s) and the corners'
+                              # peak (1,412 MB) stayed above the iterations' (1,122 MB) anyway
 
 
 class HierarchyMatrix(Rows):
@@ -126,9 +128,9 @@ class HierarchyMatrix(Rows):
         if X.ndim == 2 and X.shape[1] > 1 and t.n_nodes > PER_CHANNEL_NODES:
             # a channel at a time: the pull, transfer and push arrays (W, M, H, Gr:
             # 200 bytes a node a channel) for one channel, not three; the same
-            # sums per channel. Only on big trees: on the 50k floor (100k nodes)
-            # the product took 1.46 s so against about half that at once, and
-            # its iterations 16.4 s against 10.9 (benchmarks/README.md, "Memory")
+            # sums per channel. Only on the biggest trees: on the 50k floor the
+            # product took 1.46 s so against about half that at once
+            # (benchmarks/README.md, "The merged main on a quiet machine")
             return np.stack([self._raw_times(X[:, j]) for j in range(X.shape[1])], 1)
         one = X.ndim == 1
         if one:
