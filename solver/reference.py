@@ -30,6 +30,7 @@ from .options import SolveOptions
 from .scene import SceneError
 from .transport.closure import is_closed, takes_part
 from .transport.formfactor import FormFactors
+from .transport.gap import find_cavities
 
 # the tight hierarchy iterates until the change of a step is this share of the emitted energy
 REFERENCE_UNSHOT = 1e-7
@@ -92,6 +93,10 @@ def tight_hierarchy(elements, visibility, initial, options: SolveOptions):
         rows = hierarchy.build(elements, ff, initial, theta=options.link_theta, tol=tol, rays=options.link_rays,
                                max_bytes=options.memory_budget_mb * 2**20)
         t_links = time.perf_counter() - t
+        if options.open_slits:          # the same system as the bake's (transport/gap.py)
+            cav = find_cavities(elements)
+            if not cav.empty:
+                rows.open_slits(elements, cav)
         active = _close_or_cap(rows, elements.area, options.closure_correction)
         st = methods.State(rows, elements.area, elements.reflectance, initial, active=active)
         steps = conjugate_gradients(st, rows.times)

@@ -299,6 +299,8 @@ class Solver:
                 G = self.rows.G
             else:  # rows computed afresh, outside the timed bake and its cache
                 G = FormFactors(self.elements, self.visibility, cache_memory_mb=0).dense()
+                if self.options.open_slits:      # the same system as the bake's (transport/gap.py)
+                    open_slits_dense(G, self.elements.area, find_cavities(self.elements), self.elements)
             ref = self._exact(G)
             self.reference_info = {"kind": "exact"}
         self.timings["reference"] = self.reference_info["seconds"] = time.perf_counter() - t

@@ -163,3 +163,25 @@ def test_the_two_sides_of_a_lamp_are_no_cavity():
     assert len(cav.c) > 0 and not (emits[cav.c] & emits[cav.j]).any()
     f = cover_G(el, cav.c, cav.j) / el.area[cav.c]
     assert f.max() < 1.0 and f.max() == pytest.approx(_parallel_rectangles(*[np.sqrt(el.area[cav.c][np.argmax(f)])] * 2, 1e-4), rel=1e-3)
+
+
+def test_the_references_solve_the_system_with_the_slits():
+    """The p-error's references (the exact solve of a hierarchy bake's
+    elements, and the tight hierarchy) take the slits as the bake does: without
+    them, the Cornell box's hierarchy was 0.74% off its reference instead of
+    0.47% (the slits' difference, not the hierarchy's)."""
+    from interleaved_radiosity.solver.transport.formfactor import FormFactors
+    from interleaved_radiosity.solver.transport.gap import open_slits_dense
+    arr, _ = lamp_box()
+    s = Solver(arr, SolveOptions(storage="hierarchy", method="gathering", corner_gather=False, reference=True,
+                                 reference_kind="exact"))
+    el = s.elements
+    G = FormFactors(el, s.visibility, cache_memory_mb=0).dense()
+    plain = s._exact(G.copy())
+    assert open_slits_dense(G, el.area, find_cavities(el), el)[0] > 0
+    with_slits = s._exact(G)
+    np.testing.assert_allclose(s.reference, with_slits, rtol=1e-9)
+    assert np.abs(s.reference - plain).max() > 1e-3 * np.abs(plain).max()
+    t = Solver(arr, SolveOptions(storage="hierarchy", method="gathering", corner_gather=False, reference=True,
+                                 reference_kind="hierarchy"))
+    assert np.abs(t.reference - with_slits).max() < 0.2 * np.abs(t.reference - plain).max()

@@ -115,12 +115,16 @@ def _twin(cav: Cavities, s):
     return np.where(cav.twin_of[pos] == s, cav.twins[pos], -1)
 
 
-def _share(sums):
-    """The missing share 1 - S of rows summing to S, 0 under MIN_SHARE: a slit
-    that narrow (the Cornell box's lamp 0.1 mm under its ceiling: 5e-4) moves
-    nothing, and 1 - S there is mostly float32 rounding of the row (the same
-    box at 1 mm and at 1 m differed by 3e-4 of it)."""
-    m = 1.0 - np.asarray(sums, float)
+def _share(sums, f_cover):
+    """The missing share 1 - S of rows summing to S, at most the slit's own
+    1 - cover (a hierarchy's row sums carry its links' error, and a lamp's
+    back whose cluster links were dropped took ten times its slit: the
+    Cornell box's hierarchy went from 0.46% to 0.74% off the dense solve),
+    0 under MIN_SHARE: a slit that narrow (the Cornell box's lamp 0.1 mm
+    under its ceiling: 5e-4) moves nothing, and 1 - S there is mostly float32
+    rounding of the row (the same box at 1 mm and at 1 m differed by 3e-4 of
+    it)."""
+    m = np.minimum(1.0 - np.asarray(sums, float), 1.0 - np.asarray(f_cover, float))
     # filled to 1 - FILL_MARGIN, not 1: a row sum of exactly 1 sits on the
     # row-sum cap's edge, where float32 rounding decides (the box at 1 mm and
     # 1 m capped 2 and 3 rows)
@@ -198,7 +202,7 @@ def slit_terms(G_rows, area, cav: Cavities):
     emits = np.zeros(len(area), bool)
     emits[cav.elements[cav.source == cav.elements]] = True     # a cavity element emitting is its own source
     view = choose_views(cav, room, emits)
-    m = np.where(_needs_slit(f_cover, room[cav.elements], emits[cav.elements]) & (view >= 0), _share(sums), 0.0)
+    m = np.where(_needs_slit(f_cover, room[cav.elements], emits[cav.elements]) & (view >= 0), _share(sums, f_cover), 0.0)
     views, which = np.unique(np.where(view >= 0, view, cav.elements), return_inverse=True)
     W = np.stack([rows[int(v)] / room[v] if room[v] > 0 else np.zeros(len(area)) for v in views])
     return m, views, W, which
@@ -317,7 +321,7 @@ class SlitOperator:
         f_cover = self._E_times(np.ones(n), rows=cav.elements, cols=inside) / el.area[cav.elements]
         m_c = np.where(_needs_slit(f_cover, room[cav.elements] / el.area[cav.elements], emits[cav.elements])
                        & (view >= 0),
-                       _share(S), 0.0)
+                       _share(S, f_cover), 0.0)
         live = m_c > 0
         self.c = cav.elements[live]
         self.v = view[live]
@@ -356,8 +360,8 @@ class SlitOperator:
 
 
 def set_cover_pairs(el, cav: Cavities, a, b, g):
-    """The element pairs (a < b, G) with each cavity pair's G from cover_G:
-    replaced where the pair is there, appended where it is not."""
+    """The element pairs (a < b, G) with each cavity pair's G from cover_G,
+    where the pair is an element link."""
     lo, hi = np.minimum(cav.c, cav.j), np.maximum(cav.c, cav.j)
     key_new = lo.astype(np.int64) * el.n + hi
     key_new, first = np.unique(key_new, return_index=True)
@@ -370,7 +374,7 @@ def set_cover_pairs(el, cav: Cavities, a, b, g):
     found = (pos < len(key)) & (key[order][pos_c] == key_new) if len(key) else np.zeros(len(key_new), bool)
     g = g.copy()
     g[order[pos_c[found]]] = val[found].astype(g.dtype)
-    a = np.concatenate([a, lo[~found].astype(a.dtype)])
-    b = np.concatenate([b, hi[~found].astype(b.dtype)])
-    g = np.concatenate([g, val[~found].astype(g.dtype)])
+    # a cavity pair that is no element link is carried by a cluster link of
+    # its ends' ancestors: adding it as well counted it twice (the Cornell
+    # box's hierarchy went from 0.47% to 0.74% off the dense solve)
     return a, b, g
