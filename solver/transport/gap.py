@@ -117,10 +117,8 @@ def _twin(cav: Cavities, s):
 
 def _share(sums, f_cover):
     """The missing share 1 - S of rows summing to S, at most the slit's own
-    1 - cover (a hierarchy's row sums carry its links' error, and a lamp's
-    back whose cluster links were dropped took ten times its slit: the
-    Cornell box's hierarchy went from 0.46% to 0.74% off the dense solve),
-    0 under MIN_SHARE: a slit that narrow (the Cornell box's lamp 0.1 mm
+    1 - cover (a row's sum also carries its quadrature's error, and on the
+    hierarchy its links', which are not the slit's), 0 under MIN_SHARE: a slit that narrow (the Cornell box's lamp 0.1 mm
     under its ceiling: 5e-4) moves nothing, and 1 - S there is mostly float32
     rounding of the row (the same box at 1 mm and at 1 m differed by 3e-4 of
     it)."""
