@@ -299,7 +299,7 @@ class Solver:
                 G = self.rows.G
             else:  # rows computed afresh, outside the timed bake and its cache
                 G = FormFactors(self.elements, self.visibility, cache_memory_mb=0).dense()
-                if self.options.open_slits:      # the same system as the bake's (transport/gap.py)
+                if self.options.open_slits and self.storage == "hierarchy":   # the bake's system (rows on demand: none)
                     open_slits_dense(G, self.elements.area, find_cavities(self.elements), self.elements)
             ref = self._exact(G)
             self.reference_info = {"kind": "exact"}
