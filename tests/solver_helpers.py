@@ -33,3 +33,29 @@ def random_dense_system(rng, n):
     E = np.where(rng.uniform(0, 1, (n, 1)) < 0.2, rng.uniform(0, 10, (n, 3)), 0.0)
     E[0] = rng.uniform(1, 10, 3)
     return A, G / A[:, None], rho, E
+
+
+def grid_quads(o, u, v, n, m):
+    """An n x m grid of quads spanning o + [0,1] u + [0,1] v (facing u x v)."""
+    o, u, v = (np.asarray(x, float) for x in (o, u, v))
+    return [[o + i / n * u + j / m * v, o + (i + 1) / n * u + j / m * v,
+             o + (i + 1) / n * u + (j + 1) / m * v, o + i / n * u + (j + 1) / m * v]
+            for i in range(n) for j in range(m)]
+
+
+def lamp_under_ceiling_box(gap=0.005):
+    """A closed 1 m box (ceiling in 5 cm cells, walls and floor 8 x 8), a two-sided
+    black lamp 0.2 x 0.25 m facing down `gap` under the ceiling, gridded along its
+    outline; reflectance 0.5 elsewhere. (validated arrays, the quads); the lamp is the last face."""
+    z = 1.0 - gap
+    ceiling = grid_quads((0, 0, 1), (0, 1, 0), (1, 0, 0), 20, 20)          # facing down
+    walls = (grid_quads((0, 0, 0), (1, 0, 0), (0, 1, 0), 8, 8) + grid_quads((0, 1, 0), (1, 0, 0), (0, 0, 1), 8, 8)
+             + grid_quads((0, 0, 0), (0, 0, 1), (1, 0, 0), 8, 8) + grid_quads((0, 0, 0), (0, 1, 0), (0, 0, 1), 8, 8)
+             + grid_quads((1, 0, 0), (0, 0, 1), (0, 1, 0), 8, 8))
+    lamp = [(0.4, 0.4, z), (0.4, 0.65, z), (0.6, 0.65, z), (0.6, 0.4, z)]   # faces down
+    quads = ceiling + walls + [lamp]
+    F = len(quads)
+    arr = quads_to_arrays(quads, reflectance=[[0.5] * 3] * (F - 1) + [[0.0] * 3],
+                          emission=[[0.0] * 3] * (F - 1) + [[1.0] * 3])
+    arr.face_two_sided = np.arange(F) == F - 1
+    return arr.validated(), quads

@@ -9,14 +9,7 @@ from interleaved_radiosity.solver.geometry.emitter_split import lit_gap
 from interleaved_radiosity.solver.solve import Solver
 from interleaved_radiosity.solver.transport import corners, kernels, near_slope
 
-from solver_helpers import quads_to_arrays
-
-
-def _grid(o, u, v, nu, nv):
-    o, u, v = (np.asarray(x, float) for x in (o, u, v))
-    return [[o + i / nu * u + j / nv * v, o + (i + 1) / nu * u + j / nv * v,
-             o + (i + 1) / nu * u + (j + 1) / nv * v, o + i / nu * u + (j + 1) / nv * v]
-            for i in range(nu) for j in range(nv)]
+from solver_helpers import lamp_under_ceiling_box, quads_to_arrays
 
 
 def _backend(compiled, monkeypatch):
@@ -51,17 +44,8 @@ def test_corner_above_a_lamps_plane_gets_the_gap_light_it_sees(compiled, monkeyp
     slit, and the corner took that element's far term: 5-30 times too much."""
     _backend(compiled, monkeypatch)
     z = 1.0 - 0.005
-    ceiling = _grid((0, 0, 1), (0, 1, 0), (1, 0, 0), 20, 20)          # 5 cm cells, facing down
-    walls = (_grid((0, 0, 0), (1, 0, 0), (0, 1, 0), 8, 8) + _grid((0, 1, 0), (1, 0, 0), (0, 0, 1), 8, 8)
-             + _grid((0, 0, 0), (0, 0, 1), (1, 0, 0), 8, 8) + _grid((0, 0, 0), (0, 1, 0), (0, 0, 1), 8, 8)
-             + _grid((1, 0, 0), (0, 0, 1), (0, 1, 0), 8, 8))
-    lamp = [(0.4, 0.4, z), (0.4, 0.65, z), (0.6, 0.65, z), (0.6, 0.4, z)]   # faces down, 0.2 x 0.25
-    quads = ceiling + walls + [lamp]
-    F = len(quads)
-    arr = quads_to_arrays(quads, reflectance=[[0.5] * 3] * (F - 1) + [[0.0] * 3],
-                          emission=[[0.0] * 3] * (F - 1) + [[1.0] * 3])
-    arr.face_two_sided = np.arange(F) == F - 1
-    s = Solver(arr.validated(), SolveOptions(method="exact"))
+    arr, quads = lamp_under_ceiling_box(0.005)
+    s = Solver(arr, SolveOptions(method="exact"))
     s.advance()
     el = s.elements
     gap = lit_gap(el)

@@ -10,7 +10,7 @@ from interleaved_radiosity.solver.transport import kernels
 from interleaved_radiosity.solver.transport.formfactor import FormFactors
 from interleaved_radiosity.solver.warm_up import warm_up
 
-from solver_helpers import quads_to_arrays
+from solver_helpers import lamp_under_ceiling_box, quads_to_arrays
 
 UNIT_DOWN = [(0, 0, 1), (0, 1, 1), (1, 1, 1), (1, 0, 1)]   # faces -z
 FLOOR = [(0, 0, 0), (1, 0, 0), (1, 1, 0), (0, 1, 0)]       # faces +z
@@ -214,18 +214,8 @@ def test_light_leaves_the_gap_over_a_lamp(backend):
     centre ray per pair was blocked by the lamp for each of those elements, so the
     light they reflect never left the gap (0 instead of 4.4%; issue 11's user box
     3-5% too dark in its indirect light)."""
-    z = 1.0 - 0.005
-    ceiling = _grid((0, 0, 1), (0, 1, 0), (1, 0, 0), 20, 20)          # 5 cm cells, facing down
-    walls = (_grid((0, 0, 0), (1, 0, 0), (0, 1, 0), 8, 8) + _grid((0, 1, 0), (1, 0, 0), (0, 0, 1), 8, 8)
-             + _grid((0, 0, 0), (0, 0, 1), (1, 0, 0), 8, 8) + _grid((0, 0, 0), (0, 1, 0), (0, 0, 1), 8, 8)
-             + _grid((1, 0, 0), (0, 0, 1), (0, 1, 0), 8, 8))
-    lamp = [(0.4, 0.4, z), (0.4, 0.65, z), (0.6, 0.65, z), (0.6, 0.4, z)]   # faces down, 0.2 x 0.25
-    quads = ceiling + walls + [lamp]
+    arr, quads = lamp_under_ceiling_box(0.005)
     F = len(quads)
-    arr = quads_to_arrays(quads, reflectance=[[0.5] * 3] * (F - 1) + [[0.0] * 3],
-                          emission=[[0.0] * 3] * (F - 1) + [[1.0] * 3])
-    arr.face_two_sided = np.arange(F) == F - 1
-    arr = arr.validated()
     el = build_elements(arr)
     G = FormFactors(el, Visibility(arr.vertices[arr.triangles]), cache_memory_mb=0).dense()
     lamp_el = np.flatnonzero(el.face == F - 1)
