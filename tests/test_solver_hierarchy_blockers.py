@@ -32,6 +32,13 @@ def floor():
     return s, tree, P, Q
 
 
+def _blockers(s, tree, points=True):
+    """The proof as refine() builds it: boxes of the rays' end points (or, with
+    points=False, of the members grown by MARGIN)."""
+    ff = s.ff
+    return bl.Blockers(tree, s.elements, links.ray_points(ff, links.ray_ends(ff)) if points else None)
+
+
 def test_walls_are_found_and_whole(floor):
     s, tree, _, _ = floor
     b = bl.Blockers(tree, s.elements)
@@ -42,9 +49,10 @@ def test_walls_are_found_and_whole(floor):
     assert max(heights) > 2.9
 
 
-def test_every_pair_proved_closed_has_all_its_rays_blocked(floor):
+@pytest.mark.parametrize("points", [True, False])
+def test_every_pair_proved_closed_has_all_its_rays_blocked(floor, points):
     s, tree, P, Q = floor
-    b = bl.Blockers(tree, s.elements)
+    b = _blockers(s, tree, points)
     closed = b.closed(P, Q)
     assert closed.sum() > 500, "the sample proves too little to test"
     sampler = links._Sampler(tree, s.ff, s.ff.vis, seed=5)
@@ -61,7 +69,7 @@ def test_a_door_keeps_its_shafts_open(floor):
     """The walls with doors: no pair whose rays find the gap is proved closed
     (the coverage grid leaves the doorway's cells open)."""
     s, tree, P, Q = floor
-    b = bl.Blockers(tree, s.elements)
+    b = _blockers(s, tree)
     sampler = links._Sampler(tree, s.ff, s.ff.vis, seed=9)
     free, _, _ = sampler(P, Q, 16)
     assert not (b.closed(P, Q) & (free > 0)).any()
@@ -70,10 +78,32 @@ def test_a_door_keeps_its_shafts_open(floor):
 @pytest.mark.skipif(not kernels.AVAILABLE, reason="numba is not installed: nothing compiled to compare")
 def test_compiled_and_numpy_prove_the_same_pairs(floor, monkeypatch):
     s, tree, P, Q = floor
-    b = bl.Blockers(tree, s.elements)
+    b = _blockers(s, tree)
     compiled = b.closed(P, Q)
     monkeypatch.setattr(bl, "AVAILABLE", False)
     assert np.array_equal(b.closed(P, Q), compiled)
+
+
+def test_shafts_along_the_floor_through_a_wall_are_proved(floor):
+    """Floor to floor (and ceiling to ceiling) across a wall: the rays run eps
+    above the wall's bottom edge. Boxes of the members grown by MARGIN cross
+    the wall below that edge, outside it, and never proved these; boxes of the
+    rays' end points do, and every ray of the pairs proved is blocked."""
+    s, tree, P, Q = floor
+    z = s.elements.centroid[:, 2]
+    low = np.zeros(tree.n_nodes, bool)
+    for k in range(tree.n_nodes):                   # nodes of floor elements only (a few thousand)
+        m = tree.order[tree.lo[k]:tree.hi[k]]
+        low[k] = np.all(np.abs(z[m] - z.min()) < 1e-9) and np.all(s.elements.normal[m, 2] > 0.999)
+    rng = np.random.default_rng(4)
+    nodes = np.flatnonzero(low)
+    a, b = rng.choice(nodes, 40_000), rng.choice(nodes, 40_000)
+    new, old = _blockers(s, tree).closed(a, b), _blockers(s, tree, points=False).closed(a, b)
+    assert not old.any()                            # member boxes: none along the floor
+    assert new.sum() > 200
+    sampler = links._Sampler(tree, s.ff, s.ff.vis, seed=6)
+    free, _, _ = sampler(a[new], b[new], 64)
+    assert np.all(free == 0)
 
 
 def test_the_links_are_the_same_with_and_without_the_proof(floor):

@@ -26,9 +26,17 @@ need not be cast:
   spanned at the two ends of t. That bounding rectangle of the crossings,
   grown by the margin, is what must be covered.
 
-The boxes are the nodes' bounding boxes grown by MARGIN (relative to the
-scene's diagonal): the rays' end points sit eps off the members' surfaces
-(RAY_EPS_REL, ten times smaller), and float32 rounding is smaller still.
+The boxes are where the rays can start and end: the bounds of the
+members' ray end points (links.ray_ends: each element's ray origin and its
+sigma points, eps off the surface), grown by SLACK (relative to the scene's
+diagonal; float32 rounding of the points and of Embree's segment is 1e-7 of
+it), and the crossings are grown by the same. Without the points, the
+nodes' bounding boxes grown by MARGIN stand in for them (the end points sit
+eps off the members' surfaces, RAY_EPS_REL, ten times smaller). The points
+matter where a shaft runs along a surface: floor to floor through a wall
+whose bottom edge is the floor, a lamp under a ceiling to the next room's
+ceiling. Their rays cross the wall eps above its edge; a box grown by MARGIN
+crosses below the edge, outside the wall, and was never proved.
 So a shaft proved closed is one whose rays would all be blocked: the
 refinement makes the same links, only with fewer rays
 (tests/test_solver_hierarchy_blockers.py checks both, rays traced anyway).
@@ -43,7 +51,8 @@ from ..transport.kernels import AVAILABLE
 
 AREA_TOL = 1e-9           # members' area sum against the rectangle's (relative)
 AXIS_TOL = 1e-12          # 1 - |n_a|: a normal along an axis
-MARGIN = 2e-4             # box growth and crossing growth, relative to the scene's diagonal
+MARGIN = 2e-4             # box growth and crossing growth, relative to the scene's diagonal (member boxes)
+SLACK = 1e-6              # the same for boxes of the rays' end points (ten times float32's rounding there)
 SNAP = 1e-9               # edges this close (relative to the diagonal) are one grid line
 MAX_CELLS = 1 << 22       # a plane with a finer grid is left out (memory; none in the floor scenes)
 
@@ -55,10 +64,17 @@ class Blockers:
     `sat[so[k]:so[k+1]]` ((nx, ny) row-major, zeros on the first row and
     column)."""
 
-    def __init__(self, tree, el):
-        self.margin = MARGIN * el.diagonal
-        self.lo = tree.centre - tree.half - self.margin        # the nodes' boxes, grown
-        self.hi = tree.centre + tree.half + self.margin
+    def __init__(self, tree, el, points=None):
+        """`points` (n,k,3), world: every point a ray of each element may start or
+        end at (module docstring); None: the members' own boxes with MARGIN."""
+        if points is None:
+            self.margin = MARGIN * el.diagonal
+            self.lo = tree.centre - tree.half - self.margin        # the nodes' boxes, grown
+            self.hi = tree.centre + tree.half + self.margin
+        else:
+            self.margin = SLACK * el.diagonal
+            lo, hi = point_boxes(tree, points)
+            self.lo, self.hi = lo - self.margin, hi + self.margin
         axis, plane, rect = _pieces(tree, el)
         self.axis, self.plane, self.xs, self.ys, self.sat, self.xo, self.yo, self.so = \
             _grids(axis, plane, rect, SNAP * el.diagonal)
@@ -82,6 +98,20 @@ class Blockers:
                            self.xo, self.yo, self.so, self.margin, out)
             return out
         return _closed_numpy(self, p, q)
+
+
+def point_boxes(tree, points):
+    """(lo, hi) (N,3) per node: the bounds of its members' `points` (n,k,3), bottom-up."""
+    lo, hi = np.empty((tree.n_nodes, 3)), np.empty((tree.n_nodes, 3))
+    leaf = np.flatnonzero(tree.child[:, 0] < 0)
+    e = tree.order[tree.lo[leaf]]
+    lo[leaf], hi[leaf] = points[e].min(1), points[e].max(1)
+    for ids in reversed(tree.levels):
+        p = ids[tree.child[ids, 0] >= 0]
+        c0, c1 = tree.child[p, 0], tree.child[p, 1]
+        lo[p] = np.minimum(lo[c0], lo[c1])
+        hi[p] = np.maximum(hi[c0], hi[c1])
+    return lo, hi
 
 
 def _pieces(tree, el):

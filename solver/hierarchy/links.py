@@ -189,7 +189,7 @@ def refine(tree, ff, theta=0.5, tol=5e-4, rays=4, seed=0, max_bytes=None, progre
     leaf = tree.child[:, 0] < 0
     planar = tree.planar(np.arange(tree.n_nodes), eps)
     sample = _Sampler(tree, ff, vis, seed)
-    blockers = Blockers(tree, ff.el) if prove_closed else None
+    blockers = Blockers(tree, ff.el, ray_points(ff, sample.ends)) if prove_closed else None
 
     def proved(ip, iq, ask, name):
         """(m,) bool: the links `ask` whose shafts blockers.py proves closed, counted
@@ -490,6 +490,12 @@ def ray_ends(ff):
     Embree's frame, eps off the surface (FormFactors' own)."""
     return np.ascontiguousarray(
         np.concatenate([ff._rp[:, None, :], ff._sig_pts.astype(np.float32)], axis=1), np.float32)
+
+
+def ray_points(ff, ends):
+    """`ends` (ray_ends) back in world coordinates, float64: where the links' rays
+    start and end (blockers.py bounds them per node)."""
+    return ends.astype(np.float64) * ff.vis.unit + ff.vis.centre
 
 
 def _points(ends, members):
