@@ -36,7 +36,7 @@ def _blockers(s, tree, points=True):
     """The proof as refine() builds it: boxes of the rays' end points (or, with
     points=False, of the members grown by MARGIN)."""
     ff = s.ff
-    return bl.Blockers(tree, s.elements, links.ray_points(ff, links.ray_ends(ff)) if points else None)
+    return bl.Blockers(tree, s.elements, links.ray_points(ff, links.ray_ends(ff)[tree.order]) if points else None)
 
 
 def test_walls_are_found_and_whole(floor):
@@ -162,8 +162,11 @@ def test_rounds_that_stop_at_a_free_ray_tell_the_same_shafts_open(floor, n):
     assert c2 >= n * int((f1 == 0).sum())
 
 
+@pytest.mark.parametrize("j0, j1", [(3, 11), (0, 1)])
 @pytest.mark.parametrize("jit", [True, False])
-def test_a_range_of_a_link_s_rays_is_those_rays_of_the_whole_draw(floor, jit, monkeypatch):
+def test_a_range_of_a_link_s_rays_is_those_rays_of_the_whole_draw(floor, jit, j0, j1, monkeypatch):
+    """(0, 1), a shaft test's first ray: the compiled draw finds the permutation's
+    first entry in one pass over the keys, without sorting them."""
     s, tree, P, Q = floor
     if not jit:
         monkeypatch.setattr(links, "AVAILABLE", False)
@@ -173,6 +176,6 @@ def test_a_range_of_a_link_s_rays_is_those_rays_of_the_whole_draw(floor, jit, mo
     ip, iq, n = P[:3000], Q[:3000], 16
     rows = np.arange(7, 3007)
     o, d = sampler.rays(ip, iq, n, 12345, rows=rows)
-    o2, d2 = sampler.rays(ip, iq, n, 12345, rows=rows, j0=3, j1=11)
-    assert np.array_equal(o2, o.reshape(-1, n, 3)[:, 3:11].reshape(-1, 3))
-    assert np.array_equal(d2, d.reshape(-1, n, 3)[:, 3:11].reshape(-1, 3))
+    o2, d2 = sampler.rays(ip, iq, n, 12345, rows=rows, j0=j0, j1=j1)
+    assert np.array_equal(o2, o.reshape(-1, n, 3)[:, j0:j1].reshape(-1, 3))
+    assert np.array_equal(d2, d.reshape(-1, n, 3)[:, j0:j1].reshape(-1, 3))

@@ -82,7 +82,7 @@ def test_rays_end_on_members_of_their_links_ends(box):
         link = k // n
         for node, x, tol in ((ip[link], o[k].astype(np.float64), 0.0), (iq[link], t[k], 1e-6)):
             members = tree.order[tree.lo[node]:tree.hi[node]]
-            gap = np.abs(sampler.ends[members].reshape(-1, 3) - x).max(1).min()
+            gap = np.abs(links.ray_ends(s.ff)[members].reshape(-1, 3) - x).max(1).min()
             assert gap <= tol * s.elements.diagonal
 
 

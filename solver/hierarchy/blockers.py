@@ -65,8 +65,9 @@ class Blockers:
     column)."""
 
     def __init__(self, tree, el, points=None):
-        """`points` (n,k,3), world: every point a ray of each element may start or
-        end at (module docstring); None: the members' own boxes with MARGIN."""
+        """`points` (n,k,3), world, in the tree's order: every point a ray of each
+        member may start or end at (module docstring); None: the members' own boxes
+        with MARGIN."""
         if points is None:
             self.margin = MARGIN * el.diagonal
             self.lo = tree.centre - tree.half - self.margin        # the nodes' boxes, grown
@@ -101,10 +102,11 @@ class Blockers:
 
 
 def point_boxes(tree, points):
-    """(lo, hi) (N,3) per node: the bounds of its members' `points` (n,k,3), bottom-up."""
+    """(lo, hi) (N,3) per node: the bounds of its members' `points` ((n,k,3), in
+    the tree's order), bottom-up."""
     lo, hi = np.empty((tree.n_nodes, 3)), np.empty((tree.n_nodes, 3))
     leaf = np.flatnonzero(tree.child[:, 0] < 0)
-    e = tree.order[tree.lo[leaf]]
+    e = tree.lo[leaf]
     lo[leaf], hi[leaf] = points[e].min(1), points[e].max(1)
     for ids in reversed(tree.levels):
         p = ids[tree.child[ids, 0] >= 0]

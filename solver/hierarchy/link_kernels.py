@@ -151,29 +151,40 @@ if AVAILABLE:
         return min(max(pos, a), b - 1)
 
     @njit(nogil=True, cache=True)
-    def link_rays(ip, iq, rows, n, j0, j1, lo, hi, even, cum, order, ends, base, o, d):
+    def link_rays(ip, iq, rows, n, j0, j1, lo, hi, even, cum, ends, base, o, d):
         """links._rays_numpy: segments j0 <= j < j1 of the n per link (ip, iq),
         float32 origins o and vectors d ((m (j1 - j0), 3)), from the counters
         base + 3 (rows[i] n + j) + c (the permutation pairing the strata needs
-        all n keys, the members only the rays made)."""
+        all n keys, the members only the rays made); `ends` in the tree's order."""
         w = j1 - j0
         perm = np.empty(n, np.int64)
         key = np.empty(n)
         for i in range(len(ip)):
             row = np.uint64(rows[i] * n)
-            for j in range(n):                       # a random permutation: argsort of n keys (stable)
-                key[j] = _mix64(base + np.uint64(3) * (row + np.uint64(j)) + np.uint64(2))
-                t = j
-                while t > 0 and key[perm[t - 1]] > key[j]:
-                    perm[t] = perm[t - 1]
-                    t -= 1
-                perm[t] = j
+            if j0 == 0 and j1 == 1:
+                # only perm[0] (a shaft test's first ray): the first smallest key,
+                # which is where a stable argsort puts it, in one pass
+                best = 0
+                low = _mix64(base + np.uint64(3) * row + np.uint64(2))
+                for j in range(1, n):
+                    kj = _mix64(base + np.uint64(3) * (row + np.uint64(j)) + np.uint64(2))
+                    if kj < low:
+                        low, best = kj, j
+                perm[0] = best
+            else:
+                for j in range(n):                   # a random permutation: argsort of n keys (stable)
+                    key[j] = _mix64(base + np.uint64(3) * (row + np.uint64(j)) + np.uint64(2))
+                    t = j
+                    while t > 0 and key[perm[t - 1]] > key[j]:
+                        perm[t] = perm[t - 1]
+                        t -= 1
+                    perm[t] = j
             for j in range(j0, j1):
                 c = base + np.uint64(3) * (row + np.uint64(j))
                 sp = (j + _mix64(c)) / n
                 sq = (perm[j] + _mix64(c + np.uint64(1))) / n
-                ep = order[_member(ip[i], sp, lo, hi, even, cum)]
-                eq = order[_member(iq[i], sq, lo, hi, even, cum)]
+                ep = _member(ip[i], sp, lo, hi, even, cum)
+                eq = _member(iq[i], sq, lo, hi, even, cum)
                 col = j % 5
                 r = i * w + (j - j0)
                 for x in range(3):

@@ -49,6 +49,7 @@ CLUSTER_LINK_BYTES = 24   # as stored (Links): two int32 ids, a float32 factor, 
 ELEMENT_LINK_BYTES = 12   # two int32 ids, a float32 G
 PAIR_CHUNK = 1 << 16      # element pairs per form-factor call
 RAY_BATCH = 1 << 16       # rays per batch on the visibility pool
+SPLIT_RAYS = 1 << 12      # a sampler call with this many rays or more is cut into one part a thread at least
 
 
 @dataclass
@@ -408,7 +409,9 @@ class _Sampler:
     def __init__(self, tree, ff, vis, seed):
         self.tree, self.vis = tree, vis
         self.cum = np.concatenate([[0.0], np.cumsum(ff._area_open[tree.order])])
-        self.ends = ray_ends(ff)
+        # in the tree's order: a member's position indexes its points directly
+        # (no lookup through tree.order) and a node's members are one run of memory
+        self.ends = np.ascontiguousarray(ray_ends(ff)[tree.order])
         self.counter = int(seed) << 48
 
     def __call__(self, ip, iq, n, closed=None, any_free=False):
@@ -419,6 +422,8 @@ class _Sampler:
         base = self.counter
         self.counter += 3 * m * n                  # closed links too: the others keep their draws
         per = max(1, RAY_BATCH // n)
+        if m * n >= SPLIT_RAYS:                    # one part a thread at least (else the main thread
+            per = min(per, -(-m // self.vis.threads))   # traced a small call alone, the other core idle)
         parts = [(lo, min(lo + per, m)) for lo in range(0, m, per)]
         trace = np.ones(m, bool) if closed is None else ~np.asarray(closed, bool)
         rounds = _rounds(n) if any_free else [(0, n)]
@@ -454,7 +459,7 @@ class _Sampler:
         if AVAILABLE:
             o = np.empty((len(ip) * (j1 - j0), 3), np.float32)
             d = np.empty_like(o)
-            lk.link_rays(ip, iq, rows, n, j0, j1, t.lo, t.hi, t.even, self.cum, t.order, self.ends,
+            lk.link_rays(ip, iq, rows, n, j0, j1, t.lo, t.hi, t.even, self.cum, self.ends,
                          np.uint64(base % 2**64), o, d)
             return o, d
         o, d = _rays_numpy(t, self.cum, self.ends, ip, iq, n, base, rows)
@@ -481,13 +486,14 @@ def _rays_numpy(tree, cum, ends, ip, iq, n, base, rows=None):
     perm = np.argsort(u[2], axis=1, kind="stable")
     up = _members(tree, cum, ip, (np.arange(n)[None, :] + u[0]) / n)
     uq = _members(tree, cum, iq, (perm + u[1]) / n)
-    o = _points(ends, tree.order[up])
-    return o, _points(ends, tree.order[uq]) - o
+    o = _points(ends, up)
+    return o, _points(ends, uq) - o
 
 
 def ray_ends(ff):
     """(n,5,3) float32: each element's ray origin and its four sigma points, in
-    Embree's frame, eps off the surface (FormFactors' own)."""
+    Embree's frame, eps off the surface (FormFactors' own); the sampler keeps
+    them in the tree's order."""
     return np.ascontiguousarray(
         np.concatenate([ff._rp[:, None, :], ff._sig_pts.astype(np.float32)], axis=1), np.float32)
 
@@ -499,7 +505,8 @@ def ray_points(ff, ends):
 
 
 def _points(ends, members):
-    """Ray end points on members (m, k): each element's ray origin, then its
+    """Ray end points on members (m, k) (positions in the tree's order, as `ends`
+    is kept): each element's ray origin, then its
     four sigma points in turn, so an element drawn again and again (a single
     element's end of a link) is seen from across its area, as the matrix's
     emitter pairs are: a floor element half under a block sees a lamp from
