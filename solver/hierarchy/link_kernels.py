@@ -24,6 +24,28 @@ DROP, SELF, CULL, ELEM, ACCEPT, SHAFT, SPLIT = range(7)
 # why a pair is refined (SPLIT, SHAFT), first reason only
 NEAR, FACING, ERROR = range(3)
 
+# columns of node_fields(): what classify() reads of a node, in one row (one or
+# two cache lines per node, where a dozen separate arrays took a line each:
+# a quarter of the classification's time at 50k)
+F_CENTRE, F_NORMAL, F_HALF, F_SLAB = 0, 3, 6, 9
+F_CONE, F_RADIUS, F_AREA, F_BMAX, F_BMIN, F_RHO, F_LEAF, F_PLANAR, F_APART = range(11, 20)
+F_COLUMNS = 20
+
+
+def node_fields(tree, leaf, planar):
+    """(N, F_COLUMNS) float64: the tree's fields classify() reads, a row a node
+    (the flags as 0.0 / 1.0); the same float64 values as the tree's arrays."""
+    F = np.empty((tree.n_nodes, F_COLUMNS))
+    F[:, F_CENTRE:F_CENTRE + 3] = tree.centre
+    F[:, F_NORMAL:F_NORMAL + 3] = tree.normal
+    F[:, F_HALF:F_HALF + 3] = tree.half
+    F[:, F_SLAB:F_SLAB + 2] = tree.slab
+    for c, x in ((F_CONE, tree.cone), (F_RADIUS, tree.radius), (F_AREA, tree.area), (F_BMAX, tree.bmax),
+                 (F_BMIN, tree.bmin), (F_RHO, tree.rho), (F_LEAF, leaf), (F_PLANAR, planar), (F_APART, tree.apart)):
+        F[:, c] = x
+    return F
+
+
 _GOLDEN = 0x9E3779B97F4A7C15
 _M1 = 0xBF58476D1CE4E5B9
 _M2 = 0x94D049BB133111EB
@@ -64,59 +86,63 @@ if AVAILABLE:
         return min(max(x, -1.0), 1.0)
 
     @njit(nogil=True, cache=True, inline="always")
-    def _behind(p, q, normal, cone, slab, centre, half, eps):
-        """links._behind_planar for one pair (p planar)."""
-        m0, m1, m2 = normal[p, 0], normal[p, 1], normal[p, 2]
-        c = centre[q, 0] * m0 + centre[q, 1] * m1 + centre[q, 2] * m2
-        h = half[q, 0] * abs(m0) + half[q, 1] * abs(m1) + half[q, 2] * abs(m2)
+    def _behind(p, q, F, eps):
+        """links._behind_planar for one pair (p planar), on node_fields' rows."""
+        m0, m1, m2 = F[p, F_NORMAL], F[p, F_NORMAL + 1], F[p, F_NORMAL + 2]
+        c = F[q, F_CENTRE] * m0 + F[q, F_CENTRE + 1] * m1 + F[q, F_CENTRE + 2] * m2
+        h = F[q, F_HALF] * abs(m0) + F[q, F_HALF + 1] * abs(m1) + F[q, F_HALF + 2] * abs(m2)
         hi_q = c + h
-        if cone[q] <= 1e-6:
-            dot = m0 * normal[q, 0] + m1 * normal[q, 1] + m2 * normal[q, 2]
+        if F[q, F_CONE] <= 1e-6:
+            dot = m0 * F[q, F_NORMAL] + m1 * F[q, F_NORMAL + 1] + m2 * F[q, F_NORMAL + 2]
             if dot >= 1 - 1e-12:
-                hi_q = slab[q, 1]
+                hi_q = F[q, F_SLAB + 1]
             elif dot <= -1 + 1e-12:
-                hi_q = -slab[q, 0]
-        return hi_q <= slab[p, 1] + eps
+                hi_q = -F[q, F_SLAB]
+        return hi_q <= F[p, F_SLAB + 1] + eps
 
     @njit(nogil=True, cache=True)
-    def classify(P, Q, leaf, planar, apart, normal, cone, slab, centre, half, radius,
-                 area, bmax, bmin, rho, eps, theta, tol, code, reason, moves):
-        """links._classify_numpy, one pair at a time: code, reason and moves per pair."""
+    def classify(P, Q, F, eps, theta, tol, code, reason, moves):
+        """links._classify_numpy, one pair at a time: code, reason and moves per
+        pair; F the nodes' fields as rows (node_fields)."""
         half_pi = np.pi / 2
         for i in range(len(P)):
             p, q = P[i], Q[i]
             reason[i] = ERROR
             moves[i] = 0.0
+            leaf_p, leaf_q = F[p, F_LEAF] != 0, F[q, F_LEAF] != 0
+            planar_p, planar_q = F[p, F_PLANAR] != 0, F[q, F_PLANAR] != 0
             if p == q:
-                code[i] = DROP if (leaf[p] or planar[p]) else SELF
+                code[i] = DROP if (leaf_p or planar_p) else SELF
                 continue
-            cull = (planar[p] and _behind(p, q, normal, cone, slab, centre, half, eps)) or \
-                   (planar[q] and _behind(q, p, normal, cone, slab, centre, half, eps))
-            d0, d1, d2 = centre[q, 0] - centre[p, 0], centre[q, 1] - centre[p, 1], centre[q, 2] - centre[p, 2]
+            cull = (planar_p and _behind(p, q, F, eps)) or (planar_q and _behind(q, p, F, eps))
+            d0 = F[q, F_CENTRE] - F[p, F_CENTRE]
+            d1 = F[q, F_CENTRE + 1] - F[p, F_CENTRE + 1]
+            d2 = F[q, F_CENTRE + 2] - F[p, F_CENTRE + 2]
             r = np.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
             rs = max(r, 1e-300)
-            ratio = (radius[p] + radius[q]) / rs
+            ratio = (F[p, F_RADIUS] + F[q, F_RADIUS]) / rs
             h0, h1, h2 = d0 / rs, d1 / rs, d2 / rs
             spread = np.arcsin(min(ratio, 1.0)) if ratio < 1 else half_pi
-            ap = np.arccos(_clip1(normal[p, 0] * h0 + normal[p, 1] * h1 + normal[p, 2] * h2))
-            aq = np.arccos(_clip1(-(normal[q, 0] * h0) - normal[q, 1] * h1 - normal[q, 2] * h2))
+            ap = np.arccos(_clip1(F[p, F_NORMAL] * h0 + F[p, F_NORMAL + 1] * h1 + F[p, F_NORMAL + 2] * h2))
+            aq = np.arccos(_clip1(-(F[q, F_NORMAL] * h0) - F[q, F_NORMAL + 1] * h1 - F[q, F_NORMAL + 2] * h2))
+            cone_p, cone_q = F[p, F_CONE], F[q, F_CONE]
             far = ratio < 1
-            if far and ((ap - cone[p] - spread > half_pi) or (aq - cone[q] - spread > half_pi)):
+            if far and ((ap - cone_p - spread > half_pi) or (aq - cone_q - spread > half_pi)):
                 cull = True
-            mp = half_pi - ap - cone[p] - spread
-            mq = half_pi - aq - cone[q] - spread
+            mp = half_pi - ap - cone_p - spread
+            mq = half_pi - aq - cone_q - spread
             graze = np.sin(max(-mp, 0.0)) + np.sin(max(-mq, 0.0))
-            front = far and (ap + cone[p] < half_pi) and (aq + cone[q] < half_pi) and (graze < 0.5)
-            both = leaf[p] and leaf[q]
+            front = far and (ap + cone_p < half_pi) and (aq + cone_q < half_pi) and (graze < 0.5)
+            both = leaf_p and leaf_q
             # the BF oracle (links._link_error)
-            cp = np.cos(min(max(ap - cone[p] - spread, 0.0), half_pi))
-            cq = np.cos(min(max(aq - cone[q] - spread, 0.0), half_pi))
+            cp = np.cos(min(max(ap - cone_p - spread, 0.0), half_pi))
+            cq = np.cos(min(max(aq - cone_q - spread, 0.0), half_pi))
             k = cp * cq / (np.pi * max(r * r, 1e-300))
-            to_q = rho[q] * bmax[p] * area[p] * k / max(bmin[q], 1e-300)
-            to_p = rho[p] * bmax[q] * area[q] * k / max(bmin[p], 1e-300)
+            to_q = F[q, F_RHO] * F[p, F_BMAX] * F[p, F_AREA] * k / max(F[q, F_BMIN], 1e-300)
+            to_p = F[p, F_RHO] * F[q, F_BMAX] * F[q, F_AREA] * k / max(F[p, F_BMIN], 1e-300)
             mv = min(max(to_q, to_p), 1e30)
             moves[i] = mv
-            resolved = (leaf[p] or not apart[p]) and (leaf[q] or not apart[q])
+            resolved = (leaf_p or F[p, F_APART] == 0) and (leaf_q or F[q, F_APART] == 0)
             rr = min(ratio, 1.0)
             if cull:
                 code[i] = CULL

@@ -152,19 +152,18 @@ def _classify_numpy(tree, P, Q, leaf, planar, eps, theta, tol):
     return code, reason, moves
 
 
-def _classify(tree, P, Q, leaf, planar, eps, theta, tol, vis=None):
+def _classify(tree, P, Q, leaf, planar, eps, theta, tol, vis=None, fields=None):
     """`vis` (Visibility): the compiled pass is cut into one part per ray
-    thread (it releases the GIL; each pair's answer is its own)."""
+    thread (it releases the GIL; each pair's answer is its own). `fields`:
+    link_kernels.node_fields of the tree (made here when None)."""
     if not AVAILABLE:
         return _classify_numpy(tree, P, Q, leaf, planar, eps, theta, tol)
     n = len(P)
     code, reason, moves = np.empty(n, np.int8), np.empty(n, np.int8), np.empty(n)
-    t = tree
+    F = lk.node_fields(tree, leaf, planar) if fields is None else fields
 
     def run(lo, hi):
-        lk.classify(P[lo:hi], Q[lo:hi], leaf, planar, t.apart, t.normal, t.cone, t.slab, t.centre, t.half,
-                    t.radius, t.area, t.bmax, t.bmin, t.rho, eps, theta, tol, code[lo:hi], reason[lo:hi],
-                    moves[lo:hi])
+        lk.classify(P[lo:hi], Q[lo:hi], F, eps, theta, tol, code[lo:hi], reason[lo:hi], moves[lo:hi])
     if vis is None or vis.threads == 1 or n < 4096:
         run(0, n)
     else:
@@ -190,6 +189,7 @@ def refine(tree, ff, theta=0.5, tol=5e-4, rays=4, seed=0, max_bytes=None, progre
     leaf = tree.child[:, 0] < 0
     planar = tree.planar(np.arange(tree.n_nodes), eps)
     sample = _Sampler(tree, ff, vis, seed)
+    fields = lk.node_fields(tree, leaf, planar) if AVAILABLE else None
     blockers = Blockers(tree, ff.el, ray_points(ff, sample.ends)) if prove_closed else None
 
     def proved(ip, iq, ask, name):
@@ -255,7 +255,7 @@ def refine(tree, ff, theta=0.5, tol=5e-4, rays=4, seed=0, max_bytes=None, progre
                 queue.append((P[lo:lo + CHUNK], Q[lo:lo + CHUNK]))
             continue
         stats["candidates"] += len(P)
-        code, reason, moves = _classify(tree, P, Q, leaf, planar, eps, theta, tol, vis)
+        code, reason, moves = _classify(tree, P, Q, leaf, planar, eps, theta, tol, vis, fields)
         new_p, new_q = [], []
         # ---- a node with itself: its members' mutual exchange
         k = P[code == lk.SELF]
