@@ -142,6 +142,34 @@ def test_far_sources_on_sorted_links_equal_the_numpy_path(box, monkeypatch):
     assert np.array_equal(top, t2) and np.allclose(w, w2, rtol=1e-12, atol=0)
 
 
+@pytest.mark.parametrize("threads", [2, 1])
+def test_element_pairs_streamed_during_the_refinement_are_those_computed_at_the_end(box, threads, monkeypatch):
+    """links._PairStream hands chunks of the pairs to the ray threads as they
+    come and computes the rest at the end: the same nonzero pairs, values and
+    order as element_pairs over all of them (one thread: all at the end)."""
+    L = box.rows.links
+    rng = np.random.default_rng(1)
+    n = box.elements.n
+    a = rng.integers(0, n - 1, 20_000)
+    b = np.minimum(a + rng.integers(1, 40, len(a)), n - 1)          # near pairs among them
+    a, b = np.concatenate([L.a[:10_000], a]).astype(np.int32), np.concatenate([L.b[:10_000], b]).astype(np.int32)
+    keep = a < b
+    a, b = a[keep], b[keep]
+    monkeypatch.setattr(hl, "STREAM_PAIRS", 1000)
+    ff = box.ff
+    monkeypatch.setattr(ff.vis, "threads", threads)
+    stream = hl._PairStream(ff)
+    cut = np.sort(rng.choice(len(a), 40, replace=False))
+    for x, y in zip(np.split(a, cut), np.split(b, cut)):
+        stream.add(x, y)
+    ga, gb, gg = stream.finish()
+    g = hl.element_pairs(ff, a, b, dtype=np.float32)
+    nz = g != 0
+    assert (stream.streamed >= 2000) if threads > 1 else stream.streamed == 0
+    assert stream.count == len(a) and nz.sum() > 1000
+    assert np.array_equal(ga, a[nz]) and np.array_equal(gb, b[nz]) and np.array_equal(gg, g[nz])
+
+
 def test_element_pairs_stored_float32_are_the_float64_values_rounded(box):
     L = box.rows.links
     a, b = L.a[:5000].copy(), L.b[:5000].copy()

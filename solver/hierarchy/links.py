@@ -48,6 +48,7 @@ CHUNK = 1 << 18           # candidate pairs per vectorised round (the pending on
 CLUSTER_LINK_BYTES = 24   # as stored (Links): two int32 ids, a float32 factor, a float32 separation
 ELEMENT_LINK_BYTES = 12   # two int32 ids, a float32 G
 PAIR_CHUNK = 1 << 16      # element pairs per form-factor call
+STREAM_PAIRS = 1 << 13    # element pairs per chunk computed during the refinement (_PairStream)
 RAY_BATCH = 1 << 16       # rays per batch on the visibility pool
 SPLIT_RAYS = 1 << 12      # a sampler call with this many rays or more is cut into one part a thread at least
 
@@ -237,7 +238,7 @@ def refine(tree, ff, theta=0.5, tol=5e-4, rays=4, seed=0, max_bytes=None, progre
             todo &= free == 0
 
     out_p, out_q, out_c, out_d = _Parts(), _Parts(), _Parts(), _Parts()
-    pa, pb = _Parts(), _Parts()
+    pairs = _PairStream(ff)
     queue = [(np.zeros(1, np.int32), np.zeros(1, np.int32))]
     stats = {"candidates": 0, "culled": 0, "occluded": 0, "partial_refined": 0, "rays": 0,
              "refined_near": 0, "refined_facing": 0, "refined_error": 0,
@@ -285,8 +286,7 @@ def refine(tree, ff, theta=0.5, tol=5e-4, rays=4, seed=0, max_bytes=None, progre
         elem = code == lk.ELEM
         if elem.any():
             ea, eb = tree.order[tree.lo[P[elem]]], tree.order[tree.lo[Q[elem]]]
-            pa.append(np.minimum(ea, eb).astype(np.int32))
-            pb.append(np.maximum(ea, eb).astype(np.int32))
+            pairs.add(np.minimum(ea, eb).astype(np.int32), np.maximum(ea, eb).astype(np.int32))
         # ---- cluster links: visibility from a few rays between random members
         accept = np.flatnonzero(code == lk.ACCEPT)
         if len(accept):
@@ -333,26 +333,17 @@ def refine(tree, ff, theta=0.5, tol=5e-4, rays=4, seed=0, max_bytes=None, progre
             if len(NP):
                 queue.append((NP, NQ))
         if max_bytes is not None:
-            held = CLUSTER_LINK_BYTES * sum(len(x) for x in out_p) + ELEMENT_LINK_BYTES * sum(len(x) for x in pa)
+            held = CLUSTER_LINK_BYTES * sum(len(x) for x in out_p) + ELEMENT_LINK_BYTES * pairs.count
             if held > max_bytes:
                 raise SceneError(
                     f"the hierarchy's links need more than the memory budget ({max_bytes / 2**20:,.0f} MB) "
                     f"after {stats['candidates']:,} pairs: use a larger Max Element Size or a larger budget")
-    a, b = _drain(pa, np.int32), _drain(pb, np.int32)
-    # the element pairs, in batches with the same stop check between them
-    stop = None if progress is None else (lambda: progress(stats))
-    g = element_pairs(ff, a, b, stop=stop, dtype=np.float32)
-    if g is None:
+    # the element pairs not yet computed, in batches with the same stop check between them
+    got = pairs.finish(None if progress is None else (lambda: progress(stats)))
+    if got is None:
         return None
-    nz = g != 0
-    stats["element_pairs"] = int(len(a))
-    # compact: 24 bytes a cluster link, 12 an element link (node and element ids
-    # fit int32; the products accumulate in float64 whatever the stored type),
-    # one array at a time (the pairs' G stored float32 as computed: 4 bytes a pair, not 8)
-    a = a[nz]
-    b = b[nz]
-    g = g[nz]
-    del nz
+    a, b, g = got
+    stats["element_pairs"] = pairs.count
     links = Links(p=_drain(out_p, np.int32), q=_drain(out_q, np.int32), coef=_drain(out_c, np.float32),
                   dvec=_drain(out_d, np.float32, (3,)), a=a, b=b, g=g, stats=stats)
     stats["cluster_links"] = int(len(links.p))
@@ -530,6 +521,96 @@ def _members(tree, cum, nodes, strata):
     return np.clip(pos, lo, hi - 1)
 
 
+class _PairStream:
+    """The element pairs' G, computed while the refinement goes on.
+
+    The refinement's own numpy runs on the calling thread between its calls
+    on the ray threads, which then wait (at 50k, 5 of the links' 41 CPU-seconds).
+    Element pairs known so far go to the same pool in chunks of STREAM_PAIRS,
+    at most one a ray thread in flight, so a call of the refinement waits
+    behind one chunk at most and the threads have work while it is busy; the
+    rest are computed at the end, as before. Each pair's G depends on the pair
+    only (element_pairs), so the values and their order are those of all
+    pairs computed at the end; each chunk is compacted to its nonzero pairs
+    as it is collected (12 bytes a pair kept)."""
+
+    def __init__(self, ff):
+        self.ff = ff
+        self.threads = ff.vis.threads
+        self.wait_a, self.wait_b = [], []         # pairs not yet handed out, in order
+        self.waiting = 0
+        self.count = 0                            # every pair added
+        self.streamed = 0                         # of which handed out during the refinement
+        self.flight = []                          # futures of the chunks handed out, in order
+        self.out_a, self.out_b, self.out_g = _Parts(), _Parts(), _Parts()
+
+    def add(self, a, b):
+        self.wait_a.append(a)
+        self.wait_b.append(b)
+        self.waiting += len(a)
+        self.count += len(a)
+        if self.threads == 1:
+            return
+        self._collect(block=False)
+        while self.waiting >= STREAM_PAIRS and len(self.flight) < self.threads:
+            ia, ib = self._take(STREAM_PAIRS)
+            self.streamed += len(ia)
+            self.flight.append(self.ff.vis.pool().submit(_nonzero_pairs, self.ff, ia, ib))
+
+    def _take(self, k):
+        """The first k waiting pairs."""
+        ta, tb, got = [], [], 0
+        while got < k:
+            a, b, need = self.wait_a[0], self.wait_b[0], k - got
+            if len(a) <= need:
+                del self.wait_a[0], self.wait_b[0]
+            else:
+                self.wait_a[0], self.wait_b[0] = a[need:], b[need:]
+                a, b = a[:need], b[:need]
+            ta.append(a)
+            tb.append(b)
+            got += len(a)
+        self.waiting -= got
+        return np.concatenate(ta), np.concatenate(tb)
+
+    def _collect(self, block):
+        """The finished chunks at the front of the flight, in order (all of them if `block`)."""
+        while self.flight and (block or self.flight[0].done()):
+            a, b, g = self.flight.pop(0).result()
+            self.out_a.append(a)
+            self.out_b.append(b)
+            self.out_g.append(g)
+
+    def finish(self, stop=None):
+        """(a, b, g) of the nonzero pairs, in the order added; None if `stop()` said so."""
+        self._collect(block=True)
+        a = np.concatenate(self.wait_a) if self.wait_a else np.zeros(0, np.int32)
+        b = np.concatenate(self.wait_b) if self.wait_b else np.zeros(0, np.int32)
+        self.wait_a, self.wait_b = [], []
+        g = element_pairs(self.ff, a, b, stop=stop, dtype=np.float32)
+        if g is None or (stop is not None and stop()):      # asked even when nothing was left to compute
+            return None
+        nz = g != 0
+        for parts, x in ((self.out_a, a), (self.out_b, b), (self.out_g, g)):
+            parts.append(x[nz])
+        del a, b, g, nz
+        # compact: 12 bytes an element link (two int32 ids, G float32 as computed)
+        return _drain(self.out_a, np.int32), _drain(self.out_b, np.int32), _drain(self.out_g, np.float32)
+
+
+def _nonzero_pairs(ff, a, b):
+    """(a, b, G) of the pairs with G != 0 (a chunk of _PairStream, on a ray thread)."""
+    g = np.empty(len(a), np.float32)
+    g[:] = _pair_g(ff, a, b)
+    nz = g != 0
+    return a[nz], b[nz], g[nz]
+
+
+def _pair_g(ff, ia, ib):
+    """G (float32, the float64 quadratures rounded) of element pairs ia < ib."""
+    return ff._pairs(ia[:, None], ib[:, None], ff._f[:, ia, None], ff._f[:, ib, None])[:, 0]
+
+
 def element_pairs(ff, a, b, stop=None, dtype=np.float64):
     """G_ab for element pairs (a < b) by the full matrix's rules (float64, stored
     as `dtype`), in chunks on the ray threads (the matrix computes its blocks the
@@ -538,8 +619,7 @@ def element_pairs(ff, a, b, stop=None, dtype=np.float64):
 
     def run(lo):
         ia, ib = a[lo:lo + PAIR_CHUNK], b[lo:lo + PAIR_CHUNK]
-        val = ff._pairs(ia[:, None], ib[:, None], ff._f[:, ia, None], ff._f[:, ib, None])
-        g[lo:lo + PAIR_CHUNK] = val[:, 0]
+        g[lo:lo + PAIR_CHUNK] = _pair_g(ff, ia, ib)
     starts = list(range(0, len(a), PAIR_CHUNK))
     per = 4 * ff.vis.threads                      # chunks between two stop checks
     for k in range(0, len(starts), per):
