@@ -288,7 +288,7 @@ ESC = types.SimpleNamespace(type="ESC", value="PRESS", timer=None)
 
 
 class LiveDriver:
-    """RADIOSITY_OT_bake's modal path on a stand-in `self` (as in test_blender_ui)."""
+    """RADIOSITY_OT_bake's modal path on a stand-in `self` (as in test_blender_live)."""
     modal = bake_op.RADIOSITY_OT_bake.modal
     _end = bake_op.RADIOSITY_OT_bake._end
 
