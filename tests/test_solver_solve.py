@@ -219,3 +219,26 @@ def test_iteration_seconds_exclude_the_perror_bookkeeping(cornell_arrays):
     t = res.timings
     assert t["iterations"] + t["form_factors"] <= t["total"] + 1e-6
     assert res.history[-1]["seconds"] <= t["total"] + 1e-6
+
+
+def test_element_diameter_is_the_longest_span_of_its_points():
+    """Diameters (the near-field and refinement tests' size) against every pair of
+    an element's points, brute force: skewed quads (whose longest span is a
+    diagonal or a side), split triangles, back elements."""
+    from interleaved_radiosity.solver.geometry.elements import build_elements
+    rng = np.random.default_rng(3)
+    quads = []
+    for _ in range(40):
+        c = rng.uniform(-2, 2, 3)
+        u, v = rng.normal(size=3), rng.normal(size=3)
+        quads.append([c, c + u, c + u + v * rng.uniform(0.2, 3), c + v + u * rng.uniform(-0.5, 0.5)])
+    scene = quads_to_arrays(quads, two_sided=True).validated()
+    for size in (np.inf, 0.7):
+        el = build_elements(scene, size)
+        pts = el.tris.reshape(el.n, 6, 3)
+        brute = np.linalg.norm(pts[:, :, None] - pts[:, None], axis=3).max(axis=(1, 2))
+        np.testing.assert_array_equal(el.diameter, brute)
+        tri = scene.vertices[scene.triangles]
+        edge = np.linalg.norm(tri - np.roll(tri, 1, axis=1), axis=2).max(axis=1)
+        np.testing.assert_array_equal(el.tri_edge, edge)
+        assert el.back.any() and (el.tri_weight[:, 1] > 0).any() == np.isinf(size)

@@ -65,6 +65,12 @@ class Elements:
                        corner_element=np.where(ce >= 0, new_id[np.maximum(ce, 0)], -1))
 
 
+def _sq(d):
+    """Squared lengths of vectors d (..., 3), summed x, y, z in that order (as
+    np.linalg.norm does: the same bits after the square root)."""
+    return (d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1]) + d[..., 2] * d[..., 2]
+
+
 def _tri_area_normal(tri):
     cr = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
     a2 = np.linalg.norm(cr, axis=1)
@@ -92,7 +98,7 @@ def build_elements(scene: SceneArrays, max_element_size: float = np.inf, split=N
     lo, hi = V.min(0), V.max(0)
     diagonal = float(np.linalg.norm(hi - lo)) or 1.0
     area, normal = _tri_area_normal(tri)
-    edge = np.max(np.linalg.norm(tri - np.roll(tri, 1, axis=1), axis=2), axis=1)
+    edge = np.sqrt(_sq(tri - tri[:, [2, 0, 1]]).max(axis=1))
     good = area > DEGENERATE_AREA_REL * diagonal ** 2
     receiver = scene.face_receiver[tf] & good
     nF = scene.n_faces
@@ -177,14 +183,15 @@ def build_elements(scene: SceneArrays, max_element_size: float = np.inf, split=N
     el_normal /= np.linalg.norm(el_normal, axis=1, keepdims=True)
     tc = flat.mean(axis=1).reshape(-1, 2, 3)
     el_centroid = (tc * ta[..., None]).sum(1) / el_area[:, None]
-    diam = np.max(np.linalg.norm(tris - tris[:, :, [1, 2, 0]], axis=3), axis=(1, 2))
-    # one-element faces of two triangles: the diameter is the longest span of the quad
-    pts = tris.reshape(-1, 6, 3)
-    span = np.empty(len(pts))
-    for lo in range(0, len(pts), 1 << 15):      # (m,6,6,3) temporaries: 1 KB an element at once
-        b = pts[lo:lo + (1 << 15)]
-        span[lo:lo + len(b)] = np.linalg.norm(b[:, :, None] - b[:, None], axis=3).max(axis=(1, 2))
-    diam = np.maximum(diam, span)
+    diam2 = _sq(tris - tris[:, :, [1, 2, 0]]).max(axis=(1, 2))
+    # one-element faces of two triangles: the diameter is the longest span of the
+    # quad, which is an edge or a distance from one triangle's vertex to the other's
+    two = np.flatnonzero(tri_weight[:, 1] > 0)
+    for lo in range(0, len(two), 1 << 16):      # (m,3,3,3) temporaries: 216 bytes an element
+        b = tris[two[lo:lo + (1 << 16)]]
+        diam2[two[lo:lo + len(b)]] = np.maximum(
+            diam2[two[lo:lo + len(b)]], _sq(b[:, 0, :, None] - b[:, 1, None]).max(axis=(1, 2)))
+    diam = np.sqrt(diam2)
 
     real = tri_weight.reshape(-1) > 0
     tri_vertices = flat[real]
