@@ -146,10 +146,11 @@ class Solver:
         area2 = np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
         if simplified:
             occluders, self.stats_occluders = simplify(tri[area2 > 0])
-        else:
-            occluders = tri[area2 > 0]
-            self.stats_occluders = {"triangles_in": len(occluders), "triangles_out": len(occluders)}
-        self.visibility = Visibility(occluders, threads=self.options.threads)
+            self.visibility = Visibility(occluders, threads=self.options.threads)
+        else:              # the input mesh as it is, its shared vertices indexed
+            kept = scene.triangles[area2 > 0]
+            self.stats_occluders = {"triangles_in": len(kept), "triangles_out": len(kept)}
+            self.visibility = Visibility(scene.vertices, threads=self.options.threads, indices=kept)
         self.timings["bvh"] = self.timings.get("bvh", 0.0) + time.perf_counter() - t
 
     def _preview(self, bounce):

@@ -97,3 +97,29 @@ def test_cornell_box_matrix_unchanged_by_the_merge():
     G_full = FormFactors(el, Visibility(tri), 0).dense()
     G_merged = FormFactors(el, Visibility(out), 0).dense()
     assert np.array_equal(G_full, G_merged)
+
+
+def test_indexed_occluders_block_what_their_soup_blocks():
+    """Visibility over shared vertices and indices (the input mesh, as the preview
+    traces it) gives the soup's frame and the soup's answer on every ray: random
+    segments, and segments grazing the triangles' own vertices and edges. Unused
+    vertices far away do not move the frame."""
+    arr = to_arrays(cornell_box(cell_size=0.2))
+    V = np.concatenate([arr.vertices, [[50.0, 50.0, 50.0]]])     # an unused vertex
+    soup = Visibility(arr.vertices[arr.triangles])
+    indexed = Visibility(V, indices=arr.triangles)
+    assert indexed.centre.tolist() == soup.centre.tolist() and indexed.unit == soup.unit
+    rng = np.random.default_rng(5)
+    lo, hi = arr.vertices.min(0), arr.vertices.max(0)
+    p, q = rng.uniform(lo, hi, (20000, 3)), rng.uniform(lo, hi, (20000, 3))
+    n = rng.normal(size=(20000, 3))
+    n /= np.linalg.norm(n, axis=1)[:, None]
+    tri = arr.vertices[arr.triangles]
+    i = rng.integers(0, len(tri), 20000)
+    p2, q2 = tri[i, 0] + 1e-3 * n, 0.5 * (tri[i, 1] + tri[i, 2])
+    for a, b in ((p, q), (p2, q2)):
+        want = soup.visible(a, n, b, None)
+        assert 0.05 < want.mean() < 0.95
+        np.testing.assert_array_equal(indexed.visible(a, n, b, None), want)
+    empty = Visibility(V, indices=np.zeros((0, 3), int))
+    assert empty.visible(p[:5], n[:5], q[:5]).tolist() == [1.0] * 5

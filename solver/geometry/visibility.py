@@ -48,28 +48,45 @@ def quantise(x):
 
 
 class Visibility:
-    def __init__(self, triangles_xyz: np.ndarray, threads: int = 2):
+    def __init__(self, triangles_xyz: np.ndarray, threads: int = 2, indices: np.ndarray | None = None):
+        """Occluders `triangles_xyz` (m,3,3), or with `indices` (m,3) the shared
+        vertices (V,3) they index: the same triangles and the same answers (the
+        frame is the used vertices' box either way). embreex copies vertices into
+        Embree one at a time, so a mesh's shared vertices, copied once, build
+        faster than its soup of three vertices a triangle (benchmarks/README.md)."""
         from embreex import rtcore_scene
         from embreex.mesh_construction import TriangleMesh
 
-        tri64 = np.asarray(triangles_xyz, dtype=np.float64).reshape(-1, 3, 3)
-        if len(tri64):
-            lo, hi = tri64.reshape(-1, 3).min(0), tri64.reshape(-1, 3).max(0)
+        if indices is not None:
+            V64 = np.asarray(triangles_xyz, dtype=np.float64).reshape(-1, 3)
+            idx = np.ascontiguousarray(indices, dtype=np.int32).reshape(-1, 3)
+            used = V64[idx.reshape(-1)]
+            if not len(idx):                       # nothing to index: the (empty) soup
+                indices, triangles_xyz = None, used.reshape(-1, 3, 3)
+        else:
+            used = np.asarray(triangles_xyz, dtype=np.float64).reshape(-1, 3)
+        if len(used):
+            lo, hi = used.min(0), used.max(0)
         else:
             lo = hi = np.zeros(3)
+        del used
         self.diagonal = float(np.linalg.norm(hi - lo)) or 1.0
         self.eps = RAY_EPS_REL * self.diagonal          # world units
         self.centre = 0.5 * (lo + hi)
         self.unit = self.diagonal                       # local = (world - centre) / unit
         self.eps_local = RAY_EPS_REL                    # the local diagonal is 1
-        tri = np.ascontiguousarray(self.local(tri64), dtype=np.float32)
         self.threads = max(1, int(threads))
         self.rays_cast = 0
         self.trace_seconds = 0.0  # summed over threads (CPU-seconds inside Embree)
         self._lock = threading.Lock()
         self._pool = None
         self._scene = rtcore_scene.EmbreeScene()
-        self._mesh = TriangleMesh(self._scene, tri)
+        if indices is None:
+            tri = np.ascontiguousarray(self.local(np.asarray(triangles_xyz, np.float64).reshape(-1, 3, 3)),
+                                       dtype=np.float32)
+            self._mesh = TriangleMesh(self._scene, tri)
+        else:
+            self._mesh = TriangleMesh(self._scene, np.ascontiguousarray(self.local(V64), dtype=np.float32), idx)
 
     def local(self, x):
         """World points (..., 3) in the frame Embree traces in, float64, on its grid."""
