@@ -164,8 +164,9 @@ def emitter_split(scene) -> np.ndarray | None:
     a2 = np.linalg.norm(cross, axis=1)
     ok = a2 > 0
     normal = cross / np.where(ok, a2, 1)[:, None]
-    centre = tri.mean(1)
-    edge = np.max(np.linalg.norm(tri - np.roll(tri, 1, axis=1), axis=2), axis=1)
+    centre = (tri[:, 0] + tri[:, 1] + tri[:, 2]) / 3                   # tri.mean(1), its bits, unstrided
+    d = tri - tri[:, [2, 0, 1]]
+    edge = np.sqrt((d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1] + d[..., 2] * d[..., 2]).max(axis=1))
     emits = (np.asarray(scene.face_emission)[tf].max(1) > 0) & ok
     rec = np.ones(scene.n_faces, bool) if scene.face_receiver is None else np.asarray(scene.face_receiver, bool)
     recv = np.flatnonzero(rec[tf] & ~emits & ok)
