@@ -494,7 +494,10 @@ def _with_gap_pairs(el, p, e, pi, pj, cells, height, wants):
     hp = np.einsum("pgc,gc->pg", p[w][:, None, :] - el.centroid[cells][None], el.normal[cells])
     w = w[((hp > -1e-6 * el.diagonal) & (hp < height[None])).any(1)]
     gi, gj = np.repeat(w, len(cells)), np.tile(cells, len(w))
-    new = ~np.isin(gi * el.n + gj, pi * el.n + pj) & (e[gi] != gj)
+    mine = np.zeros(len(p), bool)
+    mine[w] = True
+    have = mine[pi]                      # only these corners' pairs can repeat one (isin over all: 30 ms)
+    new = ~np.isin(gi * el.n + gj, pi[have] * el.n + pj[have]) & (e[gi] != gj)
     return np.concatenate([pi, gi[new]]), np.concatenate([pj, gj[new]])
 
 

@@ -26,6 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..geometry.emitter_split import CLOSE, near_pairs
+from . import kernels
 from .analytic import point_polygon_factor
 from .nearfield import outlines
 
@@ -224,9 +225,11 @@ def cover_G(el, c, j, chunk=256):
     """G_cj for cavity pairs, unoccluded (nothing stands in a gap this thin),
     integrated over the smaller element of each pair with graded points and
     exactly (Lambert's contour formula) over the other."""
-    poly, _ = outlines(el)
     small = np.where(el.area[c] <= el.area[j], c, j)
     other = np.where(el.area[c] <= el.area[j], j, c)
+    ends, inv = np.unique(np.concatenate([small, other]), return_inverse=True)
+    poly = outlines(el, ends)[0]               # the pairs' elements only (all of them: 15 ms at 4.8k)
+    small, other = np.split(inv, 2)
     s, ws = _graded()
     S, T = np.meshgrid(s, s, indexing="ij")
     WST = np.outer(ws, ws).reshape(-1)
@@ -240,10 +243,23 @@ def cover_G(el, c, j, chunk=256):
         du = (1 - Tx) * (v1 - v0) + Tx * (v2 - v3)
         dv = (1 - Sx) * (v3 - v0) + Sx * (v2 - v1)
         jac = np.linalg.norm(np.cross(du, dv), axis=-1)                # (P,K): collapses on a triangle's repeated vertex
-        n = el.normal[small[lo:lo + chunk]]
-        f = point_polygon_factor(pts, n[:, None, :], poly[other[lo:lo + chunk]][:, None, :, :])
+        n = el.normal[ends[small[lo:lo + chunk]]]
+        f = _factors(pts, n, poly[other[lo:lo + chunk]])
         out[lo:lo + chunk] = (f * jac * WST[None, :]).sum(1)
     return out
+
+
+def _factors(pts, n, poly):
+    """(P,K) point factors from pts (P,K,3) with normals n (P,3) to polygons
+    poly (P,4,3): compiled when numba is there (the numpy contour took 0.1 s
+    of the user box's 4.8k-element bake for its 48 cavity pairs' 256 points
+    each), the same formula either way (kernels._contour)."""
+    if not kernels.AVAILABLE:
+        return point_polygon_factor(pts, n[:, None, :], poly[:, None, :, :])
+    f = np.empty(pts.shape[:2])
+    kernels.point_polygons_factor(np.ascontiguousarray(pts, np.float64), np.ascontiguousarray(n, np.float64),
+                                  np.ascontiguousarray(poly[:, None], np.float64), np.ones((len(poly), 1)), f)
+    return f
 
 
 def open_slits_packed(P, area, cav: Cavities, el):

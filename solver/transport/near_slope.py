@@ -37,10 +37,8 @@ def slopes(el, p, e, Bp):
     corners (the inner elements of a split face, emitters)."""
     d = p - el.centroid[e]
     X = np.concatenate([np.ones((len(e), 1)), d], 1)                        # (P,4): value, slope
-    M = np.zeros((el.n, 4, 4))
-    np.add.at(M, e, X[:, :, None] * X[:, None, :])
-    rhs = np.zeros((el.n, 4, Bp.shape[1]))
-    np.add.at(rhs, e, X[:, :, None] * Bp[:, None, :])
+    M = _sum_by(e, (X[:, :, None] * X[:, None, :]).reshape(len(e), -1), el.n).reshape(el.n, 4, 4)
+    rhs = _sum_by(e, (X[:, :, None] * Bp[:, None, :]).reshape(len(e), -1), el.n).reshape(el.n, 4, Bp.shape[1])
     ok = np.flatnonzero((np.bincount(e, minlength=el.n) >= 3) & (el.emission.max(1) <= 0))
     g = np.zeros((el.n, 3, Bp.shape[1]))
     if not len(ok):
@@ -52,6 +50,12 @@ def slopes(el, p, e, Bp):
     Mk[:, 1:, 1:] += tr * (nrm[:, :, None] * nrm[:, None, :] + 1e-6 * np.eye(3))
     g[ok] = np.linalg.solve(Mk, rhs[ok])[:, 1:, :]
     return g
+
+
+def _sum_by(e, v, n):
+    """(n,k) sums of the rows of v (P,k) per element e (P,): one bincount a
+    column (np.add.at over (P,4,4) took 25 ms of the user box's 19k corners)."""
+    return np.stack([np.bincount(e, v[:, k], minlength=n) for k in range(v.shape[1])], 1)
 
 
 def _split4(tris):

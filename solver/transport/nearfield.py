@@ -52,23 +52,25 @@ def facing(el, pts, plane_d, a, b):
     return (db.max(1) > eps) & (da.max(1) > eps)
 
 
-def outlines(el):
-    """(n,4,3) each element as one polygon, and where that is valid.
+def outlines(el, which=None):
+    """(n,4,3) each element as one polygon, and where that is valid (with
+    `which`, an index array: those elements' only).
 
     A two-triangle element (a quad) becomes its 4-vertex outline: the
     contour formula then walks 4 edges instead of 2 x 4, halving the
     near-field work. One-triangle elements repeat a vertex (a zero edge adds
     nothing). Elements whose triangles share no edge keep the two-triangle path.
     """
-    t0, t1 = el.tris[:, 0], el.tris[:, 1]
+    tris, weight = (el.tris, el.tri_weight) if which is None else (el.tris[which], el.tri_weight[which])
+    t0, t1 = tris[:, 0], tris[:, 1]
     eq = np.all(t1[:, :, None, :] == t0[:, None, :, :], axis=-1)    # (n,3,3): t1[k] == t0[l]
     in0 = eq.any(2)                                                # t1 vertex k shared
     sh0 = eq.any(1)                                                # t0 vertex l shared
-    two = el.tri_weight[:, 1] > 0
+    two = weight[:, 1] > 0
     ok = ~two | ((in0.sum(1) == 2) & (sh0.sum(1) == 2))
     k = np.argmin(in0, axis=1)                                     # t1's own vertex
     l0 = np.argmin(sh0, axis=1)                                    # t0's own vertex
-    r = np.arange(el.n)
+    r = np.arange(len(tris))
     x = t1[r, k]
     quad = np.stack([t0[r, l0], t0[r, (l0 + 1) % 3], x, t0[r, (l0 + 2) % 3]], axis=1)
     single = np.stack([t0[:, 0], t0[:, 1], t0[:, 2], t0[:, 2]], axis=1)
