@@ -49,6 +49,7 @@ import numpy as np
 
 from ..geometry.emitter_split import lit_gap
 from . import corner_kernels, kernels, near_slope
+from .far_donor import far_donors
 from .analytic import clip_triangles, point_polygon_factor, subtriangle_points
 from .direct import irradiance_at
 
@@ -70,6 +71,7 @@ SLOPE_TOL = 1e-2        # ... for the pairs whose slope can change their point's
 SLOPE_MAX_PAIRS = 1 << 20  # ... on scenes with at most this many corner-cell pairs (the user box has
                            # 287k; the 50k floor's corners peaked at 1.0 GB with them, 0.53 GB without)
 SLOPE_PASSES = 2        # near cells linear in their plane from their corners' values (near_slope.py); 0: flat
+FAR_DONORS = True       # a corner that cannot see its element's centroid takes a neighbour's far field (far_donor.py)
 FAR_LEVEL = 3           # 9 ray targets a triangle on a far emitter too (user box mean corner error:
                         # 6 points halfway to its corners 4.8%, level 2 4.5%, 3 4.3%, 4 4.3%)
 
@@ -508,28 +510,31 @@ def _bary(L):
 
 
 def _gather_points(el, vis, rows, lights, B, H, direct, open_frac, p, e, start, members, point_emitters,
-                   emitter_share, gap=None):
+                   emitter_share, gap=None, ef=None):
     """(P,3) incident irradiance at points p (nudged corners) of elements e:
     gather_corners' work for one block of corners. `emitter_share` (n,3) or
     None: each element's light from every emitter, for storages without cheap
     entries (the hierarchy), whose emitters are then left out of the pairs'
     entries and of both near shares (_far_share), as with many emitters.
     gap: None or (cells, their lamps' heights, wants) from _gap_corners:
-    the lit gap's cells, gathered as near elements (_with_gap_pairs)."""
+    the lit gap's cells, gathered as near elements (_with_gap_pairs).
+    ef: (P,) the element each point takes its far field from (far_donor.py;
+    None: its own)."""
     n = el.normal[e]
+    ef = e if ef is None else ef
     pi, pj = _pair_lists(el, e, start, members, point_emitters)
     if gap is not None:
         pi, pj = _with_gap_pairs(el, p, e, pi, pj, *gap)
     # the far field: what the element gathers beyond S, rescaled to the corner's
     # own openness (a covered corner gets none, an open corner of a partly
     # covered element all of it)
-    far = H[e] - direct[e]
+    far = H[ef] - direct[ef]
     is_emitter = el.emission.max(1) > 0
     emit = np.flatnonzero(is_emitter)
     many = len(emit) > point_emitters
     apart = many or emitter_share is not None         # emitters out of the near shares
     sub = np.ones(len(pi), bool) if emitter_share is None else ~is_emitter[pj]
-    g = -(rows.entries(e[pi[sub]], pj[sub]) / el.area[e[pi[sub]]])
+    g = -(rows.entries(ef[pi[sub]], pj[sub]) / el.area[ef[pi[sub]]])
     # the near field's share of the element's hemisphere (_far_share); with many
     # emitters those are gathered apart (Hmany) and left out of both shares
     cnt = ~is_emitter[pj[sub]] if apart else np.ones(int(sub.sum()), bool)
@@ -539,9 +544,9 @@ def _gather_points(el, vis, rows, lights, B, H, direct, open_frac, p, e, start, 
     else:
         np.add.at(far, pi[sub], g[:, None] * B[pj[sub]])
     if emitter_share is not None:
-        far -= emitter_share[e]
+        far -= emitter_share[ef]
     elif many:                           # every emitter is gathered at the corner: none in the far field
-        ue, inv = np.unique(e, return_inverse=True)
+        ue, inv = np.unique(ef, return_inverse=True)
         for lo in range(0, len(ue), 2048):
             ee = ue[lo:lo + 2048]
             g = rows.entries(np.repeat(ee, len(emit)), np.tile(emit, len(ee))).reshape(len(ee), -1)
@@ -553,9 +558,10 @@ def _gather_points(el, vis, rows, lights, B, H, direct, open_frac, p, e, start, 
     far_emitter = to_emitter & (dist >= FAR_RATIO * el.diameter[pj])
     if kernels.AVAILABLE:
         kind = to_emitter.astype(np.int8) + far_emitter
-        seen, Hmany, pi, pj, f = _compiled(el, vis, rows, p, n, e, pi, pj, kind, start, members, B, many)
+        seen, Hmany, pi, pj, f = _compiled(el, vis, rows, p, n, ef, pi, pj, kind, start, members, B, many)
     else:
-        seen = _far_openness(el, vis, rows, p, n, e, pi, pj)
+        # the probes leave out the donor's own near partners (as corner_kernels.far_probes does)
+        seen = _far_openness(el, vis, rows, p, n, ef, *_pair_lists(el, ef, start, members, 0))
         f = np.empty(len(pi))
         for lo in range(0, len(pi), CHUNK):
             i, j = pi[lo:lo + CHUNK], pj[lo:lo + CHUNK]
@@ -567,7 +573,7 @@ def _gather_points(el, vis, rows, lights, B, H, direct, open_frac, p, e, start, 
                 if mask.any():
                     fc[mask] = _point_factors(el, vis, p[i[mask]], n[i[mask]], j[mask], emitter)
             f[lo:lo + CHUNK] = fc
-    scale = np.where(open_frac[e] > 0, seen / np.maximum(open_frac[e], 1e-12), 0.0)
+    scale = np.where(open_frac[ef] > 0, seen / np.maximum(open_frac[ef], 1e-12), 0.0)
     cnt = ~is_emitter[pj] if apart else np.ones(len(pj), bool)
     near_p = np.bincount(pi[cnt], weights=f[cnt], minlength=len(e))
     scale = scale * _far_share(near_e, near_p, near_p >= SEEN_NEAR * near_e)
@@ -612,6 +618,7 @@ def gather_corners(el, vis, rows, lights, B, H, direct, pairs, open_frac, point_
     # the corners in blocks: each block's pairs, targets and rays are freed
     # before the next (every corner's sums are its own: the same numbers)
     gap = _gap_corners(el, rows, B, H, direct) if GAP_SHARE is not None else None
+    ef = far_donors(el, vis, p, e, index) if FAR_DONORS else e
     Hp = np.zeros((len(p), 3))
     links = []
     for lo in range(0, len(p), POINTS_PER_BLOCK):
@@ -619,7 +626,7 @@ def gather_corners(el, vis, rows, lights, B, H, direct, pairs, open_frac, point_
             return None
         sl = slice(lo, lo + POINTS_PER_BLOCK)
         Hp[sl], (li, lj, lf) = _gather_points(el, vis, rows, lights, B, H, direct, open_frac, p[sl], e[sl], start,
-                                              members, point_emitters, emitter_share, gap)
+                                              members, point_emitters, emitter_share, gap, ef[sl])
         if SLOPE_PASSES:         # compact: a big scene's near pairs are millions
             links.append(((li + lo).astype(np.int32), lj.astype(np.int32), lf.astype(np.float32)))
     if on_block is not None:
