@@ -63,3 +63,57 @@ def test_corners_of_one_vertex_outside_a_block_agree(compiled, monkeypatch):
     for v in np.unique(y):
         a, b = c[(y == v) & inside], c[(y == v) & ~inside]
         np.testing.assert_allclose(a, b.mean(), rtol=0.05)
+
+
+def _point_to_quad(p, n, quad, k=60):
+    """F from point p (normal n) to a planar quad, by the midpoint rule on k x k
+    cells (cos cos / (pi r^2) dA): an outside oracle for a small, distant quad."""
+    q = np.asarray(quad, float)
+    u, v = np.meshgrid((np.arange(k) + 0.5) / k, (np.arange(k) + 0.5) / k, indexing="ij")
+    pts = q[0] + u[..., None] * (q[1] - q[0]) + v[..., None] * (q[3] - q[0])
+    nq = np.cross(q[1] - q[0], q[3] - q[0])
+    area = np.linalg.norm(nq)
+    nq /= area
+    r = pts - p
+    d2 = (r * r).sum(-1)
+    cos_p = np.clip((r @ n) / np.sqrt(d2), 0, None)
+    cos_q = np.clip(-(r @ nq) / np.sqrt(d2), 0, None)
+    return float((cos_p * cos_q / (np.pi * d2)).sum() * area / k ** 2)
+
+
+@pytest.mark.parametrize("compiled", [True, False])
+def test_a_one_quad_floor_gathers_a_distant_patch_at_each_corner(compiled, monkeypatch):
+    """A 2 m floor in one quad lit only by a 0.4 m patch standing 5.5 m from its
+    centre (beyond the form factors' near field, 1.5 (diam_e + diam_j) = 5.1 m),
+    which a lamp the floor cannot see lights: each floor corner's incident light
+    is the patch's B times the corner's own factor to it (the patch taken flat:
+    no slope passes). In the element's far term the patch counted at its mean
+    over the floor at every corner (-37% and +80% here; the room as imported's
+    boxes -3.4% / +5.4% against the subdivided room)."""
+    from interleaved_radiosity.solver.transport import corners, kernels
+    if compiled and not kernels.AVAILABLE:
+        pytest.fail(f"numba did not import ({kernels.WHY_NOT}): make venv installs it")
+    monkeypatch.setattr(kernels, "AVAILABLE", compiled)
+    monkeypatch.setattr(corners, "SLOPE_PASSES", 0)
+    floor = [(0, 0, 0), (2, 0, 0), (2, 2, 0), (0, 2, 0)]
+    patch = [(-4.5, 0.8, 0.3), (-4.5, 1.2, 0.3), (-4.5, 1.2, 0.7), (-4.5, 0.8, 0.7)]  # facing +x
+    lamp = [(-4.0, 0.8, 1.2), (-4.0, 0.8, 1.6), (-4.0, 1.2, 1.6), (-4.0, 1.2, 1.2)]   # facing -x: the patch
+    arr = quads_to_arrays([floor, patch, lamp], reflectance=[[0.5] * 3, [0.8] * 3, [0.0] * 3],
+                          emission=[[0.0] * 3, [0.0] * 3, [100.0] * 3])
+    s = Solver(arr, SolveOptions(method="exact"))
+    s.advance()
+    res = s.result(corners=True)
+    el = res.elements
+    assert el.n == 3
+    b_patch = res.radiosity[1, 0]
+    assert b_patch > 1.0
+    ce = el.corner_element
+    got, want = [], []
+    for t in range(2):                          # the floor's two triangles
+        for k in range(3):
+            p = el.input_vertices[el.input_triangles[t, k]]
+            assert ce[t, k] == 0
+            got.append(res.corner_incident[t, k, 0])
+            want.append(b_patch * _point_to_quad(p, np.array([0, 0, 1.0]), patch))
+    assert max(want) > 1.5 * min(want)
+    np.testing.assert_allclose(got, want, rtol=0.01)

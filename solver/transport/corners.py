@@ -72,6 +72,8 @@ SLOPE_MAX_PAIRS = 1 << 20  # ... on scenes with at most this many corner-cell pa
                            # 287k; the 50k floor's corners peaked at 1.0 GB with them, 0.53 GB without)
 SLOPE_PASSES = 2        # near cells linear in their plane from their corners' values (near_slope.py); 0: flat
 FAR_DONORS = True       # a corner that cannot see its element's centroid takes a neighbour's far field (far_donor.py)
+WIDE_SIZE = 3.0         # sources within this many of a corner's element's diameters are gathered at the corner
+WIDE_PAIRS = 1 << 15    # ... adding at most this many (corner, source) pairs, largest elements first (_with_wide_pairs)
 FAR_LEVEL = 3           # 9 ray targets a triangle on a far emitter too (user box mean corner error:
                         # 6 points halfway to its corners 4.8%, level 2 4.5%, 3 4.3%, 4 4.3%)
 
@@ -503,6 +505,72 @@ def _with_gap_pairs(el, p, e, pi, pj, cells, height, wants):
     return np.concatenate([pi, gi[new]]), np.concatenate([pj, gj[new]])
 
 
+def _wide_sources(el, e, size=None, budget=None):
+    """(elements, sources) or None: the elements of corners e (all of them)
+    that are large against the sources around them, and every non-emitting
+    source within `size` (WIDE_SIZE) of the element's diameter (centroid to
+    centroid) outside its near field; the corners gather those point by point
+    (_with_wide_pairs). The near field of the form factors stops at 1.5
+    (diam_e + diam_j), so small sources a few metres from a one-quad wall were
+    in its far term, which is the element's mean: the same at its top and
+    bottom corners (the room as imported: its boxes' faces -3.4% / +5.4%
+    against the subdivided room's truth). Largest elements first, while the
+    added (corner, source) pairs stay within `budget` (WIDE_PAIRS: a bounded
+    cost; on a mesh of small cells the element's far term is the corner's and
+    the pairs buy little: the user box went from 2.554% to 2.517% per corner
+    with 190k more pairs, +68%)."""
+    size = WIDE_SIZE if size is None else size
+    budget = WIDE_PAIRS if budget is None else budget
+    if not size or not len(e):
+        return None
+    ue = np.unique(e)
+    # only elements that can have a source inside size * diam and outside the near
+    # field's 1.5 (diam_e + diam_j) (a mesh of equal cells has none: its near field
+    # reaches 3 diameters already)
+    cand = ue[size * el.diameter[ue] > 1.5 * (el.diameter[ue] + 1.25 * el.diameter.min())]
+    if not len(cand):
+        return None
+    cand = cand[np.argsort(-el.diameter[cand], kind="stable")]
+    per = np.bincount(e, minlength=el.n)                 # corners per element
+    emit = el.emission.max(1) > 0
+    room = budget
+    add_e, add_j = [], []
+    for lo in range(0, len(cand), 64):
+        c = cand[lo:lo + 64]
+        d = np.linalg.norm(el.centroid[c][:, None] - el.centroid[None], axis=2)
+        ratio = d / (el.diameter[c][:, None] + el.diameter[None])
+        a, j = np.nonzero((d < size * el.diameter[c][:, None]) & (ratio >= 1.5) & ~emit[None])
+        a = c[a]
+        cost = np.cumsum(per[a])
+        k = np.searchsorted(cost, room, "right")
+        add_e.append(a[:k]), add_j.append(j[:k])
+        room -= int(cost[k - 1]) if k else 0
+        if k < len(a):
+            break
+    ae, aj = np.concatenate(add_e), np.concatenate(add_j)
+    if not len(ae):
+        return None
+    order = np.argsort(ae, kind="stable")
+    return ae[order], aj[order]
+
+
+def _with_wide_pairs(el, e, pi, pj, ae, aj):
+    """The pairs plus (corner, j) for every source j of its element in the
+    sorted (ae, aj) of _wide_sources that is not a pair yet."""
+    s0 = np.searchsorted(ae, np.arange(el.n), "left")
+    n_e = np.searchsorted(ae, np.arange(el.n), "right")[e] - s0[e]
+    if not n_e.any():
+        return pi, pj
+    gi = np.repeat(np.arange(len(e)), n_e)
+    off = np.arange(len(gi)) - np.repeat(np.cumsum(n_e) - n_e, n_e)
+    gj = aj[np.repeat(s0[e], n_e) + off]
+    mine = np.zeros(len(e), bool)
+    mine[gi] = True
+    have = mine[pi]
+    new = ~np.isin(gi.astype(np.int64) * el.n + gj, pi[have].astype(np.int64) * el.n + pj[have])
+    return np.concatenate([pi, gi[new]]), np.concatenate([pj, gj[new]])
+
+
 def _bary(L):
     """(L^2, 2) barycentric (b1, b2) of `analytic.subtriangle_points`' midpoints."""
     return np.asarray([((i + 1 / 3), (j + 1 / 3)) if up else ((i + 2 / 3), (j + 2 / 3))
@@ -510,7 +578,7 @@ def _bary(L):
 
 
 def _gather_points(el, vis, rows, lights, B, H, direct, open_frac, p, e, start, members, point_emitters,
-                   emitter_share, gap=None, ef=None):
+                   emitter_share, gap=None, ef=None, wide=None):
     """(P,3) incident irradiance at points p (nudged corners) of elements e:
     gather_corners' work for one block of corners. `emitter_share` (n,3) or
     None: each element's light from every emitter, for storages without cheap
@@ -519,12 +587,14 @@ def _gather_points(el, vis, rows, lights, B, H, direct, open_frac, p, e, start, 
     gap: None or (cells, their lamps' heights, wants) from _gap_corners:
     the lit gap's cells, gathered as near elements (_with_gap_pairs).
     ef: (P,) the element each point takes its far field from (far_donor.py;
-    None: its own)."""
+    None: its own). wide: None or _wide_sources' (elements, sources)."""
     n = el.normal[e]
     ef = e if ef is None else ef
     pi, pj = _pair_lists(el, e, start, members, point_emitters)
     if gap is not None:
         pi, pj = _with_gap_pairs(el, p, e, pi, pj, *gap)
+    if wide is not None:
+        pi, pj = _with_wide_pairs(el, e, pi, pj, *wide)
     # the far field: what the element gathers beyond S, rescaled to the corner's
     # own openness (a covered corner gets none, an open corner of a partly
     # covered element all of it)
@@ -619,6 +689,7 @@ def gather_corners(el, vis, rows, lights, B, H, direct, pairs, open_frac, point_
     # before the next (every corner's sums are its own: the same numbers)
     gap = _gap_corners(el, rows, B, H, direct) if GAP_SHARE is not None else None
     ef = far_donors(el, vis, p, e, index) if FAR_DONORS else e
+    wide = _wide_sources(el, e)
     Hp = np.zeros((len(p), 3))
     links = []
     for lo in range(0, len(p), POINTS_PER_BLOCK):
@@ -626,7 +697,7 @@ def gather_corners(el, vis, rows, lights, B, H, direct, pairs, open_frac, point_
             return None
         sl = slice(lo, lo + POINTS_PER_BLOCK)
         Hp[sl], (li, lj, lf) = _gather_points(el, vis, rows, lights, B, H, direct, open_frac, p[sl], e[sl], start,
-                                              members, point_emitters, emitter_share, gap, ef[sl])
+                                              members, point_emitters, emitter_share, gap, ef[sl], wide)
         if SLOPE_PASSES:         # compact: a big scene's near pairs are millions
             links.append(((li + lo).astype(np.int32), lj.astype(np.int32), lf.astype(np.float32)))
     if on_block is not None:
