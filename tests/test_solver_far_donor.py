@@ -9,13 +9,13 @@ from interleaved_radiosity.solver.solve import Solver
 from solver_helpers import grid_quads, quads_to_arrays
 
 
-def _floor_with_a_block(lo=0.305, hi=0.695, h=0.3):
+def _floor_with_a_block(lo=0.305, hi=0.695, h=0.3, shift=0.0):
     """A 1 m floor of 10 x 10 cells, a closed block standing on it whose sides run
     5 mm inside the cells' grid lines (the cells along its foot have their centroid
     under it), four 1 m walls of 4 x 4 cells around, and a lamp 2 m up facing
     down over the block's +x half: the floor along the block's -x side lies in
     its shadow and is lit by the walls, its far field."""
-    floor = grid_quads((0, 0, 0), (1, 0, 0), (0, 1, 0), 10, 10)
+    floor = grid_quads((shift, 0, 0), (1, 0, 0), (0, 1, 0), 10, 10)
     block = [
         [(lo, lo, h), (hi, lo, h), (hi, hi, h), (lo, hi, h)],            # top
         [(lo, lo, 0), (hi, lo, 0), (hi, lo, h), (lo, lo, h)],            # -y side
@@ -117,3 +117,26 @@ def test_a_one_quad_floor_gathers_a_distant_patch_at_each_corner(compiled, monke
             want.append(b_patch * _point_to_quad(p, np.array([0, 0, 1.0]), patch))
     assert max(want) > 1.5 * min(want)
     np.testing.assert_allclose(got, want, rtol=0.01)
+
+
+def test_a_block_face_sees_the_open_part_of_a_buried_floor_cell():
+    """The block's -x face's bottom corners see the floor along its foot, most of
+    all the 5 mm strip next to it. With the floor's grid lines 5 mm outside the
+    foot that strip belongs to cells whose centroid is under the block, whose B
+    (from rays at the centroid) is 0; with the grid 1 cm further out, to cells
+    beside the block. The corners must not depend on where the grid lines fall
+    (within 3%): the buried cells are seen at their open corners' mean. Without
+    that, 22% darker (issue 11's user box: the blocks' bottom edges 9-14% too
+    dark)."""
+    def bottom_corners(shift):
+        s = Solver(_floor_with_a_block(shift=shift), SolveOptions(method="exact"))
+        s.advance()
+        res = s.result(corners=True)
+        el = res.elements
+        P = el.input_vertices[el.input_triangles]
+        face = np.repeat(np.arange(len(el.input_triangles)) // 2, 3).reshape(-1, 3)
+        m = (face == 104) & np.isclose(P[..., 2], 0) & (el.corner_element >= 0)    # the block's -x side
+        order = np.argsort(P[m][:, 1], kind="stable")
+        return res.corners[m][order].mean(1)
+    buried, beside = bottom_corners(0.0), bottom_corners(0.01)
+    np.testing.assert_allclose(buried, beside, rtol=0.03)

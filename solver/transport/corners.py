@@ -49,7 +49,7 @@ import numpy as np
 
 from ..geometry.emitter_split import lit_gap
 from . import corner_kernels, kernels, near_slope
-from .far_donor import far_donors
+from .far_donor import buried_values, far_donors
 from .analytic import clip_triangles, point_polygon_factor, subtriangle_points
 from .direct import irradiance_at
 
@@ -710,15 +710,20 @@ def gather_corners(el, vis, rows, lights, B, H, direct, pairs, open_frac, point_
         # only the pairs whose correction can reach SLOPE_TOL of their point's light
         li, lj, lf = (np.concatenate(x) for x in zip(*links))
         g = near_slope.slopes(el, p, e, Bp)
+        buried, _ = buried_values(el, e, ef, Bp, H)
         bound = lf * np.abs(g[lj]).max((1, 2)) * 0.5 * el.diameter[lj]
-        keep = np.flatnonzero(bound > SLOPE_TOL * np.maximum(Hp[li].max(1), 1e-30))
+        keep = np.flatnonzero((bound > SLOPE_TOL * np.maximum(Hp[li].max(1), 1e-30)) | buried[lj])
         li, lj, lf = li[keep], lj[keep], lf[keep]
         dx = near_slope.seen_offsets(el, p, el.normal[e], li, lj, vis.map, vis.threads)
         H0 = Hp
         for k in range(SLOPE_PASSES):
             if k:
                 g = near_slope.slopes(el, p, e, Bp)
-            Hp = np.maximum(H0 + near_slope.correction(B, g, len(p), li, lj, lf, dx), 0.0)
+            # elements buried at their centroid: seen at their open corners' mean, flat
+            buried, Bvis = buried_values(el, e, ef, Bp, H)
+            g[buried] = 0.0
+            Bn = np.where(buried[:, None], Bvis, B)
+            Hp = np.maximum(H0 + near_slope.correction(B, g, len(p), li, lj, lf, dx, Bn), 0.0)
             Bp = el.emission[e] + el.reflectance[e] * Hp
     has = index >= 0
     out_B, out_H = np.zeros(index.shape + (3,)), np.zeros(index.shape + (3,))

@@ -66,3 +66,19 @@ def far_donors(el, vis, p, e, index):
     first = np.unique(c, return_index=True)[1]
     donor[c[first]] = ek[first]
     return donor
+
+
+def buried_values(el, e, ef, Bp, H):
+    """(n,) elements buried at their centroid: with corners that took a donor
+    whose light (H (n,3), the solve's incident light) is more than their own,
+    and (n,3) the mean of those corners' values Bp. What a neighbour sees of
+    such an element is its open part, whose light its own B (from rays at its
+    centroid: none under a block) does not hold (the user box: the blocks'
+    bottom edges 9-14% too dark, the floor cells at their feet black in their
+    near field)."""
+    moved = (ef != e) & (H[ef].mean(1) > H[e].mean(1))
+    buried = np.zeros(el.n, bool)
+    buried[e[moved]] = True
+    cnt = np.bincount(e[moved], minlength=el.n)
+    vals = np.stack([np.bincount(e[moved], Bp[moved, k], minlength=el.n) for k in range(Bp.shape[1])], 1)
+    return buried, vals / np.maximum(cnt, 1)[:, None]

@@ -114,11 +114,12 @@ def seen_offsets(el, p, n, pi, pj, run=None, parts=1):
     return out
 
 
-def correction(B, grad, npts, pi, pj, f, dx):
+def correction(B, grad, npts, pi, pj, f, dx, B_near=None):
     """(npts,3) what the pairs' linear reconstruction adds to the points'
     irradiance: f (B_j + g_j . (x_p - c_j))^+ - f B_j, summed per point pi
-    (dx = x_p - c_j from seen_offsets)."""
-    bj = B[pj] + np.einsum("pk,pkc->pc", dx, grad[pj])
+    (dx = x_p - c_j from seen_offsets); with B_near, that in place of B_j in
+    the first term (an element whose centroid is buried: far_donor.py)."""
+    bj = (B if B_near is None else B_near)[pj] + np.einsum("pk,pkc->pc", dx, grad[pj])
     out = np.zeros((npts, B.shape[1]))
     np.add.at(out, pi, f[:, None] * (np.maximum(bj, 0.0) - B[pj]))
     return out
