@@ -73,7 +73,7 @@ SLOPE_MAX_PAIRS = 1 << 20  # ... on scenes with at most this many corner-cell pa
 SLOPE_PASSES = 2        # near cells linear in their plane from their corners' values (near_slope.py); 0: flat
 FAR_DONORS = True       # a corner that cannot see its element's centroid takes a neighbour's far field (far_donor.py)
 WIDE_SIZE = 3.0         # sources within this many of a corner's element's diameters are gathered at the corner
-WIDE_PAIRS = 1 << 15    # ... adding at most this many (corner, source) pairs, largest elements first (_with_wide_pairs)
+WIDE_PAIRS = 1 << 16    # ... adding at most this many (corner, source) pairs, largest elements first (_with_wide_pairs)
 FAR_LEVEL = 3           # 9 ray targets a triangle on a far emitter too (user box mean corner error:
                         # 6 points halfway to its corners 4.8%, level 2 4.5%, 3 4.3%, 4 4.3%)
 
@@ -517,8 +517,9 @@ def _wide_sources(el, e, size=None, budget=None):
     against the subdivided room's truth). Largest elements first, while the
     added (corner, source) pairs stay within `budget` (WIDE_PAIRS: a bounded
     cost; on a mesh of small cells the element's far term is the corner's and
-    the pairs buy little: the user box went from 2.554% to 2.517% per corner
-    with 190k more pairs, +68%)."""
+    the pairs buy little: against the 8,192-sample truth the user box went
+    from 2.554% per corner to 2.536% with 32k more pairs, 2.517% with 190k,
+    +68%; benchmarks/README.md, session 7)."""
     size = WIDE_SIZE if size is None else size
     budget = WIDE_PAIRS if budget is None else budget
     if not size or not len(e):
