@@ -50,9 +50,14 @@ def blind_backs(el, vis, rays: int = RAYS) -> np.ndarray:
     # origins: the element's triangle corners pulled halfway to the centroid, cycled over the rays
     pts = 0.5 * (el.tris[cand].reshape(len(cand), 6, 3) + el.centroid[cand][:, None, :])
     # segments in Embree's local frame (visibility.py): the scene's diagonal is 1
-    o = quantise(vis.local(pts[:, np.arange(rays) % 6]) + vis.eps_local * quantise(n)[:, None, :])
+    # (the 6 origins moved to the local frame once, then repeated: the same numbers)
+    o = quantise(vis.local(pts) + vis.eps_local * quantise(n)[:, None, :])[:, np.arange(rays) % 6]
     o = np.ascontiguousarray(o.reshape(-1, 3), np.float32)
     seg = np.ascontiguousarray(quantise(2.0 * world).reshape(-1, 3), np.float32)
-    free = vis.segments_free(o, seg).reshape(len(cand), rays)
+    # on every ray thread (segments_free traces on the calling thread: 288k rays on
+    # the user box's 4,501 backs took 60 ms on one)
+    cuts = np.linspace(0, len(o), max(1, vis.threads) + 1).astype(int)
+    parts = vis.map(lambda r: vis.segments_free(o[r[0]:r[1]], seg[r[0]:r[1]]), list(zip(cuts[:-1], cuts[1:])))
+    free = np.concatenate(list(parts)).reshape(len(cand), rays)
     out[cand[free.all(1)]] = True
     return out
