@@ -123,8 +123,8 @@ def test_a_block_face_sees_the_open_part_of_a_buried_floor_cell():
     """The block's -x face's bottom corners see the floor along its foot, most of
     all the 5 mm strip next to it. With the floor's grid lines 5 mm outside the
     foot that strip belongs to cells whose centroid is under the block, whose B
-    (from rays at the centroid) is 0; with the grid 1 cm further out, to cells
-    beside the block. The corners must not depend on where the grid lines fall
+    (from rays at the centroid) is 0; with the grid moved 1 cm (its lines 5 mm
+    under the block), to cells whose centroid is beside the block. The corners must not depend on where the grid lines fall
     (within 3%): the buried cells are seen at their open corners' mean. Without
     that, 22% darker (issue 11's user box: the blocks' bottom edges 9-14% too
     dark)."""
