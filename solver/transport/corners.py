@@ -74,6 +74,8 @@ SLOPE_PASSES = 2        # near cells linear in their plane from their corners' v
 FAR_DONORS = True       # a corner that cannot see its element's centroid takes a neighbour's far field (far_donor.py)
 WIDE_SIZE = 3.0         # sources within this many of a corner's element's diameters are gathered at the corner
 WIDE_PAIRS = 1 << 16    # ... adding at most this many (corner, source) pairs, largest elements first (_with_wide_pairs)
+WIDE_SCAN = 1 << 24     # ... looking through at most this many (element, source) distances (the user box: 1.4 M)
+WIDE_BLOCK = 1 << 20    # ... this many at a time (24 MB of temporaries)
 FAR_LEVEL = 3           # 9 ray targets a triangle on a far emitter too (user box mean corner error:
                         # 6 points halfway to its corners 4.8%, level 2 4.5%, 3 4.3%, 4 4.3%)
 
@@ -531,13 +533,16 @@ def _wide_sources(el, e, size=None, budget=None):
     cand = ue[size * el.diameter[ue] > 1.5 * (el.diameter[ue] + 1.25 * el.diameter.min())]
     if not len(cand):
         return None
-    cand = cand[np.argsort(-el.diameter[cand], kind="stable")]
+    # the largest first, and at most WIDE_SCAN distances in all, WIDE_BLOCK at a
+    # time (a big scene's hierarchy gather would scan millions of elements a row)
+    cand = cand[np.argsort(-el.diameter[cand], kind="stable")][:max(1, WIDE_SCAN // el.n)]
+    step = max(1, WIDE_BLOCK // el.n)
     per = np.bincount(e, minlength=el.n)                 # corners per element
     emit = el.emission.max(1) > 0
     room = budget
     add_e, add_j = [], []
-    for lo in range(0, len(cand), 64):
-        c = cand[lo:lo + 64]
+    for lo in range(0, len(cand), step):
+        c = cand[lo:lo + step]
         d = np.linalg.norm(el.centroid[c][:, None] - el.centroid[None], axis=2)
         ratio = d / (el.diameter[c][:, None] + el.diameter[None])
         a, j = np.nonzero((d < size * el.diameter[c][:, None]) & (ratio >= 1.5) & ~emit[None])
