@@ -49,6 +49,7 @@ import numpy as np
 
 from ..geometry.emitter_split import lit_gap
 from . import corner_kernels, kernels, near_slope
+from .far_donor import buried_values, far_donors
 from .analytic import clip_triangles, point_polygon_factor, subtriangle_points
 from .direct import irradiance_at
 
@@ -70,6 +71,11 @@ SLOPE_TOL = 1e-2        # ... for the pairs whose slope can change their point's
 SLOPE_MAX_PAIRS = 1 << 20  # ... on scenes with at most this many corner-cell pairs (the user box has
                            # 287k; the 50k floor's corners peaked at 1.0 GB with them, 0.53 GB without)
 SLOPE_PASSES = 2        # near cells linear in their plane from their corners' values (near_slope.py); 0: flat
+FAR_DONORS = True       # a corner that cannot see its element's centroid takes a neighbour's far field (far_donor.py)
+WIDE_SIZE = 3.0         # sources within this many of a corner's element's diameters are gathered at the corner
+WIDE_PAIRS = 1 << 16    # ... adding at most this many (corner, source) pairs, largest elements first (_with_wide_pairs)
+WIDE_SCAN = 1 << 24     # ... looking through at most this many (element, source) distances (the user box: 1.4 M)
+WIDE_BLOCK = 1 << 20    # ... this many at a time (24 MB of temporaries)
 FAR_LEVEL = 3           # 9 ray targets a triangle on a far emitter too (user box mean corner error:
                         # 6 points halfway to its corners 4.8%, level 2 4.5%, 3 4.3%, 4 4.3%)
 
@@ -494,7 +500,80 @@ def _with_gap_pairs(el, p, e, pi, pj, cells, height, wants):
     hp = np.einsum("pgc,gc->pg", p[w][:, None, :] - el.centroid[cells][None], el.normal[cells])
     w = w[((hp > -1e-6 * el.diagonal) & (hp < height[None])).any(1)]
     gi, gj = np.repeat(w, len(cells)), np.tile(cells, len(w))
-    new = ~np.isin(gi * el.n + gj, pi * el.n + pj) & (e[gi] != gj)
+    mine = np.zeros(len(p), bool)
+    mine[w] = True
+    have = mine[pi]                      # only these corners' pairs can repeat one (isin over all: 30 ms)
+    new = ~np.isin(gi * el.n + gj, pi[have] * el.n + pj[have]) & (e[gi] != gj)
+    return np.concatenate([pi, gi[new]]), np.concatenate([pj, gj[new]])
+
+
+def _wide_sources(el, e, size=None, budget=None):
+    """(elements, sources) or None: the elements of corners e (all of them)
+    that are large against the sources around them, and every non-emitting
+    source within `size` (WIDE_SIZE) of the element's diameter (centroid to
+    centroid) outside its near field; the corners gather those point by point
+    (_with_wide_pairs). The near field of the form factors stops at 1.5
+    (diam_e + diam_j), so small sources a few metres from a one-quad wall were
+    in its far term, which is the element's mean: the same at its top and
+    bottom corners (the room as imported: its boxes' faces -3.4% / +5.4%
+    against the subdivided room's truth). Largest elements first, while the
+    added (corner, source) pairs stay within `budget` (WIDE_PAIRS: a bounded
+    cost; on a mesh of small cells the element's far term is the corner's and
+    the pairs buy little: against the 8,192-sample truth the user box went
+    from 2.554% per corner to 2.536% with 32k more pairs, 2.517% with 190k,
+    +68%; benchmarks/README.md, session 7)."""
+    size = WIDE_SIZE if size is None else size
+    budget = WIDE_PAIRS if budget is None else budget
+    if not size or not len(e):
+        return None
+    ue = np.unique(e)
+    # only elements that can have a source inside size * diam and outside the near
+    # field's 1.5 (diam_e + diam_j) (a mesh of equal cells has none: its near field
+    # reaches 3 diameters already)
+    cand = ue[size * el.diameter[ue] > 1.5 * (el.diameter[ue] + 1.25 * el.diameter.min())]
+    if not len(cand):
+        return None
+    # the largest first, and at most WIDE_SCAN distances in all, WIDE_BLOCK at a
+    # time (a big scene's hierarchy gather would scan millions of elements a row)
+    cand = cand[np.argsort(-el.diameter[cand], kind="stable")][:max(1, WIDE_SCAN // el.n)]
+    step = max(1, WIDE_BLOCK // el.n)
+    per = np.bincount(e, minlength=el.n)                 # corners per element
+    emit = el.emission.max(1) > 0
+    room = budget
+    add_e, add_j = [], []
+    for lo in range(0, len(cand), step):
+        c = cand[lo:lo + step]
+        d = np.linalg.norm(el.centroid[c][:, None] - el.centroid[None], axis=2)
+        ratio = d / (el.diameter[c][:, None] + el.diameter[None])
+        a, j = np.nonzero((d < size * el.diameter[c][:, None]) & (ratio >= 1.5) & ~emit[None])
+        a = c[a]
+        cost = np.cumsum(per[a])
+        k = np.searchsorted(cost, room, "right")
+        add_e.append(a[:k]), add_j.append(j[:k])
+        room -= int(cost[k - 1]) if k else 0
+        if k < len(a):
+            break
+    ae, aj = np.concatenate(add_e), np.concatenate(add_j)
+    if not len(ae):
+        return None
+    order = np.argsort(ae, kind="stable")
+    return ae[order], aj[order]
+
+
+def _with_wide_pairs(el, e, pi, pj, ae, aj):
+    """The pairs plus (corner, j) for every source j of its element in the
+    sorted (ae, aj) of _wide_sources that is not a pair yet."""
+    s0 = np.searchsorted(ae, np.arange(el.n), "left")
+    n_e = np.searchsorted(ae, np.arange(el.n), "right")[e] - s0[e]
+    if not n_e.any():
+        return pi, pj
+    gi = np.repeat(np.arange(len(e)), n_e)
+    off = np.arange(len(gi)) - np.repeat(np.cumsum(n_e) - n_e, n_e)
+    gj = aj[np.repeat(s0[e], n_e) + off]
+    mine = np.zeros(len(e), bool)
+    mine[gi] = True
+    have = mine[pi]
+    new = ~np.isin(gi.astype(np.int64) * el.n + gj, pi[have].astype(np.int64) * el.n + pj[have])
     return np.concatenate([pi, gi[new]]), np.concatenate([pj, gj[new]])
 
 
@@ -505,28 +584,33 @@ def _bary(L):
 
 
 def _gather_points(el, vis, rows, lights, B, H, direct, open_frac, p, e, start, members, point_emitters,
-                   emitter_share, gap=None):
+                   emitter_share, gap=None, ef=None, wide=None):
     """(P,3) incident irradiance at points p (nudged corners) of elements e:
     gather_corners' work for one block of corners. `emitter_share` (n,3) or
     None: each element's light from every emitter, for storages without cheap
     entries (the hierarchy), whose emitters are then left out of the pairs'
     entries and of both near shares (_far_share), as with many emitters.
     gap: None or (cells, their lamps' heights, wants) from _gap_corners:
-    the lit gap's cells, gathered as near elements (_with_gap_pairs)."""
+    the lit gap's cells, gathered as near elements (_with_gap_pairs).
+    ef: (P,) the element each point takes its far field from (far_donor.py;
+    None: its own). wide: None or _wide_sources' (elements, sources)."""
     n = el.normal[e]
+    ef = e if ef is None else ef
     pi, pj = _pair_lists(el, e, start, members, point_emitters)
     if gap is not None:
         pi, pj = _with_gap_pairs(el, p, e, pi, pj, *gap)
+    if wide is not None:
+        pi, pj = _with_wide_pairs(el, e, pi, pj, *wide)
     # the far field: what the element gathers beyond S, rescaled to the corner's
     # own openness (a covered corner gets none, an open corner of a partly
     # covered element all of it)
-    far = H[e] - direct[e]
+    far = H[ef] - direct[ef]
     is_emitter = el.emission.max(1) > 0
     emit = np.flatnonzero(is_emitter)
     many = len(emit) > point_emitters
     apart = many or emitter_share is not None         # emitters out of the near shares
     sub = np.ones(len(pi), bool) if emitter_share is None else ~is_emitter[pj]
-    g = -(rows.entries(e[pi[sub]], pj[sub]) / el.area[e[pi[sub]]])
+    g = -(rows.entries(ef[pi[sub]], pj[sub]) / el.area[ef[pi[sub]]])
     # the near field's share of the element's hemisphere (_far_share); with many
     # emitters those are gathered apart (Hmany) and left out of both shares
     cnt = ~is_emitter[pj[sub]] if apart else np.ones(int(sub.sum()), bool)
@@ -536,9 +620,9 @@ def _gather_points(el, vis, rows, lights, B, H, direct, open_frac, p, e, start, 
     else:
         np.add.at(far, pi[sub], g[:, None] * B[pj[sub]])
     if emitter_share is not None:
-        far -= emitter_share[e]
+        far -= emitter_share[ef]
     elif many:                           # every emitter is gathered at the corner: none in the far field
-        ue, inv = np.unique(e, return_inverse=True)
+        ue, inv = np.unique(ef, return_inverse=True)
         for lo in range(0, len(ue), 2048):
             ee = ue[lo:lo + 2048]
             g = rows.entries(np.repeat(ee, len(emit)), np.tile(emit, len(ee))).reshape(len(ee), -1)
@@ -550,9 +634,10 @@ def _gather_points(el, vis, rows, lights, B, H, direct, open_frac, p, e, start, 
     far_emitter = to_emitter & (dist >= FAR_RATIO * el.diameter[pj])
     if kernels.AVAILABLE:
         kind = to_emitter.astype(np.int8) + far_emitter
-        seen, Hmany, pi, pj, f = _compiled(el, vis, rows, p, n, e, pi, pj, kind, start, members, B, many)
+        seen, Hmany, pi, pj, f = _compiled(el, vis, rows, p, n, ef, pi, pj, kind, start, members, B, many)
     else:
-        seen = _far_openness(el, vis, rows, p, n, e, pi, pj)
+        # the probes leave out the donor's own near partners (as corner_kernels.far_probes does)
+        seen = _far_openness(el, vis, rows, p, n, ef, *_pair_lists(el, ef, start, members, 0))
         f = np.empty(len(pi))
         for lo in range(0, len(pi), CHUNK):
             i, j = pi[lo:lo + CHUNK], pj[lo:lo + CHUNK]
@@ -564,7 +649,7 @@ def _gather_points(el, vis, rows, lights, B, H, direct, open_frac, p, e, start, 
                 if mask.any():
                     fc[mask] = _point_factors(el, vis, p[i[mask]], n[i[mask]], j[mask], emitter)
             f[lo:lo + CHUNK] = fc
-    scale = np.where(open_frac[e] > 0, seen / np.maximum(open_frac[e], 1e-12), 0.0)
+    scale = np.where(open_frac[ef] > 0, seen / np.maximum(open_frac[ef], 1e-12), 0.0)
     cnt = ~is_emitter[pj] if apart else np.ones(len(pj), bool)
     near_p = np.bincount(pi[cnt], weights=f[cnt], minlength=len(e))
     scale = scale * _far_share(near_e, near_p, near_p >= SEEN_NEAR * near_e)
@@ -609,6 +694,8 @@ def gather_corners(el, vis, rows, lights, B, H, direct, pairs, open_frac, point_
     # the corners in blocks: each block's pairs, targets and rays are freed
     # before the next (every corner's sums are its own: the same numbers)
     gap = _gap_corners(el, rows, B, H, direct) if GAP_SHARE is not None else None
+    ef = far_donors(el, vis, p, e, index) if FAR_DONORS else e
+    wide = _wide_sources(el, e)
     Hp = np.zeros((len(p), 3))
     links = []
     for lo in range(0, len(p), POINTS_PER_BLOCK):
@@ -616,7 +703,7 @@ def gather_corners(el, vis, rows, lights, B, H, direct, pairs, open_frac, point_
             return None
         sl = slice(lo, lo + POINTS_PER_BLOCK)
         Hp[sl], (li, lj, lf) = _gather_points(el, vis, rows, lights, B, H, direct, open_frac, p[sl], e[sl], start,
-                                              members, point_emitters, emitter_share, gap)
+                                              members, point_emitters, emitter_share, gap, ef[sl], wide)
         if SLOPE_PASSES:         # compact: a big scene's near pairs are millions
             links.append(((li + lo).astype(np.int32), lj.astype(np.int32), lf.astype(np.float32)))
     if on_block is not None:
@@ -629,15 +716,20 @@ def gather_corners(el, vis, rows, lights, B, H, direct, pairs, open_frac, point_
         # only the pairs whose correction can reach SLOPE_TOL of their point's light
         li, lj, lf = (np.concatenate(x) for x in zip(*links))
         g = near_slope.slopes(el, p, e, Bp)
+        buried, _ = buried_values(el, e, ef, Bp, H)
         bound = lf * np.abs(g[lj]).max((1, 2)) * 0.5 * el.diameter[lj]
-        keep = np.flatnonzero(bound > SLOPE_TOL * np.maximum(Hp[li].max(1), 1e-30))
+        keep = np.flatnonzero((bound > SLOPE_TOL * np.maximum(Hp[li].max(1), 1e-30)) | buried[lj])
         li, lj, lf = li[keep], lj[keep], lf[keep]
         dx = near_slope.seen_offsets(el, p, el.normal[e], li, lj, vis.map, vis.threads)
         H0 = Hp
         for k in range(SLOPE_PASSES):
             if k:
                 g = near_slope.slopes(el, p, e, Bp)
-            Hp = np.maximum(H0 + near_slope.correction(B, g, len(p), li, lj, lf, dx), 0.0)
+            # elements buried at their centroid: seen at their open corners' mean, flat
+            buried, Bvis = buried_values(el, e, ef, Bp, H)
+            g[buried] = 0.0
+            Bn = np.where(buried[:, None], Bvis, B)
+            Hp = np.maximum(H0 + near_slope.correction(B, g, len(p), li, lj, lf, dx, Bn), 0.0)
             Bp = el.emission[e] + el.reflectance[e] * Hp
     has = index >= 0
     out_B, out_H = np.zeros(index.shape + (3,)), np.zeros(index.shape + (3,))
