@@ -27,6 +27,7 @@ from ..transport.closure import sinkhorn
 from ..transport.gap import SlitOperator, set_cover_pairs
 from .apart import clustered_apart
 from .gather import GatherView, group_by
+from . import product_kernels as pk
 from .links import refine
 from .tree import build_tree
 
@@ -89,6 +90,26 @@ def sort_element_links(links):
     links.g = links.g[order]
 
 
+def sort_cluster_links(links):
+    """The cluster links sorted by p, stable, in place: the compiled product's
+    transfer then reads and writes each p once a run (product_kernels.py) and
+    the corners' gather groups them by p with offsets alone. Compiled, a
+    counting pass and each array permuted in place (no copy of dvec, 12 bytes a
+    link); else numpy's argsort."""
+    p = links.p
+    if len(p) == 0:
+        return
+    if kernels.AVAILABLE:
+        _, order = group_by(p, int(p.max()) + 1)
+        seen = np.zeros(len(p), bool)
+        for x in (links.p, links.q, links.coef, links.dvec):
+            seen[:] = False
+            pk.permute_rows(x.reshape(len(p), -1), order, seen)
+        return
+    order = np.argsort(p, kind="stable")
+    links.p, links.q, links.coef, links.dvec = (x[order] for x in (links.p, links.q, links.coef, links.dvec))
+
+
 PER_CHANNEL_NODES = 1 << 21   # trees with more nodes (from ~1M elements) take the product a channel at a time:
                               # at 200k (403k nodes) it doubled the iterations (96 s) and the corners'
                               # peak (1,412 MB) stayed above the iterations' (1,122 MB) anyway
@@ -102,6 +123,7 @@ class HierarchyMatrix(Rows):
         self.tree = tree
         self.links = links
         sort_element_links(links)
+        sort_cluster_links(links)
         self.n = n = len(area_open)
         self.rows_computed = 0
         self.c = np.ones(n)
@@ -116,6 +138,10 @@ class HierarchyMatrix(Rows):
             inner = ids[t.child[ids, 0] >= 0]
             if len(inner):
                 self._inner_levels.append(inner)
+        # the compiled pull and push walk the inner nodes in one array each
+        self._inner_down = np.concatenate(self._inner_levels) if self._inner_levels else np.zeros(0, np.int64)
+        self._inner_up = (np.concatenate(self._inner_levels[::-1]) if self._inner_levels
+                          else np.zeros(0, np.int64))
 
     @property
     def nbytes(self):
@@ -137,6 +163,9 @@ class HierarchyMatrix(Rows):
             X = X[:, None]
         c = X.shape[1]
         N = t.n_nodes
+        if pk.AVAILABLE:
+            out = self._compiled_times(X)
+            return out[:, 0] if one else out
         # pull: monopole W = sum A n X and dipole M = sum A X n (x) u about each centre
         W = np.zeros((N, 3, c))
         M = np.zeros((N, 3, 3, c))
@@ -176,6 +205,25 @@ class HierarchyMatrix(Rows):
                 out[:, ch] += np.bincount(L.a, L.g * X[L.b, ch], minlength=self.n)
                 out[:, ch] += np.bincount(L.b, L.g * X[L.a, ch], minlength=self.n)
         return out[:, 0] if one else out
+
+    def _compiled_times(self, X):
+        """_raw_times' pull, transfer, push and element links in the compiled
+        kernels (product_kernels.py): the same sums in another order."""
+        t, L = self.tree, self.links
+        N, c = t.n_nodes, X.shape[1]
+        X = np.ascontiguousarray(X)
+        W = np.zeros((N, 3, c))
+        M = np.zeros((N, 3, 3, c))
+        pk.pull(self._inner_up, t.child, t.centre, self._leaf, self._an, self._offset, X, W, M)
+        H = np.zeros((N, 3, c))
+        Gr = np.zeros((N, 3, 3, c))
+        pk.transfer(L.p, L.q, L.coef, L.dvec, W, M, H, Gr)
+        del W, M
+        out = np.empty((self.n, c))
+        pk.push(self._inner_down, t.child, t.centre, self._leaf, self._an, self._offset, H, Gr, out)
+        if len(L.a):
+            pk.element_links(L.a, L.b, L.g, X, out)
+        return out
 
     def times(self, X):
         X = np.asarray(X, float)
