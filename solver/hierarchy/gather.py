@@ -25,6 +25,7 @@ import numpy as np
 from ..transport.nearfield import NEAR_RATIO, facing
 from ..transport import kernels
 from . import link_kernels as lk
+from . import product_kernels as pk
 from .links import element_pairs
 
 
@@ -65,7 +66,14 @@ def _starts(keys, n):
 def _find(start, b, lo, hi):
     """Positions of the element links (lo, hi) among links sorted by (a, b) with
     a's offsets `start`, and whether each is there: a binary search of hi inside
-    lo's run of b, all queries at once (the runs are a few hundred links)."""
+    lo's run of b, all queries at once (the runs are a few hundred links);
+    compiled, one loop (the numpy rounds took a third of the 50k floor's
+    corners outside the rays)."""
+    if pk.AVAILABLE:
+        lo, hi = np.ascontiguousarray(lo, np.int64), np.ascontiguousarray(hi, np.int64)
+        pos, found = np.empty(len(lo), np.int64), np.empty(len(lo), bool)
+        pk.find_pairs(start, b, lo, hi, pos, found)
+        return pos, found
     left, right = start[lo], start[lo + 1]
     end = right.copy()
     act = np.flatnonzero(left < right)
@@ -134,8 +142,12 @@ class GatherView:
         t, L = H.tree, H.links
         ue = np.asarray(ue, np.int64)
         if self._groups is None:      # once: the gather asks block by block
-            # (the element links are sorted by a: their a-side needs only the offsets)
-            self._groups = ((self._start,) + group_by(L.b, el.n) + group_by(L.p, t.n_nodes) + group_by(L.q, t.n_nodes),
+            # (the element links are sorted by a, and the cluster links by p
+            # (matrix.sort_cluster_links): those sides need only the offsets, an
+            # empty order; 4 bytes a cluster link, 48 MB on the 200k floor)
+            by_p = ((_starts(L.p, t.n_nodes), np.zeros(0, np.int32)) if np.all(L.p[1:] >= L.p[:-1])
+                    else group_by(L.p, t.n_nodes))
+            self._groups = ((self._start,) + group_by(L.b, el.n) + by_p + group_by(L.q, t.n_nodes),
                             area_normals(t, el.area[:, None] * el.normal), t.order[(t.lo + t.hi) // 2])
         (ga, gb, ob, gp, op, gq, oq), an, rep = self._groups
         top = np.full((len(ue), k), -1, np.int64)
@@ -177,7 +189,7 @@ def _far_sources_numpy(ue, leaf_of, parent, La, Lb, Lg, near, ga, gb, ob, Lp, Lq
         live = np.arange(len(e))
         while len(live):
             nd = node[live]
-            for start, order, other in ((gp, op, Lq), (gq, oq, Lp)):
+            for start, order, other in ((gp, op if len(op) else None, Lq), (gq, oq, Lp)):
                 r, l = _expand(start, order, nd)
                 r = live[r]
                 qn = other[l].astype(np.int64)

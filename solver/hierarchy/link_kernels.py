@@ -215,7 +215,8 @@ if AVAILABLE:
     def far_sources(ue, leaf_of, parent, La, Lb, Lg, near, ga, gb, ob, Lp, Lq, Lc, gp, op, gq, oq,
                     cen, nrm, area, an, centre, rep, skip, top, w):
         """gather.GatherView.far_sources per element (gather._far_sources_numpy looped);
-        the element links sorted by La (ga its offsets)."""
+        the element links sorted by La (ga its offsets); op empty: the cluster
+        links sorted by Lp (gp its offsets)."""
         k = top.shape[1]
         kv = np.empty(k)
         ki = np.empty(k, np.int64)
@@ -234,7 +235,7 @@ if AVAILABLE:
             node = leaf_of[e]
             while node >= 0:
                 for t in range(gp[node], gp[node + 1]):
-                    l = op[t]
+                    l = op[t] if len(op) else t          # no order: the links are sorted by p
                     cnt = _cluster_source(kv, ki, cnt, e, np.int64(Lq[l]), np.float64(Lc[l]), cen, nrm, area, an,
                                           centre, rep, skip)
                 for t in range(gq[node], gq[node + 1]):

@@ -5,7 +5,8 @@ path, and both give the same sums up to their order (tests/test_solver_hierarchy
 A product is a pull (each node's monopole W and dipole M from its children), a
 transfer (every cluster link both ways), a push (each node's irradiance vector H
 and gradient Gr down to the leaves, then A_i n_i . H at each element) and the
-element links. In numpy the pull and push were a few array passes a tree level
+element links (and the corners' search of the element links, gather.py
+`_find`). In numpy the pull and push were a few array passes a tree level
 and the element links six bincounts; here each is one loop. The transfer reads
 the links sorted by p (`sort_cluster_links`): the p side of a run of links is
 read and written once, so only the q side jumps about memory (a random order of
@@ -182,5 +183,22 @@ if AVAILABLE:
                     break
                 x[j] = x[k]
                 j = k
+
+    @njit(nogil=True, cache=True)
+    def find_pairs(start, b, lo, hi, pos, found):
+        """gather._find looped: for each query (lo, hi), a binary search of hi in
+        lo's run b[start[lo]:start[lo + 1]] (links sorted by (a, b))."""
+        for i in range(len(lo)):
+            left, right = start[lo[i]], start[lo[i] + 1]
+            end = right
+            h = hi[i]
+            while left < right:
+                mid = (left + right) // 2
+                if b[mid] < h:
+                    left = mid + 1
+                else:
+                    right = mid
+            pos[i] = left
+            found[i] = left < end and b[left] == h
 
     numba.config.CACHE_DIR = _cache_dir_before

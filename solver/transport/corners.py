@@ -610,20 +610,21 @@ def gather_corners(el, vis, rows, lights, B, H, direct, pairs, open_frac, point_
     # before the next (every corner's sums are its own: the same numbers)
     gap = _gap_corners(el, rows, B, H, direct) if GAP_SHARE is not None else None
     Hp = np.zeros((len(p), 3))
-    links = []
+    links, kept = [], 0
     for lo in range(0, len(p), POINTS_PER_BLOCK):
         if on_block is not None and on_block(lo, len(p)):
             return None
         sl = slice(lo, lo + POINTS_PER_BLOCK)
         Hp[sl], (li, lj, lf) = _gather_points(el, vis, rows, lights, B, H, direct, open_frac, p[sl], e[sl], start,
                                               members, point_emitters, emitter_share, gap)
-        if SLOPE_PASSES:         # compact: a big scene's near pairs are millions
-            links.append(((li + lo).astype(np.int32), lj.astype(np.int32), lf.astype(np.float32)))
+        if SLOPE_PASSES and kept <= SLOPE_MAX_PAIRS:    # compact: a big scene's near pairs are millions
+            kept += len(li)      # over the cap the slopes are not used: let go now, not after the last block
+            links = [] if kept > SLOPE_MAX_PAIRS else links + [((li + lo).astype(np.int32), lj.astype(np.int32),
+                                                                 lf.astype(np.float32))]
     if on_block is not None:
         on_block(len(p), len(p))
     Bp = el.emission[e] + el.reflectance[e] * Hp
-    if SLOPE_PASSES and links and sum(len(x[0]) for x in links) > SLOPE_MAX_PAIRS:
-        links = []               # a big scene: its cells are small against their light's slope, keep them flat
+    # (over SLOPE_MAX_PAIRS `links` is empty: a big scene's cells are small against their light's slope, kept flat)
     if SLOPE_PASSES and links:
         # the near cells linear, from the corners' own values (near_slope.py);
         # only the pairs whose correction can reach SLOPE_TOL of their point's light

@@ -1,0 +1,100 @@
+"""The corners' gather on the hierarchy (hierarchy/gather.py, transport/corners.py),
+session 7: the search of the element links compiled, the cluster links' p side
+grouped by offsets alone (they are sorted by p), and the near pairs kept for the
+slopes let go as soon as they pass SLOPE_MAX_PAIRS. The same numbers, less memory."""
+import tracemalloc
+
+import numpy as np
+import pytest
+
+from interleaved_radiosity.solver.hierarchy import gather, matrix as hm, product_kernels as pk
+from interleaved_radiosity.solver.hierarchy.links import Links
+from interleaved_radiosity.solver.options import SolveOptions
+from interleaved_radiosity.solver.scenes import cornell_box, to_arrays
+from interleaved_radiosity.solver.solve import Solver
+from interleaved_radiosity.solver.transport import corners, kernels
+
+pytestmark = pytest.mark.skipif(not kernels.AVAILABLE, reason="numba is not installed: nothing compiled to compare")
+
+
+@pytest.fixture(scope="module")
+def box():
+    s = Solver(to_arrays(cornell_box(cell_size=0.1)), SolveOptions(storage="hierarchy", corner_gather=True,
+                                                                   tolerance=1e-6))
+    s.advance()
+    return s
+
+
+def test_the_compiled_search_is_the_numpy_search(monkeypatch):
+    rng = np.random.default_rng(3)
+    n, k = 700, 30_000
+    a, b = rng.integers(0, n, k), rng.integers(0, n, k)
+    a, b = np.minimum(a, b).astype(np.int32), np.maximum(a, b).astype(np.int32)
+    L = Links(np.zeros(0, np.int32), np.zeros(0, np.int32), np.zeros(0, np.float32), np.zeros((0, 3), np.float32),
+              a, b, rng.random(k).astype(np.float32))
+    hm.sort_element_links(L)
+    start = gather._starts(L.a, n)
+    have = rng.integers(0, k, 4000)
+    lo = np.concatenate([L.a[have], rng.integers(0, n, 4000)]).astype(np.int64)
+    hi = np.concatenate([L.b[have], rng.integers(0, n, 4000)]).astype(np.int64)
+    lo, hi = np.minimum(lo, hi), np.maximum(lo, hi)
+    pos, found = gather._find(start, L.b, lo, hi)
+    monkeypatch.setattr(pk, "AVAILABLE", False)
+    pos2, found2 = gather._find(start, L.b, lo, hi)
+    assert found[:4000].all() and not found.all()
+    assert np.array_equal(found, found2) and np.array_equal(pos[found], pos2[found])
+    assert np.array_equal(L.a[pos[found]], lo[found]) and np.array_equal(L.b[pos[found]], hi[found])
+
+
+@pytest.mark.parametrize("compiled", [True, False])
+def test_far_sources_group_the_sorted_cluster_links_by_offsets_alone(box, monkeypatch, compiled):
+    """Sorted by p (matrix.sort_cluster_links), the p side needs no order array (4
+    bytes a cluster link); shuffled, a view groups them by argsort: the same sources."""
+    if not compiled:
+        monkeypatch.setattr(gather.lk, "AVAILABLE", False)
+        monkeypatch.setattr(kernels, "AVAILABLE", False)
+    H, el = box.rows, box.elements
+    ue = np.arange(0, el.n, 2)
+    skip = el.emission.max(1) > 0
+    view = gather.GatherView(H, el, box.ff)
+    top, w = view.far_sources(ue, 16, skip)
+    (_, _, _, gp, op, _, _), _, _ = view._groups
+    assert len(op) == 0 and gp[-1] == len(H.links.p)
+    L = H.links
+    keep = (L.p, L.q, L.coef, L.dvec)
+    perm = np.random.default_rng(6).permutation(len(L.p))
+    try:
+        L.p, L.q, L.coef, L.dvec = (x[perm] for x in keep)
+        other = gather.GatherView(H, el, box.ff)
+        t2, w2 = other.far_sources(ue, 16, skip)
+        assert len(other._groups[0][4]) == len(L.p)
+    finally:
+        L.p, L.q, L.coef, L.dvec = keep
+    assert (w > 0).sum() > 10 * len(ue)
+    assert np.array_equal(top, t2) and np.allclose(w, w2, rtol=1e-12, atol=0)
+
+
+def test_the_slope_pairs_over_the_cap_are_not_held_through_the_blocks(box, monkeypatch):
+    """With the cap at 0 every block's near pairs are let go at once: the traced
+    memory at each block's start does not grow with the blocks done (it grew by
+    12 bytes a pair when they were dropped only after the last block), and the
+    corners are those without slopes."""
+    s = box
+    monkeypatch.setattr(corners, "POINTS_PER_BLOCK", 128)
+    monkeypatch.setattr(corners, "SLOPE_MAX_PAIRS", 0)
+    view = s.rows.gather_view(s.elements, s.ff)
+    args = (s.elements, s.visibility, view, s.lights, s.state.B, s.incident(), s.irradiance, view.near_pairs,
+            s.ff.open_frac)
+    at = []
+    tracemalloc.start()
+    try:
+        got = corners.gather_corners(*args, on_block=lambda done, total: at.append(tracemalloc.get_traced_memory()[0]))
+    finally:
+        tracemalloc.stop()
+    blocks = len(at) - 1
+    assert blocks >= 8
+    pairs = len(corners._neighbours(s.elements.n, view.near_pairs)[1])     # both directions: a lower bound
+    assert at[-1] - at[1] < 0.1 * 12 * pairs * (blocks - 1) / blocks, (at[1], at[-1], pairs)
+    monkeypatch.setattr(corners, "SLOPE_PASSES", 0)
+    flat = corners.gather_corners(*args)
+    assert np.array_equal(got[0], flat[0])
