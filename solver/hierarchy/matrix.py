@@ -110,9 +110,10 @@ def sort_cluster_links(links):
     links.p, links.q, links.coef, links.dvec = (x[order] for x in (links.p, links.q, links.coef, links.dvec))
 
 
-PER_CHANNEL_NODES = 1 << 21   # trees with more nodes (from ~1M elements) take the product a channel at a time:
-                              # at 200k (403k nodes) it doubled the iterations (96 s) and the corners'
-                              # peak (1,412 MB) stayed above the iterations' (1,122 MB) anyway
+PER_CHANNEL_NODES = 1 << 18   # trees with more nodes (the 200k floor's 403k) take the product a channel at a time:
+                              # its pull and push arrays (W, M, H, Gr: 192 bytes a node a channel) are then 77 MB
+                              # there, not 232; compiled, a channel at a time costs 1.43x the CPU of all three at
+                              # once (50k floor, benchmarks/README.md, session 7)
 
 
 class HierarchyMatrix(Rows):
@@ -152,11 +153,8 @@ class HierarchyMatrix(Rows):
         t, L = self.tree, self.links
         X = np.asarray(X, float)
         if X.ndim == 2 and X.shape[1] > 1 and t.n_nodes > PER_CHANNEL_NODES:
-            # a channel at a time: the pull, transfer and push arrays (W, M, H, Gr:
-            # 200 bytes a node a channel) for one channel, not three; the same
-            # sums per channel. Only on the biggest trees: on the 50k floor the
-            # product took 1.46 s so against about half that at once
-            # (benchmarks/README.md, "The merged main on a quiet machine")
+            # a channel at a time: the pull, transfer and push arrays for one
+            # channel, not three (PER_CHANNEL_NODES); the same sums per channel
             return np.stack([self._raw_times(X[:, j]) for j in range(X.shape[1])], 1)
         one = X.ndim == 1
         if one:
