@@ -98,3 +98,42 @@ def test_the_slope_pairs_over_the_cap_are_not_held_through_the_blocks(box, monke
     monkeypatch.setattr(corners, "SLOPE_PASSES", 0)
     flat = corners.gather_corners(*args)
     assert np.array_equal(got[0], flat[0])
+
+
+def test_the_emitter_kernels_are_the_numpy_sums():
+    """corner_kernels.emitter_kernels (emitters gathered into contiguous arrays)
+    against the numpy of corners._many_emitters' far sum, with corners near some
+    emitters, behind others; and emitter_near_pairs fills exactly the slots its
+    count sized."""
+    from interleaved_radiosity.solver.transport import corner_kernels as ck
+    rng = np.random.default_rng(9)
+    n, P = 400, 3000
+    cen = rng.random((n, 3)) * 4
+    nrm = rng.normal(size=(n, 3))
+    nrm /= np.linalg.norm(nrm, axis=1)[:, None]
+    area, diam = rng.random(n) * 0.01 + 1e-3, rng.random(n) * 0.1 + 0.01
+    B = rng.random((n, 3))
+    emit = np.sort(rng.choice(n, 150, replace=False))
+    p = np.concatenate([rng.random((P - 100, 3)) * 4, cen[emit[:100]] + 0.01])     # 100 corners by an emitter
+    pn = rng.normal(size=(P, 3))
+    pn /= np.linalg.norm(pn, axis=1)[:, None]
+    pick = np.arange(0, 150, 5)
+    kB, ks, cnt = np.zeros((P, 3)), np.zeros((P, len(pick))), np.zeros(P, np.int64)
+    ck.emitter_kernels(p, pn, emit, pick, cen, nrm, area, diam, B, corners.KERNEL_RATIO, kB, ks, cnt)
+    r = cen[emit][None] - p[:, None]
+    d2 = np.einsum("cmk,cmk->cm", r, r)
+    cp = np.einsum("cmk,ck->cm", r, pn)
+    cj = -np.einsum("cmk,mk->cm", r, nrm[emit])
+    k = np.where((cp > 0) & (cj > 0), area[emit] * cp * cj / (np.pi * d2 * d2), 0.0)
+    near = d2 < (corners.KERNEL_RATIO * diam[emit]) ** 2
+    k[near] = 0.0
+    assert near.any(1).sum() >= 100 and (k > 0).mean() > 0.1
+    # einsum sums the cosines in another order: a few near-grazing kernels differ in their last bits
+    np.testing.assert_allclose(kB, k @ B[emit], rtol=1e-11, atol=1e-14 * kB.max())
+    np.testing.assert_allclose(ks, k[:, pick], rtol=1e-11, atol=1e-14 * ks.max())
+    assert np.array_equal(cnt, near.sum(1))
+    off = np.concatenate([[0], np.cumsum(cnt)])
+    ni, nj = np.full(off[-1], -1), np.full(off[-1], -1)
+    ck.emitter_near_pairs(p, emit, cen, diam, corners.KERNEL_RATIO, off, ni, nj)
+    a, b = np.nonzero(near)
+    assert np.array_equal(ni, a) and np.array_equal(nj, emit[b])

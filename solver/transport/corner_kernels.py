@@ -339,35 +339,57 @@ if AVAILABLE:
     def emitter_kernels(p, n, emit, pick, centroid, normal, area, diameter, B, ratio, kB, ks, near):
         """`corners._many_emitters` per corner: kB[i] = sum over the emitters beyond
         `ratio` of their diameters of the point kernel times B; ks[i, s] the
-        kernel of emitter pick[s] (0 within ratio); near[i] how many are within."""
-        kall = np.empty(len(emit))
+        kernel of emitter pick[s] (0 within ratio); near[i] how many are within.
+        Every corner against every emitter, so the emitters' fields are
+        gathered into contiguous arrays first (1.7x on the 50k floor's 648
+        emitters; area / pi once an emitter: the kernels' rounding changes,
+        1e-16). Not fastmath: the near test must stay emitter_near_pairs' own
+        arithmetic, whose count it sizes."""
+        M = len(emit)
+        ex, ey, ez = np.empty(M), np.empty(M), np.empty(M)
+        fx, fy, fz = np.empty(M), np.empty(M), np.empty(M)
+        ea, lim2 = np.empty(M), np.empty(M)
+        eb = np.zeros((3, M))          # B is (n,3)
+        for m in range(M):
+            j = emit[m]
+            ex[m], ey[m], ez[m] = centroid[j, 0], centroid[j, 1], centroid[j, 2]
+            fx[m], fy[m], fz[m] = normal[j, 0], normal[j, 1], normal[j, 2]
+            ea[m] = area[j] / np.pi
+            lim = ratio * diameter[j]
+            lim2[m] = lim * lim
+            for c in range(3):
+                eb[c, m] = B[j, c]
+        kall = np.empty(M)
         for i in range(len(p)):
-            for c in range(kB.shape[1]):
-                kB[i, c] = 0.0
+            px, py, pz = p[i, 0], p[i, 1], p[i, 2]
+            nx, ny, nz = n[i, 0], n[i, 1], n[i, 2]
             cnt = 0
-            for m in range(len(emit)):
-                j = emit[m]
-                rx, ry, rz = centroid[j, 0] - p[i, 0], centroid[j, 1] - p[i, 1], centroid[j, 2] - p[i, 2]
+            s0, s1, s2 = 0.0, 0.0, 0.0
+            for m in range(M):
+                rx, ry, rz = ex[m] - px, ey[m] - py, ez[m] - pz
                 d2 = rx * rx + ry * ry + rz * rz
-                cp = rx * n[i, 0] + ry * n[i, 1] + rz * n[i, 2]
-                cj = -(rx * normal[j, 0] + ry * normal[j, 1] + rz * normal[j, 2])
-                kk = area[j] * cp * cj / (np.pi * d2 * d2) if (cp > 0 and cj > 0) else 0.0
-                lim = ratio * diameter[j]
-                if d2 < lim * lim:
-                    kk = 0.0
-                    cnt += 1
-                for c in range(kB.shape[1]):
-                    kB[i, c] += kk * B[j, c]
+                cp = rx * nx + ry * ny + rz * nz
+                cj = -(rx * fx[m] + ry * fy[m] + rz * fz[m])
+                far = d2 >= lim2[m]
+                kk = ea[m] * cp * cj / (d2 * d2) if (cp > 0.0 and cj > 0.0 and far) else 0.0
+                cnt += 0 if far else 1
+                s0 += kk * eb[0, m]
+                s1 += kk * eb[1, m]
+                s2 += kk * eb[2, m]
                 kall[m] = kk
+            kB[i, 0], kB[i, 1], kB[i, 2] = s0, s1, s2
             for s in range(len(pick)):
                 ks[i, s] = kall[pick[s]]
             near[i] = cnt
 
     @njit(nogil=True, cache=True)
     def emitter_near_pairs(p, emit, centroid, diameter, ratio, off, pi, pj):
-        """The (corner, emitter) pairs within `ratio` diameters, at off[i]... (emitter_kernels' near)."""
+        """The (corner, emitter) pairs within `ratio` diameters, at off[i]... (emitter_kernels' near:
+        the same arithmetic, so the same count; corners with none are not scanned again)."""
         for i in range(len(p)):
             k = off[i]
+            if off[i + 1] == k:
+                continue
             for m in range(len(emit)):
                 j = emit[m]
                 rx, ry, rz = centroid[j, 0] - p[i, 0], centroid[j, 1] - p[i, 1], centroid[j, 2] - p[i, 2]
