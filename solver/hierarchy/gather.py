@@ -67,8 +67,8 @@ def _find(start, b, lo, hi):
     """Positions of the element links (lo, hi) among links sorted by (a, b) with
     a's offsets `start`, and whether each is there: a binary search of hi inside
     lo's run of b, all queries at once (the runs are a few hundred links);
-    compiled, one loop (the numpy rounds took a third of the 50k floor's
-    corners outside the rays)."""
+    compiled, one loop (the numpy rounds were the largest main-thread part of
+    the 50k floor's corners, benchmarks/README.md, session 7)."""
     if pk.AVAILABLE:
         lo, hi = np.ascontiguousarray(lo, np.int64), np.ascontiguousarray(hi, np.int64)
         pos, found = np.empty(len(lo), np.int64), np.empty(len(lo), bool)
