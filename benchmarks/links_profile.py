@@ -28,6 +28,7 @@ import time
 from interleaved_radiosity.solver.geometry import visibility as GV
 from interleaved_radiosity.solver.hierarchy import blockers as HB
 from interleaved_radiosity.solver.hierarchy import link_kernels as LK
+from interleaved_radiosity.solver.hierarchy import link_rays as LR
 from interleaved_radiosity.solver.hierarchy import links as HL
 from interleaved_radiosity.solver.hierarchy import matrix as HM
 from interleaved_radiosity.solver.options import SolveOptions
@@ -77,7 +78,7 @@ def main(argv=None):
     FF.FormFactors._finish_live = _wrap("element pairs: mid tier, emitter rays", FF.FormFactors._finish_live)
     FF.FormFactors._near_pairs = _wrap("element pairs: facing test", FF.FormFactors._near_pairs)
     FF.FormFactors._near = _wrap("element pairs: near field (its rays too)", FF.FormFactors._near)
-    HL._Sampler.__call__ = _wrap("sampler's own numpy", HL._Sampler.__call__)
+    LR.Sampler.__call__ = _wrap("sampler's own numpy", LR.Sampler.__call__)
     waits = collections.defaultdict(float)
     pool_map = GV.Visibility.map
 

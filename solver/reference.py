@@ -44,6 +44,22 @@ def exact_need_mb(n: int) -> float:
     return 3 * 8 * n * n / 2**20
 
 
+def check_exact_size(n: int, options: SolveOptions) -> None:
+    """Refuse an exact solve of `n` elements over the memory budget: the exact
+    method, or a reference that must be exact (reference_kind "exact"). A
+    reference of kind "auto" falls back to the tight hierarchy instead."""
+    need_mb = exact_need_mb(n)
+    must = options.method == "exact" or (options.reference and options.reference_kind == "exact")
+    if must and need_mb > options.memory_budget_mb:
+        what = "the exact solve" if options.method == "exact" else "the exact reference"
+        fix = ("another Method with Reference off" if options.method == "exact"
+               else "reference_kind 'auto' (the tight hierarchy)")
+        raise SceneError(f"{what} of {n} elements needs about {need_mb:,.3g} MB "
+                         f"(three dense {n} x {n} float64 matrices), over the memory budget "
+                         f"of {options.memory_budget_mb:,.3g} MB: use a larger Max Element "
+                         f"Size, a larger budget, or {fix}")
+
+
 def choose_kind(options: SolveOptions, n: int, storage: str) -> str:
     """"exact" or "hierarchy" for a bake of `n` elements whose rows were `storage`."""
     if options.reference_kind != "auto":

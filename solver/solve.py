@@ -79,7 +79,7 @@ class Solver:
         self._direct_light(scene)
         self._drop_blind_backs()
         if opts.reference or opts.method == "exact":
-            self._check_exact_size()
+            reference.check_exact_size(self.elements.n, opts)
         self._preview(bounce=self.storage == "hierarchy")
         self._scene = scene
         if not defer:
@@ -356,22 +356,6 @@ class Solver:
         return np.where(over, 1.0 / np.maximum(s, 1.0), 1.0)
 
     # --------------------------------------------------------------- exact
-    def _check_exact_size(self):
-        """Refuse an exact solve over the memory budget: the exact method, or a
-        reference that must be exact (reference_kind "exact"). A reference of
-        kind "auto" falls back to the tight hierarchy instead (reference.py)."""
-        n, opts = self.elements.n, self.options
-        need_mb = reference.exact_need_mb(n)
-        must = opts.method == "exact" or (opts.reference and opts.reference_kind == "exact")
-        if must and need_mb > opts.memory_budget_mb:
-            what = "the exact solve" if opts.method == "exact" else "the exact reference"
-            fix = ("another Method with Reference off" if opts.method == "exact"
-                   else "reference_kind 'auto' (the tight hierarchy)")
-            raise SceneError(f"{what} of {n} elements needs about {need_mb:,.3g} MB "
-                             f"(three dense {n} x {n} float64 matrices), over the memory budget "
-                             f"of {opts.memory_budget_mb:,.3g} MB: use a larger Max Element "
-                             f"Size, a larger budget, or {fix}")
-
     def _exact(self, G):
         F = G / self.elements.area[:, None]
         return methods.exact(F, self.elements.reflectance, self.initial)

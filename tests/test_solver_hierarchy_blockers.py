@@ -1,14 +1,14 @@
 """The links' ray savings that keep the links: shafts proved closed without
 rays (solver/hierarchy/blockers.py; every pair it proves closed has all its
 rays blocked, the compiled and numpy paths prove the same pairs) and shaft
-tests whose rays stop at the first free one (links._Sampler's rounds). The
+tests whose rays stop at the first free one (link_rays.Sampler's rounds). The
 refinement makes the same links bit for bit with and without them."""
 import numpy as np
 import pytest
 
 from interleaved_radiosity.benchmarks.floor_scene import furnished_floor
 from interleaved_radiosity.solver.hierarchy import blockers as bl
-from interleaved_radiosity.solver.hierarchy import links
+from interleaved_radiosity.solver.hierarchy import link_rays, links
 from interleaved_radiosity.solver.hierarchy.apart import clustered_apart
 from interleaved_radiosity.solver.hierarchy.matrix import exitance_estimate
 from interleaved_radiosity.solver.hierarchy.tree import build_tree
@@ -36,7 +36,7 @@ def _blockers(s, tree, points=True):
     """The proof as refine() builds it: boxes of the rays' end points (or, with
     points=False, of the members grown by MARGIN)."""
     ff = s.ff
-    return bl.Blockers(tree, s.elements, links.ray_points(ff, links.ray_ends(ff)[tree.order]) if points else None)
+    return bl.Blockers(tree, s.elements, link_rays.ray_points(ff, link_rays.ray_ends(ff)[tree.order]) if points else None)
 
 
 def test_walls_are_found_and_whole(floor):
@@ -55,7 +55,7 @@ def test_every_pair_proved_closed_has_all_its_rays_blocked(floor, points):
     b = _blockers(s, tree, points)
     closed = b.closed(P, Q)
     assert closed.sum() > 500, "the sample proves too little to test"
-    sampler = links._Sampler(tree, s.ff, s.ff.vis, seed=5)
+    sampler = link_rays.Sampler(tree, s.ff, s.ff.vis, seed=5)
     free, k, traced = sampler(P[closed], Q[closed], 64)
     assert traced == 64 * closed.sum()
     assert np.all(free == 0)
@@ -70,7 +70,7 @@ def test_a_door_keeps_its_shafts_open(floor):
     (the coverage grid leaves the doorway's cells open)."""
     s, tree, P, Q = floor
     b = _blockers(s, tree)
-    sampler = links._Sampler(tree, s.ff, s.ff.vis, seed=9)
+    sampler = link_rays.Sampler(tree, s.ff, s.ff.vis, seed=9)
     free, _, _ = sampler(P, Q, 16)
     assert not (b.closed(P, Q) & (free > 0)).any()
 
@@ -101,7 +101,7 @@ def test_shafts_along_the_floor_through_a_wall_are_proved(floor):
     new, old = _blockers(s, tree).closed(a, b), _blockers(s, tree, points=False).closed(a, b)
     assert not old.any()                            # member boxes: none along the floor
     assert new.sum() > 200
-    sampler = links._Sampler(tree, s.ff, s.ff.vis, seed=6)
+    sampler = link_rays.Sampler(tree, s.ff, s.ff.vis, seed=6)
     free, _, _ = sampler(a[new], b[new], 64)
     assert np.all(free == 0)
 
@@ -151,8 +151,8 @@ def test_a_hole_hidden_by_a_duplicate_is_not_covered():
 @pytest.mark.parametrize("n", [4, 8, 40])
 def test_rounds_that_stop_at_a_free_ray_tell_the_same_shafts_open(floor, n):
     s, tree, P, Q = floor
-    whole = links._Sampler(tree, s.ff, s.ff.vis, seed=2)
-    early = links._Sampler(tree, s.ff, s.ff.vis, seed=2)
+    whole = link_rays.Sampler(tree, s.ff, s.ff.vis, seed=2)
+    early = link_rays.Sampler(tree, s.ff, s.ff.vis, seed=2)
     f1, k1, c1 = whole(P[:20_000], Q[:20_000], n)
     f2, k2, c2 = early(P[:20_000], Q[:20_000], n, any_free=True)
     assert np.array_equal(f1 > 0, f2 > 0) and np.array_equal(k1, k2)
@@ -169,10 +169,10 @@ def test_a_range_of_a_link_s_rays_is_those_rays_of_the_whole_draw(floor, jit, j0
     first entry in one pass over the keys, without sorting them."""
     s, tree, P, Q = floor
     if not jit:
-        monkeypatch.setattr(links, "AVAILABLE", False)
+        monkeypatch.setattr(link_rays, "AVAILABLE", False)
     elif not kernels.AVAILABLE:
         pytest.skip("numba is not installed")
-    sampler = links._Sampler(tree, s.ff, s.ff.vis, seed=0)
+    sampler = link_rays.Sampler(tree, s.ff, s.ff.vis, seed=0)
     ip, iq, n = P[:3000], Q[:3000], 16
     rows = np.arange(7, 3007)
     o, d = sampler.rays(ip, iq, n, 12345, rows=rows)

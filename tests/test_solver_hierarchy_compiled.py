@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from interleaved_radiosity.solver.hierarchy import link_kernels as lk
-from interleaved_radiosity.solver.hierarchy import links
+from interleaved_radiosity.solver.hierarchy import link_rays, links
 from interleaved_radiosity.solver.hierarchy.apart import clustered_apart
 from interleaved_radiosity.solver.hierarchy.matrix import exitance_estimate
 from interleaved_radiosity.solver.hierarchy.tree import build_tree
@@ -59,8 +59,8 @@ def test_the_compiled_rays_are_the_numpy_rays_bit_for_bit(box, n):
     leaf, planar, eps = _args(s, tree)
     code, _, _ = links._classify_numpy(tree, P, Q, leaf, planar, eps, 0.5, 5e-4)
     ip, iq = P[code == lk.ACCEPT][:3000], Q[code == lk.ACCEPT][:3000]
-    sampler = links._Sampler(tree, s.ff, s.ff.vis, seed=3)
-    o1, d1 = links._rays_numpy(tree, sampler.cum, sampler.ends, ip, iq, n, 2**63 + 12345)
+    sampler = link_rays.Sampler(tree, s.ff, s.ff.vis, seed=3)
+    o1, d1 = link_rays._rays_numpy(tree, sampler.cum, sampler.ends, ip, iq, n, 2**63 + 12345)
     o2, d2 = sampler.rays(ip, iq, n, 2**63 + 12345)
     assert o1.dtype == o2.dtype == np.float32
     assert np.array_equal(o1, o2) and np.array_equal(d1, d2)
@@ -74,7 +74,7 @@ def test_rays_end_on_members_of_their_links_ends(box):
     leaf, planar, eps = _args(s, tree)
     code, _, _ = links._classify_numpy(tree, P, Q, leaf, planar, eps, 0.5, 5e-4)
     ip, iq = P[code == lk.ACCEPT][:2000], Q[code == lk.ACCEPT][:2000]
-    sampler = links._Sampler(tree, s.ff, s.ff.vis, seed=0)
+    sampler = link_rays.Sampler(tree, s.ff, s.ff.vis, seed=0)
     n = 8
     o, d = sampler.rays(ip, iq, n, 0)
     t = o.astype(np.float64) + d
@@ -82,7 +82,7 @@ def test_rays_end_on_members_of_their_links_ends(box):
         link = k // n
         for node, x, tol in ((ip[link], o[k].astype(np.float64), 0.0), (iq[link], t[k], 1e-6)):
             members = tree.order[tree.lo[node]:tree.hi[node]]
-            gap = np.abs(links.ray_ends(s.ff)[members].reshape(-1, 3) - x).max(1).min()
+            gap = np.abs(link_rays.ray_ends(s.ff)[members].reshape(-1, 3) - x).max(1).min()
             assert gap <= tol * s.elements.diagonal
 
 
@@ -91,7 +91,8 @@ def test_the_bake_is_the_same_with_and_without_the_kernels(monkeypatch):
     opts = SolveOptions(storage="hierarchy", corner_gather=False, tolerance=1e-6)
     with_jit = Solver(sc, opts)
     with_jit.advance()
-    monkeypatch.setattr(links, "AVAILABLE", False)
+    monkeypatch.setattr(links, "AVAILABLE", False)            # the classification
+    monkeypatch.setattr(link_rays, "AVAILABLE", False)        # the links' rays
     without = Solver(sc, opts)
     without.advance()
     La, Lb = with_jit.rows.links, without.rows.links

@@ -27,7 +27,7 @@ need not be cast:
   grown by the margin, is what must be covered.
 
 The boxes are where the rays can start and end: the bounds of the
-members' ray end points (links.ray_ends: each element's ray origin and its
+members' ray end points (link_rays.ray_ends: each element's ray origin and its
 sigma points, eps off the surface), grown by SLACK (relative to the scene's
 diagonal; float32 rounding of the points and of Embree's segment is 1e-7 of
 it), and the crossings are grown by the same. Without the points, the

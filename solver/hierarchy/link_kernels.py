@@ -156,7 +156,7 @@ if AVAILABLE:
 
     @njit(nogil=True, cache=True, inline="always")
     def _member(k, s, lo, hi, even, cum):
-        """links._members for one node k and area fraction s."""
+        """link_rays._members for one node k and area fraction s."""
         a, b = lo[k], hi[k]
         if even[k]:
             pos = a + np.int64(s * (b - a))
@@ -178,7 +178,7 @@ if AVAILABLE:
 
     @njit(nogil=True, cache=True)
     def link_rays(ip, iq, rows, n, j0, j1, lo, hi, even, cum, ends, base, o, d):
-        """links._rays_numpy: segments j0 <= j < j1 of the n per link (ip, iq),
+        """link_rays._rays_numpy: segments j0 <= j < j1 of the n per link (ip, iq),
         float32 origins o and vectors d ((m (j1 - j0), 3)), from the counters
         base + 3 (rows[i] n + j) + c (the permutation pairing the strata needs
         all n keys, the members only the rays made); `ends` in the tree's order."""
