@@ -96,3 +96,23 @@ def test_rows_permuted_in_place_are_the_fancy_indexed_copy(cols):
     want = x[order]
     pk.permute_rows(x, order, np.zeros(5000, bool))
     assert np.array_equal(x, want)
+
+
+def test_the_transfer_on_two_threads_is_the_one_thread_transfer(box, monkeypatch):
+    """The cluster links cut between the ray threads, each into arrays of its
+    own, summed: the one-thread product within rounding, and the same from one
+    call to the next (the cut depends on the thread count only)."""
+    H = box.rows
+    assert H.pool is not None and H.pool.threads == 2
+    X = np.random.default_rng(4).random((H.n, 3))
+    one = H.times(X)                                        # the box has fewer links than TRANSFER_SPLIT
+    calls = []
+    real = H.pool.map
+    monkeypatch.setattr(H.pool, "map", lambda fn, items: calls.append(list(items)) or real(fn, items))
+    monkeypatch.setattr(hm, "TRANSFER_SPLIT", 0)
+    two = H.times(X)
+    assert calls == [[0, 1]]
+    np.testing.assert_allclose(two, one, rtol=1e-12, atol=1e-15 * np.abs(one).max())
+    assert np.array_equal(H.times(X), two)
+    monkeypatch.setattr(H, "pool", None)
+    np.testing.assert_array_equal(H.times(X), one)

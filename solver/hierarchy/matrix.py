@@ -110,6 +110,7 @@ def sort_cluster_links(links):
     links.p, links.q, links.coef, links.dvec = (x[order] for x in (links.p, links.q, links.coef, links.dvec))
 
 
+TRANSFER_SPLIT = 1 << 16      # cluster links from which the compiled transfer runs on the pool's threads
 PER_CHANNEL_NODES = 1 << 18   # trees with more nodes (the 200k floor's 403k) take the product a channel at a time:
                               # its pull and push arrays (W, M, H, Gr: 192 bytes a node a channel) are then 77 MB
                               # there, not 232; compiled, a channel at a time costs 1.43x the CPU of all three at
@@ -120,9 +121,12 @@ class HierarchyMatrix(Rows):
     whole = True              # times() and sweeps() work
     entry_access = False      # no cheap single entries: the corners' gather needs a matrix
 
-    def __init__(self, tree, links, area_open, normal, centroid):
+    def __init__(self, tree, links, area_open, normal, centroid, pool=None):
+        """`pool`: the ray threads (geometry.visibility.Visibility, its `map` and
+        `threads`), which the compiled transfer shares out between (None: one thread)."""
         self.tree = tree
         self.links = links
+        self.pool = pool
         sort_element_links(links)
         sort_cluster_links(links)
         self.n = n = len(area_open)
@@ -213,15 +217,39 @@ class HierarchyMatrix(Rows):
         W = np.zeros((N, 3, c))
         M = np.zeros((N, 3, 3, c))
         pk.pull(self._inner_up, t.child, t.centre, self._leaf, self._an, self._offset, X, W, M)
-        H = np.zeros((N, 3, c))
-        Gr = np.zeros((N, 3, 3, c))
-        pk.transfer(L.p, L.q, L.coef, L.dvec, W, M, H, Gr)
+        H, Gr = self._transfer(W, M, N, c)
         del W, M
         out = np.empty((self.n, c))
         pk.push(self._inner_down, t.child, t.centre, self._leaf, self._an, self._offset, H, Gr, out)
         if len(L.a):
             pk.element_links(L.a, L.b, L.g, X, out)
         return out
+
+    def _transfer(self, W, M, N, c):
+        """H, Gr of every cluster link (pk.transfer). On the pool's threads each
+        takes a contiguous range of the links into arrays of its own (the q side
+        lands anywhere), summed at the end: the same terms, summed in another
+        order (within rounding of one thread's). Each thread past the first holds
+        96 bytes a node a channel more while it runs."""
+        L = self.links
+        threads = 1 if self.pool is None else self.pool.threads
+        if threads == 1 or len(L.p) < TRANSFER_SPLIT:
+            H, Gr = np.zeros((N, 3, c)), np.zeros((N, 3, 3, c))
+            pk.transfer(L.p, L.q, L.coef, L.dvec, W, M, H, Gr)
+            return H, Gr
+        b = np.linspace(0, len(L.p), threads + 1).astype(np.int64)
+
+        def run(k):
+            H, Gr = np.zeros((N, 3, c)), np.zeros((N, 3, 3, c))
+            lo, hi = b[k], b[k + 1]
+            pk.transfer(L.p[lo:hi], L.q[lo:hi], L.coef[lo:hi], L.dvec[lo:hi], W, M, H, Gr)
+            return H, Gr
+        parts = self.pool.map(run, range(threads))
+        H, Gr = parts[0]
+        for h, g in parts[1:]:
+            H += h
+            Gr += g
+        return H, Gr
 
     def times(self, X):
         X = np.asarray(X, float)
@@ -294,4 +322,4 @@ def build(el, ff, initial, theta=0.5, tol=5e-4, rays=4, max_bytes=None, progress
     links = refine(tree, ff, theta=theta, tol=tol, rays=rays, max_bytes=max_bytes, progress=progress)
     if links is None:
         return None
-    return HierarchyMatrix(tree, links, ff._area_open, el.normal, el.centroid)
+    return HierarchyMatrix(tree, links, ff._area_open, el.normal, el.centroid, pool=ff.vis)
