@@ -43,6 +43,21 @@ def grid_quads(o, u, v, n, m):
             for i in range(n) for j in range(m)]
 
 
+def block_quads(lo, hi, h, bottom=False):
+    """A square block [lo, hi]^2 x [0, h] standing on the plane z = 0: its top and
+    four sides facing out, and with `bottom` its face on the plane, facing down."""
+    quads = [
+        [(lo, lo, h), (hi, lo, h), (hi, hi, h), (lo, hi, h)],            # top
+        [(lo, lo, 0), (hi, lo, 0), (hi, lo, h), (lo, lo, h)],            # -y side
+        [(hi, lo, 0), (hi, hi, 0), (hi, hi, h), (hi, lo, h)],            # +x side
+        [(hi, hi, 0), (lo, hi, 0), (lo, hi, h), (hi, hi, h)],            # +y side
+        [(lo, hi, 0), (lo, lo, 0), (lo, lo, h), (lo, hi, h)],            # -x side
+    ]
+    if bottom:
+        quads.append([(lo, lo, 0), (lo, hi, 0), (hi, hi, 0), (hi, lo, 0)])
+    return quads
+
+
 def lamp_under_ceiling_box(gap=0.005):
     """A closed 1 m box (ceiling in 5 cm cells, walls and floor 8 x 8), a two-sided
     black lamp 0.2 x 0.25 m facing down `gap` under the ceiling, gridded along its

@@ -9,7 +9,7 @@ import pytest
 from interleaved_radiosity.solver import SolveOptions, solve
 from interleaved_radiosity.solver.scenes import closed_box, to_arrays
 
-from solver_helpers import quads_to_arrays
+from solver_helpers import block_quads, quads_to_arrays
 
 RHO = 0.5
 E = 10.0
@@ -92,13 +92,7 @@ def test_floor_corner_under_a_block_is_dark():
     """A block stands on the floor over one floor vertex: that corner is covered, as
     Cycles has it (black); the element average there is lit."""
     lo, hi, h = -0.2, 0.3, 0.5
-    block = [
-        [(lo, lo, h), (hi, lo, h), (hi, hi, h), (lo, hi, h)],          # top
-        [(lo, lo, 0), (hi, lo, 0), (hi, lo, h), (lo, lo, h)],          # -y side
-        [(hi, lo, 0), (hi, hi, 0), (hi, hi, h), (hi, lo, h)],          # +x side
-        [(hi, hi, 0), (lo, hi, 0), (lo, hi, h), (hi, hi, h)],          # +y side
-        [(lo, hi, 0), (lo, lo, 0), (lo, lo, h), (lo, hi, h)],          # -x side
-    ]
+    block = block_quads(lo, hi, h)
     big = [(-1, -1, 2.0), (-1, 2, 2.0), (2, 2, 2.0), (2, -1, 2.0)]   # a lamp overhead, facing down
     arr = quads_to_arrays([FLOOR] + block + [big], reflectance=[[RHO] * 3] * 6 + [[0.0] * 3],
                           emission=[[0.0] * 3] * 6 + [[E] * 3])

@@ -6,7 +6,7 @@ import pytest
 from interleaved_radiosity.solver import SolveOptions
 from interleaved_radiosity.solver.solve import Solver
 
-from solver_helpers import grid_quads, quads_to_arrays
+from solver_helpers import block_quads, grid_quads, quads_to_arrays
 
 
 def _floor_with_a_block(lo=0.305, hi=0.695, h=0.3, shift=0.0):
@@ -16,14 +16,7 @@ def _floor_with_a_block(lo=0.305, hi=0.695, h=0.3, shift=0.0):
     down over the block's +x half: the floor along the block's -x side lies in
     its shadow and is lit by the walls, its far field."""
     floor = grid_quads((shift, 0, 0), (1, 0, 0), (0, 1, 0), 10, 10)
-    block = [
-        [(lo, lo, h), (hi, lo, h), (hi, hi, h), (lo, hi, h)],            # top
-        [(lo, lo, 0), (hi, lo, 0), (hi, lo, h), (lo, lo, h)],            # -y side
-        [(hi, lo, 0), (hi, hi, 0), (hi, hi, h), (hi, lo, h)],            # +x side
-        [(hi, hi, 0), (lo, hi, 0), (lo, hi, h), (hi, hi, h)],            # +y side
-        [(lo, hi, 0), (lo, lo, 0), (lo, lo, h), (lo, hi, h)],            # -x side
-        [(lo, lo, 0), (lo, hi, 0), (hi, hi, 0), (hi, lo, 0)],            # bottom, on the floor, facing down
-    ]
+    block = block_quads(lo, hi, h, bottom=True)
     walls = (grid_quads((0, 1, 0), (1, 0, 0), (0, 0, 1), 4, 4) + grid_quads((0, 0, 0), (0, 1, 0), (0, 0, 1), 4, 4)
              + grid_quads((1, 0, 0), (0, 0, 1), (0, 1, 0), 4, 4) + grid_quads((0, 0, 0), (0, 0, 1), (1, 0, 0), 4, 4))
     lamp = [(0.5, 0.25, 2.0), (0.5, 0.75, 2.0), (0.95, 0.75, 2.0), (0.95, 0.25, 2.0)]

@@ -27,6 +27,16 @@ def numpy_path(monkeypatch):
     monkeypatch.setattr(kernels, "AVAILABLE", False)
 
 
+@pytest.fixture(params=["compiled", "numpy"])
+def kernel_path(request, monkeypatch):
+    """Each test once with the compiled kernels and once on the numpy path."""
+    if request.param == "numpy":
+        monkeypatch.setattr(kernels, "AVAILABLE", False)
+    elif not kernels.AVAILABLE:
+        pytest.skip("numba is not installed")
+    return request.param
+
+
 def _keys(n, size, seed):
     rng = np.random.default_rng(seed)
     k = rng.integers(0, n, size).astype(np.int32)
@@ -34,12 +44,7 @@ def _keys(n, size, seed):
     return k
 
 
-@pytest.mark.parametrize("path", ["compiled", "numpy"])
-def test_group_by_is_the_stable_argsort_in_int32(path, monkeypatch):
-    if path == "numpy":
-        monkeypatch.setattr(kernels, "AVAILABLE", False)
-    elif not kernels.AVAILABLE:
-        pytest.skip("numba is not installed")
+def test_group_by_is_the_stable_argsort_in_int32(kernel_path):
     keys = _keys(997, 200_000, 1)
     start, order = gather.group_by(keys, 997)
     assert order.dtype == np.int32
@@ -59,12 +64,7 @@ def _random_element_links(n=500, k=20_000, seed=3):
                     g=rng.random(len(pair)).astype(np.float32)), n
 
 
-@pytest.mark.parametrize("path", ["compiled", "numpy"])
-def test_element_links_sorted_in_place_keep_every_pair_and_its_g(path, monkeypatch):
-    if path == "numpy":
-        monkeypatch.setattr(kernels, "AVAILABLE", False)
-    elif not kernels.AVAILABLE:
-        pytest.skip("numba is not installed")
+def test_element_links_sorted_in_place_keep_every_pair_and_its_g(kernel_path):
     L, n = _random_element_links()
     before = dict(zip((L.a.astype(np.int64) * n + L.b).tolist(), L.g.tolist()))
     hm.sort_element_links(L)
