@@ -74,3 +74,41 @@ def lamp_under_ceiling_box(gap=0.005):
                           emission=[[0.0] * 3] * (F - 1) + [[1.0] * 3])
     arr.face_two_sided = np.arange(F) == F - 1
     return arr.validated(), quads
+
+
+def mc_row_sums(el, triangles, rays, rng):
+    """(n,) each element's sum of form factors to the front of every triangle in
+    `triangles` (m,3,3; one-sided, facing by their winding), by cosine-weighted
+    Monte Carlo from points spread over the element: the fraction of rays whose
+    first hit is a triangle's front. An Embree scene of its own (embreex), so
+    the oracle shares no code with the solver's visibility or form factors."""
+    from embreex import rtcore_scene
+    from embreex.mesh_construction import TriangleMesh
+
+    tri = np.asarray(triangles, np.float64)
+    lo, hi = tri.reshape(-1, 3).min(0), tri.reshape(-1, 3).max(0)
+    scale = float(np.linalg.norm(hi - lo))
+    scene = rtcore_scene.EmbreeScene()
+    TriangleMesh(scene, np.ascontiguousarray((tri - lo) / scale, np.float32))
+    tn = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    tris, w = el.tris, el.tri_weight
+    a = 0.5 * np.linalg.norm(np.cross(tris[:, :, 1] - tris[:, :, 0], tris[:, :, 2] - tris[:, :, 0]), axis=-1) * w
+    nrm = el.normal
+    helper = np.where(np.abs(nrm[:, :1]) < 0.9, [[1.0, 0, 0]], [[0, 1.0, 0]])
+    u = np.cross(nrm, helper)
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    v = np.cross(nrm, u)
+    e = np.repeat(np.arange(el.n), rays)
+    T = tris[e, (rng.random(len(e)) < a[e, 1] / a[e].sum(1)).astype(int)]
+    s, r2 = np.sqrt(rng.random(len(e))), rng.random(len(e))
+    P = (1 - s)[:, None] * T[:, 0] + (s * (1 - r2))[:, None] * T[:, 1] + (s * r2)[:, None] * T[:, 2]
+    r, phi = np.sqrt(rng.random(len(e))), 2 * np.pi * rng.random(len(e))
+    D = ((r * np.cos(phi))[:, None] * u[e] + (r * np.sin(phi))[:, None] * v[e]
+         + np.sqrt(1 - r * r)[:, None] * nrm[e])
+    O = (P + 1e-7 * scale * nrm[e] - lo) / scale
+    prim = np.asarray(scene.run(np.ascontiguousarray(O, np.float32), np.ascontiguousarray(D, np.float32),
+                                query="INTERSECT"))
+    hit = prim >= 0
+    front = np.zeros(len(e), bool)
+    front[hit] = np.einsum("kc,kc->k", D[hit], tn[prim[hit]]) < 0
+    return front.reshape(el.n, rays).mean(1)

@@ -10,7 +10,7 @@ from interleaved_radiosity.solver.transport import kernels
 from interleaved_radiosity.solver.transport.formfactor import FormFactors
 from interleaved_radiosity.solver.warm_up import warm_up
 
-from solver_helpers import lamp_under_ceiling_box, quads_to_arrays
+from solver_helpers import block_quads, lamp_under_ceiling_box, mc_row_sums, quads_to_arrays
 
 UNIT_DOWN = [(0, 0, 1), (0, 1, 1), (1, 1, 1), (1, 0, 1)]   # faces -z
 FLOOR = [(0, 0, 0), (1, 0, 0), (1, 1, 0), (0, 1, 0)]       # faces +z
@@ -229,3 +229,33 @@ def test_light_leaves_the_gap_over_a_lamp(backend):
     want = _parallel_rectangles(0.2, 0.25, 0.005)
     assert to_back == pytest.approx(want, abs=0.01)
     assert to_room == pytest.approx(1 - want, rel=0.1), (to_room, 1 - want)
+
+
+def test_row_sums_of_one_quad_faces_next_to_a_box_match_monte_carlo(backend):
+    """A closed room of one quad per wall with a box of five one-quad faces on
+    its floor (the shape of an imported OBJ): every element's row sum against
+    cosine-weighted rays that count first hits on the front of a face. A near
+    pair's rays once went to the receiver's points evenly, also to points behind
+    the source (the floor under and behind a box face: a ray back through the
+    box) and to far parts of a large receiver as often as to the part next to
+    the source: the box's faces summed to 0.71-0.84 of a closed room's 1, the
+    floor to 0.75."""
+    X, Y, Z = 4.0, 3.0, 2.5
+    room = [[(0, 0, 0), (X, 0, 0), (X, Y, 0), (0, Y, 0)],          # floor, up
+            [(0, 0, Z), (0, Y, Z), (X, Y, Z), (X, 0, Z)],          # ceiling, down
+            [(0, 0, 0), (0, 0, Z), (X, 0, Z), (X, 0, 0)],          # y = 0, facing +y
+            [(0, Y, 0), (X, Y, 0), (X, Y, Z), (0, Y, Z)],          # y = Y, facing -y
+            [(0, 0, 0), (0, Y, 0), (0, Y, Z), (0, 0, Z)],          # x = 0, facing +x
+            [(X, 0, 0), (X, 0, Z), (X, Y, Z), (X, Y, 0)]]          # x = X, facing -x
+    box = [[(x + 0.6, y + 0.5, z) for x, y, z in q] for q in block_quads(0.0, 0.8, 0.8)]
+    quads = room + box
+    arr = quads_to_arrays(quads).validated()
+    el = build_elements(arr, np.inf)
+    G = FormFactors(el, Visibility(arr.vertices[arr.triangles]), cache_memory_mb=0).dense()
+    ours = G.sum(1, dtype=np.float64) / el.area
+    mc = mc_row_sums(el, arr.vertices[arr.triangles], 8192, np.random.default_rng(7))
+    on_box = el.face >= len(room)
+    assert on_box.sum() == 5
+    # 8,192 rays: one standard deviation at most 0.0055 per element
+    assert np.all(np.abs(ours[on_box] - mc[on_box]) < 0.03), (ours[on_box], mc[on_box])
+    assert np.all(np.abs(ours[~on_box] - mc[~on_box]) < 0.03), (ours[~on_box], mc[~on_box])

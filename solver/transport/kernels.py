@@ -33,6 +33,16 @@ import numpy as np
 
 from .fields import AREA, CX, CY, CZ, DIAM, NX, NY, NZ, Q, S1X, S1Y, S1Z, S2X, S2Y, S2Z
 
+# Near pairs' visibility (nearfield.py): each source point's one ray goes to a
+# receiver point drawn from the receiver's level-VIS_LEVEL midpoints by the
+# point-to-point kernel cos cos / r^2, at the fixed fraction (0.5 + s VIS_STEP)
+# mod 1 for the s-th source point (a Weyl sequence: not tied to where on the
+# source the point lies). Cycling over the receiver's points evenly instead
+# counted points behind a box face as blocked and let far, hidden parts of a
+# large receiver weigh as much as the part next to the source.
+VIS_LEVEL = 4
+VIS_STEP = 0.6180339887498949
+
 try:
     if os.environ.get("RADIOSITY_NO_JIT"):
         raise ImportError("disabled by RADIOSITY_NO_JIT")
@@ -340,26 +350,34 @@ if AVAILABLE:
             out[p] = acc
 
     @njit(nogil=True, cache=True)
+    def _vis_draw(s):
+        return (0.5 + s * VIS_STEP) % 1.0
+
+    @njit(nogil=True, cache=True)
     def near_points(tris_s, tw_s, n_s, poly, pw, tris_r, tw_r, n_r, L, eps, f, w, v, o, d, t, ray_of):
         """The level-L source points of near pairs: factors, weights and visibility rays.
 
         Per pair p and source point s (2 L^2 of them, triangle by triangle):
         f[p,s] the point-to-receiver factor (`_contour`), w[p,s] its weight
         (area / L^2 x triangle weight). Live points (f, w > 0) get a ray to a
-        receiver point (the receiver's level-max(L,2) midpoints, real
-        triangles only, cycled), both ends eps off their surfaces, as
+        receiver point (one of the receiver's level-max(L, VIS_LEVEL)
+        midpoints, real triangles only, drawn by the point-to-point kernel:
+        `nearfield.vis_targets`), both ends eps off their surfaces, as
         `nearfield._quadrature` builds them for `Visibility.visible`; v[p,s]
         is 1 where the two ends are closer than 2 eps (no ray needed), else 0
         until the ray's answer is filled in. Returns the number of rays.
         """
         P = tris_s.shape[0]
         bs = _bary(L)
-        Lr = max(L, 2)
+        Lr = max(L, VIS_LEVEL)
         br = _bary(Lr)
         nb, nr = L * L, Lr * Lr
         S = 2 * nb
         u = np.empty((poly.shape[2], 3))
         real = np.empty(2, np.int64)
+        cand = np.empty((2 * nr, 3))
+        cw = np.empty(2 * nr)
+        cum = np.empty(2 * nr)
         k = 0
         for p in range(P):
             nreal = 0
@@ -367,6 +385,21 @@ if AVAILABLE:
                 if tw_r[p, q] > 0:
                     real[nreal] = q
                     nreal += 1
+            # the ray targets' candidates: the receiver's level-Lr midpoints, real triangles only
+            nc = 0
+            for q in range(nreal):
+                rt = real[q]
+                qx0, qy0, qz0 = tris_r[p, rt, 0, 0], tris_r[p, rt, 0, 1], tris_r[p, rt, 0, 2]
+                ex, ey, ez = tris_r[p, rt, 1, 0] - qx0, tris_r[p, rt, 1, 1] - qy0, tris_r[p, rt, 1, 2] - qz0
+                gx, gy, gz = tris_r[p, rt, 2, 0] - qx0, tris_r[p, rt, 2, 1] - qy0, tris_r[p, rt, 2, 2] - qz0
+                cx, cy, cz = ey * gz - ez * gy, ez * gx - ex * gz, ex * gy - ey * gx
+                a = 0.5 * np.sqrt(cx * cx + cy * cy + cz * cz) / nr * tw_r[p, rt]
+                for rb in range(nr):
+                    cand[nc, 0] = qx0 + br[rb, 0] * ex + br[rb, 1] * gx
+                    cand[nc, 1] = qy0 + br[rb, 0] * ey + br[rb, 1] * gy
+                    cand[nc, 2] = qz0 + br[rb, 0] * ez + br[rb, 1] * gz
+                    cw[nc] = a
+                    nc += 1
             for s in range(S):
                 tri, b = s // nb, s % nb
                 ax, ay, az = tris_s[p, tri, 0, 0], tris_s[p, tri, 0, 1], tris_s[p, tri, 0, 2]
@@ -383,12 +416,25 @@ if AVAILABLE:
                 v[p, s] = 0.0
                 if not (ff > 0 and ww > 0) or nreal == 0:
                     continue
-                j = s % (nreal * nr)
-                rt, rb = real[j // nr], j % nr
-                qx0, qy0, qz0 = tris_r[p, rt, 0, 0], tris_r[p, rt, 0, 1], tris_r[p, rt, 0, 2]
-                qx = qx0 + br[rb, 0] * (tris_r[p, rt, 1, 0] - qx0) + br[rb, 1] * (tris_r[p, rt, 2, 0] - qx0)
-                qy = qy0 + br[rb, 0] * (tris_r[p, rt, 1, 1] - qy0) + br[rb, 1] * (tris_r[p, rt, 2, 1] - qy0)
-                qz = qz0 + br[rb, 0] * (tris_r[p, rt, 1, 2] - qz0) + br[rb, 1] * (tris_r[p, rt, 2, 2] - qz0)
+                # the target drawn by the point-to-point kernel cos cos / r^2 over
+                # the candidates (one fixed draw per source point): its visibility
+                # is then the point's visible share in expectation
+                tot = 0.0
+                for c in range(nc):
+                    dx, dy, dz = cand[c, 0] - px, cand[c, 1] - py, cand[c, 2] - pz
+                    cs = dx * n_s[p, 0] + dy * n_s[p, 1] + dz * n_s[p, 2]
+                    cr = -(dx * n_r[p, 0] + dy * n_r[p, 1] + dz * n_r[p, 2])
+                    r2 = dx * dx + dy * dy + dz * dz
+                    if cs > 0 and cr > 0 and r2 > 0:
+                        tot += cs * cr / (r2 * r2) * cw[c]
+                    cum[c] = tot
+                j = s % nc
+                if tot > 0:
+                    x = _vis_draw(s) * tot
+                    j = 0
+                    while j < nc - 1 and cum[j] <= x:
+                        j += 1
+                qx, qy, qz = cand[j, 0], cand[j, 1], cand[j, 2]
                 ox, oy, oz = px + eps * n_s[p, 0], py + eps * n_s[p, 1], pz + eps * n_s[p, 2]
                 dx = qx + eps * n_r[p, 0] - ox
                 dy = qy + eps * n_r[p, 1] - oy

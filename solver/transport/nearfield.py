@@ -172,23 +172,49 @@ def _quadrature(el, vis, src, dst, level, sigma, outline=None):
     else:
         _, _, w2, f2 = _unoccluded(el, src, dst, 2 * level, rec, rw=rw)
         g = np.maximum((4 * (f2 * w2).sum(1) - (f * w).sum(1)) / 3, 0.0)
-    # visibility: each source point to a receiver point (cycling over the
-    # receiver's own split, real triangles only)
-    P, S = f.shape
-    rp, _ = subtriangle_points(el.tris[dst], max(level, 2))  # (P,2,r,3)
-    rw = el.tri_weight[dst][:, :, None] * np.ones(rp.shape[2])
-    rp = rp.reshape(P, -1, 3)
-    rw = rw.reshape(P, -1)
-    order = np.argsort(-rw, axis=1, kind="stable")
-    nreal = (rw > 0).sum(1)
-    k = np.arange(S)[None, :] % nreal[:, None]
-    q = np.take_along_axis(rp, np.take_along_axis(order, k, 1)[..., None], 1)
+    # visibility: each source point to one receiver point (vis_targets)
+    q = vis_targets(el, dst, pts, el.normal[src], level)
     live = (f > 0) & (w > 0)
     v = np.zeros_like(f)
     if live.any():
         v[live] = vis.visible(pts[live], nrm[live], q[live],
                               np.broadcast_to(el.normal[dst][:, None, :], q.shape)[live], threads=1)
     return _visible_share(g, f, w, v)
+
+
+def vis_targets(el, dst, pts, n_src, level):
+    """(P,S,3) each source point's ray target on its pair's receiver.
+
+    The candidates are the receiver's level-max(level, VIS_LEVEL) midpoints
+    (real triangles only); the s-th source point x takes the one where the
+    cumulative point-to-point kernel max(cos_x, 0) max(cos_y, 0) / r^2 dA_y
+    first passes the fraction (0.5 + s VIS_STEP) mod 1 of its sum
+    (kernels.VIS_LEVEL): a point behind the source's plane, or one the
+    receiver turns its back on, is never drawn, and the parts of a large
+    receiver next to the source are drawn as often as they weigh. Where no
+    candidate has weight, the receiver's points are cycled (s mod count).
+    """
+    P, S = pts.shape[:2]
+    rp, ra = subtriangle_points(el.tris[dst], max(level, kernels.VIS_LEVEL))   # (P,2,r,3), (P,2,r)
+    ra = (ra * el.tri_weight[dst][:, :, None]).reshape(P, -1)
+    rp = rp.reshape(P, -1, 3)
+    real = (el.tri_weight[dst][:, :, None] > 0) & np.ones(rp.shape[1] // 2, bool)
+    order = np.argsort(~real.reshape(P, -1), axis=1, kind="stable")     # real triangles' points first
+    rp, ra = np.take_along_axis(rp, order[..., None], 1), np.take_along_axis(ra, order, 1)
+    d = rp[:, None, :, :] - pts[:, :, None, :]                          # (P,S,R,3)
+    cs = np.einsum("psrc,pc->psr", d, n_src)
+    cr = -np.einsum("psrc,pc->psr", d, el.normal[dst])
+    r2 = np.einsum("psrc,psrc->psr", d, d)
+    ok = (cs > 0) & (cr > 0) & (r2 > 0)
+    kern = np.where(ok, cs * cr / np.where(ok, r2 * r2, 1.0), 0.0) * ra[:, None, :]
+    cum = np.cumsum(kern, axis=2)
+    tot = cum[:, :, -1]
+    s = np.arange(S)
+    x = ((0.5 + s * kernels.VIS_STEP) % 1.0)[None, :] * tot
+    j = np.minimum((cum <= x[..., None]).sum(2), rp.shape[1] - 1)
+    nreal = real.reshape(P, -1).sum(1)
+    j = np.where(tot > 0, j, s[None, :] % nreal[:, None])
+    return np.take_along_axis(rp, j[..., None], 1)
 
 
 def _visible_share(g, f, w, v):
