@@ -134,3 +134,50 @@ def test_the_inside_test_agrees_with_barycentric_coordinates():
     got = _covered(pts, n, lamps, owner)
     assert want.sum() > 50 and (~want).sum() > 50
     np.testing.assert_array_equal(got[~near_edge], want[~near_edge])
+
+
+def _gridded_ceiling_box(gap, n=30):
+    """A 1 m closed box, its ceiling in n x n cells, a lamp 0.25 x 0.2 m `gap` under it,
+    its outline off the grid (a quarter cell in x)."""
+    from solver_helpers import grid_quads
+    z = 1.0 - gap
+    ceiling = grid_quads((0, 0, 1), (0, 1, 0), (1, 0, 0), n, n)
+    walls = (grid_quads((0, 0, 0), (1, 0, 0), (0, 1, 0), 4, 4) + grid_quads((0, 1, 0), (1, 0, 0), (0, 0, 1), 4, 4)
+             + grid_quads((0, 0, 0), (0, 0, 1), (1, 0, 0), 4, 4) + grid_quads((0, 0, 0), (0, 1, 0), (0, 0, 1), 4, 4)
+             + grid_quads((1, 0, 0), (0, 0, 1), (0, 1, 0), 4, 4))
+    lamp = [(0.375, 0.4, z), (0.375, 0.6, z), (0.625, 0.6, z), (0.625, 0.4, z)]
+    quads = ceiling + walls + [lamp]
+    F = len(quads)
+    arr = quads_to_arrays(quads, reflectance=[[0.7] * 3] * (F - 1) + [[0.0] * 3],
+                          emission=[[0.0] * 3] * (F - 1) + [[1.0] * 3])
+    arr.face_two_sided = np.arange(F) == F - 1
+    return arr.validated(), n * n
+
+
+def test_cells_along_a_narrow_gaps_rim_are_a_few_gap_heights_across():
+    """3.3 cm ceiling cells over a lamp 5 mm under them: a quarter of the lamp's size
+    (8 cm) split none of them, and each cell the rim crosses held one mean of the
+    bright strip over the lamp and the dim one beside it (the user box 1-1.7% too
+    bright against Cycles). Now the cells the outline crosses are split to at most
+    GAP_CELLS gap heights; cells wholly over or beside the lamp stay whole."""
+    from interleaved_radiosity.solver.geometry import emitter_split as ES
+    arr, n_ceiling = _gridded_ceiling_box(0.005)
+    k = emitter_split(arr)
+    assert k is not None
+    split = np.flatnonzero(k > 1)
+    assert len(split) and np.all(arr.tri_face[split] < n_ceiling)           # ceiling cells only
+    longest = np.max(np.linalg.norm(arr.vertices[arr.triangles][split][:, [1, 2, 0]]
+                                    - arr.vertices[arr.triangles][split], axis=2), axis=1)
+    assert np.all(longest / k[split] <= ES.GAP_CELLS * 0.005 * (1 + 1e-9))
+    assert len(split) < 0.1 * n_ceiling * 2                                  # the rim's cells, not the ceiling
+    # a lamp hanging 5 cm under the same cells: 4 x 5 cm = 20 cm, no split
+    assert emitter_split(_gridded_ceiling_box(0.05)[0]) is None
+
+
+def test_the_gap_rule_keeps_to_its_share_of_the_scene(monkeypatch):
+    from interleaved_radiosity.solver.geometry import emitter_split as ES
+    arr, _ = _gridded_ceiling_box(0.0005)          # 0.5 mm: 2 mm elements would be 17 x 17 a cell
+    monkeypatch.setattr(ES, "GAP_MIN", 0)
+    k = emitter_split(arr)
+    extra = int((k.astype(np.int64) ** 2 - 1).sum())
+    assert 0 < extra <= ES.GAP_SHARE * len(arr.triangles)

@@ -19,6 +19,9 @@ from .visibility import quantise
 
 CLOSE = 0.5          # emitter within this many of its diameters in front of the face
 SIZE = 0.25          # element edge: this fraction of the lamp's size
+GAP_CELLS = 4.0      # ... and at most this many gap heights (the lamp's height in front of the face)
+GAP_SHARE = 0.05     # the gap rule adds at most this share of the scene's triangles (with GAP_MIN), scaled down past it
+GAP_MIN = 256
 SAMPLES_SIDE = 6     # a receiving triangle is tested at ~21 points: under the lamp's outline or not
 MAX_K = 32           # at most MAX_K x MAX_K elements from one input triangle
 BUDGET = 20_000      # extra elements this may add in all
@@ -201,7 +204,21 @@ def emitter_split(scene) -> np.ndarray | None:
         np.maximum.at(d_max, owner, s_d[j_of])
         lamp = np.maximum(d_max, np.sqrt(np.bincount(owner, s_area[j_of], minlength=len(rows))))
         kk = np.clip(np.ceil(edge[t] / (SIZE * np.where(lamp > 0, lamp, 1)) - 1e-9), 1, MAX_K).astype(int)
-        k[t[edge_rows]] = kk[edge_rows]
+        # Along the rim, cells a few gap heights across: light leaves the gap
+        # from the strip next to the rim, where the face sees only part of the
+        # lamp's back and is about half as bright as a wider cell's mean; one
+        # constant cell sent out too much (the user box 1-1.7% too bright with
+        # 3.3 cm cells over a 5 mm gap; benchmarks/README.md)
+        h_min = np.full(len(rows), np.inf)
+        rel = s_c[j_of] - centre[recv[r_of]]
+        np.minimum.at(h_min, owner, np.einsum("pk,pk->p", rel, normal[recv[r_of]]))
+        kg = np.clip(np.ceil(edge[t] / (GAP_CELLS * h_min) - 1e-9), 1, MAX_K).astype(int)
+        kg = np.where(edge_rows, kg, 1)
+        extra_g = int((kg ** 2 - 1).sum())
+        cap = max(GAP_MIN, int(GAP_SHARE * len(T)))
+        if extra_g > cap:
+            kg = np.maximum(1, np.floor(kg * np.sqrt(cap / extra_g))).astype(int)
+        k[t[edge_rows]] = np.maximum(kk, kg)[edge_rows]
     extra = int((k ** 2 - 1).sum())
     if extra == 0:
         return None
