@@ -4,28 +4,32 @@ The preview a large bake shows before its links exist (solve.py, "preview"):
 irradiance H_i = sum_j F_ij E_j at every receiver from every emitting element,
 estimated in a time that grows with the elements, not their pairs.
 
-- The emitter elements are grouped into at most MAX_CLUSTERS clusters: a
-  grid cell (the coarsest one that gives few enough clusters) and the
-  dominant axis of the normal, so a two-sided lamp's two sides stay apart.
-  A cluster sends as a disk of its members' area A_c and power P_c, from its
-  power-weighted centre along its mean normal:
-  H = P_c cos_i cos_c / (pi r^2 + A_c), the point kernel bounded where the
-  receiver is as close as the disk is wide (it tends to E cos_i cos_c).
-- Receivers within NEAR cluster radii of a cluster's centre take that
-  cluster member by member, without rays: the same kernel per element, or
-  within NEAR_ELEMENT of its diameters the exact point-to-polygon factor
-  from the receiver's centroid (a ceiling just above a lamp's back, where
-  one disk for the whole lamp, or the centroids' direction, is wrong).
+- The emitter elements are grouped into a tree of clusters
+  (emitter_tree.py): at most 256 at the top, by grid cell (the coarsest
+  grid that gives few enough) and the dominant axis of the normal, so a
+  two-sided lamp's two sides stay apart; a cluster of more than 32 members
+  split on a grid twice as fine. A node sends as a disk of its members'
+  area A_c and power P_c, from its power-weighted centre along its mean
+  normal: H = P_c cos_i cos_c / (pi r^2 + A_c), the point kernel bounded
+  where the receiver is as close as the disk is wide (it tends to
+  E cos_i cos_c).
+- A receiver within NEAR radii of a node's centre descends to its children;
+  a near leaf it takes member by member, without rays: the same kernel per
+  element, or within NEAR_ELEMENT of its diameters the exact
+  point-to-polygon factor from the receiver's centroid (a ceiling just
+  above a lamp's back, where one disk for the whole lamp, or the centroids'
+  direction, is wrong). The receiver's far nodes are its candidates.
 - Visibility: one ray per sample from the receiver's centroid to the
-  centroid of a member drawn by power. The TOP clusters that send the most
-  (unoccluded) get one ray each; the rest share SAMPLES rays drawn in
+  centroid of a member drawn by power. The TOP candidates that send the
+  most (unoccluded) get one ray each; the rest share SAMPLES rays drawn in
   proportion to what they send (stratified), each weighed by its
   probability, so the estimate is unbiased and its noise is only that of
-  the far clusters' visibility.
+  the far nodes' visibility.
 
-Cost at n receivers and C clusters: n C kernel terms (one compiled pass with
-numba, `_select_pass`; numpy in chunks otherwise, the same draws) and
-n (TOP + SAMPLES) rays.
+Cost at n receivers: n times (the top clusters, plus the children of the
+nodes each is near) kernel terms (one compiled pass with numba,
+`_select_pass`; numpy in chunks over every node otherwise, the same draws),
+the near leaves' members (at most 32 each), and n (TOP + SAMPLES) rays.
 """
 from __future__ import annotations
 
@@ -33,31 +37,22 @@ import numpy as np
 
 from . import kernels
 from .analytic import point_triangles_factor
+from .emitter_tree import emitter_tree
 
-MAX_CLUSTERS = 256      # emitter clusters of the far field
-NEAR = 2.0              # receivers within this many cluster radii take the members one by one
+NEAR = 2.0              # receivers within this many node radii descend (at a leaf: its members one by one)
+OPEN = 4.0              # ... this many, for a node with children (it opens into them)
 NEAR_ELEMENT = 2.0      # ... and within this many of a member's diameters, its exact unoccluded factor
 TOP = 4                 # the strongest clusters of each receiver: one ray each
 SAMPLES = 4             # rays shared by the rest, drawn by what they send
 CHUNK = 4096            # receivers per chunk (its 32k rays are traced on both ray threads)
 
 
-def emitter_clusters(el, emit):
-    """Cluster id per emitter (len(emit),) and the number of clusters."""
-    c = el.centroid[emit]
-    axis = np.argmax(np.abs(el.normal[emit]), axis=1)
-    side = axis * 2 + (el.normal[emit][np.arange(len(emit)), axis] > 0)
-    lo = c.min(0)
-    span = max(float((c.max(0) - lo).max()), 1e-12)
-    cells = 64
-    while True:
-        g = np.floor((c - lo) / span * cells).clip(0, cells - 1).astype(np.int64)
-        key = ((g[:, 0] * cells + g[:, 1]) * cells + g[:, 2]) * 6 + side
-        _, cid = np.unique(key, return_inverse=True)
-        k = int(cid.max()) + 1 if len(cid) else 0
-        if k <= MAX_CLUSTERS or cells == 1:
-            return cid.reshape(-1), k
-        cells //= 2
+def near_radius2(T):
+    """Squared distance from a node's centre within which a receiver descends:
+    OPEN radii for a node with children (its disk stands for lamps of
+    several rooms: opened wider, the far field is the one of flat clusters
+    to 1-2%), NEAR for a leaf (its members one by one, without rays)."""
+    return (np.where(T.leaf, NEAR, OPEN) * T.radius) ** 2
 
 
 def _kernel(x, nx, c, nc, area):
@@ -84,34 +79,22 @@ def emitter_bounce(el, vis, receive=None, seed=0, compiled=True):
         return H
     rec = np.flatnonzero(el.reflectance.max(1) > 0 if receive is None else receive)
     rng = np.random.default_rng(seed)
-    cid, C = emitter_clusters(el, emit)
-    power = el.area[emit, None] * el.emission[emit]                  # (m,3)
-    pw = power.sum(1)
-    P = np.zeros((C, 3))
-    np.add.at(P, cid, power)
-    Ps = P.sum(1)
-    wsum = np.maximum(np.bincount(cid, pw, C), 1e-300)
-    centre = np.stack([np.bincount(cid, pw * el.centroid[emit, k], C) for k in range(3)], 1) / wsum[:, None]
-    nrm = np.stack([np.bincount(cid, el.area[emit] * el.normal[emit, k], C) for k in range(3)], 1)
-    nrm /= np.maximum(np.linalg.norm(nrm, axis=1), 1e-300)[:, None]
-    area = np.bincount(cid, el.area[emit], C)
-    radius = np.zeros(C)
-    np.maximum.at(radius, cid, np.linalg.norm(el.centroid[emit] - centre[cid], axis=1) + 0.5 * el.diameter[emit])
-    # members of each cluster, by cluster, with their power CDF (draws by power)
-    order = np.argsort(cid, kind="stable")
-    start = np.concatenate([[0], np.cumsum(np.bincount(cid, minlength=C))])
-    cdf = np.cumsum(pw[order])
-    cdf_lo = np.concatenate([[0.0], cdf])[start[:-1]]
-    members = emit[order]
+    T = emitter_tree(el, emit)
+    P, Ps, members, lo_, hi_ = T.P, T.Ps, T.members, T.lo, T.hi
+    C = T.n
+    pw = (el.area[members, None] * el.emission[members]).sum(1)
+    # draws by power: each node's members are one run of `members`
+    cdf = np.cumsum(pw)
+    cdf_lo = np.concatenate([[0.0], cdf])[lo_]
 
     def draw_member(c, u):
-        """An emitter element of cluster c (k,) drawn by power with uniforms u (k,)."""
-        t = cdf_lo[c] + u * (cdf[start[c + 1] - 1] - cdf_lo[c])
+        """An emitter element of node c (k,) drawn by power with uniforms u (k,)."""
+        t = cdf_lo[c] + u * (cdf[hi_[c] - 1] - cdf_lo[c])
         j = np.searchsorted(cdf, t, side="right")
-        return members[np.clip(j, start[c], start[c + 1] - 1)]
+        return members[np.clip(j, lo_[c], hi_[c] - 1)]
 
     top = min(TOP, C)
-    near_r2 = (NEAR * radius) ** 2
+    near_r2 = near_radius2(T)
     # every draw's uniform up front, one per slot: the compiled and numpy
     # selections then cast the same rays
     u_top = rng.random((len(rec), top))
@@ -127,7 +110,7 @@ def emitter_bounce(el, vis, receive=None, seed=0, compiled=True):
         r = rec[lo:lo + CHUNK]
         m = len(r)
         x, nx = el.centroid[r], el.normal[r]
-        ct, kt, cs, rest, near = select(x, nx, centre, nrm, area, Ps, near_r2, top, u_samp[lo:lo + m])
+        ct, kt, cs, rest, a, c = select(x, nx, T, near_r2, top, u_samp[lo:lo + m])
         Hc = np.zeros((m, 3))
         # ---- the strongest clusters: one ray each
         rows = np.repeat(np.arange(m), top)
@@ -149,13 +132,12 @@ def emitter_bounce(el, vis, receive=None, seed=0, compiled=True):
             share = v * rest[rows[live]] / SAMPLES / np.maximum(Ps[cs[live]], 1e-300)
             np.add.at(Hc, rows[live], share[:, None] * P[cs[live]])
         H[r] = Hc
-        # ---- near clusters member by member (no rays)
-        a, c = np.nonzero(near)
+        # ---- near leaves member by member (no rays)
         if len(a):
-            cnt = start[c + 1] - start[c]
+            cnt = hi_[c] - lo_[c]
             ia = np.repeat(a, cnt)
             off = np.arange(int(cnt.sum())) - np.repeat(np.cumsum(cnt) - cnt, cnt)
-            j = members[np.repeat(start[c], cnt) + off]
+            j = members[np.repeat(lo_[c], cnt) + off]
             kk = _near_factors(el, x[ia], nx[ia], j)
             kk[r[ia] == j] = 0.0
             Hn = np.zeros((m, 3))
@@ -166,20 +148,31 @@ def emitter_bounce(el, vis, receive=None, seed=0, compiled=True):
     return H
 
 
-def _select(x, nx, centre, nrm, area, Ps, near_r2, top, u):
-    """Per receiver (x, nx: (m,3)): its `top` strongest far clusters (ids, -1 for
-    none, and their kernel), SAMPLES clusters of the rest drawn by what they
-    send with the stratified uniforms u (m,SAMPLES) (-1: none), what the rest
-    send in all (m,), and the near clusters (m,C) bool. numpy; _select_compiled
-    is the same in one compiled pass."""
-    m, C = len(x), len(centre)
-    k, d2 = _kernel(x, nx, centre, nrm, area)                     # (m,C)
+def _select(x, nx, T, near_r2, top, u):
+    """Per receiver (x, nx: (m,3)): its `top` strongest far nodes of the
+    emitter tree T (ids, -1 for none, and their kernel), SAMPLES nodes of the
+    rest drawn by what they send with the stratified uniforms u (m,SAMPLES)
+    (-1: none), what the rest send in all (m,), and its near leaves as pairs
+    (receiver rows, node ids), by receiver then node. A node is a candidate
+    where every ancestor is near and it is not; a near node descends, a near
+    leaf is taken member by member. numpy over every node (m,N); _select_compiled
+    is the same in one compiled pass that visits only the tree's frontier."""
+    m, C = len(x), T.n
+    k, d2 = _kernel(x, nx, T.centre, T.nrm, T.area)                   # (m,N)
     near = d2 < near_r2[None, :]
-    k[near] = 0.0
-    w = k * Ps[None, :]
-    best = np.argpartition(-w, top - 1, axis=1)[:, :top] if top < C else np.tile(np.arange(C), (m, 1))
+    active = np.zeros((m, C), bool)
+    active[:, T.roots] = True
+    for l in range(1, int(T.level.max()) + 1 if C else 0):
+        nodes = np.flatnonzero(T.level == l)
+        active[:, nodes] = active[:, T.parent[nodes]] & near[:, T.parent[nodes]]
+    k[~active | near] = 0.0
+    w = k * T.Ps[None, :]
+    # largest first, the earlier node first between equal weights: the compiled
+    # insertion's slots, so each slot's uniform draws the same member
+    best = np.argsort(-w, axis=1, kind="stable")[:, :top]
     kt = np.take_along_axis(k, best, 1)
     ct = np.where(kt > 0, best, -1)
+    kt = np.where(kt > 0, kt, 0.0)
     np.put_along_axis(w, best, 0.0, 1)
     rest = w.sum(1)
     cs = np.full((m, SAMPLES), -1, np.int64)
@@ -188,31 +181,49 @@ def _select(x, nx, centre, nrm, area, Ps, near_r2, top, u):
         cw = np.cumsum(w[ok], 1) / rest[ok][:, None]                    # each row's CDF, 0..1
         pick = np.minimum(_rowwise_search(cw, u[ok]), C - 1)
         cs[ok] = np.where(np.take_along_axis(w[ok], pick, 1) > 0, pick, -1)
-    return ct, kt, cs, rest, near
+    a, c = np.nonzero(active & near & T.leaf[None, :])
+    return ct, kt, cs, rest, a, c
 
 
 if kernels.AVAILABLE:
     from numba import njit
 
     @njit(nogil=True, cache=True)
-    def _select_pass(x, nx, centre, nrm, area, Ps, near_r2, top, u, ct, kt, cs, rest, near):
+    def _select_pass(x, nx, centre, nrm, area, Ps, near_r2, roots, child_start, child, top, u,
+                     ct, kt, cs, rest, near_c, near_n):
         m, C = x.shape[0], centre.shape[0]
         S = u.shape[1]
-        w = np.empty(C)
+        KN = near_c.shape[1]
+        w = np.zeros(C)                  # candidates' weights by node, zeroed after each receiver
+        cand = np.empty(C, np.int64)     # the receiver's candidates in pre-order
+        stack = np.empty(C, np.int64)
         for i in range(m):
             for t in range(top):
                 ct[i, t] = -1
                 kt[i, t] = 0.0
-            total = 0.0
-            for c in range(C):
+            nc, nn, sp = 0, 0, 0
+            for q in range(len(roots) - 1, -1, -1):
+                stack[sp] = roots[q]
+                sp += 1
+            while sp > 0:
+                sp -= 1
+                c = stack[sp]
                 rx = centre[c, 0] - x[i, 0]
                 ry = centre[c, 1] - x[i, 1]
                 rz = centre[c, 2] - x[i, 2]
                 d2 = rx * rx + ry * ry + rz * rz
-                w[c] = 0.0
                 if d2 < near_r2[c]:
-                    near[i, c] = True
+                    if child_start[c + 1] > child_start[c]:
+                        for q in range(child_start[c + 1] - 1, child_start[c] - 1, -1):
+                            stack[sp] = child[q]
+                            sp += 1
+                    else:
+                        if nn < KN:
+                            near_c[i, nn] = c
+                        nn += 1
                     continue
+                cand[nc] = c
+                nc += 1
                 inv = 1.0 / np.sqrt(max(d2, 1e-300))
                 ci = (rx * nx[i, 0] + ry * nx[i, 1] + rz * nx[i, 2]) * inv
                 cc = -(rx * nrm[c, 0] + ry * nrm[c, 1] + rz * nrm[c, 2]) * inv
@@ -220,7 +231,6 @@ if kernels.AVAILABLE:
                     k = ci * cc / (np.pi * d2 + area[c])
                     wc = k * Ps[c]
                     w[c] = wc
-                    total += wc
                     # keep the `top` largest, largest first (insertion)
                     if wc > 0 and (ct[i, top - 1] < 0 or wc > kt[i, top - 1] * Ps[ct[i, top - 1]]):
                         t = top - 1
@@ -230,40 +240,48 @@ if kernels.AVAILABLE:
                             t -= 1
                         ct[i, t] = c
                         kt[i, t] = k
+            near_n[i] = nn
             for t in range(top):
                 if ct[i, t] >= 0:
-                    total -= w[ct[i, t]]
                     w[ct[i, t]] = 0.0
             r = 0.0
-            for c in range(C):
-                r += w[c]
+            for q in range(nc):
+                r += w[cand[q]]
             rest[i] = r
             for s in range(S):
                 cs[i, s] = -1
-            if r <= 0 or C <= top:
-                continue
-            acc, c = 0.0, 0
-            for s in range(S):
-                target = u[i, s] * r
-                while c < C - 1 and acc + w[c] <= target:
-                    acc += w[c]
-                    c += 1
-                if w[c] > 0:
-                    cs[i, s] = c
+            if r > 0 and C > top:
+                acc, q = 0.0, 0
+                for s in range(S):
+                    target = u[i, s] * r
+                    while q < nc - 1 and acc + w[cand[q]] <= target:
+                        acc += w[cand[q]]
+                        q += 1
+                    if w[cand[q]] > 0:
+                        cs[i, s] = cand[q]
+            for q in range(nc):
+                w[cand[q]] = 0.0
 
-    def _select_compiled(x, nx, centre, nrm, area, Ps, near_r2, top, u):
-        m, C = len(x), len(centre)
+    def _select_compiled(x, nx, T, near_r2, top, u):
+        m = len(x)
+        f64 = lambda v: np.ascontiguousarray(v, np.float64)
+        args = (f64(x), f64(nx), f64(T.centre), f64(T.nrm), f64(T.area), f64(T.Ps), f64(near_r2),
+                T.roots, T.child_start, T.child, top, f64(u))
         ct = np.empty((m, top), np.int64)
         kt = np.empty((m, top))
         cs = np.empty((m, SAMPLES), np.int64)
         rest = np.empty(m)
-        near = np.zeros((m, C), np.bool_)
-        _select_pass(np.ascontiguousarray(x, np.float64), np.ascontiguousarray(nx, np.float64),
-                     np.ascontiguousarray(centre, np.float64), np.ascontiguousarray(nrm, np.float64),
-                     np.ascontiguousarray(area, np.float64), np.ascontiguousarray(Ps, np.float64),
-                     np.ascontiguousarray(near_r2, np.float64), top,
-                     np.ascontiguousarray(u, np.float64), ct, kt, cs, rest, near)
-        return ct, kt, cs, rest, near
+        near_n = np.zeros(m, np.int64)
+        kn = 16
+        while True:          # a receiver with more near leaves than the buffer: again, wider
+            near_c = np.empty((m, kn), np.int64)
+            _select_pass(*args, ct, kt, cs, rest, near_c, near_n)
+            if m == 0 or near_n.max() <= kn:
+                break
+            kn = int(near_n.max())
+        a = np.repeat(np.arange(m), near_n)
+        c = near_c[np.arange(kn)[None, :] < near_n[:, None]]
+        return ct, kt, cs, rest, a, c
 else:
     _select_compiled = None
 
