@@ -47,7 +47,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import corner_kernels, extra_pairs, kernels, near_slope
+from . import corner_kernels, emitter_sums, extra_pairs, kernels, near_slope
 from .extra_pairs import gap_corners, wide_sources, with_gap_pairs, with_wide_pairs
 from .far_donor import buried_values, far_donors
 from .analytic import clip_triangles, point_polygon_factor, subtriangle_points
@@ -363,12 +363,17 @@ def _compiled(el, vis, rows, p, n, e, pi, pj, kind, start, members, B, many):
         kB = np.zeros((P, B.shape[1]))
         ks = np.zeros((P, len(pick)))
         cnt = np.zeros(P, np.int64)
-        vis.map(lambda r: corner_kernels.emitter_kernels(p[r[0]:r[1]], n[r[0]:r[1]], emit, pick, cen, nrm, area, diam, Bc,
-                                                  KERNEL_RATIO, kB[r[0]:r[1]], ks[r[0]:r[1]], cnt[r[0]:r[1]]),
+        # through the emitters' tree (emitter_sums.py: every corner against every
+        # emitter grew as n^2), built once a gather
+        tr = emitter_sums.cached_tree(el, emit, B, KERNEL_RATIO)
+        vis.map(lambda r: emitter_sums.tree_kernels(p[r[0]:r[1]], n[r[0]:r[1]], emit, pick, cen, nrm, area, diam, Bc,
+                                                    KERNEL_RATIO, emitter_sums.THETA, *tr, kB[r[0]:r[1]], ks[r[0]:r[1]],
+                                                    cnt[r[0]:r[1]]),
                 _chunks(P, T))
         off = np.concatenate([[0], np.cumsum(cnt)])
         ni, nj = np.empty(off[-1], np.int64), np.empty(off[-1], np.int64)
-        corner_kernels.emitter_near_pairs(p, emit, cen, diam, KERNEL_RATIO, off, ni, nj)
+        centre_, _, radius_, lim_, _, *walk = tr
+        emitter_sums.tree_near_pairs(p, emit, cen, diam, KERNEL_RATIO, centre_, radius_, lim_, *walk, off, ni, nj)
         pi, pj = np.concatenate([pi, ni]), np.concatenate([pj, nj])
         kind = np.concatenate([kind, np.ones(len(ni), np.int8)])
         picked = np.ascontiguousarray(np.tile(emit[pick], (P, 1)))

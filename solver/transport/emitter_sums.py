@@ -1,0 +1,172 @@
+"""The many emitters' point kernels at the corners, through the emitter tree.
+
+corners.py's many-emitter path (a lamp split into more than POINT_EMITTERS
+elements) gives each corner kB = sum over the emitters beyond KERNEL_RATIO of
+their diameters of A_j cos_p cos_j / (pi d^4) B_j, the kernels at EMITTER_SAMPLES
+picked emitters, and the (corner, emitter) pairs within KERNEL_RATIO.
+corner_kernels.emitter_kernels does it against every emitter: corners times
+emitters, 4 M corners by 15,876 emitters on the 1M floor (n^2: the corners'
+stage grew 9.8x from 200k to 1M). Here each corner walks the tree of
+emitter_tree.py instead:
+
+- a node whose members are all beyond their KERNEL_RATIO (its centre farther
+  than its radius plus its largest member's limit) and that is small from
+  the corner (radius < THETA distance) is one kernel from its centre, along
+  its mean normal, with its members' summed A B / pi;
+- a leaf that fails either test: its members one by one, with
+  emitter_kernels' own arithmetic; an inner node: its children.
+
+Near members are never approximated, so the near count and the near pairs
+are emitter_kernels' (the pairs in its order, by emitter); kB changes only
+by the far nodes' one-kernel error (THETA 0.05: 2e-4 of kB on the 1M floor,
+benchmarks/README.md, session 8), and on a scene whose emitters are all
+within 1/THETA radii of every corner it is the same sum in another order.
+"""
+from __future__ import annotations
+
+import weakref
+
+import numpy as np
+
+from .emitter_tree import emitter_tree
+from .kernels import AVAILABLE
+
+THETA = 0.05             # a far node within this of its distance (radius / d) is one kernel
+
+
+def tree_arrays(el, emit, B, ratio):
+    """The tree's fields the walk reads: centre, nrm (N,3), radius, lim (its
+    members' largest KERNEL_RATIO distance), AB (N,3) sum of A_j B_j / pi, the
+    members as positions in `emit`, their runs lo/hi, children CSR, roots."""
+    T = emitter_tree(el, emit)
+    pos = np.searchsorted(emit, T.members)
+    lim = np.zeros(T.n)
+    ab = el.area[T.members, None] / np.pi * B[T.members]
+    cs = np.concatenate([np.zeros((1, 3)), np.cumsum(ab, 0)])
+    AB = cs[T.hi] - cs[T.lo]
+    d = ratio * el.diameter[T.members]
+    for k in range(T.n):        # N ~ emitters / 10 nodes
+        lim[k] = d[T.lo[k]:T.hi[k]].max()
+    ca = np.concatenate([np.zeros((1, 3)), np.cumsum(el.area[T.members, None] * el.normal[T.members], 0)])
+    an = ca[T.hi] - ca[T.lo]
+    an /= np.maximum(np.linalg.norm(an, axis=1), 1e-300)[:, None]
+    f = lambda x: np.ascontiguousarray(x, np.float64)
+    return (f(T.centre), f(an), f(T.radius), f(lim), f(AB), pos.astype(np.int64), T.lo, T.hi,
+            T.child_start, T.child, T.roots)
+
+
+_cache = [None]
+
+
+def cached_tree(el, emit, B, ratio):
+    """tree_arrays for this gather: the corners' blocks share one (the same
+    elements and B objects; held by weak reference, so the cache keeps
+    neither alive)."""
+    c = _cache[0]
+    if c is None or c[0]() is not el or c[1]() is not B or c[2] != ratio:
+        c = (weakref.ref(el), weakref.ref(B), ratio, tree_arrays(el, emit, B, ratio))
+        _cache[0] = c
+    return c[3]
+
+
+if AVAILABLE:
+    from numba import njit
+
+    @njit(nogil=True, cache=True)
+    def tree_kernels(p, n, emit, pick, centroid, normal, area, diameter, B, ratio, theta,
+                     centre, nrm, radius, lim, AB, pos, lo, hi, child_start, child, roots, kB, ks, near):
+        """corner_kernels.emitter_kernels' outputs (kB, ks, near) by the walk of
+        the module docstring; ks exactly, at the picks."""
+        N = len(radius)
+        stack = np.empty(N, np.int64)
+        for i in range(len(p)):
+            px, py, pz = p[i, 0], p[i, 1], p[i, 2]
+            nx, ny, nz = n[i, 0], n[i, 1], n[i, 2]
+            cnt = 0
+            s0, s1, s2 = 0.0, 0.0, 0.0
+            sp = 0
+            for q in range(len(roots) - 1, -1, -1):
+                stack[sp] = roots[q]
+                sp += 1
+            while sp > 0:
+                sp -= 1
+                c = stack[sp]
+                rx, ry, rz = centre[c, 0] - px, centre[c, 1] - py, centre[c, 2] - pz
+                d = np.sqrt(rx * rx + ry * ry + rz * rz)
+                cp = rx * nx + ry * ny + rz * nz
+                cj = -(rx * nrm[c, 0] + ry * nrm[c, 1] + rz * nrm[c, 2])
+                if d - radius[c] > lim[c] * (1 + 1e-9) and radius[c] < theta * d:
+                    if cp > 0.0 and cj > 0.0:
+                        kk = cp * cj / (d * d * d * d)
+                        s0 += kk * AB[c, 0]
+                        s1 += kk * AB[c, 1]
+                        s2 += kk * AB[c, 2]
+                    continue
+                if child_start[c + 1] > child_start[c]:
+                    for q in range(child_start[c + 1] - 1, child_start[c] - 1, -1):
+                        stack[sp] = child[q]
+                        sp += 1
+                    continue
+                for t in range(lo[c], hi[c]):
+                    j = emit[pos[t]]
+                    ex, ey, ez = centroid[j, 0] - px, centroid[j, 1] - py, centroid[j, 2] - pz
+                    d2 = ex * ex + ey * ey + ez * ez
+                    cp = ex * nx + ey * ny + ez * nz
+                    cj = -(ex * normal[j, 0] + ey * normal[j, 1] + ez * normal[j, 2])
+                    lm = ratio * diameter[j]
+                    far = d2 >= lm * lm
+                    kk = area[j] / np.pi * cp * cj / (d2 * d2) if (cp > 0.0 and cj > 0.0 and far) else 0.0
+                    cnt += 0 if far else 1
+                    s0 += kk * B[j, 0]
+                    s1 += kk * B[j, 1]
+                    s2 += kk * B[j, 2]
+            kB[i, 0], kB[i, 1], kB[i, 2] = s0, s1, s2
+            near[i] = cnt
+            for s in range(len(pick)):
+                j = emit[pick[s]]
+                ex, ey, ez = centroid[j, 0] - px, centroid[j, 1] - py, centroid[j, 2] - pz
+                d2 = ex * ex + ey * ey + ez * ez
+                cp = ex * nx + ey * ny + ez * nz
+                cj = -(ex * normal[j, 0] + ey * normal[j, 1] + ez * normal[j, 2])
+                lm = ratio * diameter[j]
+                far = d2 >= lm * lm
+                ks[i, s] = area[j] / np.pi * cp * cj / (d2 * d2) if (cp > 0.0 and cj > 0.0 and far) else 0.0
+
+    @njit(nogil=True, cache=True)
+    def tree_near_pairs(p, emit, centroid, diameter, ratio, centre, radius, lim, pos, lo, hi, child_start,
+                        child, roots, off, pi, pj):
+        """corner_kernels.emitter_near_pairs by the walk: only nodes that can hold a
+        near member are opened; each corner's pairs sorted by emitter, as there."""
+        N = len(radius)
+        stack = np.empty(N, np.int64)
+        for i in range(len(p)):
+            k0 = off[i]
+            if off[i + 1] == k0:
+                continue
+            k = k0
+            sp = 0
+            for q in range(len(roots) - 1, -1, -1):
+                stack[sp] = roots[q]
+                sp += 1
+            while sp > 0:
+                sp -= 1
+                c = stack[sp]
+                rx, ry, rz = centre[c, 0] - p[i, 0], centre[c, 1] - p[i, 1], centre[c, 2] - p[i, 2]
+                if np.sqrt(rx * rx + ry * ry + rz * rz) - radius[c] > lim[c] * (1 + 1e-9):
+                    continue
+                if child_start[c + 1] > child_start[c]:
+                    for q in range(child_start[c + 1] - 1, child_start[c] - 1, -1):
+                        stack[sp] = child[q]
+                        sp += 1
+                    continue
+                for t in range(lo[c], hi[c]):
+                    j = emit[pos[t]]
+                    ex, ey, ez = centroid[j, 0] - p[i, 0], centroid[j, 1] - p[i, 1], centroid[j, 2] - p[i, 2]
+                    lm = ratio * diameter[j]
+                    if ex * ex + ey * ey + ez * ez < lm * lm:
+                        pj[k] = pos[t]          # sorted below, then made element ids
+                        k += 1
+            pj[k0:k] = np.sort(pj[k0:k])
+            for t in range(k0, k):
+                pi[t] = i
+                pj[t] = emit[pj[t]]
