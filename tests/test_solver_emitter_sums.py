@@ -71,3 +71,14 @@ def test_the_far_sum_is_within_the_one_kernel_error(floor):
     assert np.abs(kB1 - kB0).sum() / kB0.sum() < 5e-4 and np.percentile(rel, 99) < 1.5e-3
     (kB0, *_), (kB1, *_) = both(el, p, pn, emit, B, theta=0.0)
     np.testing.assert_allclose(kB1, kB0, rtol=1e-12, atol=1e-15 * kB0.max())
+
+
+def test_the_cached_tree_follows_b_changed_in_place(floor):
+    """A live bake gathers its corners again with B changed in place: the
+    cached tree's summed A B must be the new one."""
+    el, _, _, emit, B = floor
+    B = B.copy()
+    a = ES.cached_tree(el, emit, B, C.KERNEL_RATIO)[4].copy()
+    assert ES.cached_tree(el, emit, B, C.KERNEL_RATIO)[4] is ES.cached_tree(el, emit, B, C.KERNEL_RATIO)[4]
+    B *= 2.0
+    np.testing.assert_allclose(ES.cached_tree(el, emit, B, C.KERNEL_RATIO)[4], 2.0 * a, rtol=1e-12)

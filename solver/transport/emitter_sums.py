@@ -60,11 +60,14 @@ _cache = [None]
 
 def cached_tree(el, emit, B, ratio):
     """tree_arrays for this gather: the corners' blocks share one (the same
-    elements and B objects; held by weak reference, so the cache keeps
-    neither alive)."""
+    elements, and the same emitters' B: a live bake's B changes in place
+    between two gathers, so the emitters' values are compared, not only the
+    object). The elements are held by weak reference: the cache keeps
+    nothing alive."""
     c = _cache[0]
-    if c is None or c[0]() is not el or c[1]() is not B or c[2] != ratio:
-        c = (weakref.ref(el), weakref.ref(B), ratio, tree_arrays(el, emit, B, ratio))
+    Be = np.array(B[emit], np.float64)
+    if c is None or c[0]() is not el or c[2] != ratio or not np.array_equal(c[1], Be):
+        c = (weakref.ref(el), Be, ratio, tree_arrays(el, emit, B, ratio))
         _cache[0] = c
     return c[3]
 
