@@ -364,7 +364,9 @@ def _compiled(el, vis, rows, p, n, e, pi, pj, kind, start, members, B, many):
         ks = np.zeros((P, len(pick)))
         cnt = np.zeros(P, np.int64)
         # through the emitters' tree (emitter_sums.py: every corner against every
-        # emitter grew as n^2), built once a gather
+        # emitter grew as n^2), built once a gather; the numpy path (_many_emitters)
+        # sums every emitter: the two differ by the far nodes' one-kernel error
+        # (none where every emitter is within 1/THETA node radii, as on the tests' box)
         tr = emitter_sums.cached_tree(el, emit, B, KERNEL_RATIO)
         vis.map(lambda r: emitter_sums.tree_kernels(p[r[0]:r[1]], n[r[0]:r[1]], emit, pick, cen, nrm, area, diam, Bc,
                                                     KERNEL_RATIO, emitter_sums.THETA, *tr, kB[r[0]:r[1]], ks[r[0]:r[1]],
