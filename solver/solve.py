@@ -17,6 +17,7 @@ from . import allocator
 from .geometry.blind import blind_backs
 from .geometry.elements import build_elements
 from .geometry.emitter_split import emitter_split
+from .geometry.enclosed import enclosed
 from .geometry.occluders import simplify
 from .geometry.visibility import Visibility
 from .hierarchy import matrix as hierarchy
@@ -25,7 +26,7 @@ from .iterate.error import floors, perror_stats
 from . import reference
 from .options import Progress, Result, SolveOptions
 from .scene import SceneArrays, SceneError
-from .transport.closure import CLOSED_TOL, is_closed, takes_part
+from .transport.closure import CLOSED_TOL, close_enclosed, is_closed, takes_part
 from .transport.corners import gather_corners
 from .transport.gap import find_cavities, open_slits_dense, open_slits_packed
 from .transport.dense import DenseMatrix
@@ -210,6 +211,7 @@ class Solver:
         el, opts = self.elements, self.options
         self.closed = None
         self.rows_capped = 0
+        self.rows_enclosed = 0     # the hierarchy's rows scaled to 1 as enclosed (_close_enclosed)
         self.slits = {"elements": 0, "share": 0.0}    # transport/gap.py: what the lamp gaps' slits let out
         self.takes_part = None     # rows on demand: no row sums, every element counts
         if self.storage == "hierarchy":
@@ -225,6 +227,7 @@ class Solver:
                 cav = find_cavities(el)
                 if not cav.empty:
                     self.slits["elements"], self.slits["share"] = rows.open_slits(el, cav)
+            self.ff_open_frac = ff.open_frac
             self._close_or_cap(rows)
             return rows
         if ff.fits_dense() or opts.method == "exact":
@@ -281,6 +284,8 @@ class Solver:
             rows.normalise_closed(area, active=self.takes_part)
             self._row_sum_max = 1.0 + ROW_SUM_ROUNDING
         else:
+            if self.storage == "hierarchy" and self.options.closure_correction:
+                sums = self._close_enclosed(rows, sums)
             c = self._cap_factors(sums)
             if c is not None:
                 rows.scale_symmetric(c)
@@ -333,6 +338,23 @@ class Solver:
 
     def _resume(self):
         self._paused += time.perf_counter() - self._pause_start
+
+    def _close_enclosed(self, rows, sums):
+        """The hierarchy's rows of elements that see geometry in every direction
+        (and sum within closure.ENCLOSED_BAND of 1) scaled to sum to 1, the
+        others to at most their own sum (closure.py close_enclosed); returns
+        the new row sums. `open_frac` < 1 elements
+        (covered: their G counts the open part) are left to the cap."""
+        t = time.perf_counter()
+        el = self.elements
+        enc = enclosed(el, self.visibility) & (self.ff_open_frac >= 1.0) & self.takes_part
+        if enc.any():
+            d, closed = close_enclosed(rows.times, el.area, sums, enc, self.takes_part)
+            self.rows_enclosed = int(closed.sum())
+            rows.scale_symmetric(d)
+            sums = rows.row_sums(el.area)
+        self.timings["enclosed"] = time.perf_counter() - t
+        return sums
 
     def _cap_factors(self, s):
         """Rows of F must not sum above 1, or the iteration can diverge.
@@ -501,6 +523,7 @@ class Solver:
         if self.storage == "hierarchy":
             stats["links"] = dict(self.rows.links.stats, bytes=self.rows.nbytes, nodes=self.rows.tree.n_nodes)
         stats["rows_capped"] = self.rows_capped
+        stats["rows_enclosed"] = self.rows_enclosed
         stats["slits"] = dict(self.slits)
         if self.reference is not None:
             stats["reference"] = dict(self.reference_info)
@@ -516,7 +539,7 @@ class Solver:
                  "rays": pv["row"]["rays"], "rows_computed": 0, "rows_cached": 0,
                  "degenerate_triangles": el.degenerate, "occluder_triangles": pv["occluder_triangles"],
                  "blind_backs_skipped": self.blind_dropped, "closed": None, "storage": self.storage,
-                 "rows_capped": 0, "seeing_nothing": 0, "preview": pv["row"]["kind"] == "preview"}
+                 "rows_capped": 0, "rows_enclosed": 0, "seeing_nothing": 0, "preview": pv["row"]["kind"] == "preview"}
         timings = dict(pv["timings"])
         timings["total"] = self.elapsed()
         return Result(radiosity=pv["B"].copy(), elements=el, history=[dict(pv["row"])],

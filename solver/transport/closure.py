@@ -75,3 +75,30 @@ def normalise_closed(G, area, iterations=50, block=1024, active=None):
     G *= d[:, None].astype(G.dtype)
     G *= d[None, :].astype(G.dtype)
     return G
+
+
+# close_enclosed's Sinkhorn passes: each is one product through the links; the
+# mean row sum settles in a few (the last rows over 1 are then capped)
+ENCLOSED_ITERATIONS = 6
+# ... and only rows this close to 1: the links' error. Rows further short are
+# the near field's quadrature loss (books between books, 4-11%), which belongs
+# to their close, dim neighbours: a row scale would hand it to every source
+# alike, lamps included (shelves +10% too bright at 10k, benchmarks/README.md)
+ENCLOSED_BAND = 0.03
+
+
+def close_enclosed(product, area, sums, enclosed, active, iterations=ENCLOSED_ITERATIONS, band=ENCLOSED_BAND):
+    """(d, closed): the symmetric scale d (n,) for a scene that is not closed as a whole but
+    has elements whose every direction ends on geometry (geometry/enclosed.py):
+    their rows, where within `band` of 1, are scaled to sum to 1 (the exact row
+    sum there), the other active rows to min(s, 1), their own sum or the cap.
+    Capping alone cut only the rows the links' error had put over 1 (and their
+    neighbours with them), a one-signed loss where that error is two-signed.
+    `product(d)` is G @ d, `sums` the row sums of F, `enclosed` and `active`
+    (n,) bool. A few Sinkhorn passes: the rows may end a little either side of
+    their targets, so the caller caps what is still over 1. `closed` (n,) bool:
+    the rows scaled to 1."""
+    area = np.asarray(area, float)
+    close = enclosed & active & (np.abs(sums - 1.0) < band)
+    target = area * np.where(close, 1.0, np.minimum(sums, 1.0))
+    return sinkhorn(product, target, active, iterations=iterations, tol=1e-6), close

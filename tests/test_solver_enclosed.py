@@ -1,0 +1,105 @@
+"""Rows of elements enclosed by geometry (geometry/enclosed.py, closure.close_enclosed).
+
+The oracle is the geometry's own: an element that sees surfaces in every
+direction has a row of form factors summing to exactly 1. The hierarchy's
+links put such rows a few tenths of a percent either side of 1; the cap
+alone cut the ones over 1 (twice: the row and its neighbours), a one-signed
+loss the bake then carried (benchmarks/README.md, "Energy the hierarchy
+loses as scenes grow")."""
+import numpy as np
+import pytest
+
+from interleaved_radiosity.solver.geometry.elements import build_elements
+from interleaved_radiosity.solver.geometry.enclosed import enclosed
+from interleaved_radiosity.solver.geometry.visibility import Visibility
+from interleaved_radiosity.solver.options import SolveOptions
+from interleaved_radiosity.solver.solve import Solver
+from interleaved_radiosity.solver.transport.closure import close_enclosed
+
+from solver_helpers import block_quads, lamp_under_ceiling_box, quads_to_arrays
+
+FLOOR = [(0, 0, 0), (1, 0, 0), (1, 1, 0), (0, 1, 0)]       # faces +z
+WALL = [(0, 0, 0), (0, 0, 1), (1, 0, 1), (1, 0, 0)]        # y = 0, faces +y
+
+
+@pytest.fixture(scope="module")
+def furnished_box():
+    """The closed lamp box with two blocks (no bottom faces) standing on its floor."""
+    _, quads = lamp_under_ceiling_box()
+    q = quads[:-1] + block_quads(0.2, 0.4, 0.3) + block_quads(0.6, 0.75, 0.5) + [quads[-1]]
+    F = len(q)
+    arr = quads_to_arrays(q, reflectance=[[0.5] * 3] * (F - 1) + [[0.0] * 3],
+                          emission=[[0.0] * 3] * (F - 1) + [[1.0] * 3])
+    arr.face_two_sided = np.arange(F) == F - 1
+    arr = arr.validated()
+    return arr, Solver(arr, SolveOptions(storage="hierarchy", corner_gather=False))
+
+
+def _elements(arr):
+    arr = arr.validated()
+    el = build_elements(arr, np.inf)
+    return el, Visibility(arr.vertices[arr.triangles])
+
+
+def test_nothing_is_enclosed_in_an_open_scene():
+    el, vis = _elements(quads_to_arrays([FLOOR, WALL]))
+    assert not enclosed(el, vis).any()
+
+
+def test_walls_are_enclosed_and_the_floor_under_a_block_is_not(furnished_box):
+    _, s = furnished_box
+    el = s.elements
+    enc = enclosed(el, s.visibility)
+    wall = (np.abs(el.normal[:, 0]) > 0.9) & ((el.centroid[:, 0] < 1e-6) | (el.centroid[:, 0] > 1 - 1e-6))
+    assert wall.sum() >= 100 and enc[wall].all()
+    # floor elements under the first block see the backs of its walls (one-sided)
+    c = el.centroid
+    under = (el.normal[:, 2] > 0.9) & (c[:, 2] < 1e-6) & (c[:, 0] > 0.2) & (c[:, 0] < 0.4) \
+        & (c[:, 1] > 0.2) & (c[:, 1] < 0.4)
+    assert under.any() and not enc[under].any()
+
+
+def test_enclosed_rows_of_the_hierarchy_sum_to_one(furnished_box):
+    """The links alone leave these rows up to a few percent off 1; the bake's rows
+    (after close_enclosed and the cap) average within 2e-4 of it, where the cap
+    alone left them 0.8% short on average."""
+    _, s = furnished_box
+    assert s.storage == "hierarchy" and not s.closed
+    el, H = s.elements, s.rows
+    A = el.area
+    c = H.c.copy()
+    H.c[:] = 1.0
+    try:
+        raw = H.row_sums(A)
+    finally:
+        H.c[:] = c
+    enc = enclosed(el, s.visibility) & (s.ff.open_frac >= 1) & (np.abs(raw - 1) < 0.03)
+    assert enc.sum() >= 600 and s.rows_enclosed == enc.sum()
+    got = H.row_sums(A)
+    mean_off = (A[enc] * np.abs(got[enc] - 1)).sum() / A[enc].sum()
+    raw_off = (A[enc] * np.abs(raw[enc] - 1)).sum() / A[enc].sum()
+    assert raw_off > 2e-3                      # the links' own error, which there is to correct
+    assert mean_off < 2e-4, (mean_off, raw_off)
+    assert got.max() <= 1 + 1e-6               # and still no row over 1 (the cap after it)
+
+
+def test_close_enclosed_keeps_other_rows_at_most_their_sum():
+    """A dense symmetric G: the enclosed rows reach 1, the others their own sum
+    or 1, whichever is lower; G stays symmetric (one scale d both sides)."""
+    rng = np.random.default_rng(3)
+    n = 40
+    A = rng.uniform(0.5, 2.0, n)
+    M = rng.uniform(0.97, 1.03, (n, n))
+    G = np.outer(A, A) / A.sum() * (M + M.T) / 2        # row sums of F about 1, either side
+    g = np.where(np.arange(n) % 8 == 0, 1.08, 1.0)      # and a few 8% over (out of the band)
+    G *= g[:, None] * g[None, :]
+    G /= np.median(G.sum(1) / A)
+    s = G.sum(1) / A
+    assert (s > 1.0).any() and (s < 1.0).any()
+    enc = np.arange(n) < 25
+    near = np.abs(s - 1) < 0.03
+    d, closed = close_enclosed(lambda v: G @ v, A, s, enc, np.ones(n, bool), iterations=200)
+    assert (closed == (enc & near)).all() and closed.sum() >= 3
+    got = d * (G @ d) / A
+    assert np.allclose(got[closed], 1.0, atol=1e-5)
+    assert np.allclose(got[~closed], np.minimum(s, 1.0)[~closed], atol=1e-5)
