@@ -234,7 +234,7 @@ def main(argv=None):
         hb_raw = s.rows._raw_times(b)[idx] / A[idx]
         hb = s.rows.times(b)[idx] / A[idx]
         res["gather"] = {}
-        print("| object kind | gathered, links raw | links as solved (cap) | monte carlo | raw rel | solved rel |")
+        print("| object kind | gathered, links raw | links as solved (closure, cap) | monte carlo | raw rel | solved rel |")
         for k in res["by_object_kind"]:
             m = kinds[idx] == k
             w = A[idx][m]
