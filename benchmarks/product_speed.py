@@ -82,7 +82,7 @@ def main(argv=None):
             parts.setdefault("pull", []).append(_clock(lambda: pk.pull(H._inner_up, t_.child, t_.centre, H._leaf,
                                                                         H._an, H._offset, X, W, M))[2])
             Hh, Gr = np.zeros((N, 3, c)), np.zeros((N, 3, 3, c))
-            parts.setdefault("transfer", []).append(_clock(lambda: pk.transfer(L.p, L.q, L.coef, L.dvec, W, M,
+            parts.setdefault("transfer", []).append(_clock(lambda: pk.transfer(L.p, L.q, L.coef, t_.centre, W, M,
                                                                                 Hh, Gr))[2])
             out = np.empty((H.n, c))
             parts.setdefault("push", []).append(_clock(lambda: pk.push(H._inner_down, t_.child, t_.centre, H._leaf,

@@ -30,7 +30,7 @@ def test_the_compiled_search_is_the_numpy_search(monkeypatch):
     n, k = 700, 30_000
     a, b = rng.integers(0, n, k), rng.integers(0, n, k)
     a, b = np.minimum(a, b).astype(np.int32), np.maximum(a, b).astype(np.int32)
-    L = Links(np.zeros(0, np.int32), np.zeros(0, np.int32), np.zeros(0, np.float32), np.zeros((0, 3), np.float32),
+    L = Links(np.zeros(0, np.int32), np.zeros(0, np.int32), np.zeros(0, np.float32),
               a, b, rng.random(k).astype(np.float32))
     hm.sort_element_links(L)
     start = gather._starts(L.a, n)
@@ -61,15 +61,15 @@ def test_far_sources_group_the_sorted_cluster_links_by_offsets_alone(box, monkey
     (_, _, _, gp, op, _, _), _, _ = view._groups
     assert len(op) == 0 and gp[-1] == len(H.links.p)
     L = H.links
-    keep = (L.p, L.q, L.coef, L.dvec)
+    keep = (L.p, L.q, L.coef)
     perm = np.random.default_rng(6).permutation(len(L.p))
     try:
-        L.p, L.q, L.coef, L.dvec = (x[perm] for x in keep)
+        L.p, L.q, L.coef = (x[perm] for x in keep)
         other = gather.GatherView(H, el, box.ff)
         t2, w2 = other.far_sources(ue, 16, skip)
         assert len(other._groups[0][4]) == len(L.p)
     finally:
-        L.p, L.q, L.coef, L.dvec = keep
+        L.p, L.q, L.coef = keep
     assert (w > 0).sum() > 10 * len(ue)
     assert np.array_equal(top, t2) and np.allclose(w, w2, rtol=1e-12, atol=0)
 

@@ -111,7 +111,7 @@ def test_the_links_are_the_same_with_and_without_the_proof(floor):
     ff = s.ff
     with_proof = links.refine(tree, ff)
     without = links.refine(tree, ff, prove_closed=False, stop_early=False)
-    for f in ("p", "q", "coef", "dvec", "a", "b", "g"):
+    for f in ("p", "q", "coef", "a", "b", "g"):
         assert np.array_equal(getattr(with_proof, f), getattr(without, f)), f
     a, b = with_proof.stats, without.stats
     assert a["shafts_closed"] > 0 and b["shafts_closed"] == b["links_closed"] == 0

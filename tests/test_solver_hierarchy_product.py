@@ -61,14 +61,14 @@ def test_the_cluster_links_are_sorted_by_p_keeping_every_link(box, monkeypatch):
     L = box.rows.links
     assert np.all(np.diff(L.p) >= 0)
     perm = np.random.default_rng(5).permutation(len(L.p))
-    shuffled = [x[perm].copy() for x in (L.p, L.q, L.coef, L.dvec)]
+    shuffled = [x[perm].copy() for x in (L.p, L.q, L.coef)]
     order = np.argsort(shuffled[0], kind="stable")
     want = [x[order] for x in shuffled]
     for compiled in (True, False):
         monkeypatch.setattr(kernels, "AVAILABLE", compiled)
         got = Links(*(x.copy() for x in shuffled), L.a, L.b, L.g)
         hm.sort_cluster_links(got)
-        for g, w in zip((got.p, got.q, got.coef, got.dvec), want):
+        for g, w in zip((got.p, got.q, got.coef), want):
             assert g.dtype == w.dtype and np.array_equal(g, w)
 
 
@@ -78,13 +78,13 @@ def test_the_product_does_not_depend_on_the_cluster_links_order(box):
     L = H.links
     X = np.random.default_rng(2).random((H.n, 3))
     want = H.times(X)
-    keep = (L.p, L.q, L.coef, L.dvec)
+    keep = (L.p, L.q, L.coef)
     perm = np.random.default_rng(4).permutation(len(L.p))
     try:
-        L.p, L.q, L.coef, L.dvec = (x[perm] for x in keep)
+        L.p, L.q, L.coef = (x[perm] for x in keep)
         got = H.times(X)
     finally:
-        L.p, L.q, L.coef, L.dvec = keep
+        L.p, L.q, L.coef = keep
     np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-15 * np.abs(want).max())
 
 

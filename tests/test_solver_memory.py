@@ -59,7 +59,7 @@ def _random_element_links(n=500, k=20_000, seed=3):
     pair = pair[pair // n != pair % n]
     rng.shuffle(pair)
     z = np.zeros(0, np.int32)
-    return hl.Links(p=z, q=z, coef=np.zeros(0, np.float32), dvec=np.zeros((0, 3), np.float32),
+    return hl.Links(p=z, q=z, coef=np.zeros(0, np.float32),
                     a=(pair // n).astype(np.int32), b=(pair % n).astype(np.int32),
                     g=rng.random(len(pair)).astype(np.float32)), n
 

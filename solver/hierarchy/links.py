@@ -46,7 +46,8 @@ BLOCKED_RAYS = 64         # rays more for a link all of whose rays were blocked,
 CONFIRM_ROUNDS = (8, 16, 40)   # ... cast in these rounds, stopping at a free ray (they sum to BLOCKED_RAYS)
 CHUNK = 1 << 18           # candidate pairs per vectorised round (the pending ones, int32, stay a few
                           # chunks a level deep: ~80 MB at 200k where 1 << 20 pairs in int64 took ~600 MB)
-CLUSTER_LINK_BYTES = 24   # as stored (Links): two int32 ids, a float32 factor, a float32 separation
+CLUSTER_LINK_BYTES = 12   # as stored (Links): two int32 ids, a float32 factor (the separation is the
+                          # node centres', `separations`: stored, its 12 bytes were half the links' memory)
 ELEMENT_LINK_BYTES = 12   # two int32 ids, a float32 G
 PAIR_CHUNK = 1 << 16      # element pairs per form-factor call
 STREAM_PAIRS = 1 << 13    # element pairs per chunk computed during the refinement (_PairStream)
@@ -57,7 +58,6 @@ class Links:
     p: np.ndarray              # (L,) node ids, cluster links
     q: np.ndarray
     coef: np.ndarray           # (L,) V / pi
-    dvec: np.ndarray           # (L,3) centre p -> centre q
     a: np.ndarray              # (K,) element pairs a < b
     b: np.ndarray
     g: np.ndarray              # (K,) G_ab
@@ -65,7 +65,15 @@ class Links:
 
     @property
     def nbytes(self) -> int:
-        return sum(x.nbytes for x in (self.p, self.q, self.coef, self.dvec, self.a, self.b, self.g))
+        return sum(x.nbytes for x in (self.p, self.q, self.coef, self.a, self.b, self.g))
+
+
+def separations(centre, p, q):
+    """(L,3) float32 centre[q] - centre[p] of cluster links (p, q): the transfer's
+    d, recomputed from the tree's node centres where it is needed rather than
+    stored with every link (product_kernels.transfer rounds it to float32 the
+    same way, so the product is the one a stored float32 copy gave, bit for bit)."""
+    return (centre[q] - centre[p]).astype(np.float32)
 
 
 def _angle(u, v):
@@ -236,7 +244,7 @@ def refine(tree, ff, theta=0.5, tol=5e-4, rays=4, seed=0, max_bytes=None, progre
             more(ip, iq, free, k, todo, n, why, closed, any_free)
             todo &= free == 0
 
-    out_p, out_q, out_c, out_d = _Parts(), _Parts(), _Parts(), _Parts()
+    out_p, out_q, out_c = _Parts(), _Parts(), _Parts()
     pairs = _PairStream(ff)
     queue = [(np.zeros(1, np.int32), np.zeros(1, np.int32))]
     stats = {"candidates": 0, "culled": 0, "occluded": 0, "partial_refined": 0, "rays": 0,
@@ -311,7 +319,6 @@ def refine(tree, ff, theta=0.5, tol=5e-4, rays=4, seed=0, max_bytes=None, progre
             out_p.append(ip[keep].astype(np.int32))
             out_q.append(iq[keep].astype(np.int32))
             out_c.append((free[keep] / np.pi).astype(np.float32))
-            out_d.append((tree.centre[iq[keep]] - tree.centre[ip[keep]]).astype(np.float32))
             split[accept[partial]] = True
         # ---- refine the larger end (a leaf end stays)
         if split.any():
@@ -344,7 +351,7 @@ def refine(tree, ff, theta=0.5, tol=5e-4, rays=4, seed=0, max_bytes=None, progre
     a, b, g = got
     stats["element_pairs"] = pairs.count
     links = Links(p=_drain(out_p, np.int32), q=_drain(out_q, np.int32), coef=_drain(out_c, np.float32),
-                  dvec=_drain(out_d, np.float32, (3,)), a=a, b=b, g=g, stats=stats)
+                  a=a, b=b, g=g, stats=stats)
     stats["cluster_links"] = int(len(links.p))
     stats["element_links"] = int(len(links.a))
     return links
@@ -371,10 +378,10 @@ class _Parts(list):
             self[k:] = [np.concatenate(self[k:])]
 
 
-def _drain(parts, dtype, tail=()):
+def _drain(parts, dtype):
     """The arrays of list `parts` end to end, emptying the list as it copies:
     the peak is the result and one part (a concatenation holds both whole)."""
-    out = np.empty((sum(len(x) for x in parts),) + tail, dtype)
+    out = np.empty(sum(len(x) for x in parts), dtype)
     pos = 0
     while parts:
         x = parts.pop(0)

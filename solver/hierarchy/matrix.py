@@ -28,7 +28,7 @@ from ..transport.gap import SlitOperator, set_cover_pairs
 from .apart import clustered_apart
 from .gather import GatherView, group_by
 from . import product_kernels as pk
-from .links import refine
+from .links import refine, separations
 from .tree import build_tree
 
 
@@ -94,20 +94,20 @@ def sort_cluster_links(links):
     """The cluster links sorted by p, stable, in place: the compiled product's
     transfer then reads and writes each p once a run (product_kernels.py) and
     the corners' gather groups them by p with offsets alone. Compiled, a
-    counting pass and each array permuted in place (no copy of dvec, 12 bytes a
-    link); else numpy's argsort."""
+    counting pass and each array permuted in place (no copy, 4 bytes a link an
+    array); else numpy's argsort."""
     p = links.p
     if len(p) == 0:
         return
     if kernels.AVAILABLE:
         _, order = group_by(p, int(p.max()) + 1)
         seen = np.zeros(len(p), bool)
-        for x in (links.p, links.q, links.coef, links.dvec):
+        for x in (links.p, links.q, links.coef):
             seen[:] = False
             pk.permute_rows(x.reshape(len(p), -1), order, seen)
         return
     order = np.argsort(p, kind="stable")
-    links.p, links.q, links.coef, links.dvec = (x[order] for x in (links.p, links.q, links.coef, links.dvec))
+    links.p, links.q, links.coef = (x[order] for x in (links.p, links.q, links.coef))
 
 
 TRANSFER_SPLIT = 1 << 16      # cluster links from which the compiled transfer runs on the pool's threads
@@ -184,12 +184,12 @@ class HierarchyMatrix(Rows):
         H = np.zeros((N, 3, c))
         Gr = np.zeros((N, 3, 3, c))
         if kernels.AVAILABLE:
-            kernels.link_transfer(L.p, L.q, L.coef, L.dvec, W, M, H, Gr)
+            kernels.link_transfer(L.p, L.q, L.coef, t.centre, W, M, H, Gr)
         else:
             for lo in range(0, len(L.p), LINK_CHUNK):
                 sl = slice(lo, lo + LINK_CHUNK)
                 p, q = L.p[sl], L.q[sl]
-                k, d = L.coef[sl].astype(np.float64), L.dvec[sl].astype(np.float64)
+                k, d = L.coef[sl].astype(np.float64), separations(t.centre, p, q).astype(np.float64)
                 for src, rec, sign in ((p, q, 1.0), (q, p, -1.0)):
                     h, g = _field(sign * d, k, W[src], M[src])
                     _scatter(H, rec, h)
@@ -235,14 +235,14 @@ class HierarchyMatrix(Rows):
         threads = 1 if self.pool is None else self.pool.threads
         if threads == 1 or len(L.p) < TRANSFER_SPLIT:
             H, Gr = np.zeros((N, 3, c)), np.zeros((N, 3, 3, c))
-            pk.transfer(L.p, L.q, L.coef, L.dvec, W, M, H, Gr)
+            pk.transfer(L.p, L.q, L.coef, self.tree.centre, W, M, H, Gr)
             return H, Gr
         b = np.linspace(0, len(L.p), threads + 1).astype(np.int64)
 
         def run(k):
             H, Gr = np.zeros((N, 3, c)), np.zeros((N, 3, 3, c))
             lo, hi = b[k], b[k + 1]
-            pk.transfer(L.p[lo:hi], L.q[lo:hi], L.coef[lo:hi], L.dvec[lo:hi], W, M, H, Gr)
+            pk.transfer(L.p[lo:hi], L.q[lo:hi], L.coef[lo:hi], self.tree.centre, W, M, H, Gr)
             return H, Gr
         parts = self.pool.map(run, range(threads))
         H, Gr = parts[0]

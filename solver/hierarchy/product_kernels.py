@@ -98,11 +98,13 @@ if AVAILABLE:
             Gr[r, 2, 2, c] -= kd2 * v2 + ka
 
     @njit(nogil=True, cache=True)
-    def transfer(p, q, coef, dvec, W, M, H, Gr):
+    def transfer(p, q, coef, centre, W, M, H, Gr):
         """Every cluster link both ways: H[q] += h, Gr[q] += g from p along d,
         and the mirror terms at p from q along -d. Right in any order of the
         links; fast when they are sorted by p (a run's p-side sums are kept in
-        a small buffer and written once)."""
+        a small buffer and written once). d = centre[q] - centre[p] rounded to
+        float32, as links.separations gives it (and as the links once stored
+        it: 12 bytes a link), so the sums are those of the stored d bit for bit."""
         C = W.shape[2]
         hp = np.zeros((1, 3, C))
         gp = np.zeros((1, 3, 3, C))
@@ -117,12 +119,15 @@ if AVAILABLE:
                     gp[:] = 0.0
                 cur = u
             k = np.float64(coef[l])
-            d0, d1, d2 = np.float64(dvec[l, 0]), np.float64(dvec[l, 1]), np.float64(dvec[l, 2])
+            v = q[l]
+            d0 = np.float64(np.float32(centre[v, 0] - centre[u, 0]))
+            d1 = np.float64(np.float32(centre[v, 1] - centre[u, 1]))
+            d2 = np.float64(np.float32(centre[v, 2] - centre[u, 2]))
             r2 = d0 * d0 + d1 * d1 + d2 * d2
             i4 = 1.0 / (r2 * r2)
             i6 = i4 / r2
-            _field_add(k, d0, d1, d2, i4, i6, W, M, u, H, Gr, q[l])
-            _field_add(k, -d0, -d1, -d2, i4, i6, W, M, q[l], hp, gp, 0)
+            _field_add(k, d0, d1, d2, i4, i6, W, M, u, H, Gr, v)
+            _field_add(k, -d0, -d1, -d2, i4, i6, W, M, v, hp, gp, 0)
         if cur >= 0:
             H[cur] += hp[0]
             Gr[cur] += gp[0]
@@ -169,7 +174,7 @@ if AVAILABLE:
     def permute_rows(x, order, seen):
         """x[:] = x[order] in place (x (L,m); a 1-d array as x.reshape(L, 1)),
         by following the permutation's cycles: no copy of x (the 200k floor's
-        dvec is 144 MB). `seen` (L,) bool, False on entry."""
+        q is 48 MB). `seen` (L,) bool, False on entry."""
         for s in range(len(order)):
             if seen[s] or order[s] == s:
                 continue

@@ -405,19 +405,23 @@ if AVAILABLE:
         return k
 
     @njit(nogil=True, cache=True)
-    def link_transfer(p, q, coef, dvec, W, M, H, Gr):
+    def link_transfer(p, q, coef, centre, W, M, H, Gr):
         """The hierarchy's links both ways (hierarchy/matrix.py `_field`, looped):
         H[r] += h and Gr[r] += g for every link's receiver r, from its source's
-        monopole W and dipole M. Float64 throughout."""
+        monopole W and dipole M. Float64 throughout, but for the separation
+        centre[q] - centre[p], rounded to float32 (hierarchy/links.separations)."""
         C = W.shape[2]
         for l in range(len(p)):
             k = coef[l]
+            e0 = np.float64(np.float32(centre[q[l], 0] - centre[p[l], 0]))
+            e1 = np.float64(np.float32(centre[q[l], 1] - centre[p[l], 1]))
+            e2 = np.float64(np.float32(centre[q[l], 2] - centre[p[l], 2]))
             for way in range(2):
                 if way == 0:
                     src, rec, sg = p[l], q[l], 1.0
                 else:
                     src, rec, sg = q[l], p[l], -1.0
-                d0, d1, d2 = sg * dvec[l, 0], sg * dvec[l, 1], sg * dvec[l, 2]
+                d0, d1, d2 = sg * e0, sg * e1, sg * e2
                 r2 = d0 * d0 + d1 * d1 + d2 * d2
                 i4 = 1.0 / (r2 * r2)
                 i6 = i4 / r2
