@@ -1,6 +1,6 @@
 """Resident memory of a hierarchy bake of the furnished floor, stage by stage.
 
-    PYTHONPATH=. OPENBLAS_NUM_THREADS=1 .venv/bin/python -m benchmarks.memory_stages 50000 [--save PREFIX]
+    PYTHONPATH=. OPENBLAS_NUM_THREADS=1 .venv/bin/python -m benchmarks.memory_stages 50000 [--save PREFIX] [--inventory]
 
 A thread reads the process's resident set (/proc/self/statm) every 20 ms; each
 stage (the solver's own functions, wrapped here) prints its seconds, the
@@ -71,10 +71,46 @@ STAGES = [(S, "build_elements", "elements"), (S, "Visibility", "visibility (bvh)
           (HM, "GatherView", "gather view"), (S, "gather_corners", "corners")]
 
 
+def inventory(root, top=25, least=1 << 20):
+    """(total MB, [(MB, path)]) of the numpy buffers reachable from `root` through
+    attributes, dicts, lists and tuples, each buffer counted once (at its first
+    path). What numba, Embree and the heaps hold is not in it: compare with the
+    resident set."""
+    seen, found, stack = set(), {}, [(root, "solver")]
+    while stack:
+        x, path = stack.pop()
+        if id(x) in seen or len(path) > 200:
+            continue
+        seen.add(id(x))
+        if isinstance(x, np.ndarray):
+            base = x
+            while isinstance(base.base, np.ndarray):
+                base = base.base
+            if id(base) not in found and base.nbytes >= least:
+                found[id(base)] = (base.nbytes / 2**20, path)
+            continue
+        if isinstance(x, (str, bytes, int, float, bool, type(None), type)) or callable(x) and not hasattr(x, "__dict__"):
+            continue
+        if isinstance(x, dict):
+            items = x.items()
+        elif isinstance(x, (list, tuple)):
+            items = enumerate(x)
+        elif hasattr(x, "__dict__") and not isinstance(x, type):
+            items = vars(x).items()
+        else:
+            continue
+        for k, v in items:
+            stack.append((v, f"{path}.{k}"))
+    rows = sorted(found.values(), reverse=True)
+    return sum(mb for mb, _ in rows), rows[:top]
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("faces", type=int)
     ap.add_argument("--save", default=None, help="write PREFIX_B.npy and PREFIX_corners.npy")
+    ap.add_argument("--inventory", action="store_true",
+                    help="before the corners, list the solver's numpy buffers of 1 MB or more (inventory())")
     a = ap.parse_args(argv)
     threading.Thread(target=_poll, daemon=True).start()
     t0 = time.perf_counter()
@@ -85,6 +121,12 @@ def main(argv=None):
         _wrap(owner, name, label)
     s = S.Solver(floor.arrays, SolveOptions(storage="hierarchy", corner_gather=True))
     s.advance()
+    if a.inventory:
+        total, rows = inventory(s)
+        print(f"inventory before the corners: {total:.0f} MB in numpy buffers of 1 MB or more "
+              f"(resident {resident_mb():.0f} MB)")
+        for mb, path in rows:
+            print(f"  {mb:8.1f} MB  {path}")
     r = s.result(corners=True)
     L = s.rows.links
     print(f"elements {s.elements.n:,}, nodes {s.rows.tree.n_nodes:,}, cluster links {len(L.p):,}, "

@@ -9,6 +9,7 @@ from interleaved_radiosity.solver.geometry.elements import build_elements
 from interleaved_radiosity.solver.geometry.visibility import Visibility
 from interleaved_radiosity.solver.hierarchy import apart
 from interleaved_radiosity.solver.hierarchy.matrix import _field, build
+from interleaved_radiosity.solver.hierarchy.tree import build_tree
 from interleaved_radiosity.solver.iterate.error import perror_stats
 from interleaved_radiosity.solver.options import SolveOptions
 from interleaved_radiosity.solver.scene import SceneError
@@ -63,7 +64,11 @@ def cornell():
 # ------------------------------------------------------------------ the tree
 def test_tree_nodes_bound_their_members(cornell):
     _, s, _ = cornell
-    t, el, A = s.rows.tree, s.elements, s.ff._area_open
+    el, A = s.elements, s.ff._area_open
+    # the solver's own tree lets go of its refinement fields once the links are made: the same tree afresh
+    t = build_tree(el.centroid, el.normal, A, el.tris.reshape(el.n, 6, 3),
+                   special=apart.clustered_apart(el, s.ff.vis, s.ff.open_frac))
+    assert np.array_equal(t.order, s.rows.tree.order) and np.array_equal(t.centre, s.rows.tree.centre)
     assert sorted(t.order) == list(range(el.n))
     leaf = t.child[:, 0] < 0
     assert np.all(t.hi[leaf] - t.lo[leaf] == 1)

@@ -253,3 +253,65 @@ def test_parts_merged_as_they_come_are_the_same_arrays_end_to_end(monkeypatch):
     for _ in range(50):
         d.append(rng.random((30, 3)).astype(np.float32))
     assert hl._drain(d, np.float32, (3,)).shape == (1500, 3)
+
+
+def test_a_cluster_link_holds_12_bytes_its_separation_is_the_node_centres(box):
+    """No separation stored per cluster link (it was 12 bytes of 24): two int32
+    ends and a float32 factor; the transfer takes d from the tree's centres."""
+    L = box.rows.links
+    assert not hasattr(L, "dvec") and hl.CLUSTER_LINK_BYTES == 12
+    assert len(L.p) > 1000
+    assert L.nbytes == hl.CLUSTER_LINK_BYTES * len(L.p) + hl.ELEMENT_LINK_BYTES * len(L.a)
+    d = hl.separations(box.rows.tree.centre, L.p, L.q)
+    assert d.dtype == np.float32 and d.shape == (len(L.p), 3)
+    assert np.array_equal(d, (box.rows.tree.centre[L.q] - box.rows.tree.centre[L.p]).astype(np.float32))
+
+
+def _transfer_by_field(H, X, d):
+    """The transfer term by term (matrix._field, float64 scatters) along separations d (L,3)."""
+    t, L = H.tree, H.links
+    N, c = t.n_nodes, X.shape[1]
+    k = L.coef.astype(np.float64)
+    rng = np.random.default_rng(11)            # the sources: random monopoles and dipoles
+    W = rng.standard_normal((N, 3, c))
+    M = 0.1 * rng.standard_normal((N, 3, 3, c))
+    Hs, Gs = np.zeros((N, 3, c)), np.zeros((N, 3, 3, c))
+    for src, rec, sign in ((L.p, L.q, 1.0), (L.q, L.p, -1.0)):
+        h, g = hm._field(sign * d, k, W[src], M[src])
+        hm._scatter(Hs, rec, h)
+        hm._scatter(Gs, rec, g)
+    return W, M, Hs, Gs
+
+
+@pytest.mark.skipif(not kernels.AVAILABLE, reason="numba is not installed")
+def test_the_compiled_transfer_s_separation_is_the_float32_one(box):
+    """product_kernels.transfer recomputes d from the centres rounded to float32,
+    as the links once stored it (the same product bit for bit): it agrees with
+    the term-by-term field along links.separations to 1e-12, and not along the
+    unrounded float64 separations, which differ by float32 rounding."""
+    from interleaved_radiosity.solver.hierarchy import product_kernels as pk
+    H = box.rows
+    t, L = H.tree, H.links
+    X = np.random.default_rng(3).random((H.n, 1))
+    d32 = hl.separations(t.centre, L.p, L.q).astype(np.float64)
+    W, M, want, want_g = _transfer_by_field(H, X, d32)
+    got, got_g = np.zeros_like(want), np.zeros_like(want_g)
+    pk.transfer(L.p, L.q, L.coef, t.centre, W, M, got, got_g)
+    scale, scale_g = np.abs(want).max(), np.abs(want_g).max()
+    assert np.abs(got - want).max() <= 1e-12 * scale and np.abs(got_g - want_g).max() <= 1e-12 * scale_g
+    _, _, exact, _ = _transfer_by_field(H, X, t.centre[L.q] - t.centre[L.p])
+    assert np.abs(got - exact).max() > 1e3 * np.abs(got - want).max()
+    # the numpy path's compiled loop (transport/kernels.link_transfer) takes the same d
+    got2, got2_g = np.zeros_like(want), np.zeros_like(want_g)
+    kernels.link_transfer(L.p, L.q, L.coef, t.centre, W, M, got2, got2_g)
+    assert np.abs(got2 - want).max() <= 1e-12 * scale and np.abs(got2_g - want_g).max() <= 1e-12 * scale_g
+
+
+def test_the_tree_lets_go_of_its_refinement_fields_once_the_links_are_made(box):
+    """The product and the corners read the tree's structure and centres; what
+    only the refinement reads (tree.REFINEMENT_FIELDS, 114 bytes a node) is let go."""
+    from interleaved_radiosity.solver.hierarchy.tree import REFINEMENT_FIELDS
+    t = box.rows.tree
+    assert {"area", "normal", "cone", "slab", "half", "radius", "bmax", "bmin", "rho"} <= set(REFINEMENT_FIELDS)
+    assert all(getattr(t, name) is None for name in REFINEMENT_FIELDS)
+    assert t.centre.shape == (t.n_nodes, 3) and t.child.shape == (t.n_nodes, 2) and len(t.parent) == t.n_nodes

@@ -378,10 +378,10 @@ class _Parts(list):
             self[k:] = [np.concatenate(self[k:])]
 
 
-def _drain(parts, dtype):
+def _drain(parts, dtype, tail=()):
     """The arrays of list `parts` end to end, emptying the list as it copies:
     the peak is the result and one part (a concatenation holds both whole)."""
-    out = np.empty(sum(len(x) for x in parts), dtype)
+    out = np.empty((sum(len(x) for x in parts),) + tail, dtype)
     pos = 0
     while parts:
         x = parts.pop(0)

@@ -322,4 +322,5 @@ def build(el, ff, initial, theta=0.5, tol=5e-4, rays=4, max_bytes=None, progress
     links = refine(tree, ff, theta=theta, tol=tol, rays=rays, max_bytes=max_bytes, progress=progress)
     if links is None:
         return None
+    tree.release_refinement()
     return HierarchyMatrix(tree, links, ff._area_open, el.normal, el.centroid, pool=ff.vis)

@@ -31,6 +31,10 @@ SAME_NORMAL = 1e-12
 _BITS = 20                    # Morton bits per axis: 3 * 20 + 3 class bits + 1 emitter bit = 64
 
 
+# what the links' refinement reads and nothing after it (Tree.release_refinement)
+REFINEMENT_FIELDS = ("area", "normal", "cone", "slab", "half", "radius", "apart", "even", "bmax", "bmin", "rho")
+
+
 @dataclass
 class Tree:
     order: np.ndarray          # (n,) element ids in key order
@@ -66,6 +70,15 @@ class Tree:
             self.bmax[p] = np.maximum(self.bmax[c0], self.bmax[c1])
             self.bmin[p] = np.minimum(self.bmin[c0], self.bmin[c1])
             self.rho[p] = np.maximum(self.rho[c0], self.rho[c1])
+        return self
+
+    def release_refinement(self):
+        """Let go of what only the refinement reads (REFINEMENT_FIELDS): the product
+        and the corners' gather read the structure and the centres alone (114
+        bytes a node, 46 MB on the 200k floor, held through the iterations and
+        the corners otherwise)."""
+        for name in REFINEMENT_FIELDS:
+            setattr(self, name, None)
         return self
 
     @property

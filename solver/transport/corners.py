@@ -612,8 +612,12 @@ def gather_corners(el, vis, rows, lights, B, H, direct, pairs, open_frac, point_
             Bn = np.where(buried[:, None], Bvis, B)
             Hp = np.maximum(H0 + near_slope.correction(B, g, len(p), li, lj, lf, dx, Bn), 0.0)
             Bp = el.emission[e] + el.reflectance[e] * Hp
-    has = index >= 0
-    out_B, out_H = np.zeros(index.shape + (3,)), np.zeros(index.shape + (3,))
-    out_B[has] = Bp[index[has]]
-    out_H[has] = Hp[index[has]]
-    return out_B, out_H
+    # indexed whole, then zeroed where no element (index -1 reads the last corner):
+    # filling zeros through a mask took a masked copy of each (2 x 29 MB on the 200k floor)
+    none = index < 0
+    out = []
+    for x in (Bp, Hp):
+        y = x[index] if len(x) else np.zeros(index.shape + (3,))
+        y[none] = 0.0
+        out.append(y)
+    return out[0], out[1]
