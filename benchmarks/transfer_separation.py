@@ -3,10 +3,12 @@
     PYTHONPATH=. OPENBLAS_NUM_THREADS=1 .venv/bin/python -m benchmarks.transfer_separation 50000 [--repeats 7]
 
 Builds `Solver(storage="hierarchy")` on the furnished floor, then in one process,
-alternating (so that the load falls on both alike): the compiled transfer
-(hierarchy/product_kernels.transfer, d = centre[q] - centre[p] rounded to
-float32 per link) and `stored`, below: the same kernel as it was before the
-separation left the links, reading a float32 (L,3) copy (12 bytes a link).
+alternating (so that the load falls on both alike): the compiled transfer as
+the product runs it (hierarchy/product_kernels.transfer, d = centre[q] -
+centre[p] rounded to float32 per link, the p end's centre read once a run of
+links); `plain`, below: the same with both centres read per link (its first
+form); and `stored`, below: the kernel as it was before the separation left
+the links, reading a float32 (L,3) copy of d (12 bytes a link).
 One channel (as the product runs on trees over PER_CHANNEL_NODES) and three.
 Prints thread CPU and wall seconds (medians over --repeats, after one warm-up
 round) and whether the two give the same H and Gr bit for bit.
@@ -56,6 +58,37 @@ def stored(p, q, coef, dvec, W, M, H, Gr):
         Gr[cur] += gp[0]
 
 
+@njit(nogil=True, cache=False)
+def plain(p, q, coef, centre, W, M, H, Gr):
+    """The separation recomputed from the centres' own array (not packed with W, M)."""
+    C = W.shape[2]
+    hp = np.zeros((1, 3, C))
+    gp = np.zeros((1, 3, 3, C))
+    cur = -1
+    for l in range(len(p)):
+        u = p[l]
+        if u != cur:
+            if cur >= 0:
+                H[cur] += hp[0]
+                Gr[cur] += gp[0]
+                hp[:] = 0.0
+                gp[:] = 0.0
+            cur = u
+        k = np.float64(coef[l])
+        v = q[l]
+        d0 = np.float64(np.float32(centre[v, 0] - centre[u, 0]))
+        d1 = np.float64(np.float32(centre[v, 1] - centre[u, 1]))
+        d2 = np.float64(np.float32(centre[v, 2] - centre[u, 2]))
+        r2 = d0 * d0 + d1 * d1 + d2 * d2
+        i4 = 1.0 / (r2 * r2)
+        i6 = i4 / r2
+        pk._field_add(k, d0, d1, d2, i4, i6, W, M, u, H, Gr, v)
+        pk._field_add(k, -d0, -d1, -d2, i4, i6, W, M, v, hp, gp, 0)
+    if cur >= 0:
+        H[cur] += hp[0]
+        Gr[cur] += gp[0]
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("faces", type=int)
@@ -72,21 +105,23 @@ def main(argv=None):
     rng = np.random.default_rng(0)
     for c in (1, 3):
         W, M = rng.standard_normal((N, 3, c)), rng.standard_normal((N, 3, 3, c))
-        times = {"recomputed": [], "stored": []}
+        times = {"recomputed": [], "plain": [], "stored": []}
         same = True
         for r in range(a.repeats + 1):
             out = {}
-            for name in ("recomputed", "stored"):
+            for name in ("recomputed", "plain", "stored"):
                 Hh, Gr = np.zeros((N, 3, c)), np.zeros((N, 3, 3, c))
                 w0, c0 = time.perf_counter(), time.thread_time()
-                if name == "recomputed":
+                if name == "recomputed":           # as the product runs it
                     pk.transfer(L.p, L.q, L.coef, centre, W, M, Hh, Gr)
+                elif name == "plain":
+                    plain(L.p, L.q, L.coef, centre, W, M, Hh, Gr)
                 else:
                     stored(L.p, L.q, L.coef, dvec, W, M, Hh, Gr)
                 if r:
                     times[name].append((time.thread_time() - c0, time.perf_counter() - w0))
                 out[name] = (Hh, Gr)
-            same &= all(np.array_equal(x, y) for x, y in zip(out["recomputed"], out["stored"]))
+            same &= all(np.array_equal(x, y) for o in ("recomputed", "plain") for x, y in zip(out[o], out["stored"]))
         print(f"{c} channel(s), medians of {a.repeats} (thread CPU / wall s): " + ", ".join(
             f"{k} {np.median([x[0] for x in v]):.3f} / {np.median([x[1] for x in v]):.3f}"
             for k, v in times.items()) + f"; bit for bit: {same}; load {os.getloadavg()[0]:.1f}", flush=True)

@@ -315,3 +315,38 @@ def test_the_tree_lets_go_of_its_refinement_fields_once_the_links_are_made(box):
     assert {"area", "normal", "cone", "slab", "half", "radius", "bmax", "bmin", "rho"} <= set(REFINEMENT_FIELDS)
     assert all(getattr(t, name) is None for name in REFINEMENT_FIELDS)
     assert t.centre.shape == (t.n_nodes, 3) and t.child.shape == (t.n_nodes, 2) and len(t.parent) == t.n_nodes
+
+
+def test_the_gather_lets_go_of_the_far_sources_orderings_after_its_blocks(box):
+    """far_sources' orderings (4 bytes a link) are read in the corners' blocks
+    only: released before the gather's outputs are made, and made again by a
+    later gather, which gives the same corners."""
+    first = box.result(corners=True)
+    view = box.rows.gather_view(box.elements, box.ff)
+    assert first.corners is not None and view._groups is None
+    again = box.result(corners=True)
+    assert view._groups is None and np.array_equal(again.corners, first.corners)
+
+
+def test_the_corner_outputs_are_zero_where_no_element_and_the_corner_s_value_elsewhere():
+    """gather_corners indexes its (P,3) corner values by the (T,3) corner index
+    whole and zeroes the -1 entries (no masked copies): a degenerate triangle
+    (no element) gets zeros, every other corner its own value (-1 must not read
+    the last corner's)."""
+    import dataclasses
+    plain = to_arrays(cornell_box(cell_size=0.2))
+    v = len(plain.vertices)
+    sc = dataclasses.replace(plain, vertices=np.vstack([plain.vertices, plain.vertices.mean(0, keepdims=True)]),
+                             triangles=np.vstack([plain.triangles, [[v, v, v]]]),
+                             tri_face=np.concatenate([plain.tri_face, [0]]))
+    got, want = [], []
+    for scene, out in ((sc, got), (plain, want)):
+        s = Solver(scene, SolveOptions(storage="hierarchy", corner_gather=True))
+        s.advance()
+        out.append(s.result(corners=True))
+    r, r0 = got[0], want[0]
+    assert r.corners.shape == (len(sc.triangles), 3, 3)
+    assert np.all(r.corners[-1] == 0) and np.all(r.corner_incident[-1] == 0)
+    assert (r0.corners[-1] > 0).any()              # what the last real corner holds: not copied into the -1s
+    np.testing.assert_allclose(r.corners[:-1], r0.corners, rtol=1e-12, atol=0)
+    np.testing.assert_allclose(r.corner_incident[:-1], r0.corner_incident, rtol=1e-12, atol=0)

@@ -135,6 +135,12 @@ class GatherView:
         c = self.H.c
         return g * c[a] * c[b]
 
+    def release_groups(self):
+        """Let go of far_sources' link orderings (made again on a later call): the
+        gather reads them in its blocks only, and they are 4 bytes a link (~95 MB
+        with their offsets on the 200k floor) under the gather's outputs."""
+        self._groups = None
+
     def far_sources(self, ue, k, skip):
         """(len(ue), k) element ids (sorted, -1 padded to the first) and their
         weights (0 where padded): each element's k strongest far sources."""

@@ -109,6 +109,7 @@ if AVAILABLE:
         hp = np.zeros((1, 3, C))
         gp = np.zeros((1, 3, 3, C))
         cur = -1
+        c0 = c1 = c2 = 0.0
         for l in range(len(p)):
             u = p[l]
             if u != cur:
@@ -118,11 +119,12 @@ if AVAILABLE:
                     hp[:] = 0.0
                     gp[:] = 0.0
                 cur = u
+                c0, c1, c2 = centre[u, 0], centre[u, 1], centre[u, 2]
             k = np.float64(coef[l])
             v = q[l]
-            d0 = np.float64(np.float32(centre[v, 0] - centre[u, 0]))
-            d1 = np.float64(np.float32(centre[v, 1] - centre[u, 1]))
-            d2 = np.float64(np.float32(centre[v, 2] - centre[u, 2]))
+            d0 = np.float64(np.float32(centre[v, 0] - c0))
+            d1 = np.float64(np.float32(centre[v, 1] - c1))
+            d2 = np.float64(np.float32(centre[v, 2] - c2))
             r2 = d0 * d0 + d1 * d1 + d2 * d2
             i4 = 1.0 / (r2 * r2)
             i6 = i4 / r2

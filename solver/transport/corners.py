@@ -590,6 +590,8 @@ def gather_corners(el, vis, rows, lights, B, H, direct, pairs, open_frac, point_
                                                                  lf.astype(np.float32))]
     if on_block is not None:
         on_block(len(p), len(p))
+    if hasattr(rows, "release_groups"):      # the hierarchy's far-source orderings: read in the blocks only
+        rows.release_groups()
     Bp = el.emission[e] + el.reflectance[e] * Hp
     # (over SLOPE_MAX_PAIRS `links` is empty: a big scene's cells are small against their light's slope, kept flat)
     if SLOPE_PASSES and links:
