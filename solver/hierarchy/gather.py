@@ -137,7 +137,7 @@ class GatherView:
 
     def release_groups(self):
         """Let go of far_sources' link orderings (made again on a later call): the
-        gather reads them in its blocks only, and they are 4 bytes a link (~95 MB
+        gather reads them in its blocks only, and they are 4 bytes a link (~90 MB
         with their offsets on the 200k floor) under the gather's outputs."""
         self._groups = None
 

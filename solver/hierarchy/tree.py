@@ -75,7 +75,7 @@ class Tree:
     def release_refinement(self):
         """Let go of what only the refinement reads (REFINEMENT_FIELDS): the product
         and the corners' gather read the structure and the centres alone (114
-        bytes a node, 46 MB on the 200k floor, held through the iterations and
+        bytes a node, 44 MB on the 200k floor, held through the iterations and
         the corners otherwise)."""
         for name in REFINEMENT_FIELDS:
             setattr(self, name, None)
