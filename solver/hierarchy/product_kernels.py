@@ -176,7 +176,7 @@ if AVAILABLE:
     def permute_rows(x, order, seen):
         """x[:] = x[order] in place (x (L,m); a 1-d array as x.reshape(L, 1)),
         by following the permutation's cycles: no copy of x (the 200k floor's
-        q is 48 MB). `seen` (L,) bool, False on entry."""
+        q is 46 MB). `seen` (L,) bool, False on entry."""
         for s in range(len(order)):
             if seen[s] or order[s] == s:
                 continue

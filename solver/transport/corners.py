@@ -615,7 +615,7 @@ def gather_corners(el, vis, rows, lights, B, H, direct, pairs, open_frac, point_
             Hp = np.maximum(H0 + near_slope.correction(B, g, len(p), li, lj, lf, dx, Bn), 0.0)
             Bp = el.emission[e] + el.reflectance[e] * Hp
     # indexed whole, then zeroed where no element (index -1 reads the last corner):
-    # filling zeros through a mask took a masked copy of each (2 x 29 MB on the 200k floor)
+    # filling zeros through a mask took a masked copy of each and of the index (27 + 27 + 9 MB at 200k)
     none = index < 0
     out = []
     for x in (Bp, Hp):
