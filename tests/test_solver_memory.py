@@ -59,7 +59,7 @@ def _random_element_links(n=500, k=20_000, seed=3):
     pair = pair[pair // n != pair % n]
     rng.shuffle(pair)
     z = np.zeros(0, np.int32)
-    return hl.Links(p=z, q=z, coef=np.zeros(0, np.float32), dvec=np.zeros((0, 3), np.float32),
+    return hl.Links(p=z, q=z, coef=np.zeros(0, np.float32),
                     a=(pair // n).astype(np.int32), b=(pair % n).astype(np.int32),
                     g=rng.random(len(pair)).astype(np.float32)), n
 
@@ -253,3 +253,100 @@ def test_parts_merged_as_they_come_are_the_same_arrays_end_to_end(monkeypatch):
     for _ in range(50):
         d.append(rng.random((30, 3)).astype(np.float32))
     assert hl._drain(d, np.float32, (3,)).shape == (1500, 3)
+
+
+def test_a_cluster_link_holds_12_bytes_its_separation_is_the_node_centres(box):
+    """No separation stored per cluster link (it was 12 bytes of 24): two int32
+    ends and a float32 factor; the transfer takes d from the tree's centres."""
+    L = box.rows.links
+    assert not hasattr(L, "dvec") and hl.CLUSTER_LINK_BYTES == 12
+    assert len(L.p) > 1000
+    assert L.nbytes == hl.CLUSTER_LINK_BYTES * len(L.p) + hl.ELEMENT_LINK_BYTES * len(L.a)
+    d = hl.separations(box.rows.tree.centre, L.p, L.q)
+    assert d.dtype == np.float32 and d.shape == (len(L.p), 3)
+    assert np.array_equal(d, (box.rows.tree.centre[L.q] - box.rows.tree.centre[L.p]).astype(np.float32))
+
+
+def _transfer_by_field(H, X, d):
+    """The transfer term by term (matrix._field, float64 scatters) along separations d (L,3)."""
+    t, L = H.tree, H.links
+    N, c = t.n_nodes, X.shape[1]
+    k = L.coef.astype(np.float64)
+    rng = np.random.default_rng(11)            # the sources: random monopoles and dipoles
+    W = rng.standard_normal((N, 3, c))
+    M = 0.1 * rng.standard_normal((N, 3, 3, c))
+    Hs, Gs = np.zeros((N, 3, c)), np.zeros((N, 3, 3, c))
+    for src, rec, sign in ((L.p, L.q, 1.0), (L.q, L.p, -1.0)):
+        h, g = hm._field(sign * d, k, W[src], M[src])
+        hm._scatter(Hs, rec, h)
+        hm._scatter(Gs, rec, g)
+    return W, M, Hs, Gs
+
+
+@pytest.mark.skipif(not kernels.AVAILABLE, reason="numba is not installed")
+def test_the_compiled_transfer_s_separation_is_the_float32_one(box):
+    """product_kernels.transfer recomputes d from the centres rounded to float32,
+    as the links once stored it (the same product bit for bit): it agrees with
+    the term-by-term field along links.separations to 1e-12, and not along the
+    unrounded float64 separations, which differ by float32 rounding."""
+    from interleaved_radiosity.solver.hierarchy import product_kernels as pk
+    H = box.rows
+    t, L = H.tree, H.links
+    X = np.random.default_rng(3).random((H.n, 1))
+    d32 = hl.separations(t.centre, L.p, L.q).astype(np.float64)
+    W, M, want, want_g = _transfer_by_field(H, X, d32)
+    got, got_g = np.zeros_like(want), np.zeros_like(want_g)
+    pk.transfer(L.p, L.q, L.coef, t.centre, W, M, got, got_g)
+    scale, scale_g = np.abs(want).max(), np.abs(want_g).max()
+    assert np.abs(got - want).max() <= 1e-12 * scale and np.abs(got_g - want_g).max() <= 1e-12 * scale_g
+    _, _, exact, _ = _transfer_by_field(H, X, t.centre[L.q] - t.centre[L.p])
+    assert np.abs(got - exact).max() > 1e3 * np.abs(got - want).max()
+    # the numpy path's compiled loop (transport/kernels.link_transfer) takes the same d
+    got2, got2_g = np.zeros_like(want), np.zeros_like(want_g)
+    kernels.link_transfer(L.p, L.q, L.coef, t.centre, W, M, got2, got2_g)
+    assert np.abs(got2 - want).max() <= 1e-12 * scale and np.abs(got2_g - want_g).max() <= 1e-12 * scale_g
+
+
+def test_the_tree_lets_go_of_its_refinement_fields_once_the_links_are_made(box):
+    """The product and the corners read the tree's structure and centres; what
+    only the refinement reads (tree.REFINEMENT_FIELDS, 114 bytes a node) is let go."""
+    from interleaved_radiosity.solver.hierarchy.tree import REFINEMENT_FIELDS
+    t = box.rows.tree
+    assert {"area", "normal", "cone", "slab", "half", "radius", "bmax", "bmin", "rho"} <= set(REFINEMENT_FIELDS)
+    assert all(getattr(t, name) is None for name in REFINEMENT_FIELDS)
+    assert t.centre.shape == (t.n_nodes, 3) and t.child.shape == (t.n_nodes, 2) and len(t.parent) == t.n_nodes
+
+
+def test_the_gather_lets_go_of_the_far_sources_orderings_after_its_blocks(box):
+    """far_sources' orderings (4 bytes a link) are read in the corners' blocks
+    only: released before the gather's outputs are made, and made again by a
+    later gather, which gives the same corners."""
+    first = box.result(corners=True)
+    view = box.rows.gather_view(box.elements, box.ff)
+    assert first.corners is not None and view._groups is None
+    again = box.result(corners=True)
+    assert view._groups is None and np.array_equal(again.corners, first.corners)
+
+
+def test_the_corner_outputs_are_zero_where_no_element_and_the_corner_s_value_elsewhere():
+    """gather_corners indexes its (P,3) corner values by the (T,3) corner index
+    whole and zeroes the -1 entries (no masked copies): a degenerate triangle
+    (no element) gets zeros, every other corner its own value (-1 must not read
+    the last corner's)."""
+    import dataclasses
+    plain = to_arrays(cornell_box(cell_size=0.2))
+    v = len(plain.vertices)
+    sc = dataclasses.replace(plain, vertices=np.vstack([plain.vertices, plain.vertices.mean(0, keepdims=True)]),
+                             triangles=np.vstack([plain.triangles, [[v, v, v]]]),
+                             tri_face=np.concatenate([plain.tri_face, [0]]))
+    got, want = [], []
+    for scene, out in ((sc, got), (plain, want)):
+        s = Solver(scene, SolveOptions(storage="hierarchy", corner_gather=True))
+        s.advance()
+        out.append(s.result(corners=True))
+    r, r0 = got[0], want[0]
+    assert r.corners.shape == (len(sc.triangles), 3, 3)
+    assert np.all(r.corners[-1] == 0) and np.all(r.corner_incident[-1] == 0)
+    assert (r0.corners[-1] > 0).any()              # what the last real corner holds: not copied into the -1s
+    np.testing.assert_allclose(r.corners[:-1], r0.corners, rtol=1e-12, atol=0)
+    np.testing.assert_allclose(r.corner_incident[:-1], r0.corner_incident, rtol=1e-12, atol=0)

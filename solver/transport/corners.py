@@ -597,6 +597,8 @@ def gather_corners(el, vis, rows, lights, B, H, direct, pairs, open_frac, point_
                                                                  lf.astype(np.float32))]
     if on_block is not None:
         on_block(len(p), len(p))
+    if hasattr(rows, "release_groups"):      # the hierarchy's far-source orderings: read in the blocks only
+        rows.release_groups()
     Bp = el.emission[e] + el.reflectance[e] * Hp
     # (over SLOPE_MAX_PAIRS `links` is empty: a big scene's cells are small against their light's slope, kept flat)
     if SLOPE_PASSES and links:
@@ -619,8 +621,12 @@ def gather_corners(el, vis, rows, lights, B, H, direct, pairs, open_frac, point_
             Bn = np.where(buried[:, None], Bvis, B)
             Hp = np.maximum(H0 + near_slope.correction(B, g, len(p), li, lj, lf, dx, Bn), 0.0)
             Bp = el.emission[e] + el.reflectance[e] * Hp
-    has = index >= 0
-    out_B, out_H = np.zeros(index.shape + (3,)), np.zeros(index.shape + (3,))
-    out_B[has] = Bp[index[has]]
-    out_H[has] = Hp[index[has]]
-    return out_B, out_H
+    # indexed whole, then zeroed where no element (index -1 reads the last corner):
+    # filling zeros through a mask took a masked copy of each and of the index (27 + 27 + 9 MB at 200k)
+    none = index < 0
+    out = []
+    for x in (Bp, Hp):
+        y = x[index] if len(x) else np.zeros(index.shape + (3,))
+        y[none] = 0.0
+        out.append(y)
+    return out[0], out[1]
