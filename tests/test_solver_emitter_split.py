@@ -170,7 +170,7 @@ def test_cells_along_a_narrow_gaps_rim_are_a_few_gap_heights_across():
                                     - arr.vertices[arr.triangles][split], axis=2), axis=1)
     assert np.all(longest / k[split] <= ES.GAP_CELLS * 0.005 * (1 + 1e-9))
     assert len(split) < 0.1 * n_ceiling * 2                                  # the rim's cells, not the ceiling
-    # a lamp hanging 5 cm under the same cells: 4 x 5 cm = 20 cm, no split
+    # a lamp hanging 5 cm under the same cells: 6 x 5 cm = 30 cm, no split
     assert emitter_split(_gridded_ceiling_box(0.05)[0]) is None
 
 

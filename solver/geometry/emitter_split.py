@@ -19,7 +19,7 @@ from .visibility import quantise
 
 CLOSE = 0.5          # emitter within this many of its diameters in front of the face
 SIZE = 0.25          # element edge: this fraction of the lamp's size
-GAP_CELLS = 4.0      # ... and at most this many gap heights (the lamp's height in front of the face)
+GAP_CELLS = 6.0      # ... and at most this many gap heights (the lamp's height in front of the face)
 GAP_SHARE = 0.05     # the gap rule adds at most this share of the scene's triangles (with GAP_MIN), scaled down past it
 GAP_MIN = 256
 SAMPLES_SIDE = 6     # a receiving triangle is tested at ~21 points: under the lamp's outline or not
