@@ -255,7 +255,7 @@ if AVAILABLE:
 
     @njit(nogil=True, cache=True)
     def far_probes(G, rows, elem, rmax, skip, emit, start, members, top, w):
-        """Each element's strongest far sources (`corners._far_openness`): of row
+        """Each element's strongest far sources (`far_field.far_openness`): of row
         G[rows[b]] (element elem[b]; self, and the emitters emit (skip[j]) left out),
         the top.shape[1] largest factors rounded to 2^-20 of the row's largest
         (ties: the lower index), sorted by index, into top[b] with their rounded

@@ -17,10 +17,10 @@ points on the part of j in front of p (8 on a near quad, 18 on an emitter;
 far emitters: the point kernel at each of the same 18 points whose ray is free). The far field (the last term)
 keeps the element's own factors, which are accurate there, rescaled from the
 element's open fraction o_e to o(p), the share of its strongest far sources
-that the corner itself sees (_far_openness): a corner under a block, or on a
+that the corner itself sees (far_field.far_openness): a corner under a block, or on a
 wall's rim behind the wall it overlaps, gets none of it; and by the part of the
 hemisphere the corner's near field leaves to it, over the element's
-(_far_share): on a concave edge the adjacent wall's near cells fill half the
+(far_field.far_share): on a concave edge the adjacent wall's near cells fill half the
 corner's hemisphere, so it sees less of the far field than its element. The corner's
 radiosity is then E_e + rho_e H(p).
 
@@ -50,6 +50,7 @@ import numpy as np
 from . import corner_kernels, emitter_sums, extra_pairs, kernels, near_slope
 from .extra_pairs import gap_corners, wide_sources, with_gap_pairs, with_wide_pairs
 from .far_donor import buried_values, far_donors
+from .far_field import FAR_PROBES, SEEN_NEAR, far_openness, far_share
 from .analytic import clip_triangles, point_polygon_factor, subtriangle_points
 from .direct import irradiance_at
 
@@ -60,12 +61,9 @@ POINT_EMITTERS = 16     # up to this many emitter elements: each gathered at eve
 EMITTER_SAMPLES = 32    # more: rays to this many of them give each corner its share of the lamp
 KERNEL_RATIO = 6.0      # ... and beyond this many of its diameters an emitter element is a point kernel
                         # (summed over hundreds, a kernel's 1e-3 error at 3 diameters shows)
-FAR_PROBES = 16         # rays per corner that test how much of its element's far field it sees
 CHUNK = 1 << 15         # (point, element) pairs per batch (numpy path)
 POINTS_PER_BLOCK = 1 << 14   # corners gathered at a time (bounds the pairs' memory: ~100 MB a block on the floor)
 JOB_SLOTS = 1 << 18     # ray targets per job of the compiled path (bounds its buffers: ~52 bytes a target, 13 MB a job)
-SEEN_NEAR = 0.5        # a corner seeing less of its element's near field than this is hidden, not open (_far_share)
-FAR_REST = 1e-3        # elements whose near field leaves less of their hemisphere keep their far term as it is
 SLOPE_TOL = 1e-2        # ... for the pairs whose slope can change their point's light by this much
 SLOPE_MAX_PAIRS = 1 << 20  # ... on scenes with at most this many corner-cell pairs (the user box has
                            # 287k; the 50k floor's corners peaked at 1.0 GB with them, 0.53 GB without)
@@ -257,58 +255,6 @@ def _facing_factors(el, vis, p, n, j, emitter):
     return f
 
 
-def _far_probes_numpy(el, rows, ue, k):
-    """Each element's k strongest far sources from its row (ranked on values
-    rounded to 2^-20 of the row's largest), sorted by index, with their
-    rounded values."""
-    top = np.zeros((len(ue), k), np.int64)
-    w = np.zeros((len(ue), k))
-    for lo in range(0, len(ue), 256):            # a block of rows at a time: (256, n) floats
-        blk = ue[lo:lo + 256]
-        c = np.stack([rows.row(int(x)) for x in blk])
-        c[np.arange(len(blk)), blk] = 0
-        c[:, el.emission.max(1) > 0] = 0
-        # rank on values rounded to 2^-20 of the row's largest, ties to the lower index: the
-        # same choice at every scale (equal factors of a symmetric room differ by rounding)
-        q = np.rint(c / np.maximum(c.max(1, keepdims=True), 1e-300) * 2.0**20)
-        key = q + (el.n - np.arange(el.n)) / (el.n + 1.0)          # unique: ties to the lower index
-        # the k largest keys, ordered by element (as corner_kernels.far_probes orders them)
-        top[lo:lo + 256] = np.sort(np.argpartition(-key, k - 1, axis=1)[:, :k], axis=1)
-        w[lo:lo + 256] = np.take_along_axis(q, top[lo:lo + 256], 1)
-    return top, w
-
-
-def _far_openness(el, vis, rows, p, n, e, near_i, near_j):
-    """(P,) share of its element's far field that each corner sees: rays from the
-    corner to the FAR_PROBES elements its element sees most (largest F_ej, near
-    partners and emitters left out: geometry, not brightness), weighted by F_ej. An open
-    corner sees them all (1); one under a block or behind a wall that cuts
-    through its element sees none of them (0)."""
-    ue, inv = np.unique(e, return_inverse=True)
-    inv = inv.reshape(-1)
-    k = min(FAR_PROBES, el.n - 1)
-    if hasattr(rows, "far_sources"):             # the hierarchy's (hierarchy/gather.py)
-        top, w = rows.far_sources(ue, k, el.emission.max(1) > 0)
-    else:
-        top, w = _far_probes_numpy(el, rows, ue, k)
-    # near partners are gathered point by point: not here
-    near = np.zeros((len(ue), k), bool)
-    if len(near_i):
-        key = np.unique(inv[near_i] * el.n + near_j)
-        near = np.isin(np.arange(len(ue))[:, None] * el.n + top, key)
-    w = np.where(near, 0.0, w)
-    j = top[inv]                                                     # (P,k)
-    wp = w[inv]
-    live = wp > 0
-    P = len(p)
-    v = np.zeros((P, k))
-    if live.any():
-        rep = np.broadcast_to(np.arange(P)[:, None], (P, k))[live]
-        v[live] = vis.visible(p[rep], n[rep], el.centroid[j[live]], el.normal[j[live]])
-    tot = wp.sum(1)
-    return np.where(tot > 0, (wp * v).sum(1) / np.where(tot > 0, tot, 1), 1.0)
-
-
 def _chunks(n, parts):
     """`parts` contiguous (lo, hi) ranges over n items."""
     b = np.linspace(0, n, max(1, parts) + 1).astype(np.int64)
@@ -320,7 +266,7 @@ def _compiled(el, vis, rows, p, n, e, pi, pj, kind, start, members, B, many):
     openness `seen` (P,), the many emitters' far kernels Hmany (P,3) (when
     `many`), and the pairs (pi, pj) with their factors f (the many emitters'
     near pairs appended). Same arithmetic and rays as the numpy path
-    (`_far_openness`, `_many_emitters`, `_point_factors`, `_far_factors`).
+    (`far_field.far_openness`, `_many_emitters`, `_point_factors`, `_far_factors`).
 
     The work is split into contiguous ranges, one per ray thread: each builds
     its rays and traces them itself (the kernels and Embree release the GIL)."""
@@ -440,30 +386,6 @@ def _compiled(el, vis, rows, p, n, e, pi, pj, kind, start, members, B, many):
     return seen, Hmany, pi, pj, f
 
 
-def _far_share(near_e, near_p, open_):
-    """(P,) the part of its hemisphere a corner leaves to the far field, over its
-    element's: (1 - sum_S F(p, j)) / (1 - sum_S F_ej).
-
-    The far term is what the element gathers beyond S; a corner whose near
-    elements fill more of its hemisphere than they fill the element's sees less
-    of it. On a concave edge the adjacent wall's near cells fill half the
-    corner's hemisphere, so the part of that wall beyond S, which the element
-    sees (~0.07 of its hemisphere on the user box), is seen by the corner
-    through them: counted twice, the edges came out 6-9% too bright in a
-    closed box of uniform radiosity (and 10-36% against Cycles, issue 11).
-    Elements whose near field fills (almost) their whole hemisphere keep 1.
-    Above 1 only for corners that see at least SEEN_NEAR of their element's near
-    share (open_): one whose near elements are hidden from it (a wall's rim
-    behind the wall it overlaps) sees less near light, not more far light (the
-    subdivided room's 816 rim corners went from 47% to 97% error with the ratio
-    unbounded there; their far probes are all near partners, so the openness
-    test does not catch them)."""
-    rest_e = 1.0 - near_e
-    ok = rest_e > FAR_REST
-    r = np.clip((1.0 - near_p) / np.where(ok, rest_e, 1.0), 0.0, None)
-    return np.where(ok, np.where(open_, r, np.minimum(r, 1.0)), 1.0)
-
-
 def _bary(L):
     """(L^2, 2) barycentric (b1, b2) of `analytic.subtriangle_points`' midpoints."""
     return np.asarray([((i + 1 / 3), (j + 1 / 3)) if up else ((i + 2 / 3), (j + 2 / 3))
@@ -476,7 +398,7 @@ def _gather_points(el, vis, rows, lights, B, H, direct, open_frac, p, e, start, 
     gather_corners' work for one block of corners. `emitter_share` (n,3) or
     None: each element's light from every emitter, for storages without cheap
     entries (the hierarchy), whose emitters are then left out of the pairs'
-    entries and of both near shares (_far_share), as with many emitters.
+    entries and of both near shares (far_field.far_share), as with many emitters.
     gap: None or (cells, their lamps' heights, wants) from extra_pairs.gap_corners:
     the lit gap's cells, gathered as near elements (with_gap_pairs).
     ef: (P,) the element each point takes its far field from (far_donor.py;
@@ -498,7 +420,7 @@ def _gather_points(el, vis, rows, lights, B, H, direct, open_frac, p, e, start, 
     apart = many or emitter_share is not None         # emitters out of the near shares
     sub = np.ones(len(pi), bool) if emitter_share is None else ~is_emitter[pj]
     g = -(rows.entries(ef[pi[sub]], pj[sub]) / el.area[ef[pi[sub]]])
-    # the near field's share of the element's hemisphere (_far_share); with many
+    # the near field's share of the element's hemisphere (far_field.far_share); with many
     # emitters those are gathered apart (Hmany) and left out of both shares
     cnt = ~is_emitter[pj[sub]] if apart else np.ones(int(sub.sum()), bool)
     near_e = np.bincount(pi[sub][cnt], weights=-g[cnt], minlength=len(e))
@@ -524,7 +446,7 @@ def _gather_points(el, vis, rows, lights, B, H, direct, open_frac, p, e, start, 
         seen, Hmany, pi, pj, f = _compiled(el, vis, rows, p, n, ef, pi, pj, kind, start, members, B, many)
     else:
         # the probes leave out the donor's own near partners (as corner_kernels.far_probes does)
-        seen = _far_openness(el, vis, rows, p, n, ef, *_pair_lists(el, ef, start, members, 0))
+        seen = far_openness(el, vis, rows, p, n, ef, *_pair_lists(el, ef, start, members, 0))
         f = np.empty(len(pi))
         for lo in range(0, len(pi), CHUNK):
             i, j = pi[lo:lo + CHUNK], pj[lo:lo + CHUNK]
@@ -539,7 +461,7 @@ def _gather_points(el, vis, rows, lights, B, H, direct, open_frac, p, e, start, 
     scale = np.where(open_frac[ef] > 0, seen / np.maximum(open_frac[ef], 1e-12), 0.0)
     cnt = ~is_emitter[pj] if apart else np.ones(len(pj), bool)
     near_p = np.bincount(pi[cnt], weights=f[cnt], minlength=len(e))
-    scale = scale * _far_share(near_e, near_p, near_p >= SEEN_NEAR * near_e)
+    scale = scale * far_share(near_e, near_p, near_p >= SEEN_NEAR * near_e)
     Hp = np.maximum(far, 0.0) * scale[:, None]
     if lights:
         Hp += irradiance_at(p, n, vis, lights, el.diagonal)
