@@ -21,7 +21,6 @@ import dataclasses
 import math
 import time
 
-import numpy as np
 
 from .hierarchy import matrix as hierarchy
 from .iterate import methods
@@ -29,7 +28,7 @@ from .iterate.sweeps import conjugate_gradients
 from .options import SolveOptions
 from .scene import SceneError
 from .geometry.enclosed import enclosed
-from .transport.closure import close_enclosed, is_closed, takes_part
+from .transport.closure import close_or_cap
 from .transport.formfactor import FormFactors
 from .transport.gap import find_cavities
 
@@ -83,27 +82,6 @@ def tight_options(options: SolveOptions) -> SolveOptions:
         reference=False, corner_gather=False, ambient=False).validate()
 
 
-def _close_or_cap(rows, elements, visibility, open_frac, closure_correction):
-    """As the bake treats its rows (solve.py _close_or_cap): closed rooms made to
-    sum to 1; otherwise the enclosed elements' rows scaled to 1 and the others'
-    to at most their sum (close_enclosed), then rows over 1 scaled down.
-    Returns the elements taking part."""
-    area = elements.area
-    sums = rows.row_sums(area)
-    active = takes_part(sums)
-    if closure_correction and is_closed(sums, tol=CLOSED_TOL):
-        rows.normalise_closed(area, active=active)
-        return active
-    if closure_correction:
-        enc = enclosed(elements, visibility) & (open_frac >= 1.0) & active
-        if enc.any():
-            rows.scale_symmetric(close_enclosed(rows.times, area, sums, enc, active)[0])
-            sums = rows.row_sums(area)
-    if (sums > 1.0).any():
-        rows.scale_symmetric(np.where(sums > 1.0, 1.0 / np.maximum(sums, 1.0), 1.0))
-    return active
-
-
 def tight_hierarchy(elements, visibility, initial, options: SolveOptions):
     """(B, info): the tight-hierarchy reference of the bake's elements.
 
@@ -123,7 +101,9 @@ def tight_hierarchy(elements, visibility, initial, options: SolveOptions):
             cav = find_cavities(elements)
             if not cav.empty:
                 rows.open_slits(elements, cav)
-        active = _close_or_cap(rows, elements, visibility, ff.open_frac, options.closure_correction)
+        # as the bake treats the hierarchy's rows (solve.py _close_or_cap)
+        active = close_or_cap(rows, elements.area, options.closure_correction, CLOSED_TOL,
+                              lambda act: enclosed(elements, visibility) & (ff.open_frac >= 1.0) & act).active
         st = methods.State(rows, elements.area, elements.reflectance, initial, active=active)
         steps = conjugate_gradients(st, rows.times)
         iterations = 0

@@ -26,7 +26,7 @@ from .iterate.error import floors, perror_stats
 from . import reference
 from .options import Progress, Result, SolveOptions
 from .scene import SceneArrays, SceneError
-from .transport.closure import CLOSED_TOL, close_enclosed, is_closed, takes_part
+from .transport.closure import CLOSED_TOL, close_or_cap
 from .transport.corners import gather_corners
 from .transport.gap import find_cavities, open_slits_dense, open_slits_packed
 from .transport.dense import DenseMatrix
@@ -211,7 +211,7 @@ class Solver:
         el, opts = self.elements, self.options
         self.closed = None
         self.rows_capped = 0
-        self.rows_enclosed = 0     # the hierarchy's rows scaled to 1 as enclosed (_close_enclosed)
+        self.rows_enclosed = 0     # the hierarchy's rows scaled to 1 as enclosed (closure.close_or_cap)
         self.slits = {"elements": 0, "share": 0.0}    # transport/gap.py: what the lamp gaps' slits let out
         self.takes_part = None     # rows on demand: no row sums, every element counts
         if self.storage == "hierarchy":
@@ -271,25 +271,34 @@ class Solver:
         return "hierarchy" if n > HIERARCHY_FROM or not fits_packed else "matrix"
 
     def _close_or_cap(self, rows):
-        """Closed rooms: rows of F made to sum to exactly 1 (closure.py); otherwise
-        rows over 1 capped (_cap_factors). Both keep G symmetric."""
-        area = self.elements.area
-        sums = rows.row_sums(area)
-        # Elements that see nothing (back faces facing the void) take no part:
-        # they neither break the closure nor gather nor count as unshot.
-        self.takes_part = takes_part(sums)
+        """Closed rooms made to sum to 1, the hierarchy's enclosed rows to 1, rows
+        over 1 scaled down (closure.close_or_cap); the report's counts and the
+        error bound's largest row sum from what it did."""
+        el = self.elements
+        find = None
+        if self.storage == "hierarchy":
+            # `open_frac` < 1 elements (covered: their G counts the open part) are left to the cap
+            def find(active):
+                return enclosed(el, self.visibility) & (self.ff_open_frac >= 1.0) & active
         # the hierarchy's row sums carry its links' error (about 1%, docs/solver.md)
-        self.closed = is_closed(sums, tol=HIERARCHY_CLOSED_TOL if self.storage == "hierarchy" else CLOSED_TOL)
-        if self.options.closure_correction and self.closed:
-            rows.normalise_closed(area, active=self.takes_part)
+        tr = close_or_cap(rows, el.area, self.options.closure_correction,
+                          HIERARCHY_CLOSED_TOL if self.storage == "hierarchy" else CLOSED_TOL, find)
+        self.takes_part, self.closed = tr.active, tr.closed
+        self.rows_enclosed, self.rows_capped = tr.enclosed, tr.capped
+        if tr.enclosed_seconds is not None:
+            self.timings["enclosed"] = tr.enclosed_seconds
+        if tr.normalised:
             self._row_sum_max = 1.0 + ROW_SUM_ROUNDING
-        else:
-            if self.storage == "hierarchy" and self.options.closure_correction:
-                sums = self._close_enclosed(rows, sums)
-            c = self._cap_factors(sums)
-            if c is not None:
-                rows.scale_symmetric(c)
-            self._row_sum_max = float(min(sums.max(), 1.0 + ROW_SUM_ROUNDING))
+            return
+        s = tr.sums
+        if s.max() > 1 + ROW_SUM_WARN:
+            # quadrature next to contact gives rows slightly over 1; coincident or
+            # overlapping copies of geometry up to 2 (each sees the room through the other)
+            self.warnings.append(
+                f"{int((s > 1 + ROW_SUM_WARN).sum())} element(s) see more than their whole "
+                f"hemisphere (form-factor row sums up to {s.max():.3f}): coincident or "
+                "overlapping faces? Their form factors were scaled down to sum to 1")
+        self._row_sum_max = float(min(s.max(), 1.0 + ROW_SUM_ROUNDING))
 
     def _reference(self):
         """The reference solution, timed apart from the bake: the exact solve of the
@@ -338,44 +347,6 @@ class Solver:
 
     def _resume(self):
         self._paused += time.perf_counter() - self._pause_start
-
-    def _close_enclosed(self, rows, sums):
-        """The hierarchy's rows of elements that see geometry in every direction
-        (and sum within closure.ENCLOSED_BAND of 1) scaled to sum to 1, the
-        others to at most their own sum (closure.py close_enclosed); returns
-        the new row sums. `open_frac` < 1 elements
-        (covered: their G counts the open part) are left to the cap."""
-        t = time.perf_counter()
-        el = self.elements
-        enc = enclosed(el, self.visibility) & (self.ff_open_frac >= 1.0) & self.takes_part
-        if enc.any():
-            d, closed = close_enclosed(rows.times, el.area, sums, enc, self.takes_part)
-            self.rows_enclosed = int(closed.sum())
-            rows.scale_symmetric(d)
-            sums = rows.row_sums(el.area)
-        self.timings["enclosed"] = time.perf_counter() - t
-        return sums
-
-    def _cap_factors(self, s):
-        """Rows of F must not sum above 1, or the iteration can diverge.
-
-        Quadrature next to contact (floor elements half under a block) gives
-        row sums slightly over 1; coincident or overlapping copies of geometry
-        give up to 2 (each copy sees the room through the other). G_ij is then
-        scaled by c_i c_j with c = min(1, 1/s) (symmetric, and every row then
-        sums to <= 1). Returns c, or None when no row is over 1; only the
-        second case is worth a warning. `s`: the row sums of F.
-        """
-        over = s > 1.0
-        self.rows_capped = int(over.sum())
-        if not over.any():
-            return None
-        if s.max() > 1 + ROW_SUM_WARN:
-            self.warnings.append(
-                f"{int((s > 1 + ROW_SUM_WARN).sum())} element(s) see more than their whole "
-                f"hemisphere (form-factor row sums up to {s.max():.3f}): coincident or "
-                "overlapping faces? Their form factors were scaled down to sum to 1")
-        return np.where(over, 1.0 / np.maximum(s, 1.0), 1.0)
 
     # --------------------------------------------------------------- exact
     def _exact(self, G):

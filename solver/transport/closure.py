@@ -16,6 +16,9 @@ which faces the void. Such rows neither break the closure nor get scaled
 """
 from __future__ import annotations
 
+import time
+from dataclasses import dataclass
+
 import numpy as np
 
 CLOSED_TOL = 1e-3
@@ -102,3 +105,48 @@ def close_enclosed(product, area, sums, enclosed, active, iterations=ENCLOSED_IT
     close = enclosed & active & (np.abs(sums - 1.0) < band)
     target = area * np.where(close, 1.0, np.minimum(sums, 1.0))
     return sinkhorn(product, target, active, iterations=iterations, tol=1e-6), close
+
+
+@dataclass
+class Treated:
+    """What close_or_cap did to a storage's rows."""
+    active: np.ndarray      # (n,) bool: the elements that take part (see something)
+    closed: bool            # every active row within the closure tolerance of 1
+    normalised: bool        # ... and made to sum to 1 (closure_correction)
+    enclosed: int           # rows scaled to 1 as enclosed (close_enclosed)
+    enclosed_seconds: float | None   # the enclosed step's seconds (None: not run)
+    capped: int             # rows over 1, scaled down
+    sums: np.ndarray        # the row sums of F before the cap
+
+
+def close_or_cap(rows, area, closure_correction, closed_tol, find_enclosed=None):
+    """Closed rooms: rows of F made to sum to exactly 1 (normalise_closed).
+    Otherwise, given `find_enclosed(active)` ((n,) bool: the elements that see
+    geometry in every direction; the hierarchy's), those rows scaled to 1 and
+    the others to at most their sum (close_enclosed); then rows over 1 scaled
+    down, G_ij c_i c_j with c = min(1, 1/s), so every row sums to <= 1 (the
+    iteration can diverge otherwise). Both keep G symmetric. `rows` is a
+    storage with row_sums, normalise_closed, scale_symmetric and times."""
+    area = np.asarray(area, float)
+    sums = rows.row_sums(area)
+    # Elements that see nothing (back faces facing the void) take no part:
+    # they neither break the closure nor gather nor count as unshot.
+    active = takes_part(sums)
+    closed = is_closed(sums, tol=closed_tol)
+    if closure_correction and closed:
+        rows.normalise_closed(area, active=active)
+        return Treated(active, True, True, 0, None, 0, sums)
+    n_enclosed, seconds = 0, None
+    if closure_correction and find_enclosed is not None:
+        t = time.perf_counter()
+        enc = find_enclosed(active)
+        if enc.any():
+            d, done = close_enclosed(rows.times, area, sums, enc, active)
+            n_enclosed = int(done.sum())
+            rows.scale_symmetric(d)
+            sums = rows.row_sums(area)
+        seconds = time.perf_counter() - t
+    over = sums > 1.0
+    if over.any():
+        rows.scale_symmetric(np.where(over, 1.0 / np.maximum(sums, 1.0), 1.0))
+    return Treated(active, closed, False, n_enclosed, seconds, int(over.sum()), sums)
