@@ -40,6 +40,8 @@ from .fields import AREA, CX, CY, CZ, DIAM, NX, NY, NZ, Q, S1X, S1Y, S1Z, S2X, S
 # source the point lies). Cycling over the receiver's points evenly instead
 # counted points behind a box face as blocked and let far, hidden parts of a
 # large receiver weigh as much as the part next to the source.
+# (The compiled kernels take both as constants when they are compiled: setting
+# the attributes at run time changes the numpy path only.)
 VIS_LEVEL = 4
 VIS_STEP = 0.6180339887498949
 
