@@ -179,3 +179,26 @@ def test_a_range_of_a_link_s_rays_is_those_rays_of_the_whole_draw(floor, jit, j0
     o2, d2 = sampler.rays(ip, iq, n, 12345, rows=rows, j0=j0, j1=j1)
     assert np.array_equal(o2, o.reshape(-1, n, 3)[:, j0:j1].reshape(-1, 3))
     assert np.array_equal(d2, d.reshape(-1, n, 3)[:, j0:j1].reshape(-1, 3))
+
+
+def test_a_room_with_no_axis_aligned_face_bakes_with_the_hierarchy():
+    """A Cornell box turned 30 degrees about z has no face in an axis-aligned
+    plane, so the proof has no planes at all: the hierarchy used to fail there
+    (an IndexError building the grids of one empty plane). It must bake, prove
+    nothing, and give the unturned box's answer."""
+    from dataclasses import replace
+
+    from interleaved_radiosity.solver.scenes import cornell_box, to_arrays
+    plain = to_arrays(cornell_box(cell_size=10.0))
+    a = np.radians(30.0)
+    rz = np.array([[np.cos(a), -np.sin(a), 0.0], [np.sin(a), np.cos(a), 0.0], [0.0, 0.0, 1.0]])
+    turned = replace(plain, vertices=plain.vertices @ rz.T)
+    out = []
+    for sc in (plain, turned):
+        s = Solver(sc, SolveOptions(storage="hierarchy", corner_gather=False))
+        s.advance()
+        out.append(s.result().radiosity)
+    grids = bl._grids(np.zeros(0, np.int64), np.zeros(0), np.zeros((0, 4)), 1e-6)
+    assert len(grids[0]) == 0 and len(grids[-1]) == 1, "no pieces: no planes"
+    total = [x.sum(0) for x in out]
+    np.testing.assert_allclose(total[1], total[0], rtol=0.01)

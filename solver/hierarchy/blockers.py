@@ -156,7 +156,10 @@ def _grids(axis, plane, rect, snap):
     rect = np.round(rect / snap) * snap                    # one value per shared edge
     order = np.lexsort((g, axis))
     axis, g, rect = axis[order], g[order], rect[order]
-    cut = np.flatnonzero(np.concatenate([[True], (axis[1:] != axis[:-1]) | (g[1:] != g[:-1]), [True]]))
+    # no pieces (no face lies in an axis-aligned plane: a rotated room) is no planes,
+    # not one empty one (the boundaries below would make one)
+    cut = np.flatnonzero(np.concatenate([[True], (axis[1:] != axis[:-1]) | (g[1:] != g[:-1]), [True]])) \
+        if len(axis) else np.zeros(1, np.int64)
     A, C, XS, YS, SAT = [], [], [], [], []
     for s0, s1 in zip(cut[:-1], cut[1:]):
         r = rect[s0:s1]
