@@ -112,3 +112,26 @@ def mc_row_sums(el, triangles, rays, rng):
     front = np.zeros(len(e), bool)
     front[hit] = np.einsum("kc,kc->k", D[hit], tn[prim[hit]]) < 0
     return front.reshape(el.n, rays).mean(1)
+
+
+def overlapping_room(cuts=12, overlap=0.005):
+    """A 2 x 1.5 x 1.25 m room of six separate gridded planes (cuts x cuts each)
+    that run `overlap` past each other at the edges, as imported rooms do, all
+    two-sided; a two-sided lamp 0.5 x 0.3 m 1 cm under the ceiling (the last
+    face). Each plane's rim strip lies behind the plane it overlaps: Cycles has
+    it black. (validated arrays, the interior box (lo, hi))."""
+    L, W, H, o = 2.0, 1.5, 1.25, overlap
+    planes = [grid_quads((-o, -o, 0), (L + 2 * o, 0, 0), (0, W + 2 * o, 0), cuts, cuts),        # floor, up
+              grid_quads((-o, -o, H), (0, W + 2 * o, 0), (L + 2 * o, 0, 0), cuts, cuts),        # ceiling, down
+              grid_quads((-o, 0, -o), (L + 2 * o, 0, 0), (0, 0, H + 2 * o), cuts, cuts),        # y = 0, facing +y
+              grid_quads((-o, W, -o), (0, 0, H + 2 * o), (L + 2 * o, 0, 0), cuts, cuts),        # y = W, facing -y
+              grid_quads((0, -o, -o), (0, 0, H + 2 * o), (0, W + 2 * o, 0), cuts, cuts),        # x = 0, facing +x
+              grid_quads((L, -o, -o), (0, W + 2 * o, 0), (0, 0, H + 2 * o), cuts, cuts)]        # x = L, facing -x
+    z = H - 0.01
+    lamp = [(L / 2 - 0.25, W / 2 - 0.15, z), (L / 2 - 0.25, W / 2 + 0.15, z),
+            (L / 2 + 0.25, W / 2 + 0.15, z), (L / 2 + 0.25, W / 2 - 0.15, z)]        # faces down
+    quads = [q for p in planes for q in p] + [lamp]
+    F = len(quads)
+    arr = quads_to_arrays(quads, reflectance=[[0.6] * 3] * (F - 1) + [[0.0] * 3],
+                          emission=[[0.0] * 3] * (F - 1) + [[5.0] * 3], two_sided=True)
+    return arr.validated(), (np.zeros(3), np.array([L, W, H]))

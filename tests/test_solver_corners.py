@@ -179,3 +179,33 @@ def test_the_gather_reports_its_blocks_and_stops_when_asked(monkeypatch):
     assert stopped.corners is None and stopped.corner_incident is None
     assert any("final gather at the corners was stopped" in w for w in stopped.warnings)
     np.testing.assert_array_equal(stopped.radiosity, full.radiosity)
+
+
+@pytest.mark.parametrize("compiled", [True, False])
+def test_rim_corners_behind_an_overlapping_wall_are_dark(compiled, monkeypatch):
+    """Planes that run 5 mm past each other (an imported room): each plane's rim
+    strip lies behind the plane it overlaps and sees only that plane's back and
+    the void. Its element's strongest sources are all its near partners, which
+    the far probes used to rank first and then leave out, so no probe was left
+    and the corner counted as open: the rim came out a quarter as bright as the
+    room (the subdivided imported room's 2,864 dark corners at 47% error). The
+    probes now rank only sources beyond the near partners, which the wall hides."""
+    from interleaved_radiosity.solver.solve import Solver
+    from interleaved_radiosity.solver.transport import kernels
+
+    from solver_helpers import overlapping_room
+    if compiled and not kernels.AVAILABLE:
+        pytest.fail(f"numba did not import ({kernels.WHY_NOT}): make venv installs it")
+    monkeypatch.setattr(kernels, "AVAILABLE", compiled)
+    arr, (lo, hi) = overlapping_room()
+    s = Solver(arr, SolveOptions(storage="matrix"))
+    s.advance()
+    res = s.result(corners=True)
+    pos = arr.vertices[arr.triangles]                                   # (T,3,3) the corners' points
+    outside = ((pos < lo - 1e-3) | (pos > hi + 1e-3)).any(-1)
+    inside = ((pos > lo + 0.05) & (pos < hi - 0.05)).sum(-1) >= 2    # well inside the room's faces
+    lamp = arr.tri_face == arr.tri_face.max()
+    B = res.corners.mean(-1)
+    hidden, lit = B[outside & ~lamp[:, None]], B[inside & ~lamp[:, None]]
+    assert len(hidden) > 100 and len(lit) > 100
+    assert hidden.max() < 1e-3 * lit.mean(), (hidden.max(), lit.mean())

@@ -256,25 +256,31 @@ if AVAILABLE:
     @njit(nogil=True, cache=True)
     def far_probes(G, rows, elem, rmax, skip, emit, start, members, top, w):
         """Each element's strongest far sources (`far_field.far_openness`): of row
-        G[rows[b]] (element elem[b]; self, and the emitters emit (skip[j]) left out),
-        the top.shape[1] largest factors rounded to 2^-20 of the row's largest
+        G[rows[b]] (element elem[b]; self, the emitters emit (skip[j]) and the
+        element's near partners members[start[e]:start[e+1]] left out), the
+        top.shape[1] largest factors rounded to 2^-20 of the largest of them
         (ties: the lower index), sorted by index, into top[b] with their rounded
-        values w[b] (0 for the element's near partners members[start[e]:start[e+1]]).
-        rmax[b]: the row's largest entry, left-out ones included (numpy's max)."""
+        values w[b]. rmax[b]: the row's largest entry, left-out ones included
+        (numpy's max)."""
         nn = G.shape[1]
         k = top.shape[1]
         kv = np.empty(k)
         ki = np.empty(k, np.int64)
+        near = np.zeros(nn, np.bool_)        # the element's near partners, marked for the row's pass
         for b in range(len(rows)):
             r, e = rows[b], elem[b]
+            for z in range(start[e], start[e + 1]):
+                near[members[z]] = True
             mx = max(rmax[b], 0.0)
             hit = np.float64(G[r, e]) >= mx
             for x in emit:
                 hit = hit or np.float64(G[r, x]) >= mx
+            for z in range(start[e], start[e + 1]):
+                hit = hit or np.float64(G[r, members[z]]) >= mx
             if hit:                          # the largest is left out: the largest of the rest
                 mx = 0.0
                 for x in range(nn):
-                    if x != e and not skip[x]:
+                    if x != e and not skip[x] and not near[x]:
                         mx = max(mx, np.float64(G[r, x]))
             mx = max(mx, 1e-300)
             cnt = 0
@@ -283,7 +289,7 @@ if AVAILABLE:
             for x in range(nn):
                 if G[r, x] < cut:
                     continue
-                c = 0.0 if (x == e or skip[x]) else np.float64(G[r, x])
+                c = 0.0 if (x == e or skip[x] or near[x]) else np.float64(G[r, x])
                 key = np.rint(c / mx * 2.0 ** 20) + (nn - x) / (nn + 1.0)
                 if cnt < k:
                     kv[cnt], ki[cnt] = key, x
@@ -303,13 +309,10 @@ if AVAILABLE:
             for y in range(k):
                 x = ki[order[y]]
                 top[b, y] = x
-                c = 0.0 if (x == e or skip[x]) else np.float64(G[r, x])
-                q = np.rint(c / mx * 2.0 ** 20)
-                for z in range(start[e], start[e + 1]):
-                    if members[z] == x:
-                        q = 0.0
-                        break
-                w[b, y] = q
+                c = 0.0 if (x == e or skip[x] or near[x]) else np.float64(G[r, x])
+                w[b, y] = np.rint(c / mx * 2.0 ** 20)
+            for z in range(start[e], start[e + 1]):
+                near[members[z]] = False
 
     @njit(nogil=True, cache=True)
     def probe_rays(p, n, inv, top, w, centroid, normal, centre, unit, eps, v, ro, rd, rt, ray_slot):

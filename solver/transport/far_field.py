@@ -17,17 +17,24 @@ SEEN_NEAR = 0.5         # a corner seeing less of its element's near field than 
 FAR_REST = 1e-3         # elements whose near field leaves less of their hemisphere keep their far term as it is
 
 
-def far_probes_numpy(el, rows, ue, k):
+def far_probes_numpy(el, rows, ue, k, near_u=None, near_j=None):
     """Each element's k strongest far sources from its row (ranked on values
-    rounded to 2^-20 of the row's largest), sorted by index, with their
-    rounded values."""
+    rounded to 2^-20 of the largest of them), sorted by index, with their
+    rounded values. Left out: the element itself, the emitters, and its near
+    partners (near_j[t] of ue[near_u[t]]), which the corner gathers point by
+    point: the probes must look past them (a wall's rim behind the wall it
+    overlaps has only near partners among its strongest sources)."""
     top = np.zeros((len(ue), k), np.int64)
     w = np.zeros((len(ue), k))
+    near_u = np.zeros(0, np.int64) if near_u is None else near_u
+    near_j = np.zeros(0, np.int64) if near_j is None else near_j
     for lo in range(0, len(ue), 256):            # a block of rows at a time: (256, n) floats
         blk = ue[lo:lo + 256]
         c = np.stack([rows.row(int(x)) for x in blk])
         c[np.arange(len(blk)), blk] = 0
         c[:, el.emission.max(1) > 0] = 0
+        at = (near_u >= lo) & (near_u < lo + 256)
+        c[near_u[at] - lo, near_j[at]] = 0
         # rank on values rounded to 2^-20 of the row's largest, ties to the lower index: the
         # same choice at every scale (equal factors of a symmetric room differ by rounding)
         q = np.rint(c / np.maximum(c.max(1, keepdims=True), 1e-300) * 2.0**20)
@@ -47,15 +54,13 @@ def far_openness(el, vis, rows, p, n, e, near_i, near_j):
     ue, inv = np.unique(e, return_inverse=True)
     inv = inv.reshape(-1)
     k = min(FAR_PROBES, el.n - 1)
+    # near partners are gathered point by point: not here
+    key = np.unique(inv[near_i] * el.n + near_j) if len(near_i) else np.zeros(0, np.int64)
     if hasattr(rows, "far_sources"):             # the hierarchy's (hierarchy/gather.py)
         top, w = rows.far_sources(ue, k, el.emission.max(1) > 0)
     else:
-        top, w = far_probes_numpy(el, rows, ue, k)
-    # near partners are gathered point by point: not here
-    near = np.zeros((len(ue), k), bool)
-    if len(near_i):
-        key = np.unique(inv[near_i] * el.n + near_j)
-        near = np.isin(np.arange(len(ue))[:, None] * el.n + top, key)
+        top, w = far_probes_numpy(el, rows, ue, k, key // el.n, key % el.n)
+    near = np.isin(np.arange(len(ue))[:, None] * el.n + top, key)
     w = np.where(near, 0.0, w)
     j = top[inv]                                                     # (P,k)
     wp = w[inv]
