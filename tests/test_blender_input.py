@@ -365,3 +365,65 @@ def test_repeated_material_warnings_collapse_into_a_count():
     assert lines[1] == "Radiosity: 4 more warning(s) like the one above"
     assert lines[2:] == ["3 degenerate triangles skipped"]
     assert pipeline.collapse_warnings(["a 'x'", "b"]) == ["a 'x'", "b"]
+
+
+def test_winding_numbers_tell_inside_from_outside_and_the_normals_way():
+    """The generalised winding number about a closed cube: +1 inside when its
+    normals point out, -1 when they point in, 0 outside; lit_inside flags only
+    the closed part that holds a point inside with its normals pointing out."""
+    from interleaved_radiosity.operators.bridge.topology import lit_inside, polygon_parts, winding_numbers
+    corners = np.array([(x, y, z) for z in (0, 1) for y in (0, 1) for x in (0, 1)], float)[[0, 1, 3, 2, 4, 5, 7, 6]]
+    outward = [(0, 3, 2, 1), (4, 5, 6, 7), (0, 1, 5, 4), (1, 2, 6, 5), (2, 3, 7, 6), (3, 0, 4, 7)]
+    tri = np.array([[corners[q[0]], corners[q[i]], corners[q[i + 1]]] for q in outward for i in (1, 2)])
+    pts = np.array([(0.5, 0.5, 0.5), (0.2, 0.9, 0.1), (1.5, 0.5, 0.5), (0.5, -3.0, 0.2)])
+    np.testing.assert_allclose(winding_numbers(pts, tri), [1, 1, 0, 0], atol=1e-9)
+    np.testing.assert_allclose(winding_numbers(pts, tri[:, ::-1]), [-1, -1, 0, 0], atol=1e-9)
+    # two cubes in one mesh (the second shifted by 3 in x, its normals pointing in): a lamp in each
+    polys = outward + [tuple(v + 8 for v in q[::-1]) for q in outward]
+    loop_vert = np.concatenate(polys)
+    part, open_ = polygon_parts(np.arange(0, 4 * len(polys), 4), loop_vert, 16)
+    assert len(np.unique(part)) == 2 and not open_.any()
+    both = np.concatenate([corners, corners + (3, 0, 0)])
+    t = np.array([[both[q[0]], both[q[i]], both[q[i + 1]]] for q in polys for i in (1, 2)])
+    tri_poly = np.repeat(np.arange(len(polys)), 2)
+    hit = lit_inside(part, ~open_, t, tri_poly, np.array([(0.5, 0.5, 0.5), (3.5, 0.5, 0.5)]))
+    assert hit.tolist() == [True] * 6 + [False] * 6
+    assert not lit_inside(part, ~open_, t, tri_poly, np.array([(1.5, 0.5, 0.5)])).any()
+
+
+def _room_with_box(flip):
+    """A 4 x 3 x 2.5 m room from Blender's cube (normals out unless `flip`), a box
+    inside it and a point light; the walls in 4 x 4 quads."""
+    room = _cube("Room", (2.0, 1.5, 1.25))
+    bpy.ops.object.mode_set(mode="EDIT")
+    bpy.ops.mesh.select_all(action="SELECT")
+    bpy.ops.mesh.subdivide(number_cuts=3)
+    if flip:
+        bpy.ops.mesh.flip_normals()
+    bpy.ops.object.mode_set(mode="OBJECT")
+    box = _cube("Box", (0.3, 0.3, 0.3))
+    box.location = (0.5, 0.2, -0.5)
+    point_light((-0.5, 0.0, 0.6), energy=300.0)
+    bpy.context.view_layer.update()
+    return room, box
+
+
+def test_a_room_from_a_cube_with_its_normals_out_lights_what_is_inside_it():
+    """A room made from Blender's cube whose normals were never flipped: one-sided,
+    its walls faced the void and the light saw only their backs (no light reached
+    any face: the bake was refused). Now the closed part that holds the light is
+    two-sided, with a warning naming it: the box inside gets the walls' bounce as
+    in the same room with its normals flipped, and the walls' written side, the
+    one their normals face, is dark, as Cycles' bake writes it."""
+    room, box = _room_with_box(flip=False)
+    out = pipeline.run_bake(BakeSettings(method="exact"))
+    warned = [w for w in out.report["scene"]["warnings"] if "'Room'" in w and "normals point out" in w]
+    assert warned, out.report["scene"]["warnings"]
+    turned = attribute(box)[:, :3].mean(0)
+    assert attribute(room)[:, :3].max() < 1e-6
+    bpy.ops.wm.read_homefile(use_empty=True)
+    room, box = _room_with_box(flip=True)
+    out = pipeline.run_bake(BakeSettings(method="exact"))
+    assert not any("normals point out" in w for w in out.report["scene"]["warnings"])
+    np.testing.assert_allclose(turned, attribute(box)[:, :3].mean(0), rtol=0.02)
+    assert attribute(room)[:, :3].mean() > 0.01

@@ -21,7 +21,10 @@ What is read
 * Sides (``two_sided``): 'AUTO' makes the faces of open surfaces two-sided (a
   connected part of a mesh with a boundary edge, e.g. a single plane: both of
   its sides can be seen) and closed parts one-sided (their inside is never
-  seen, back elements would only cost time); the object custom property
+  seen, back elements would only cost time), unless a lamp or an emitter lies
+  inside a closed part whose normals point out (a room made from a cube and
+  never flipped): Cycles lights that inside, so it is two-sided too, with a
+  warning (topology.lit_inside); the object custom property
   ``radiosity_two_sided`` (bool) overrides AUTO per object. 'ALWAYS' / 'NEVER'
   force all faces. Emitting faces are always two-sided, as Cycles' mesh
   emission is.
@@ -58,7 +61,7 @@ import numpy as np
 from ...solver.scene import AreaLight, PointLight, SceneArrays, SpotLight, SunLight
 from . import origins
 from .materials import read_material
-from .topology import mesh_arrays, open_polygons, same_topology, split_flat
+from .topology import lit_inside, mesh_arrays, polygon_parts, same_topology, split_flat
 
 MAX_REFLECTANCE = 0.999
 RECEIVER_ITEMS = [("ALL", "All", "Every render-visible mesh receives light"),
@@ -183,15 +186,65 @@ def _light(obj, matrix, warn):
 # --------------------------------------------------------------------------- export
 
 def _sides(ob, mode, n_poly, topo):
-    """(P,) bool two-sided per polygon of one object, before the emitter rule."""
+    """(P,) bool two-sided per polygon of one object, before the emitter rule,
+    and for AUTO the polygons' parts and which are closed (polygon_parts), for
+    the lit-inside rule (_lit_inside_out), else None."""
     if mode == "ALWAYS":
-        return np.ones(n_poly, bool)
+        return np.ones(n_poly, bool), None
     if mode == "NEVER":
-        return np.zeros(n_poly, bool)
+        return np.zeros(n_poly, bool), None
     override = ob.original.get("radiosity_two_sided")
     if override is not None:
-        return np.full(n_poly, bool(override))
-    return open_polygons(topo["ls"], topo["loop_vert"], len(topo["co"]))
+        return np.full(n_poly, bool(override)), None
+    part, open_ = polygon_parts(topo["ls"], topo["loop_vert"], len(topo["co"]))
+    return open_, (part, ~open_)
+
+
+def _light_points(lights, verts, tris, tri_face, emitting, diagonal):
+    """Points whose light reaches a surface: the lamps' positions (an area
+    light's centre, just in front of it) and, just in front of them, up to 256
+    emitting triangles' centroids (their backs light only the inside of their
+    own object, an emissive ball's, which nobody sees)."""
+    pts = [lt.position for lt in lights if hasattr(lt, "position")]
+    for lt in lights:
+        if hasattr(lt, "polygon"):
+            c = lt.polygon.mean(0)
+            n = np.cross(lt.polygon[1] - lt.polygon[0], lt.polygon[2] - lt.polygon[0])
+            pts.append(c + 1e-4 * diagonal * n / (np.linalg.norm(n) or 1.0))
+    out = [np.asarray(pts, float).reshape(-1, 3)]
+    em = np.flatnonzero(emitting[tri_face])
+    if len(em):
+        em = em[np.linspace(0, len(em) - 1, min(len(em), 256)).astype(np.int64)]
+        t = verts[tris[em]]
+        n = np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])
+        n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
+        c = t.mean(1)
+        out.append(c + 1e-4 * diagonal * n)
+    return np.concatenate(out)
+
+
+def _lit_inside_out(auto_parts, sides, maps, arrays_parts, lights, warn):
+    """AUTO's closed parts that hold a lamp or an emitter inside with their
+    normals pointing out (topology.lit_inside) become two-sided, with a
+    warning: Cycles shades both sides, and one-sided such a room gets no light."""
+    verts, tris, tri_face, emitting = arrays_parts
+    diagonal = float(np.linalg.norm(np.ptp(verts, axis=0)))
+    points = None
+    for i, parts in auto_parts:
+        part, closed = parts
+        if not closed.any():
+            continue
+        if points is None:
+            points = _light_points(lights, verts, tris, tri_face, emitting, diagonal)
+        om = maps[i]
+        t0, t1 = om.tri_start, om.tri_start + om.tri_count
+        hit = lit_inside(part, closed, verts[tris[t0:t1]], tri_face[t0:t1] - om.face_start, points)
+        if hit.any():
+            sides[i] = sides[i] | hit
+            warn(f"object {om.name!r}: a closed part of it holds a light, but its normals point out, away "
+                 "from the light (a room made from a cube?). Its inside is lit and lights what is in it, "
+                 "but a bake (like Cycles' own) writes the side the normals face: dark. Flip its normals "
+                 "(Edit Mode, Mesh > Normals > Flip) to bake the inside")
 
 
 def _read_only(orig, orig_mesh):
@@ -245,6 +298,7 @@ def _export(depsgraph, t0, require_light, receivers, two_sided) -> Export:
         return mat_cache[key]
 
     verts, tris, tri_face, rho, emis, sides, recv = [], [], [], [], [], [], []
+    auto_parts = []          # (object's index, (part, closed) per polygon) for AUTO's lit-inside rule
     maps: list[ObjectMap] = []
     lights = []
     voff = foff = toff = 0
@@ -352,7 +406,10 @@ def _export(depsgraph, t0, require_light, receivers, two_sided) -> Export:
         tri_face.append(tp.astype(np.int64) + foff)
         rho.append(f_rho)
         emis.append(f_em)
-        sides.append(_sides(ob, two_sided, len(mi), topo))
+        side, parts = _sides(ob, two_sided, len(mi), topo)
+        sides.append(side)
+        if parts is not None:
+            auto_parts.append((len(maps), parts))
         recv.append(np.full(len(mi), receiver))
         maps.append(ObjectMap(
             name=orig.name, mesh_name=orig_mesh.name if orig_mesh is not None else "",
@@ -380,6 +437,9 @@ def _export(depsgraph, t0, require_light, receivers, two_sided) -> Export:
     face_rho = np.clip(face_rho, 0.0, MAX_REFLECTANCE)
     face_rad = np.maximum(np.concatenate(emis), 0.0)
     emitting = face_rad.max(axis=1) > 0
+    if auto_parts:
+        all_verts, all_tris, all_tf = np.concatenate(verts), np.concatenate(tris), np.concatenate(tri_face)
+        _lit_inside_out(auto_parts, sides, maps, (all_verts, all_tris, all_tf, emitting), lights, warn)
     arrays = SceneArrays(
         vertices=np.concatenate(verts),
         triangles=np.concatenate(tris),

@@ -28,16 +28,14 @@ def mesh_arrays(mesh):
                 ls=ls, smooth=sm, n_loops=len(mesh.loops), loop_vert=lv)
 
 
-def open_polygons(loop_start, loop_vert, n_verts):
-    """(P,) bool: the polygon lies in a connected part of the mesh that has a boundary edge.
-
-    A boundary edge is used by exactly one polygon (a plane's rim): both sides
-    of such a surface can be seen. Parts connected through shared vertices
-    count as one; loose edges and vertices belong to no polygon and are ignored.
-    """
+def polygon_parts(loop_start, loop_vert, n_verts):
+    """(part, open): per polygon, the label of the connected part of the mesh it
+    lies in, and whether that part has a boundary edge (an edge used by exactly
+    one polygon: a plane's rim). Parts connected through shared vertices count
+    as one; loose edges and vertices belong to no polygon and are ignored."""
     P = len(loop_start)
     if P == 0:
-        return np.zeros(0, bool)
+        return np.zeros(0, np.int64), np.zeros(0, bool)
     n_loops = len(loop_vert)
     total = np.diff(np.append(loop_start, n_loops))
     nxt = np.arange(n_loops) + 1
@@ -61,7 +59,51 @@ def open_polygons(loop_start, loop_vert, n_verts):
     part = label[a]                              # part of each loop
     open_part = np.zeros(n_verts, bool)
     open_part[part[boundary_loop]] = True
-    return open_part[label[loop_vert[loop_start]]]
+    poly_part = label[loop_vert[loop_start]]
+    return poly_part.astype(np.int64), open_part[poly_part]
+
+
+def open_polygons(loop_start, loop_vert, n_verts):
+    """(P,) bool: the polygon lies in a connected part of the mesh that has a
+    boundary edge (polygon_parts): both sides of such a surface can be seen."""
+    return polygon_parts(loop_start, loop_vert, n_verts)[1]
+
+
+def winding_numbers(points, tri):
+    """(K,) generalised winding number of each point about triangles tri (T,3,3):
+    the solid angle they subtend, signed by their winding, over 4 pi (Van
+    Oosterom and Strackee's formula). About a closed surface it is +1 inside
+    when its normals point out, -1 inside when they point in, 0 outside."""
+    out = np.zeros(len(points))
+    step = max(1024, (1 << 20) // max(len(points), 1))      # (K, step) temporaries: ~8 MB each
+    for lo in range(0, len(tri), step):
+        t = tri[lo:lo + step]
+        a, b, c = (t[None, :, i] - points[:, None] for i in range(3))
+        la, lb, lc = (np.linalg.norm(x, axis=2) for x in (a, b, c))
+        det = np.einsum("kti,kti->kt", a, np.cross(b, c))
+        den = (la * lb * lc + np.einsum("kti,kti->kt", a, b) * lc + np.einsum("kti,kti->kt", b, c) * la
+               + np.einsum("kti,kti->kt", c, a) * lb)
+        out += 2.0 * np.arctan2(det, den).sum(1)
+    return out / (4.0 * np.pi)
+
+
+def lit_inside(part, closed, tri_xyz, tri_poly, points):
+    """(P,) bool: polygons of closed parts (closed[p]) that hold one of `points`
+    (lights, emitters) inside while their normals point out, so that what the
+    points light is their back: a room modelled from a cube whose normals were
+    never flipped. Cycles shades both sides; baked one-sided, such a room
+    would get no light at all."""
+    hit = np.zeros(len(part), bool)
+    if len(points) == 0 or not closed.any():
+        return hit
+    tpart = part[tri_poly]
+    for q in np.unique(part[closed]):
+        t = tri_xyz[tpart == q]
+        lo, hi = t.min((0, 1)), t.max((0, 1))
+        near = points[((points > lo) & (points < hi)).all(1)]    # outside the box: no winding
+        if len(near) and (winding_numbers(near, t) > 0.5).any():
+            hit[part == q] = True
+    return hit
 
 
 def split_flat(co, tv, tp, smooth_poly):
