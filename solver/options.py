@@ -36,6 +36,8 @@ class SolveOptions:
     corner_gather: bool = True          # final gather: each corner at its own point (transport/corners.py)
     skip_blind_backs: bool = True       # back elements that see nothing get no work (geometry/blind.py)
     split_near_emitters: bool = True    # faces with a lamp just in front split finely (geometry/emitter_split.py)
+    coarse_divisions: float = 12.0      # faces longer than the scene's diagonal / this are split, within a
+                                        # budget (geometry/coarse_split.py); 0: off
     open_slits: bool = True             # the gap between a lamp and the ceiling over it lets its light out
                                         # through the slit at its rim (transport/gap.py; the full matrix)
     storage: str = "auto"               # "matrix": every pair's form factor; "hierarchy": links between
@@ -71,6 +73,8 @@ class SolveOptions:
             raise ValueError(f"tolerance must be >= 0, got {self.tolerance}")
         if not (self.time_limit > 0):
             raise ValueError(f"time_limit must be > 0 seconds, got {self.time_limit}")
+        if not (self.coarse_divisions >= 0 and np.isfinite(self.coarse_divisions)):
+            raise ValueError(f"coarse_divisions must be a finite number >= 0, got {self.coarse_divisions}")
         if not (self.max_element_size > 0):
             raise ValueError(f"max_element_size must be > 0, got {self.max_element_size}")
         if not (self.cache_memory_mb >= 0):

@@ -15,6 +15,7 @@ import numpy as np
 
 from . import allocator
 from .geometry.blind import blind_backs
+from .geometry.coarse_split import coarse_split
 from .geometry.elements import build_elements
 from .geometry.emitter_split import emitter_split
 from .geometry.enclosed import enclosed
@@ -134,6 +135,9 @@ class Solver:
             near = emitter_split(scene)
             if near is not None:
                 split = near if split is None else np.maximum(split, near)
+        coarse, self.coarse_size = coarse_split(scene, self.options.coarse_divisions)
+        if coarse is not None:
+            split = coarse if split is None else np.maximum(split, coarse)
         self.elements = el = build_elements(scene, self.options.max_element_size, split)
         self.timings["elements"] = time.perf_counter() - t
         if el.degenerate:
@@ -460,7 +464,7 @@ class Solver:
                  "rows_computed": self.ff.rows_computed, "rows_cached": self.ff.rows_cached,
                  "degenerate_triangles": el.degenerate,
                  "occluder_triangles": self.stats_occluders["triangles_out"],
-                 "blind_backs_skipped": self.blind_dropped}
+                 "blind_backs_skipped": self.blind_dropped, "coarse_split_size": self.coarse_size}
         res = Result(
             radiosity=st.B.copy(), elements=el, history=list(self.history),
             stop_reason=self.stop_reason or "running", timings=timings, stats=stats,

@@ -114,6 +114,30 @@ def mc_row_sums(el, triangles, rays, rng):
     return front.reshape(el.n, rays).mean(1)
 
 
+def room_with_box(cuts=1):
+    """A closed 4 x 3 x 2.5 m room whose floor, ceiling and walls are cuts x cuts
+    quads (1: one quad each, as imported), a 0.8 m box standing on the floor in
+    one quad a face, a lamp 0.6 x 0.4 m 1 cm under the ceiling (the last face).
+    (validated arrays, the box's bottom corner points)."""
+    L, W, H = 4.0, 3.0, 2.5
+    planes = [grid_quads((0, 0, 0), (L, 0, 0), (0, W, 0), cuts, cuts),           # floor, up
+              grid_quads((0, 0, H), (0, W, 0), (L, 0, 0), cuts, cuts),           # ceiling, down
+              grid_quads((0, 0, 0), (0, 0, H), (L, 0, 0), cuts, cuts),           # y = 0, facing +y
+              grid_quads((0, W, 0), (L, 0, 0), (0, 0, H), cuts, cuts),           # y = W, facing -y
+              grid_quads((0, 0, 0), (0, W, 0), (0, 0, H), cuts, cuts),           # x = 0, facing +x
+              grid_quads((L, 0, 0), (0, 0, H), (0, W, 0), cuts, cuts)]           # x = L, facing -x
+    box = [[(x + 0.6, y + 0.5, z) for x, y, z in q] for q in block_quads(0.0, 0.8, 0.8)]
+    z = H - 0.01
+    lamp = [(1.7, 1.3, z), (1.7, 1.7, z), (2.3, 1.7, z), (2.3, 1.3, z)]          # faces down
+    quads = [q for p in planes for q in p] + box + [lamp]
+    F = len(quads)
+    arr = quads_to_arrays(quads, reflectance=[[0.6] * 3] * (F - 1) + [[0.0] * 3],
+                          emission=[[0.0] * 3] * (F - 1) + [[10.0] * 3])
+    arr.face_two_sided = np.arange(F) == F - 1
+    bottom = np.array([(0.6, 0.5, 0), (1.4, 0.5, 0), (1.4, 1.3, 0), (0.6, 1.3, 0)])
+    return arr.validated(), bottom
+
+
 def overlapping_room(cuts=12, overlap=0.005):
     """A 2 x 1.5 x 1.25 m room of six separate gridded planes (cuts x cuts each)
     that run `overlap` past each other at the edges, as imported rooms do, all
