@@ -41,8 +41,12 @@ def cycles_bake(objs, name="Cycles", samples=64, seed=1, threads=2) -> float:
     scene.render.engine = "CYCLES"
     c = scene.cycles
     c.device, c.samples, c.use_adaptive_sampling, c.use_denoising = "CPU", samples, False, False
-    c.max_bounces = c.diffuse_bounces = 64
-    c.glossy_bounces = c.transmission_bounces = c.transparent_max_bounces = 0
+    # glossy bounces too: a Principled BSDF's specular layer (Blender's default
+    # material) takes its share of each bounce, and with no glossy bounces that
+    # share was lost (a closed room of default Principled at 0.7: 2.178 against
+    # 2.507 with them, 13% dark; ours, reading the base colour, 2.476)
+    c.max_bounces = c.diffuse_bounces = c.glossy_bounces = 64
+    c.transmission_bounces = c.transparent_max_bounces = 0
     c.sample_clamp_direct = c.sample_clamp_indirect = 0.0
     c.seed = seed
     scene.render.threads_mode, scene.render.threads = "FIXED", threads
