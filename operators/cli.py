@@ -82,6 +82,8 @@ def _add_solver_args(p, reference_default=False):
                    help="seconds of iteration (0 = none)")
     g.add_argument("--max-element-size", type=_nonneg_float, default=0.0, metavar="M",
                    help="longest element edge in scene units (0 = faces as they are)")
+    g.add_argument("--split-large-faces", type=_nonneg_float, default=d.coarse_divisions, metavar="D",
+                   help="split faces longer than the scene's diagonal / D (default %(default)s; 0 = off)")
     g.add_argument("--adaptive-levels", type=_nonneg_int, default=d.adaptive_levels, metavar="N",
                    help="adaptive meshing: refine where the light changes fast and solve again, N times "
                         "(0 = off)")
@@ -139,6 +141,7 @@ def settings_from_args(a):
         method=a.method, storage=a.storage, shots_per_session=a.shots_per_session,
         gathers_per_session=a.gathers_per_session, max_steps=a.max_steps,
         tolerance=a.tolerance, time_limit=a.time_limit, max_element_size=a.max_element_size,
+        coarse_divisions=a.split_large_faces,
         attribute=a.attribute, smooth=not a.flat, to_new_meshes=a.to_new_meshes,
         reference=a.reference, memory_budget_mb=a.memory_budget_mb, receivers=a.receivers,
         two_sided=a.two_sided, single_user=a.single_user, adaptive_levels=a.adaptive_levels,

@@ -36,7 +36,7 @@ class SolveOptions:
     corner_gather: bool = True          # final gather: each corner at its own point (transport/corners.py)
     skip_blind_backs: bool = True       # back elements that see nothing get no work (geometry/blind.py)
     split_near_emitters: bool = True    # faces with a lamp just in front split finely (geometry/emitter_split.py)
-    coarse_divisions: float = 12.0      # faces longer than the scene's diagonal / this are split, within a
+    coarse_divisions: float = 6.0       # faces longer than the scene's diagonal / this are split, within a
                                         # budget (geometry/coarse_split.py); 0: off
     open_slits: bool = True             # the gap between a lamp and the ceiling over it lets its light out
                                         # through the slit at its rim (transport/gap.py; the full matrix)

@@ -299,8 +299,8 @@ def test_two_sided_auto_always_never():
     faces = {"AUTO": [True] + [False] * 6, "ALWAYS": [True] * 7, "NEVER": [False] * 7}
     for mode, expect in faces.items():
         assert export.export_scene(two_sided=mode).arrays.face_two_sided.tolist() == expect, mode
-    n = {m: pipeline.run_bake(BakeSettings(method="exact", two_sided=m)).result.elements.n
-         for m in ("AUTO", "NEVER")}
+    n = {m: pipeline.run_bake(BakeSettings(method="exact", two_sided=m, coarse_divisions=0)).result.elements.n
+         for m in ("AUTO", "NEVER")}                    # faces as they are: one element each
     assert n == {"AUTO": 8, "NEVER": 7}
     cube["radiosity_two_sided"] = True                  # per-object override of AUTO
     assert export.export_scene().arrays.face_two_sided.all()
@@ -331,7 +331,7 @@ def test_front_side_is_written_for_two_sided_faces():
     nothing, so it is no element (solver/geometry/blind.py), and the bake still runs."""
     plane = mesh_object("Plane", QUAD, [(0, 1, 2, 3)], material=grey())
     point_light((0.5, 0.5, -1.0))
-    out = pipeline.run_bake(BakeSettings(method="exact"))
+    out = pipeline.run_bake(BakeSettings(method="exact", coarse_divisions=0))   # the face as it is
     assert out.result.elements.n == 1 and out.result.stats["blind_backs_skipped"] == 1
     np.testing.assert_array_equal(attribute(plane)[:, :3], 0.0)
 

@@ -64,6 +64,7 @@ def draw_bake(layout, context):
         sub.prop(s, "shots_per_session", text="Shots / Session")
         sub.prop(s, "gathers_per_session", text="Gathers / Session")
     col.prop(s, "max_element_size")
+    col.prop(s, "coarse_divisions")
     col.prop(s, "attribute")
     col.separator()
     col.prop(s, "subset")

@@ -66,6 +66,10 @@ def bake_properties(skip_save=False) -> dict:
                                           soft_max=10.0, subtype="DISTANCE", unit="LENGTH",
                                           description="Longest element edge, 0 = faces as they are. Smaller "
                                                       "elements give sharper shadows and cost more", **o),
+        "coarse_divisions": FloatProperty(name="Split Large Faces", default=d.coarse_divisions, min=0.0,
+                                          soft_max=50.0,
+                                          description="Faces longer than the scene's size divided by this are "
+                                                      "split (a room imported as one quad per wall), 0 = off", **o),
         "adaptive_levels": IntProperty(name="Adaptive Levels", default=d.adaptive_levels, min=0, soft_max=5,
                                        description="Refine where the light changes fast and solve again, this "
                                                    "many times (0 = off; the live bake runs them blocking)", **o),

@@ -29,6 +29,8 @@ class BakeSettings:
     tolerance: float = _SOLVE.tolerance
     time_limit: float = 0.0            # seconds, 0 = none
     max_element_size: float = 0.0      # scene units, 0 = no subdivision
+    coarse_divisions: float = _SOLVE.coarse_divisions   # faces longer than the scene's diagonal / this
+                                                        # are split (geometry/coarse_split.py), 0 = off
     attribute: str = "Radiosity"
     smooth: bool = True
     to_new_meshes: bool = False
@@ -53,6 +55,7 @@ class BakeSettings:
             tolerance=float(self.tolerance),
             time_limit=_none_if_zero(self.time_limit),
             max_element_size=_none_if_zero(self.max_element_size),
+            coarse_divisions=float(self.coarse_divisions),
             reference=bool(self.reference),
             threads=int(self.threads),
             memory_budget_mb=float(self.memory_budget_mb),

@@ -3,11 +3,11 @@
 An imported room is often one quad per wall, floor and ceiling. One element
 for a 4 x 3 m floor holds the floor's mean, and every corner near it reads
 that mean: the bottom corners of a box standing on the floor, next to the
-floor's darkest strip (the box's own shadow), came out 70-120% too bright
-against Cycles, and the room as imported 10% per corner against Cycles 16
-samples' 8%. Elements at most the scene's diagonal / DIVISIONS across bring
-it to Cycles 64 samples' level (benchmarks/README.md, session 9). A scene
-modelled finely has no face that large, and is left as it is.
+floor's darkest strip (the box's own shadow), came out far too bright.
+Elements at most the scene's diagonal / DIVISIONS across bring the room as
+imported to the per-corner error of a 64-sample Cycles bake (figures in
+benchmarks/README.md, session 9). A scene modelled finely has no face that
+large, and is left as it is.
 
 This picks, per input triangle, the k of a k x k split (geometry/elements.py
 splits by the longest edge, as max_element_size does), within an element
@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
-DIVISIONS = 12.0      # elements at most the scene's diagonal / this across
+DIVISIONS = 6.0       # elements at most the scene's diagonal / this across (12 did no better: benchmarks/README.md)
 SHARE = 0.25          # the split adds at most this share of the scene's triangles ...
 MIN_ADDED = 4096      # ... or this many elements, whichever is more ...
 MAX_ADDED = 20_000    # ... and never more than this
