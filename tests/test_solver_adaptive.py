@@ -33,7 +33,7 @@ def test_locate_finds_the_containing_element(scene):
 def test_error_falls_with_each_level_and_refines_only_part(scene, fine):
     errs, counts = [], []
     for levels in (0, 1, 2):
-        r = solve_adaptive(scene, SolveOptions(method="exact"), levels=levels, threshold=0.2)
+        r = solve_adaptive(scene, SolveOptions(method="exact", coarse_divisions=0), levels=levels, threshold=0.2)
         errs.append(error_on(r, fine)["l1"])
         counts.append(r.elements.n)
     assert errs[0] > errs[1] > errs[2]
@@ -52,9 +52,9 @@ def test_contrast_is_high_at_shadow_edges_not_at_colour_edges(scene):
 
 
 def test_element_budget_and_minimum_size(scene):
-    r = solve_adaptive(scene, SolveOptions(method="exact"), levels=3, threshold=0.0, max_elements=800)
+    r = solve_adaptive(scene, SolveOptions(method="exact", coarse_divisions=0), levels=3, threshold=0.0, max_elements=800)
     assert r.elements.n <= 800
-    r = solve_adaptive(scene, SolveOptions(method="exact"), levels=3, threshold=0.0,
+    r = solve_adaptive(scene, SolveOptions(method="exact", coarse_divisions=0), levels=3, threshold=0.0,
                        min_element_size=0.1)
     assert r.elements.diameter.min() >= 0.1 * 0.99 or r.stats["adaptive"][-1]["level"] < 3
     # edges of the split elements respect the minimum

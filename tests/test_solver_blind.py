@@ -29,8 +29,8 @@ def room_of_planes(two_sided, rho=0.5, cells=3):
 
 
 def test_backs_facing_the_void_are_skipped():
-    auto = solve(room_of_planes(True), SolveOptions(method="exact"))
-    never = solve(room_of_planes(False), SolveOptions(method="exact"))
+    auto = solve(room_of_planes(True), SolveOptions(method="exact", coarse_divisions=0))
+    never = solve(room_of_planes(False), SolveOptions(method="exact", coarse_divisions=0))
     assert auto.stats["blind_backs_skipped"] == 6 * 9      # emitting backs too: their light leaves
     assert auto.elements.n == never.elements.n
     np.testing.assert_array_equal(auto.radiosity, never.radiosity)
@@ -41,11 +41,11 @@ def test_backs_facing_the_void_are_skipped():
     arr_never = room_of_planes(False)
     arr_never.face_emission[:] = 0
     arr_never.face_emission[0] = 5.0
-    a = solve(arr, SolveOptions(method="exact"))
-    b = solve(arr_never, SolveOptions(method="exact"))
+    a = solve(arr, SolveOptions(method="exact", coarse_divisions=0))
+    b = solve(arr_never, SolveOptions(method="exact", coarse_divisions=0))
     assert a.stats["blind_backs_skipped"] == 6 * 9
     np.testing.assert_array_equal(a.corners, b.corners)
-    kept = solve(arr, SolveOptions(method="exact", skip_blind_backs=False))
+    kept = solve(arr, SolveOptions(method="exact", coarse_divisions=0, skip_blind_backs=False))
     assert kept.elements.n == 2 * b.elements.n        # what the bake cost before
 
 
@@ -66,7 +66,7 @@ def test_a_back_that_sees_something_is_kept():
     lamp = [(0.1, 0, 2), (0.1, 1, 2), (0.4, 1, 2), (0.4, 0, 2)]     # between them, facing down
     arr = quads_to_arrays([wall, other, lamp], reflectance=[[0.5] * 3, [0.5] * 3, [0.0] * 3],
                           emission=[[0.0] * 3, [0.0] * 3, [3.0] * 3], two_sided=True)
-    res = solve(arr, SolveOptions(method="exact"))
+    res = solve(arr, SolveOptions(method="exact", coarse_divisions=0))
     kept = res.elements.face[res.elements.back]
     assert 1 in kept and 0 not in kept
     assert res.stats["blind_backs_skipped"] == 2   # the wall's back and the lamp's top

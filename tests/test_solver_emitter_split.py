@@ -41,7 +41,7 @@ def floor_and_walls(res, n_fw):
 def test_one_quad_ceiling_does_not_leak():
     cut, _ = room(True)
     one, _ = room(False)
-    opts = dict(method="exact")                      # faces as they are: one quad a wall
+    opts = dict(method="exact", coarse_divisions=0)  # faces as they are: one quad a wall
     ref = floor_and_walls(solve(cut, SolveOptions(**opts, split_near_emitters=False)), 5)
     leaky = floor_and_walls(solve(one, SolveOptions(**opts, split_near_emitters=False)), 5)
     fixed = floor_and_walls(solve(one, SolveOptions(**opts)), 5)

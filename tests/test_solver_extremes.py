@@ -105,7 +105,7 @@ def test_element_area_ratio_of_a_million():
     t = 0.1
     small = [(50, 50, 10), (50, 50 + t, 10), (50 + t, 50 + t, 10), (50 + t, 50, 10)]  # 1e-2 m^2, faces -z
     arr = quads_to_arrays([big, small], reflectance=0.5, emission=[[0, 0, 0], [1e3, 1e3, 1e3]])
-    res = solve(arr, SolveOptions(method="exact"))
+    res = solve(arr, SolveOptions(method="exact", coarse_divisions=0))
     # F_small->big = G / A_small must be a valid fraction; reciprocity gives F_big->small
     G = res.elements  # noqa: F841 (just make sure elements built)
     assert np.all(np.isfinite(res.radiosity))
@@ -156,7 +156,7 @@ def test_coplanar_coincident_faces():
     floor = [(0, 0, 0), (1, 0, 0), (1, 1, 0), (0, 1, 0)]
     lamp = [(0, 0, 1), (0, 1, 1), (1, 1, 1), (1, 0, 1)]
     arr = quads_to_arrays([floor, floor, lamp], reflectance=0.5, emission=[[0] * 3, [0] * 3, [1] * 3])
-    res = solve(arr, SolveOptions(method="exact"))
+    res = solve(arr, SolveOptions(method="exact", coarse_divisions=0))
     assert np.all(np.isfinite(res.radiosity))
     assert res.radiosity[0] == pytest.approx(res.radiosity[1])
 

@@ -40,7 +40,7 @@ def test_corners_of_one_vertex_outside_a_block_agree(compiled, monkeypatch):
     if compiled and not kernels.AVAILABLE:
         pytest.fail(f"numba did not import ({kernels.WHY_NOT}): make venv installs it")
     monkeypatch.setattr(kernels, "AVAILABLE", compiled)
-    s = Solver(_floor_with_a_block(), SolveOptions(method="exact"))
+    s = Solver(_floor_with_a_block(), SolveOptions(method="exact", coarse_divisions=0))
     s.advance()
     res = s.result(corners=True)
     el = res.elements
@@ -93,7 +93,7 @@ def test_a_one_quad_floor_gathers_a_distant_patch_at_each_corner(compiled, monke
     lamp = [(-4.0, 0.8, 1.2), (-4.0, 0.8, 1.6), (-4.0, 1.2, 1.6), (-4.0, 1.2, 1.2)]   # facing -x: the patch
     arr = quads_to_arrays([floor, patch, lamp], reflectance=[[0.5] * 3, [0.8] * 3, [0.0] * 3],
                           emission=[[0.0] * 3, [0.0] * 3, [100.0] * 3])
-    s = Solver(arr, SolveOptions(method="exact"))
+    s = Solver(arr, SolveOptions(method="exact", coarse_divisions=0))
     s.advance()
     res = s.result(corners=True)
     el = res.elements
@@ -122,7 +122,7 @@ def test_a_block_face_sees_the_open_part_of_a_buried_floor_cell():
     that, 22% darker (issue 11's user box: the blocks' bottom edges 9-14% too
     dark)."""
     def bottom_corners(shift):
-        s = Solver(_floor_with_a_block(shift=shift), SolveOptions(method="exact"))
+        s = Solver(_floor_with_a_block(shift=shift), SolveOptions(method="exact", coarse_divisions=0))
         s.advance()
         res = s.result(corners=True)
         el = res.elements

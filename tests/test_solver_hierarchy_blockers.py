@@ -195,7 +195,8 @@ def test_a_room_with_no_axis_aligned_face_bakes_with_the_hierarchy():
     turned = replace(plain, vertices=plain.vertices @ rz.T)
     out = []
     for sc in (plain, turned):
-        s = Solver(sc, SolveOptions(storage="hierarchy", corner_gather=False))
+        # faces as they are: the default split's size follows the scene's box, which turning changes
+        s = Solver(sc, SolveOptions(storage="hierarchy", corner_gather=False, coarse_divisions=0))
         s.advance()
         out.append(s.result().radiosity)
     grids = bl._grids(np.zeros(0, np.int64), np.zeros(0), np.zeros((0, 4)), 1e-6)
