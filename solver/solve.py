@@ -238,6 +238,7 @@ class Solver:
                 self.slits["elements"], self.slits["share"] = open_slits_dense(G, el.area, find_cavities(el), el)
                 sums = None if self.slits["elements"] else sums
             rows = DenseMatrix(G, sums)
+            rows.map = self.visibility.map         # its products on the ray threads
         elif ff.fits_packed():
             rows = ff.packed()
             if opts.open_slits:

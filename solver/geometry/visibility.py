@@ -31,6 +31,11 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
+from . import clear
+
+# Segments provably clear of every occluder plane are answered without Embree
+# (clear.py; the same answers, fewer traversals). False: every ray is traced.
+CLEAR_FILTER = True
 # Relative ray offset: large enough to clear float32 rounding of coordinates
 # (~6e-8 relative), small enough not to skip real contact geometry.
 RAY_EPS_REL = 2e-5
@@ -76,7 +81,8 @@ class Visibility:
         self.unit = self.diagonal                       # local = (world - centre) / unit
         self.eps_local = RAY_EPS_REL                    # the local diagonal is 1
         self.threads = max(1, int(threads))
-        self.rays_cast = 0
+        self.rays_cast = 0          # segments answered (traced, or cleared by clear.py)
+        self.rays_cleared = 0       # ... of which clear.py answered free without Embree
         self.trace_seconds = 0.0  # summed over threads (CPU-seconds inside Embree)
         self._lock = threading.Lock()
         self._pool = None
@@ -86,7 +92,11 @@ class Visibility:
                                        dtype=np.float32)
             self._mesh = TriangleMesh(self._scene, tri)
         else:
-            self._mesh = TriangleMesh(self._scene, np.ascontiguousarray(self.local(V64), dtype=np.float32), idx)
+            V32 = np.ascontiguousarray(self.local(V64), dtype=np.float32)
+            self._mesh = TriangleMesh(self._scene, V32, idx)
+            tri = V32[idx]
+        # the planes of exactly the float32 triangles Embree holds
+        self._groups = clear.plane_groups(tri) if CLEAR_FILTER else None
 
     def local(self, x):
         """World points (..., 3) in the frame Embree traces in, float64, on its grid."""
@@ -122,9 +132,9 @@ class Visibility:
         if k == 0:
             return np.zeros(0, bool)
         t0 = time.perf_counter()
-        hit = self._scene.run(o, d, query="OCCLUDED", dists=np.ones(k, np.float32))
+        hit = self._run(o, d, np.ones(k, np.float32))
         self._count(k, time.perf_counter() - t0)
-        return np.asarray(hit) != 0  # 0 = occluded, -1 = free
+        return hit != 0  # 0 = occluded, -1 = free
 
     def segments_run(self, o: np.ndarray, d: np.ndarray, tmax: np.ndarray) -> np.ndarray:
         """True where the ray o + t d, t in [0, tmax], is free: pre-built float32 rays
@@ -137,10 +147,23 @@ class Visibility:
         t0 = time.perf_counter()
         hit = self._run(o, d, tmax)
         self._count(k, time.perf_counter() - t0)
-        return np.asarray(hit) != 0
+        return hit != 0
 
     def _run(self, o, d, t):
-        return self._scene.run(o, d, query="OCCLUDED", dists=t)
+        """Embree's answers (k,) (0 occluded, -1 free) for the rays o + s d, s in
+        [0, t]: every ray of every entry point comes through here. Rays that
+        clear.py proves free of every occluder plane are answered -1 untraced."""
+        k = len(o)
+        if self._groups is None or k == 0:
+            return np.asarray(self._scene.run(o, d, query="OCCLUDED", dists=t))
+        maybe = np.flatnonzero(clear.maybe_blocked(self._groups, o, d, t))
+        hit = np.full(k, -1, np.int32)
+        if len(maybe):
+            hit[maybe] = self._scene.run(np.ascontiguousarray(o[maybe]), np.ascontiguousarray(d[maybe]),
+                                         query="OCCLUDED", dists=np.ascontiguousarray(t[maybe], np.float32))
+        with self._lock:
+            self.rays_cleared += k - len(maybe)
+        return hit
 
     def visible(self, p, np_, q, nq=None, threads=None) -> np.ndarray:
         """1.0 where the segment p -> q is free, else 0.0; shapes (k,3).

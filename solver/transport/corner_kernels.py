@@ -260,13 +260,20 @@ if AVAILABLE:
         the top.shape[1] largest factors rounded to 2^-20 of the row's largest
         (ties: the lower index), sorted by index, into top[b] with their rounded
         values w[b] (0 for the element's near partners members[start[e]:start[e+1]]).
-        rmax[b]: the row's largest entry, left-out ones included (numpy's max)."""
+        rmax[b]: the row's largest entry, left-out ones included (numpy's max);
+        NaN: found here, in the row's own scan (a numpy pass over the whole
+        matrix on one thread took 0.05 s a block of corners on the user box)."""
         nn = G.shape[1]
         k = top.shape[1]
         kv = np.empty(k)
         ki = np.empty(k, np.int64)
         for b in range(len(rows)):
             r, e = rows[b], elem[b]
+            if rmax[b] != rmax[b]:
+                m = G[r, 0]
+                for x in range(1, nn):
+                    m = max(m, G[r, x])
+                rmax[b] = np.float64(m)
             mx = max(rmax[b], 0.0)
             hit = np.float64(G[r, e]) >= mx
             for x in emit:

@@ -292,7 +292,7 @@ def _compiled(el, vis, rows, p, n, e, pi, pj, kind, start, members, B, many):
     if hasattr(rows, "far_sources"):             # the hierarchy's (hierarchy/gather.py)
         top, wtop = rows.far_sources(ue, k, skip)
     elif G is not None and G.ndim == 2 and G.flags.c_contiguous:
-        rmax = G.max(1).astype(np.float64)[ue]
+        rmax = np.full(len(ue), np.nan)        # each row's largest: found by far_probes, on the ray threads
         vis.map(lambda r: corner_kernels.far_probes(G, ue[r[0]:r[1]], ue[r[0]:r[1]], rmax[r[0]:r[1]], skip, emit, start,
                                              members, top[r[0]:r[1]], wtop[r[0]:r[1]]), _chunks(len(ue), T))
     else:

@@ -15,6 +15,12 @@ from . import kernels
 from .closure import normalise_closed, row_sums
 
 
+# products of at least this many entries are split over the two ray threads (a
+# 256-row block of Gauss-Seidel on 4,886 elements is 1.25 M: ~1 ms, the pool's
+# hand-over ~0.05 ms)
+PARALLEL_PRODUCT = 1 << 18
+
+
 class DenseMatrix(Rows):
     whole = True
 
@@ -24,6 +30,7 @@ class DenseMatrix(Rows):
         self.n = len(G)
         self.rows_computed = 0
         self._G_sums = sums
+        self.map = None            # fn, items -> results on the ray threads (solve.py sets Visibility.map)
 
     @classmethod
     def from_factors(cls, F, area):
@@ -40,13 +47,19 @@ class DenseMatrix(Rows):
         columns), or None (numpy: BLAS)."""
         if not kernels.AVAILABLE or self.G.dtype not in (np.float32, np.float64) or not self.G.flags.c_contiguous:
             return None
-        G = self.G
+        G, run = self.G, self.map
 
         def product(lo, hi, X):
             if X.ndim != 2 or X.shape[1] != 3:
                 return G[lo:hi].astype(np.float64) @ X
             out = np.empty((hi - lo, 3))
-            kernels.rows_times3(G, lo, hi, np.ascontiguousarray(X.T, np.float64), out)
+            Xt = np.ascontiguousarray(X.T, np.float64)
+            if run is None or (hi - lo) * self.n < PARALLEL_PRODUCT:
+                kernels.rows_times3(G, lo, hi, Xt, out)
+            else:       # each row's sum is its own: the same numbers split over the threads
+                mid = (lo + hi) // 2
+                run(lambda r: kernels.rows_times3(G, r[0], r[1], Xt, out[r[0] - lo:r[1] - lo]),
+                    [(lo, mid), (mid, hi)])
             return out
         return product
 

@@ -12,7 +12,6 @@ expensive treatment.
 """
 from __future__ import annotations
 
-import time
 
 import numpy as np
 
@@ -245,10 +244,7 @@ def _quadrature_jit(el, vis, src, dst, level, rec, rw):
                             level, float(vis.eps_local), f, w, v, o, d, t, ray_of)
     w *= vis.unit * vis.unit
     if k:
-        t0 = time.perf_counter()
-        hit = vis._run(o[:k], d[:k], t[:k])
-        vis._count(k, time.perf_counter() - t0)
-        v.reshape(-1)[ray_of[:k]] = np.asarray(hit) != 0       # 0 = occluded, -1 = free
+        v.reshape(-1)[ray_of[:k]] = vis.segments_run(o[:k], d[:k], t[:k])
     g2 = np.empty(P)
     kernels.level_sum(ts, tws, ns, rec, rw, 2 * level, g2)
     g = np.maximum((4 * g2 - (f * w).sum(1)) / 3, 0.0)
