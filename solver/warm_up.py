@@ -5,6 +5,8 @@ the first bake does not wait for the kernels.
 """
 from __future__ import annotations
 
+import numpy as np
+
 from .geometry.elements import build_elements
 from .geometry.visibility import Visibility
 from .options import SolveOptions
@@ -37,6 +39,12 @@ def warm_up():
     el = build_elements(arr)
     vis = Visibility(arr.vertices[arr.triangles], threads=1)
     FormFactors(el, vis, cache_memory_mb=0).exercise_kernels()
+    # the rays decided without Embree (geometry/clear.py): this box has too many
+    # triangles for it, one triangle has few enough
+    one = Visibility(np.array([[[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]]]), threads=1)
+    o = np.array([[0.1, 0.1, 0.2], [0.1, 0.1, -0.2]], np.float32)
+    one.segments_free(o, -o)
+    one.segments_run(o, np.array([[0, 0, -1], [0, 0, 1]], np.float32), np.full(2, 0.3, np.float32))
     # and the corners' final gather (transport/corners.py): its dense-matrix path
     # through a bake, then its many-emitter and row-by-row paths
     s = Solver(arr, SolveOptions(method="gathering", max_steps=1, threads=1))

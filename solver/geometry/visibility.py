@@ -23,6 +23,9 @@ Entry points:
 - `segments_run(o, d, tmax)`: pre-built float32 rays in the local frame, as
   `visible` builds them (the corners' compiled kernels), single-threaded too.
 embreex releases the GIL while tracing, so Python threads scale on the rays.
+Every entry point's rays go through `_run`, where a scene of few occluder
+triangles has most of them decided without Embree (clear.py: the same
+answers, counted in `rays_untraced`).
 """
 from __future__ import annotations
 
@@ -33,8 +36,8 @@ import numpy as np
 
 from . import clear
 
-# Segments provably clear of every occluder plane are answered without Embree
-# (clear.py; the same answers, fewer traversals). False: every ray is traced.
+# Segments whose answer is certain in a scene of few triangles are answered
+# without Embree (clear.py; the same answers, fewer traversals). False: every ray is traced.
 CLEAR_FILTER = True
 # Relative ray offset: large enough to clear float32 rounding of coordinates
 # (~6e-8 relative), small enough not to skip real contact geometry.
@@ -81,8 +84,8 @@ class Visibility:
         self.unit = self.diagonal                       # local = (world - centre) / unit
         self.eps_local = RAY_EPS_REL                    # the local diagonal is 1
         self.threads = max(1, int(threads))
-        self.rays_cast = 0          # segments answered (traced, or cleared by clear.py)
-        self.rays_cleared = 0       # ... of which clear.py answered free without Embree
+        self.rays_cast = 0          # segments answered (traced, or decided by clear.py)
+        self.rays_untraced = 0      # ... of which clear.py decided without Embree
         self.trace_seconds = 0.0  # summed over threads (CPU-seconds inside Embree)
         self._lock = threading.Lock()
         self._pool = None
@@ -151,18 +154,19 @@ class Visibility:
 
     def _run(self, o, d, t):
         """Embree's answers (k,) (0 occluded, -1 free) for the rays o + s d, s in
-        [0, t]: every ray of every entry point comes through here. Rays that
-        clear.py proves free of every occluder plane are answered -1 untraced."""
+        [0, t]: every ray of every entry point comes through here. Rays whose
+        answer clear.py finds certain are answered without being traced."""
         k = len(o)
         if self._groups is None or k == 0:
             return np.asarray(self._scene.run(o, d, query="OCCLUDED", dists=t))
-        maybe = np.flatnonzero(clear.maybe_blocked(self._groups, o, d, t))
-        hit = np.full(k, -1, np.int32)
-        if len(maybe):
-            hit[maybe] = self._scene.run(np.ascontiguousarray(o[maybe]), np.ascontiguousarray(d[maybe]),
-                                         query="OCCLUDED", dists=np.ascontiguousarray(t[maybe], np.float32))
+        code = clear.decide(self._groups, o, d, t)
+        hit = np.where(code == clear.BLOCKED, 0, -1).astype(np.int32)
+        unsure = np.flatnonzero(code == clear.UNSURE)
+        if len(unsure):
+            hit[unsure] = self._scene.run(np.ascontiguousarray(o[unsure]), np.ascontiguousarray(d[unsure]),
+                                          query="OCCLUDED", dists=np.ascontiguousarray(t[unsure], np.float32))
         with self._lock:
-            self.rays_cleared += k - len(maybe)
+            self.rays_untraced += k - len(unsure)
         return hit
 
     def visible(self, p, np_, q, nq=None, threads=None) -> np.ndarray:
