@@ -12,7 +12,8 @@ samples and our bake (`bpy.ops.radiosity.bake`, default settings and a few
 variants) into corner attributes of the same meshes. Both store radiance
 (B / pi), so corners compare directly: error per corner =
 mean over channels of |x - truth| / max(truth, 0.01) (truth_metrics.py).
-Seconds: wall time of the bake call (ours: export, solve, write-back).
+Seconds: wall time of the bake call (ours: export, solve, write-back; and
+the process's CPU seconds over it, `cpu_seconds`, both ray threads).
 --also-truth N,...: every bake (and the main truth) also against further
 truths (cached the same way, each with its own seed), which measures the main
 truth's own noise directly. Writes truth.json, truth.md and truth_<scene>_corners.npz (every corner's
@@ -142,13 +143,15 @@ def bake_ours(name, kwargs, report_dir):
     """bpy.ops.radiosity.bake into attribute `name`; wall seconds and the report."""
     os.makedirs(report_dir, exist_ok=True)
     report = os.path.join(report_dir, f"truth_report_{name}.json")
-    t = time.perf_counter()
+    t, c = time.perf_counter(), time.process_time()
     res = bpy.ops.radiosity.bake(attribute=name, report_path=report, **kwargs)
-    dt = time.perf_counter() - t
+    dt, cpu = time.perf_counter() - t, time.process_time() - c
     if res != {"FINISHED"}:
         raise RuntimeError(f"radiosity.bake({kwargs}) returned {res}")
     with open(report) as f:
-        return dt, json.load(f)
+        rep = json.load(f)
+    rep["cpu_seconds"] = cpu           # the process's CPU time over the call (both ray threads)
+    return dt, rep
 
 
 def build_with_truth(key, args):
@@ -220,9 +223,10 @@ def run_scene(key, args, samples, configs):
         res["ours"].append({"config": c, "kwargs": CONFIGS[c], "seconds": dt, "error": st["all"]["mean"],
                             "elements": rep["scene"]["elements"], "stop_reason": rep["result"]["stop_reason"],
                             "method": rep.get("settings", {}).get("method"), "timings": rep.get("timings"),
+                            "cpu_seconds": rep["cpu_seconds"],
                             "stats": st})
         corners[f"ours_{c}"] = x.astype(np.float32)
-        print(f"  ours {c:22s}: {dt:7.2f} s  {rep['scene']['elements']} elements  "
+        print(f"  ours {c:22s}: {dt:7.2f} s ({rep['cpu_seconds']:.2f} CPU-s)  {rep['scene']['elements']} elements  "
               f"mean {st['all']['mean']:.4f}", flush=True)
     res["reach"] = reach_table(res)
     res["truth_noise"] = truth_noise(res["cycles"], args.truth_samples)
