@@ -1,0 +1,132 @@
+"""The default bake's solver seconds on a user scene, wall and CPU, stage by stage.
+
+    OPENBLAS_NUM_THREADS=1 .venv/bin/python -m benchmarks.bake_profile --scene user_cornell --repeats 3
+    OPENBLAS_NUM_THREADS=1 .venv/bin/python -m benchmarks.bake_profile --scene user_cornell --check-rays
+    OPENBLAS_NUM_THREADS=1 .venv/bin/python -m benchmarks.bake_profile --scene user_cornell --ray-costs
+
+The scene is built as run_truth builds it (benchmarks/user_scenes.py) and
+exported as the Bake operator exports it, with the default settings; then the
+solver alone (no Blender calls) runs `--repeats` times after the kernels'
+warm-up: wall and process CPU seconds (both ray threads) of the build
+(elements, BVH, direct light, form factors), the iterations and the corners'
+final gather, the rays answered and how many of them were decided without
+Embree (geometry/clear.py). --check-rays also traces every ray through Embree
+and counts the answers that differ (none should). --ray-costs records the
+rays of one bake and times, on one thread (thread CPU, best of 3, the first
+2 M rays), clear.py's decisions against Embree tracing them all, and Embree
+on the rays clear.py leaves to it. Put another package first
+on PYTHONPATH to time it (an archive of main's tree, say).
+"""
+from __future__ import annotations
+
+import argparse
+import importlib
+import os
+import time
+
+import bpy  # noqa: F401  (user_scenes builds with it)
+
+from . import user_scenes
+
+
+def _export(key):
+    user_scenes.BUILDERS[key]()
+    from interleaved_radiosity.operators.bake.settings import BakeSettings
+    from interleaved_radiosity.operators.bridge import export as export_mod
+    s = BakeSettings()
+    ex = export_mod.export_scene(bpy.context.evaluated_depsgraph_get(), receivers=s.receivers,
+                                 two_sided=s.two_sided)
+    return ex.arrays, s.solve_options()
+
+
+def _check_rays():
+    """Wrap Visibility._run: every ray also through Embree; [rays, differing]."""
+    import numpy as np
+    from interleaved_radiosity.solver.geometry import visibility as V
+    count = [0, 0]
+    run = V.Visibility._run
+
+    def checked(self, o, d, t):
+        hit = run(self, o, d, t)
+        ref = np.asarray(self._scene.run(o, d, query="OCCLUDED", dists=t))
+        count[0] += len(o)
+        count[1] += int(((hit != 0) != (ref != 0)).sum())
+        return hit
+    V.Visibility._run = checked
+    return count
+
+
+def _ray_costs(solve_mod, arrays, opts, n=2_000_000):
+    import numpy as np
+    from interleaved_radiosity.solver.geometry import clear, visibility as V
+    rec = []
+    run = V.Visibility._run
+
+    def keep(self, o, d, t):
+        rec.append((o.copy(), d.copy(), np.array(t, np.float32)))
+        return run(self, o, d, t)
+    V.Visibility._run = keep
+    s = solve_mod.Solver(arrays, opts)
+    s.advance()
+    s.result(corners=True)
+    V.Visibility._run = run
+    vis = s.visibility
+    o, d, t = (np.ascontiguousarray(np.concatenate([r[k] for r in rec])[:n]) for k in range(3))
+    best = {"decide": np.inf, "embree_all": np.inf, "embree_unsure": np.inf}
+    for _ in range(3):
+        c = time.thread_time()
+        code = clear.decide(vis._groups, o, d, t)
+        best["decide"] = min(best["decide"], time.thread_time() - c)
+        c = time.thread_time()
+        hit = np.asarray(vis._scene.run(o, d, query="OCCLUDED", dists=t))
+        best["embree_all"] = min(best["embree_all"], time.thread_time() - c)
+        u = np.flatnonzero(code == clear.UNSURE)
+        c = time.thread_time()
+        vis._scene.run(np.ascontiguousarray(o[u]), np.ascontiguousarray(d[u]), query="OCCLUDED", dists=t[u])
+        best["embree_unsure"] = min(best["embree_unsure"], time.thread_time() - c)
+    blocked = hit == 0
+    k = len(o)
+    print(f"{k:,} rays of the bake ({len(rec)} calls; {blocked.mean():.1%} blocked, {len(u) / k:.2%} left to "
+          f"Embree): clear.decide {best['decide'] / k * 1e9:.1f} ns a ray; Embree {best['embree_all'] / k * 1e9:.1f} "
+          f"ns a ray tracing them all; Embree on the unsure ones "
+          f"{best['embree_unsure'] / max(1, len(u)) * 1e9:.1f} ns each")
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--scene", default="user_cornell", choices=sorted(user_scenes.BUILDERS))
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--check-rays", action="store_true")
+    ap.add_argument("--ray-costs", action="store_true")
+    args = ap.parse_args(argv)
+    import interleaved_radiosity
+    from interleaved_radiosity.solver.warm_up import warm_up
+    solve_mod = importlib.import_module("interleaved_radiosity.solver.solve")
+    arrays, opts = _export(args.scene)
+    warm_up()
+    print(f"{args.scene}, package {os.path.dirname(interleaved_radiosity.__file__)}")
+    if args.ray_costs:
+        return _ray_costs(solve_mod, arrays, opts)
+    check = _check_rays() if args.check_rays else None
+    for r in range(args.repeats):
+        load = os.getloadavg()[0]
+        t0, c0 = time.perf_counter(), time.process_time()
+        s = solve_mod.Solver(arrays, opts)
+        t1, c1 = time.perf_counter(), time.process_time()
+        s.advance()
+        t2, c2 = time.perf_counter(), time.process_time()
+        res = s.result(corners=True)
+        t3, c3 = time.perf_counter(), time.process_time()
+        v = s.visibility
+        untraced = getattr(v, "rays_untraced", 0)
+        tm = " ".join(f"{k} {x:.3f}" for k, x in res.timings.items() if x is not None)
+        print(f"run {r}: load {load:.1f} | wall {t3 - t0:.3f} s (build {t1 - t0:.3f}, iterations {t2 - t1:.3f}, "
+              f"corners {t3 - t2:.3f}) | CPU {c3 - c0:.3f} s (build {c1 - c0:.3f}, iterations {c2 - c1:.3f}, "
+              f"corners {c3 - c2:.3f}) | {s.elements.n} elements, rays {v.rays_cast:,}, untraced {untraced:,} "
+              f"({untraced / max(v.rays_cast, 1):.2%}) | {tm}", flush=True)
+    if check is not None:
+        print(f"every ray also traced: {check[0]:,} rays, {check[1]} answers differ")
+
+
+if __name__ == "__main__":
+    main()
