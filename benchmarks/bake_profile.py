@@ -3,6 +3,7 @@
     OPENBLAS_NUM_THREADS=1 .venv/bin/python -m benchmarks.bake_profile --scene user_cornell --repeats 3
     OPENBLAS_NUM_THREADS=1 .venv/bin/python -m benchmarks.bake_profile --scene user_cornell --check-rays
     OPENBLAS_NUM_THREADS=1 .venv/bin/python -m benchmarks.bake_profile --scene user_cornell --ray-costs
+    OPENBLAS_NUM_THREADS=1 .venv/bin/python -m benchmarks.bake_profile --scene user_cornell --parts
 
 The scene is built as run_truth builds it (benchmarks/user_scenes.py) and
 exported as the Bake operator exports it, with the default settings; then the
@@ -14,7 +15,9 @@ Embree (geometry/clear.py). --check-rays also traces every ray through Embree
 and counts the answers that differ (none should). --ray-costs records the
 rays of one bake and times, on one thread (thread CPU, best of 3, the first
 2 M rays), clear.py's decisions against Embree tracing them all, and Embree
-on the rays clear.py leaves to it. Put another package first
+on the rays clear.py leaves to it. --parts: thread CPU seconds and calls of
+the solver's parts (PARTS, wrapped; inclusive: a part's time holds the parts
+it calls on its own thread), summed over the last repeat. Put another package first
 on PYTHONPATH to time it (an archive of main's tree, say).
 """
 from __future__ import annotations
@@ -37,6 +40,58 @@ def _export(key):
     ex = export_mod.export_scene(bpy.context.evaluated_depsgraph_get(), receivers=s.receivers,
                                  two_sided=s.two_sided)
     return ex.arrays, s.solve_options()
+
+
+# module:attribute (Class.method) of the parts --parts times; missing ones are skipped
+PARTS = (
+    "geometry.visibility:Visibility._run", "geometry.visibility:Visibility.segments_free", "geometry.clear:decide", "transport.kernels:classify_pairs",
+    "transport.kernels:apply_visibility", "transport.kernels:mirror_tiles", "transport.kernels:rows_times3",
+    "transport.formfactor:FormFactors._pairs_jit", "transport.formfactor:FormFactors._near",
+    "transport.formfactor:FormFactors._sigma_rays_valid", "transport.formfactor:FormFactors._near_pairs",
+    "transport.nearfield:_quadrature", "transport.corner_kernels:corner_factors",
+    "transport.corner_kernels:corner_rays", "transport.corner_kernels:far_probes",
+    "transport.corners:_gather_points", "transport.corners:_compiled", "transport.corners:_pair_lists",
+    "transport.extra_pairs:wide_sources", "transport.extra_pairs:gap_corners", "transport.far_donor:far_donors",
+    "transport.near_slope:slopes", "transport.dense:DenseMatrix.entries", "geometry.blind:blind_backs",
+    "geometry.occluders:simplify", "geometry.emitter_split:emitter_split", "geometry.elements:build_elements",
+    "transport.gap:open_slits_dense", "transport.closure:close_or_cap",
+)
+
+
+def _wrap_parts():
+    """Wrap PARTS (every module holding the same function too): {name: [thread CPU, calls]}."""
+    import sys
+    acc = {}
+
+    def wrap(name, fn):
+        acc[name] = [0.0, 0]
+
+        def w(*a, **k):
+            c = time.thread_time()
+            try:
+                return fn(*a, **k)
+            finally:
+                acc[name][0] += time.thread_time() - c
+                acc[name][1] += 1
+        return w
+    for spec in PARTS:
+        mod, attr = spec.split(":")
+        try:
+            m = importlib.import_module("interleaved_radiosity.solver." + mod)
+        except ImportError:
+            continue
+        if "." in attr:
+            cls, meth = attr.split(".")
+            C = getattr(m, cls, None)
+            if C is not None and hasattr(C, meth):
+                setattr(C, meth, wrap(attr, getattr(C, meth)))
+        elif hasattr(m, attr):
+            fn = getattr(m, attr)
+            w = wrap(mod.split(".")[-1] + "." + attr, fn)
+            for mm in list(sys.modules.values()):
+                if getattr(mm, "__name__", "").startswith("interleaved_radiosity.") and getattr(mm, attr, None) is fn:
+                    setattr(mm, attr, w)
+    return acc
 
 
 def _check_rays():
@@ -98,6 +153,7 @@ def main(argv=None):
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--check-rays", action="store_true")
     ap.add_argument("--ray-costs", action="store_true")
+    ap.add_argument("--parts", action="store_true")
     args = ap.parse_args(argv)
     import interleaved_radiosity
     from interleaved_radiosity.solver.warm_up import warm_up
@@ -108,7 +164,11 @@ def main(argv=None):
     if args.ray_costs:
         return _ray_costs(solve_mod, arrays, opts)
     check = _check_rays() if args.check_rays else None
+    parts = _wrap_parts() if args.parts else None
     for r in range(args.repeats):
+        if parts:
+            for x in parts.values():
+                x[:] = [0.0, 0]
         load = os.getloadavg()[0]
         t0, c0 = time.perf_counter(), time.process_time()
         s = solve_mod.Solver(arrays, opts)
@@ -124,6 +184,10 @@ def main(argv=None):
               f"corners {t3 - t2:.3f}) | CPU {c3 - c0:.3f} s (build {c1 - c0:.3f}, iterations {c2 - c1:.3f}, "
               f"corners {c3 - c2:.3f}) | {s.elements.n} elements, rays {v.rays_cast:,}, untraced {untraced:,} "
               f"({untraced / max(v.rays_cast, 1):.2%}) | {tm}", flush=True)
+    if parts:
+        for name, (c, n) in sorted(parts.items(), key=lambda kv: -kv[1][0]):
+            if n:
+                print(f"  {name:40s} {c:7.3f} thread-CPU s  {n:5d} calls")
     if check is not None:
         print(f"every ray also traced: {check[0]:,} rays, {check[1]} answers differ")
 
