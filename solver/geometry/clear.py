@@ -2,10 +2,9 @@
 
 A room of a few planes (walls, a floor, boxes standing on it) is a few dozen
 occluder triangles, and each segment still costs Embree's full traversal
-through embreex's single-ray API: ~100 ns a ray on the user box's bake, where
-these tests take ~60 (one thread, loaded; benchmarks/README.md, session 9).
-With that few triangles a segment is decided here instead, where the answer
-is certain:
+through embreex's single-ray API, more than the plane tests below take
+(figures: benchmarks/README.md, session 9). With that few triangles a
+segment is decided here instead, where the answer is certain:
 
 - the triangles are grouped by their plane (`plane_groups`); a group is
   skipped when the segment stays outside its slab (the band of offsets its

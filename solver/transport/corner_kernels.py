@@ -261,8 +261,8 @@ if AVAILABLE:
         (ties: the lower index), sorted by index, into top[b] with their rounded
         values w[b] (0 for the element's near partners members[start[e]:start[e+1]]).
         rmax[b]: the row's largest entry, left-out ones included (numpy's max);
-        NaN: found here, in the row's own scan (a numpy pass over the whole
-        matrix on one thread took 0.05 s a block of corners on the user box)."""
+        NaN: found here, in the row's own scan (rather than a numpy pass over
+        the whole matrix on one thread, once per block of corners)."""
         nn = G.shape[1]
         k = top.shape[1]
         kv = np.empty(k)

@@ -15,9 +15,9 @@ from . import kernels
 from .closure import normalise_closed, row_sums
 
 
-# products of at least this many entries are split over the two ray threads (a
-# 256-row block of Gauss-Seidel on 4,886 elements is 1.25 M: ~1 ms, the pool's
-# hand-over ~0.05 ms)
+# products of at least this many entries are split over the two ray threads
+# (a 256-row block of Gauss-Seidel on the 4,886-element user box is 1.25 M;
+# below this the pool's hand-over would weigh against the product)
 PARALLEL_PRODUCT = 1 << 18
 
 
