@@ -97,9 +97,10 @@ class Visibility:
         else:
             V32 = np.ascontiguousarray(self.local(V64), dtype=np.float32)
             self._mesh = TriangleMesh(self._scene, V32, idx)
-            tri = V32[idx]
+            # (a big mesh's soup is not made just to be refused: clear.MAX_TRIANGLES)
+            tri = V32[idx] if len(idx) <= clear.MAX_TRIANGLES else None
         # the planes of exactly the float32 triangles Embree holds
-        self._groups = clear.plane_groups(tri) if CLEAR_FILTER else None
+        self._groups = clear.plane_groups(tri) if CLEAR_FILTER and tri is not None else None
 
     def local(self, x):
         """World points (..., 3) in the frame Embree traces in, float64, on its grid."""
