@@ -23,6 +23,9 @@ Entry points:
 - `segments_run(o, d, tmax)`: pre-built float32 rays in the local frame, as
   `visible` builds them (the corners' compiled kernels), single-threaded too.
 embreex releases the GIL while tracing, so Python threads scale on the rays.
+Every entry point's rays go through `_run`, where a scene of few occluder
+triangles has most of them decided without Embree (clear.py: the same
+answers, counted in `rays_untraced`).
 """
 from __future__ import annotations
 
@@ -31,6 +34,11 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
+from . import clear
+
+# Segments whose answer is certain in a scene of few triangles are answered
+# without Embree (clear.py; the same answers, fewer traversals). False: every ray is traced.
+CLEAR_FILTER = True
 # Relative ray offset: large enough to clear float32 rounding of coordinates
 # (~6e-8 relative), small enough not to skip real contact geometry.
 RAY_EPS_REL = 2e-5
@@ -76,7 +84,8 @@ class Visibility:
         self.unit = self.diagonal                       # local = (world - centre) / unit
         self.eps_local = RAY_EPS_REL                    # the local diagonal is 1
         self.threads = max(1, int(threads))
-        self.rays_cast = 0
+        self.rays_cast = 0          # segments answered (traced, or decided by clear.py)
+        self.rays_untraced = 0      # ... of which clear.py decided without Embree
         self.trace_seconds = 0.0  # summed over threads (CPU-seconds inside Embree)
         self._lock = threading.Lock()
         self._pool = None
@@ -86,7 +95,12 @@ class Visibility:
                                        dtype=np.float32)
             self._mesh = TriangleMesh(self._scene, tri)
         else:
-            self._mesh = TriangleMesh(self._scene, np.ascontiguousarray(self.local(V64), dtype=np.float32), idx)
+            V32 = np.ascontiguousarray(self.local(V64), dtype=np.float32)
+            self._mesh = TriangleMesh(self._scene, V32, idx)
+            # (a big mesh's soup is not made just to be refused: clear.MAX_TRIANGLES)
+            tri = V32[idx] if len(idx) <= clear.MAX_TRIANGLES else None
+        # the planes of exactly the float32 triangles Embree holds
+        self._groups = clear.plane_groups(tri) if CLEAR_FILTER and tri is not None else None
 
     def local(self, x):
         """World points (..., 3) in the frame Embree traces in, float64, on its grid."""
@@ -122,9 +136,9 @@ class Visibility:
         if k == 0:
             return np.zeros(0, bool)
         t0 = time.perf_counter()
-        hit = self._scene.run(o, d, query="OCCLUDED", dists=np.ones(k, np.float32))
+        hit = self._run(o, d, np.ones(k, np.float32))
         self._count(k, time.perf_counter() - t0)
-        return np.asarray(hit) != 0  # 0 = occluded, -1 = free
+        return hit != 0  # 0 = occluded, -1 = free
 
     def segments_run(self, o: np.ndarray, d: np.ndarray, tmax: np.ndarray) -> np.ndarray:
         """True where the ray o + t d, t in [0, tmax], is free: pre-built float32 rays
@@ -137,10 +151,24 @@ class Visibility:
         t0 = time.perf_counter()
         hit = self._run(o, d, tmax)
         self._count(k, time.perf_counter() - t0)
-        return np.asarray(hit) != 0
+        return hit != 0
 
     def _run(self, o, d, t):
-        return self._scene.run(o, d, query="OCCLUDED", dists=t)
+        """Embree's answers (k,) (0 occluded, -1 free) for the rays o + s d, s in
+        [0, t]: every ray of every entry point comes through here. Rays whose
+        answer clear.py finds certain are answered without being traced."""
+        k = len(o)
+        if self._groups is None or k == 0:
+            return np.asarray(self._scene.run(o, d, query="OCCLUDED", dists=t))
+        code = clear.decide(self._groups, o, d, t)
+        hit = np.where(code == clear.BLOCKED, 0, -1).astype(np.int32)
+        unsure = np.flatnonzero(code == clear.UNSURE)
+        if len(unsure):
+            hit[unsure] = self._scene.run(np.ascontiguousarray(o[unsure]), np.ascontiguousarray(d[unsure]),
+                                          query="OCCLUDED", dists=np.ascontiguousarray(t[unsure], np.float32))
+        with self._lock:
+            self.rays_untraced += k - len(unsure)
+        return hit
 
     def visible(self, p, np_, q, nq=None, threads=None) -> np.ndarray:
         """1.0 where the segment p -> q is free, else 0.0; shapes (k,3).

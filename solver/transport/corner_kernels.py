@@ -261,7 +261,8 @@ if AVAILABLE:
         top.shape[1] largest factors rounded to 2^-20 of the largest of them
         (ties: the lower index), sorted by index, into top[b] with their rounded
         values w[b]. rmax[b]: the row's largest entry, left-out ones included
-        (numpy's max)."""
+        (numpy's max); NaN: found here, in the row's own scan (rather than a
+        numpy pass over the whole matrix on one thread, once per block of corners)."""
         nn = G.shape[1]
         k = top.shape[1]
         kv = np.empty(k)
@@ -271,6 +272,11 @@ if AVAILABLE:
             r, e = rows[b], elem[b]
             for z in range(start[e], start[e + 1]):
                 near[members[z]] = True
+            if rmax[b] != rmax[b]:
+                m = G[r, 0]
+                for x in range(1, nn):
+                    m = max(m, G[r, x])
+                rmax[b] = np.float64(m)
             mx = max(rmax[b], 0.0)
             hit = np.float64(G[r, e]) >= mx
             for x in emit:
