@@ -7,8 +7,11 @@ alternating (so that the load falls on both alike): the compiled transfer as
 the product runs it (hierarchy/product_kernels.transfer, d = centre[q] -
 centre[p] rounded to float32 per link, the p end's centre read once a run of
 links); `plain`, below: the same with both centres read per link (its first
-form); and `stored`, below: the kernel as it was before the separation left
-the links, reading a float32 (L,3) copy of d (12 bytes a link).
+form); `stored`, below: the kernel as it was before the separation left
+the links, reading a float32 (L,3) copy of d (12 bytes a link); and `packed`:
+product_kernels.transfer on matrix.node_rows' views, W, M and the centres in
+one cache-aligned row a node and H, Gr in another, as the product now runs it
+(session 9; `recomputed` is then the four arrays apart, session 8's layout).
 One channel (as the product runs on trees over PER_CHANNEL_NODES) and three.
 Prints thread CPU and wall seconds (medians over --repeats, after one warm-up
 round) and whether the two give the same H and Gr bit for bit.
@@ -23,6 +26,7 @@ import numpy as np
 from numba import njit
 
 from interleaved_radiosity.solver.hierarchy import links as hl
+from interleaved_radiosity.solver.hierarchy.matrix import node_rows
 from interleaved_radiosity.solver.hierarchy import product_kernels as pk
 from interleaved_radiosity.solver.options import SolveOptions
 from interleaved_radiosity.solver.solve import Solver
@@ -105,15 +109,19 @@ def main(argv=None):
     rng = np.random.default_rng(0)
     for c in (1, 3):
         W, M = rng.standard_normal((N, 3, c)), rng.standard_normal((N, 3, 3, c))
-        times = {"recomputed": [], "plain": [], "stored": []}
+        times = {"recomputed": [], "plain": [], "stored": [], "packed": []}
+        Wp, Mp, cp = node_rows(N, c, centre=True)
+        Wp[:], Mp[:], cp[:] = W, M, centre
         same = True
         for r in range(a.repeats + 1):
             out = {}
-            for name in ("recomputed", "plain", "stored"):
-                Hh, Gr = np.zeros((N, 3, c)), np.zeros((N, 3, 3, c))
+            for name in ("recomputed", "plain", "stored", "packed"):
+                Hh, Gr = node_rows(N, c) if name == "packed" else (np.zeros((N, 3, c)), np.zeros((N, 3, 3, c)))
                 w0, c0 = time.perf_counter(), time.thread_time()
                 if name == "recomputed":           # as the product runs it
                     pk.transfer(L.p, L.q, L.coef, centre, W, M, Hh, Gr)
+                elif name == "packed":
+                    pk.transfer(L.p, L.q, L.coef, cp, Wp, Mp, Hh, Gr)
                 elif name == "plain":
                     plain(L.p, L.q, L.coef, centre, W, M, Hh, Gr)
                 else:
@@ -121,7 +129,7 @@ def main(argv=None):
                 if r:
                     times[name].append((time.thread_time() - c0, time.perf_counter() - w0))
                 out[name] = (Hh, Gr)
-            same &= all(np.array_equal(x, y) for o in ("recomputed", "plain") for x, y in zip(out[o], out["stored"]))
+            same &= all(np.array_equal(x, y) for o in ("recomputed", "plain", "packed") for x, y in zip(out[o], out["stored"]))
         print(f"{c} channel(s), medians of {a.repeats} (thread CPU / wall s): " + ", ".join(
             f"{k} {np.median([x[0] for x in v]):.3f} / {np.median([x[1] for x in v]):.3f}"
             for k, v in times.items()) + f"; bit for bit: {same}; load {os.getloadavg()[0]:.1f}", flush=True)
