@@ -350,3 +350,88 @@ def test_the_corner_outputs_are_zero_where_no_element_and_the_corner_s_value_els
     assert (r0.corners[-1] > 0).any()              # what the last real corner holds: not copied into the -1s
     np.testing.assert_allclose(r.corners[:-1], r0.corners, rtol=1e-12, atol=0)
     np.testing.assert_allclose(r.corner_incident[:-1], r0.corner_incident, rtol=1e-12, atol=0)
+
+
+def test_node_rows_share_one_cache_aligned_row_a_node():
+    """W, M and the centres of a node in one row (H and Gr in another), rows on
+    64-byte boundaries, zeroed: the transfer's far node is two cache lines."""
+    for c in (1, 3):
+        W, M, centre = hm.node_rows(1000, c, centre=True)
+        assert W.shape == (1000, 3, c) and M.shape == (1000, 3, 3, c) and centre.shape == (1000, 3)
+        assert W.base is M.base is centre.base and W.strides[0] == M.strides[0] == centre.strides[0]
+        assert W.strides[0] % hm.ROW_ALIGN == 0 and W.ctypes.data % hm.ROW_ALIGN == 0
+        assert not (W.any() or M.any() or centre.any())
+        W[:], M[:], centre[:] = 1.0, 2.0, 3.0           # no overlap between the three
+        assert (W == 1).all() and (M == 2).all() and (centre == 3).all()
+        H, Gr = hm.node_rows(1000, c)
+        assert H.strides[0] == Gr.strides[0] == (128 if c == 1 else 320) and H.base is Gr.base
+
+
+@pytest.mark.skipif(not kernels.AVAILABLE, reason="numba is not installed")
+@pytest.mark.parametrize("c", [1, 3])
+def test_the_product_on_node_rows_is_the_product_on_separate_arrays_bit_for_bit(box, c):
+    """The compiled product's pull, transfer and push on node_rows' views give
+    the sums of the same kernels on four separate arrays (the layout before
+    session 9), bit for bit."""
+    from interleaved_radiosity.solver.hierarchy import product_kernels as pk
+    H = box.rows
+    t, L = H.tree, H.links
+    X = np.random.default_rng(5).random((H.n, c))
+    N = t.n_nodes
+    W, M, Hs, Gs = np.zeros((N, 3, c)), np.zeros((N, 3, 3, c)), np.zeros((N, 3, c)), np.zeros((N, 3, 3, c))
+    pk.pull(H._inner_up, t.child, t.centre, H._leaf, H._an, H._offset, X, W, M)
+    pk.transfer(L.p, L.q, L.coef, t.centre, W, M, Hs, Gs)
+    want = np.empty((H.n, c))
+    pk.push(H._inner_down, t.child, t.centre, H._leaf, H._an, H._offset, Hs, Gs, want)
+    pk.element_links(L.a, L.b, L.g, X, want)
+    assert len(L.p) < hm.TRANSFER_SPLIT                 # one thread, as above
+    assert np.array_equal(H._compiled_times(X), want)
+
+
+def test_the_corners_read_a_far_source_table_the_same_rows_as_the_orderings(box, monkeypatch):
+    """prepare_far_sources: every element's far sources in one int32 table and the
+    orderings let go before the blocks; the corners are those read through the
+    orderings block by block, bit for bit, and the table's rows are the
+    orderings' own."""
+    from interleaved_radiosity.solver.transport import corners
+    view = box.rows.gather_view(box.elements, box.ff)
+    with_table = box.result(corners=True).corners
+    el = box.elements
+    skip = el.emission.max(1) > 0
+    k = min(corners.FAR_PROBES, el.n - 1)
+    view.release_groups()
+    ue = np.arange(0, el.n, 3)
+    want = view.far_sources(ue, k, skip)
+    assert view._groups is not None
+    view.prepare_far_sources(k, skip, chunk=97)
+    assert view._groups is None and view._table[2].dtype == np.int32
+    got = view.far_sources(ue, k, skip)
+    assert np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1])
+    monkeypatch.setattr(gather.GatherView, "prepare_far_sources", lambda self, k, skip: None)
+    view.release_groups()
+    assert np.array_equal(box.result(corners=True).corners, with_table)
+
+
+def test_the_gather_view_s_near_pairs_are_int32(box):
+    view = box.rows.gather_view(box.elements, box.ff)
+    a, b = view.near_pairs
+    assert a.dtype == b.dtype == np.int32 and len(a) == len(b) > 0
+
+
+def test_corner_blocks_bounded_by_points_and_pairs_give_the_same_corners(box, monkeypatch):
+    """_blocks: contiguous ranges over every point, each within both caps (or one
+    point); the corners gathered in many small blocks are those of one block."""
+    from interleaved_radiosity.solver.transport import corners
+    view = box.rows.gather_view(box.elements, box.ff)
+    start, _ = corners._neighbours(box.elements.n, view.near_pairs)
+    _, e, _ = corners.corner_points(box.elements)
+    whole = box.result(corners=True).corners
+    monkeypatch.setattr(corners, "POINTS_PER_BLOCK", 97)
+    monkeypatch.setattr(corners, "PAIRS_PER_BLOCK", 500)
+    b = corners._blocks(start, e)
+    assert b[0][0] == 0 and b[-1][1] == len(e) and all(x[1] == y[0] for x, y in zip(b, b[1:]))
+    cnt = start[e + 1] - start[e]
+    assert all(hi - lo <= 97 and (hi - lo == 1 or cnt[lo:hi].sum() <= 500) for lo, hi in b)
+    assert any(cnt[lo:hi].sum() > 400 and hi - lo < 97 for lo, hi in b)     # the pairs' cap cut some
+    assert len(b) > 10
+    assert np.array_equal(box.result(corners=True).corners, whole)

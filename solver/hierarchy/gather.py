@@ -110,11 +110,12 @@ class GatherView:
             if len(k):
                 k = k[facing(el, ff._pts, ff._plane_d, a[k], b[k])]
             self._near[lo + k] = True
-            ka.append(a[k])
-            kb.append(b[k])
-        z = np.zeros(0, np.int64)
+            ka.append(a[k].astype(np.int32))      # int32 as the links hold them: 8 bytes a pair, not 16
+            kb.append(b[k].astype(np.int32))
+        z = np.zeros(0, np.int32)
         self.near_pairs = (np.concatenate(ka) if ka else z, np.concatenate(kb) if kb else z)
         self._groups = None           # far_sources' link orderings, made on first use
+        self._table = None            # every element's far sources (prepare_far_sources)
 
     entry_access = False      # entries() serves the near pairs only; far_sources() replaces rows
     whole = True
@@ -136,10 +137,26 @@ class GatherView:
         return g * c[a] * c[b]
 
     def release_groups(self):
-        """Let go of far_sources' link orderings (made again on a later call): the
-        gather reads them in its blocks only, and they are 4 bytes a link (~90 MB
-        with their offsets on the 200k floor) under the gather's outputs."""
+        """Let go of far_sources' link orderings and table (made again on a later
+        call): the gather reads them in its blocks only, and the orderings are 4
+        bytes a link (~90 MB with their offsets on the 200k floor)."""
+        self._groups = self._table = None
+
+    def prepare_far_sources(self, k, skip, chunk=1 << 15):
+        """Every element's far sources at once (far_sources over all elements, a
+        chunk at a time), kept as an (n, k) table of int32 ids and float64
+        weights (12 bytes an entry: 38 MB on the 200k floor at k = 16), and the
+        link orderings let go: the corners' blocks then read the table, not the
+        orderings (90 MB there). Each element's sources are its own whoever
+        asks, so the blocks get the same rows bit for bit."""
+        n = self.el.n
+        skip = np.asarray(skip, bool)
+        top, w = np.empty((n, k), np.int32), np.empty((n, k))
+        for lo in range(0, n, chunk):
+            t, ww = self.far_sources(np.arange(lo, min(n, lo + chunk)), k, skip)
+            top[lo:lo + len(t)], w[lo:lo + len(t)] = t, ww
         self._groups = None
+        self._table = (k, skip.copy(), top, w)
 
     def far_sources(self, ue, k, skip):
         """(len(ue), k) element ids (sorted, -1 padded to the first) and their
@@ -147,6 +164,9 @@ class GatherView:
         H, el = self.H, self.el
         t, L = H.tree, H.links
         ue = np.asarray(ue, np.int64)
+        tab = self._table
+        if tab is not None and tab[0] == k and np.array_equal(tab[1], skip):
+            return tab[2][ue].astype(np.int64), tab[3][ue]
         if self._groups is None:      # once: the gather asks block by block
             # (the element links are sorted by a, and the cluster links by p
             # (matrix.sort_cluster_links): those sides need only the offsets, an

@@ -63,6 +63,7 @@ KERNEL_RATIO = 6.0      # ... and beyond this many of its diameters an emitter e
                         # (summed over hundreds, a kernel's 1e-3 error at 3 diameters shows)
 CHUNK = 1 << 15         # (point, element) pairs per batch (numpy path)
 POINTS_PER_BLOCK = 1 << 14   # corners gathered at a time (bounds the pairs' memory: ~100 MB a block on the floor)
+PAIRS_PER_BLOCK = 1 << 30    # ... and their near pairs (_blocks)
 JOB_SLOTS = 1 << 18     # ray targets per job of the compiled path (bounds its buffers: ~52 bytes a target, 13 MB a job)
 SLOPE_TOL = 1e-2        # ... for the pairs whose slope can change their point's light by this much
 SLOPE_MAX_PAIRS = 1 << 20  # ... on scenes with at most this many corner-cell pairs (the user box has
@@ -476,6 +477,22 @@ def _gather_points(el, vis, rows, lights, B, H, direct, open_frac, p, e, start, 
     return np.maximum(Hp, 0.0), (pi[link], pj[link], f[link])
 
 
+def _blocks(start, e):
+    """(lo, hi) ranges of the corner points: at most POINTS_PER_BLOCK points and,
+    past the first point, PAIRS_PER_BLOCK near pairs each (their elements' near
+    partners, CSR `start`): a block's buffers grow with its pairs, which crowded
+    corners (books on a shelf) have many more of."""
+    cum = np.cumsum(start[e + 1] - start[e])
+    out, lo = [], 0
+    while lo < len(e):
+        base = cum[lo - 1] if lo else 0
+        hi = min(lo + POINTS_PER_BLOCK, int(np.searchsorted(cum, base + PAIRS_PER_BLOCK, "right")))
+        hi = max(hi, lo + 1)
+        out.append((lo, hi))
+        lo = hi
+    return out
+
+
 def gather_corners(el, vis, rows, lights, B, H, direct, pairs, open_frac, point_emitters=POINT_EMITTERS,
                    on_block=None):
     """(T,3,3) radiosity and (T,3,3) incident irradiance at the input triangle
@@ -506,11 +523,13 @@ def gather_corners(el, vis, rows, lights, B, H, direct, pairs, open_frac, point_
     ef = far_donors(el, vis, p, e, index) if FAR_DONORS else e
     wide = wide_sources(el, e)
     Hp = np.zeros((len(p), 3))
+    if hasattr(rows, "prepare_far_sources"):    # the hierarchy's: a table for the blocks, its orderings let go
+        rows.prepare_far_sources(min(FAR_PROBES, el.n - 1), is_emitter)
     links, kept = [], 0
-    for lo in range(0, len(p), POINTS_PER_BLOCK):
+    for lo, hi in _blocks(start, e):
         if on_block is not None and on_block(lo, len(p)):
             return None
-        sl = slice(lo, lo + POINTS_PER_BLOCK)
+        sl = slice(lo, hi)
         Hp[sl], (li, lj, lf) = _gather_points(el, vis, rows, lights, B, H, direct, open_frac, p[sl], e[sl], start,
                                               members, point_emitters, emitter_share, gap, ef[sl], wide)
         if SLOPE_PASSES and kept <= SLOPE_MAX_PAIRS:    # compact: a big scene's near pairs are millions
