@@ -278,8 +278,8 @@ class Solver:
         find = None
         if self.storage == "hierarchy":
             # `open_frac` < 1 elements (covered: their G counts the open part) are left to the cap
-            def find(active):
-                return enclosed(el, self.visibility) & (self.ff_open_frac >= 1.0) & active
+            def find(among):
+                return enclosed(el, self.visibility, among=among & (self.ff_open_frac >= 1.0))
         # the hierarchy's row sums carry its links' error (about 1%, docs/solver.md)
         tr = close_or_cap(rows, el.area, self.options.closure_correction,
                           HIERARCHY_CLOSED_TOL if self.storage == "hierarchy" else CLOSED_TOL, find)

@@ -14,7 +14,7 @@ from interleaved_radiosity.solver.geometry.enclosed import enclosed
 from interleaved_radiosity.solver.geometry.visibility import Visibility
 from interleaved_radiosity.solver.options import SolveOptions
 from interleaved_radiosity.solver.solve import Solver
-from interleaved_radiosity.solver.transport.closure import close_enclosed
+from interleaved_radiosity.solver.transport.closure import close_enclosed, sinkhorn
 
 from solver_helpers import block_quads, lamp_under_ceiling_box, quads_to_arrays
 
@@ -60,9 +60,10 @@ def test_walls_are_enclosed_and_the_floor_under_a_block_is_not(furnished_box):
 
 
 def test_enclosed_rows_of_the_hierarchy_sum_to_one(furnished_box):
-    """The links alone leave these rows up to a few percent off 1; the bake's rows
-    (after close_enclosed and the cap) average within 2e-4 of it, where the cap
-    alone left them 0.8% short on average."""
+    """The links alone leave these rows up to a few percent off 1 (0.74% on
+    average); the bake's rows (after close_enclosed's three passes and the cap)
+    average within 5e-4 of it (4.1e-4; six passes at the exponent 1/2 left
+    1.8e-4), where the cap alone left them 0.8% short on average."""
     _, s = furnished_box
     assert s.storage == "hierarchy" and not s.closed
     el, H = s.elements, s.rows
@@ -79,7 +80,7 @@ def test_enclosed_rows_of_the_hierarchy_sum_to_one(furnished_box):
     mean_off = (A[enc] * np.abs(got[enc] - 1)).sum() / A[enc].sum()
     raw_off = (A[enc] * np.abs(raw[enc] - 1)).sum() / A[enc].sum()
     assert raw_off > 2e-3                      # the links' own error, which there is to correct
-    assert mean_off < 2e-4, (mean_off, raw_off)
+    assert mean_off < 5e-4 and mean_off < raw_off / 10, (mean_off, raw_off)
     assert got.max() <= 1 + 1e-6               # and still no row over 1 (the cap after it)
 
 
@@ -103,3 +104,57 @@ def test_close_enclosed_keeps_other_rows_at_most_their_sum():
     got = d * (G @ d) / A
     assert np.allclose(got[closed], 1.0, atol=1e-5)
     assert np.allclose(got[~closed], np.minimum(s, 1.0)[~closed], atol=1e-5)
+
+
+def test_the_probes_asked_about_some_rows_answer_as_all_probes_do(furnished_box):
+    """enclosed(among=m): only m's elements probed, each answered as when all are
+    (the other elements False); the closure asks about the rows it may scale."""
+    _, s = furnished_box
+    el = s.elements
+    every = enclosed(el, s.visibility)
+    m = np.random.default_rng(7).random(el.n) < 0.5
+    m[np.flatnonzero(every)[:5]] = True
+    m[np.flatnonzero(~every)[:5]] = True
+    got = enclosed(el, s.visibility, among=m)
+    assert np.array_equal(got, every & m) and got.any() and (m & ~every).any()
+    assert not enclosed(el, s.visibility, among=np.zeros(el.n, bool)).any()
+
+
+def _sym(n, seed):
+    rng = np.random.default_rng(seed)
+    A = rng.uniform(0.5, 2.0, n)
+    M = rng.uniform(0.97, 1.03, (n, n))
+    G = np.outer(A, A) / A.sum() * (M + M.T) / 2
+    return A, G
+
+
+def test_sinkhorn_s_exponent_and_first_product_reach_the_same_scale():
+    """The exponent 2/3 (close_enclosed's) converges to the scale of the square
+    root's, and a `first` product given is the pass that costs no product."""
+    A, G = _sym(30, 5)
+    calls = []
+
+    def product(v):
+        calls.append(1)
+        return G @ v
+    half = sinkhorn(product, A, iterations=200, tol=1e-14)
+    calls.clear()
+    two_thirds = sinkhorn(product, A, iterations=200, tol=1e-14, exponent=2 / 3, first=G @ np.ones(30))
+    assert np.allclose(half, two_thirds, rtol=1e-10)
+    n_two_thirds = len(calls)
+    calls.clear()
+    sinkhorn(product, A, iterations=3, tol=0.0, exponent=2 / 3, first=G @ np.ones(30))
+    assert len(calls) == 2 and n_two_thirds < 200
+
+
+def test_the_closure_s_passes_leave_less_than_as_many_square_root_passes():
+    """On rows within the band of 1 whose neighbours need other scales, three
+    passes at 2/3 leave a smaller residual than three at 1/2."""
+    A, G = _sym(60, 9)
+    s = G.sum(1) / A
+    enc = np.ones(60, bool)
+    res = {}
+    for om in (0.5, 2 / 3):
+        d, closed = close_enclosed(lambda v: G @ v, A, s, enc, enc, iterations=3, exponent=om)
+        res[om] = np.abs(d * (G @ d) / A - 1)[closed].mean()
+    assert res[2 / 3] < 0.5 * res[0.5], res

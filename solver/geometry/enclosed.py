@@ -26,14 +26,18 @@ RAYS = 64           # per element: an opening of under 1/RAYS of the hemisphere'
 CHUNK = 1 << 13     # elements per traced batch (RAYS x CHUNK rays, ~50 MB of temporaries)
 
 
-def enclosed(el, vis, rays: int = RAYS) -> np.ndarray:
-    """(n,) bool: elements every probe of which reaches the front of an element."""
+def enclosed(el, vis, rays: int = RAYS, among=None) -> np.ndarray:
+    """(n,) bool: elements every probe of which reaches the front of an element.
+    `among` (n,) bool: probe only these (the others are False); the closure asks
+    only about the rows it may scale (transport/closure.py, close_or_cap)."""
     from embreex import rtcore_scene
     from embreex.mesh_construction import TriangleMesh
 
     n = el.n
-    if n == 0:
-        return np.zeros(0, bool)
+    out = np.zeros(n, bool)
+    ask = np.arange(n) if among is None else np.flatnonzero(among)
+    if len(ask) == 0:
+        return out
     scene = rtcore_scene.EmbreeScene()
     TriangleMesh(scene, np.ascontiguousarray(vis.local(el.tri_vertices), np.float32))
     two_sided = np.zeros(int(el.face.max()) + 1, bool)
@@ -41,7 +45,7 @@ def enclosed(el, vis, rays: int = RAYS) -> np.ndarray:
     d = _directions(rays)
 
     def run(lo):
-        idx = np.arange(lo, min(n, lo + CHUNK))
+        idx = ask[lo:lo + CHUNK]
         nrm = el.normal[idx]
         t, b = _frames(nrm)
         world = (d[None, :, 0, None] * t[:, None] + d[None, :, 1, None] * b[:, None]
@@ -55,10 +59,15 @@ def enclosed(el, vis, rays: int = RAYS) -> np.ndarray:
         prim = np.asarray(hit["primID"])
         got = prim >= 0
         e = el.tri_element[np.where(got, prim, 0)]
-        facing = (np.einsum("ij,ij->i", el.normal[e], w) < 0) | two_sided[el.face[e]]
-        # nothing else (shadow-only geometry) in front of the element it reached
-        tfar = np.asarray(hit["tfar"], np.float32)
-        reach = np.maximum(np.where(got, tfar, 0) - np.float32(2 * vis.eps_local), 0).astype(np.float32)
-        free = vis.segments_free(o, np.ascontiguousarray(w * reach[:, None], np.float32))
-        return (got & facing & free).reshape(len(idx), rays).all(1)
-    return np.concatenate(vis.map(run, list(range(0, n, CHUNK))))
+        ok = got & ((np.einsum("ij,ij->i", el.normal[e], w) < 0) | two_sided[el.face[e]])
+        # nothing else (shadow-only geometry) in front of the element it reached: traced
+        # only for the rays that reached a front, of elements all of whose rays did
+        # (a ray that failed already decides its element)
+        ok &= np.repeat(ok.reshape(len(idx), rays).all(1), rays)
+        k = np.flatnonzero(ok)
+        tfar = np.asarray(hit["tfar"], np.float32)[k]
+        reach = np.maximum(tfar - np.float32(2 * vis.eps_local), 0).astype(np.float32)
+        ok[k] = vis.segments_free(np.ascontiguousarray(o[k]), np.ascontiguousarray(w[k] * reach[:, None], np.float32))
+        return ok.reshape(len(idx), rays).all(1)
+    out[ask] = np.concatenate(vis.map(run, list(range(0, len(ask), CHUNK))))
+    return out

@@ -44,16 +44,24 @@ def is_closed(sums, tol=CLOSED_TOL) -> bool:
     return bool(part.any() and np.all(np.abs(sums[part] - 1.0) < tol))
 
 
-def sinkhorn(product, area, active=None, iterations=50, tol=1e-13):
+def sinkhorn(product, area, active=None, iterations=50, tol=1e-13, exponent=0.5, first=None):
     """The scale d (n,) with sum_j d_i G_ij d_j = A_i on the active rows; d = 1
-    elsewhere. `product(d)` returns G @ d in float64."""
+    elsewhere. `product(d)` returns G @ d in float64; `first`, when given, is
+    G @ 1 (the row sums' product, so the first pass costs none). Each pass
+    multiplies d_i by (A_i / s_i)^exponent, s_i the scaled row's sum: 1/2 is
+    exact when a row's neighbours need the same scale as the row, 1 when they
+    need none; 2/3 lies between and halves the residual faster on a mix of
+    both (the hierarchy's rows, close_enclosed)."""
     area = np.asarray(area, float)
     n = len(area)
     act = np.ones(n, bool) if active is None else np.asarray(active, bool)
     d = np.ones(n)
-    for _ in range(iterations):
-        s = product(d)
-        d[act] = np.sqrt(d[act] * area[act] / s[act])
+    for i in range(iterations):
+        s = first if i == 0 and first is not None else product(d)
+        if exponent == 0.5:
+            d[act] = np.sqrt(d[act] * area[act] / s[act])
+        else:
+            d[act] *= (area[act] / (d[act] * s[act])) ** exponent
         if np.max(np.abs(d[act] * s[act] / area[act] - 1)) < tol:
             break
     return d
@@ -80,9 +88,13 @@ def normalise_closed(G, area, iterations=50, block=1024, active=None):
     return G
 
 
-# close_enclosed's Sinkhorn passes: each is one product through the links; the
-# mean row sum settles in a few (the last rows over 1 are then capped)
-ENCLOSED_ITERATIONS = 6
+# close_enclosed's Sinkhorn passes: each is one product through the links (the
+# first reuses the row sums'). Two passes with the exponent 2/3 leave the scaled
+# rows of the 50k floor 0.16% from 1 on average (signed -0.013%); six at 1/2,
+# bias8's, left 0.055% (signed -0.012%) for four products more; the last rows
+# over 1 are then capped (benchmarks/README.md, session 9)
+ENCLOSED_ITERATIONS = 3
+ENCLOSED_EXPONENT = 2.0 / 3.0
 # ... and only rows this close to 1: the links' error. Rows further short are
 # the near field's quadrature loss (books between books, 4-11%), which belongs
 # to their close, dim neighbours: a row scale would hand it to every source
@@ -90,7 +102,14 @@ ENCLOSED_ITERATIONS = 6
 ENCLOSED_BAND = 0.03
 
 
-def close_enclosed(product, area, sums, enclosed, active, iterations=ENCLOSED_ITERATIONS, band=ENCLOSED_BAND):
+def enclosed_candidates(sums, active, band=ENCLOSED_BAND):
+    """(n,) bool: the rows close_enclosed may scale to 1, whether enclosed or not
+    (the probes need ask about these only)."""
+    return np.asarray(active, bool) & (np.abs(np.asarray(sums) - 1.0) < band)
+
+
+def close_enclosed(product, area, sums, enclosed, active, iterations=ENCLOSED_ITERATIONS, band=ENCLOSED_BAND,
+                   exponent=ENCLOSED_EXPONENT):
     """(d, closed): the symmetric scale d (n,) for a scene that is not closed as a whole but
     has elements whose every direction ends on geometry (geometry/enclosed.py):
     their rows, where within `band` of 1, are scaled to sum to 1 (the exact row
@@ -102,9 +121,10 @@ def close_enclosed(product, area, sums, enclosed, active, iterations=ENCLOSED_IT
     their targets, so the caller caps what is still over 1. `closed` (n,) bool:
     the rows scaled to 1."""
     area = np.asarray(area, float)
-    close = enclosed & active & (np.abs(sums - 1.0) < band)
+    close = enclosed & enclosed_candidates(sums, active, band)
     target = area * np.where(close, 1.0, np.minimum(sums, 1.0))
-    return sinkhorn(product, target, active, iterations=iterations, tol=1e-6), close
+    return sinkhorn(product, target, active, iterations=iterations, tol=1e-6, exponent=exponent,
+                    first=sums * area), close
 
 
 @dataclass
@@ -126,7 +146,8 @@ def close_or_cap(rows, area, closure_correction, closed_tol, find_enclosed=None)
     the others to at most their sum (close_enclosed); then rows over 1 scaled
     down, G_ij c_i c_j with c = min(1, 1/s), so every row sums to <= 1 (the
     iteration can diverge otherwise). Both keep G symmetric. `rows` is a
-    storage with row_sums, normalise_closed, scale_symmetric and times."""
+    storage with row_sums, normalise_closed, scale_symmetric and times.
+    `find_enclosed(among)` is asked about the rows close_enclosed may scale only."""
     area = np.asarray(area, float)
     sums = rows.row_sums(area)
     # Elements that see nothing (back faces facing the void) take no part:
@@ -139,7 +160,7 @@ def close_or_cap(rows, area, closure_correction, closed_tol, find_enclosed=None)
     n_enclosed, seconds = 0, None
     if closure_correction and find_enclosed is not None:
         t = time.perf_counter()
-        enc = find_enclosed(active)
+        enc = find_enclosed(enclosed_candidates(sums, active))
         if enc.any():
             d, done = close_enclosed(rows.times, area, sums, enc, active)
             n_enclosed = int(done.sum())
