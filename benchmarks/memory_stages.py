@@ -25,6 +25,7 @@ from interleaved_radiosity.solver.hierarchy import gather as HG
 from interleaved_radiosity.solver.hierarchy import links as HL
 from interleaved_radiosity.solver.hierarchy import matrix as HM
 from interleaved_radiosity.solver.options import SolveOptions
+from interleaved_radiosity.solver.transport import corners as TC
 
 from .floor_scene import furnished_floor
 
@@ -45,7 +46,9 @@ def _poll():
 
 
 def _wrap(owner, name, label):
-    f = getattr(owner, name)
+    f = getattr(owner, name, None)
+    if f is None:            # a stage the code run does not have (an older main)
+        return
 
     def timed(*a, **k):
         t, r0 = time.perf_counter(), resident_mb()
@@ -68,6 +71,7 @@ STAGES = [(S, "build_elements", "elements"), (S, "Visibility", "visibility (bvh)
           (HM, "refine", "links (refine)"), (HL, "element_pairs", "  element pairs"),
           (S.Solver, "_close_or_cap", "closure"), (S.Solver, "_start_iteration", "iteration start"),
           (S.Solver, "advance", "iterations"), (HG.GatherView, "far_sources", "  far sources"),
+          (HG.GatherView, "prepare_far_sources", "  far-source table"),
           (HM, "GatherView", "gather view"), (S, "gather_corners", "corners")]
 
 
@@ -119,6 +123,18 @@ def main(argv=None):
           f"rss {resident_mb():.0f} MB", flush=True)
     for owner, name, label in STAGES:
         _wrap(owner, name, label)
+    blocks = getattr(TC, "_blocks", None)     # (older code: none)
+
+    def counted(start, e):          # the corners' blocks: how many, and their near pairs
+        b = blocks(start, e)
+        cum = np.concatenate([[0], np.cumsum(start[e + 1] - start[e])])
+        pairs = [int(cum[hi] - cum[lo]) for lo, hi in b]
+        print(f"  corner blocks: {len(b)} over {len(e):,} corners, near pairs a block: mean {np.mean(pairs):,.0f}, "
+              f"max {max(pairs):,} (PAIRS_PER_BLOCK {TC.PAIRS_PER_BLOCK:,}, POINTS_PER_BLOCK {TC.POINTS_PER_BLOCK:,})",
+              flush=True)
+        return b
+    if blocks is not None:
+        TC._blocks = counted
     s = S.Solver(floor.arrays, SolveOptions(storage="hierarchy", corner_gather=True))
     s.advance()
     if a.inventory:

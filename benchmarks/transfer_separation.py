@@ -9,9 +9,9 @@ centre[p] rounded to float32 per link, the p end's centre read once a run of
 links); `plain`, below: the same with both centres read per link (its first
 form); `stored`, below: the kernel as it was before the separation left
 the links, reading a float32 (L,3) copy of d (12 bytes a link); and `packed`:
-product_kernels.transfer on matrix.node_rows' views, W, M and the centres in
-one cache-aligned row a node and H, Gr in another, as the product now runs it
-(session 9; `recomputed` is then the four arrays apart, session 8's layout).
+product_kernels.transfer on `node_rows`' views, W, M and the centres in one
+cache-aligned row a node and H, Gr in another (tried in session 9, not kept:
+no faster, and 128 bytes a node a channel where the arrays apart take 96).
 One channel (as the product runs on trees over PER_CHANNEL_NODES) and three.
 Prints thread CPU and wall seconds (medians over --repeats, after one warm-up
 round) and whether the two give the same H and Gr bit for bit.
@@ -26,12 +26,28 @@ import numpy as np
 from numba import njit
 
 from interleaved_radiosity.solver.hierarchy import links as hl
-from interleaved_radiosity.solver.hierarchy.matrix import node_rows
 from interleaved_radiosity.solver.hierarchy import product_kernels as pk
 from interleaved_radiosity.solver.options import SolveOptions
 from interleaved_radiosity.solver.solve import Solver
 
 from .floor_scene import furnished_floor
+
+
+ROW_ALIGN = 64            # bytes: a cache line
+
+
+def node_rows(N, c, centre=False):
+    """Zeroed views (N,3,c) and (N,3,3,c), and with `centre` an (N,3), all in one
+    row a node of a buffer whose rows start on a cache line (rows padded to 64
+    bytes): the transfer reads (W, M, centre) or writes (H, Gr) of a link's far
+    node together. One channel: 128 bytes a node (96 apart)."""
+    width = 12 * c + (3 if centre else 0)
+    width = -(-width // (ROW_ALIGN // 8)) * (ROW_ALIGN // 8)
+    raw = np.zeros(N * width + ROW_ALIGN // 8)
+    off = (-raw.ctypes.data % ROW_ALIGN) // 8
+    buf = raw[off:off + N * width].reshape(N, width)
+    views = (buf[:, :3 * c].reshape(N, 3, c), buf[:, 3 * c:12 * c].reshape(N, 3, 3, c))
+    return views + ((buf[:, 12 * c:12 * c + 3],) if centre else ())
 
 
 @njit(nogil=True, cache=False)

@@ -352,42 +352,6 @@ def test_the_corner_outputs_are_zero_where_no_element_and_the_corner_s_value_els
     np.testing.assert_allclose(r.corner_incident[:-1], r0.corner_incident, rtol=1e-12, atol=0)
 
 
-def test_node_rows_share_one_cache_aligned_row_a_node():
-    """W, M and the centres of a node in one row (H and Gr in another), rows on
-    64-byte boundaries, zeroed: the transfer's far node is two cache lines."""
-    for c in (1, 3):
-        W, M, centre = hm.node_rows(1000, c, centre=True)
-        assert W.shape == (1000, 3, c) and M.shape == (1000, 3, 3, c) and centre.shape == (1000, 3)
-        assert W.base is M.base is centre.base and W.strides[0] == M.strides[0] == centre.strides[0]
-        assert W.strides[0] % hm.ROW_ALIGN == 0 and W.ctypes.data % hm.ROW_ALIGN == 0
-        assert not (W.any() or M.any() or centre.any())
-        W[:], M[:], centre[:] = 1.0, 2.0, 3.0           # no overlap between the three
-        assert (W == 1).all() and (M == 2).all() and (centre == 3).all()
-        H, Gr = hm.node_rows(1000, c)
-        assert H.strides[0] == Gr.strides[0] == (128 if c == 1 else 320) and H.base is Gr.base
-
-
-@pytest.mark.skipif(not kernels.AVAILABLE, reason="numba is not installed")
-@pytest.mark.parametrize("c", [1, 3])
-def test_the_product_on_node_rows_is_the_product_on_separate_arrays_bit_for_bit(box, c):
-    """The compiled product's pull, transfer and push on node_rows' views give
-    the sums of the same kernels on four separate arrays (the layout before
-    session 9), bit for bit."""
-    from interleaved_radiosity.solver.hierarchy import product_kernels as pk
-    H = box.rows
-    t, L = H.tree, H.links
-    X = np.random.default_rng(5).random((H.n, c))
-    N = t.n_nodes
-    W, M, Hs, Gs = np.zeros((N, 3, c)), np.zeros((N, 3, 3, c)), np.zeros((N, 3, c)), np.zeros((N, 3, 3, c))
-    pk.pull(H._inner_up, t.child, t.centre, H._leaf, H._an, H._offset, X, W, M)
-    pk.transfer(L.p, L.q, L.coef, t.centre, W, M, Hs, Gs)
-    want = np.empty((H.n, c))
-    pk.push(H._inner_down, t.child, t.centre, H._leaf, H._an, H._offset, Hs, Gs, want)
-    pk.element_links(L.a, L.b, L.g, X, want)
-    assert len(L.p) < hm.TRANSFER_SPLIT                 # one thread, as above
-    assert np.array_equal(H._compiled_times(X), want)
-
-
 def test_the_corners_read_a_far_source_table_the_same_rows_as_the_orderings(box, monkeypatch):
     """prepare_far_sources: every element's far sources in one int32 table and the
     orderings let go before the blocks; the corners are those read through the

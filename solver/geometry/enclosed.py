@@ -23,7 +23,8 @@ from .blind import _directions, _frames
 from .visibility import quantise
 
 RAYS = 64           # per element: an opening of under 1/RAYS of the hemisphere's cosine weight may pass
-CHUNK = 1 << 13     # elements per traced batch (RAYS x CHUNK rays, ~50 MB of temporaries)
+CHUNK = 1 << 12     # elements per traced batch (RAYS x CHUNK rays, ~25 MB of temporaries a ray thread: the 200k
+                    # floor's closure peaked 160 MB over its start with 8k)
 
 
 def enclosed(el, vis, rays: int = RAYS, among=None) -> np.ndarray:

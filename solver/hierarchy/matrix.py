@@ -32,23 +32,6 @@ from .links import refine, separations
 from .tree import build_tree
 
 
-ROW_ALIGN = 64            # bytes: a cache line
-
-
-def node_rows(N, c, centre=False):
-    """Zeroed views (N,3,c) and (N,3,3,c), and with `centre` an (N,3), all in one
-    row a node of a buffer whose rows start on a cache line (rows padded to 64
-    bytes): the transfer reads (W, M, centre) or writes (H, Gr) of a link's far
-    node together. One channel: 128 bytes a node (96 apart)."""
-    width = 12 * c + (3 if centre else 0)
-    width = -(-width // (ROW_ALIGN // 8)) * (ROW_ALIGN // 8)
-    raw = np.zeros(N * width + ROW_ALIGN // 8)
-    off = (-raw.ctypes.data % ROW_ALIGN) // 8
-    buf = raw[off:off + N * width].reshape(N, width)
-    views = (buf[:, :3 * c].reshape(N, 3, c), buf[:, 3 * c:12 * c].reshape(N, 3, 3, c))
-    return views + ((buf[:, 12 * c:12 * c + 3],) if centre else ())
-
-
 LINK_CHUNK = 1 << 18
 
 
@@ -227,43 +210,39 @@ class HierarchyMatrix(Rows):
 
     def _compiled_times(self, X):
         """_raw_times' pull, transfer, push and element links in the compiled
-        kernels (product_kernels.py): the same sums in another order. W, M and
-        a copy of the centres share one row a node, and so do H and Gr
-        (`node_rows`): the transfer's q side lands anywhere in memory, and a
-        row of 128 bytes (one channel) is two cache lines where the four
-        arrays apart took four to six; the sums are the same bit for bit."""
+        kernels (product_kernels.py): the same sums in another order."""
         t, L = self.tree, self.links
         N, c = t.n_nodes, X.shape[1]
         X = np.ascontiguousarray(X)
-        W, M, centre = node_rows(N, c, centre=True)
-        centre[:] = t.centre
+        W = np.zeros((N, 3, c))
+        M = np.zeros((N, 3, 3, c))
         pk.pull(self._inner_up, t.child, t.centre, self._leaf, self._an, self._offset, X, W, M)
-        H, Gr = self._transfer(W, M, centre, N, c)
-        del W, M, centre
+        H, Gr = self._transfer(W, M, N, c)
+        del W, M
         out = np.empty((self.n, c))
         pk.push(self._inner_down, t.child, t.centre, self._leaf, self._an, self._offset, H, Gr, out)
         if len(L.a):
             pk.element_links(L.a, L.b, L.g, X, out)
         return out
 
-    def _transfer(self, W, M, centre, N, c):
+    def _transfer(self, W, M, N, c):
         """H, Gr of every cluster link (pk.transfer). On the pool's threads each
         takes a contiguous range of the links into arrays of its own (the q side
         lands anywhere), summed at the end: the same terms, summed in another
         order (within rounding of one thread's). Each thread past the first holds
-        128 bytes a node a channel more while it runs."""
+        96 bytes a node a channel more while it runs."""
         L = self.links
         threads = 1 if self.pool is None else self.pool.threads
         if threads == 1 or len(L.p) < TRANSFER_SPLIT:
-            H, Gr = node_rows(N, c)
-            pk.transfer(L.p, L.q, L.coef, centre, W, M, H, Gr)
+            H, Gr = np.zeros((N, 3, c)), np.zeros((N, 3, 3, c))
+            pk.transfer(L.p, L.q, L.coef, self.tree.centre, W, M, H, Gr)
             return H, Gr
         b = np.linspace(0, len(L.p), threads + 1).astype(np.int64)
 
         def run(k):
-            H, Gr = node_rows(N, c)
+            H, Gr = np.zeros((N, 3, c)), np.zeros((N, 3, 3, c))
             lo, hi = b[k], b[k + 1]
-            pk.transfer(L.p[lo:hi], L.q[lo:hi], L.coef[lo:hi], centre, W, M, H, Gr)
+            pk.transfer(L.p[lo:hi], L.q[lo:hi], L.coef[lo:hi], self.tree.centre, W, M, H, Gr)
             return H, Gr
         parts = self.pool.map(run, range(threads))
         H, Gr = parts[0]
