@@ -50,8 +50,8 @@ def enclosed(el, vis, rays: int = RAYS, among=None) -> np.ndarray:
     two_sided[el.face[el.back]] = True
     d = _directions(rays)
 
-    def run(lo):
-        idx = ask[lo:lo + CHUNK]
+    def run(r):
+        idx = ask[r[0]:r[1]]
         nrm = el.normal[idx]
         t, b = _frames(nrm)
         world = (d[None, :, 0, None] * t[:, None] + d[None, :, 1, None] * b[:, None]
@@ -75,5 +75,8 @@ def enclosed(el, vis, rays: int = RAYS, among=None) -> np.ndarray:
         reach = np.maximum(tfar - np.float32(2 * vis.eps_local), 0).astype(np.float32)
         ok[k] = vis.segments_free(np.ascontiguousarray(o[k]), np.ascontiguousarray(w[k] * reach[:, None], np.float32))
         return ok.reshape(len(idx), rays).all(1)
-    out[ask] = np.concatenate(vis.map(run, list(range(0, len(ask), CHUNK))))
+    # a multiple of the ray threads' count of equal batches of at most CHUNK: every thread busy to the end
+    parts = vis.threads * -(-len(ask) // (vis.threads * CHUNK))
+    cuts = np.linspace(0, len(ask), parts + 1).astype(np.int64)
+    out[ask] = np.concatenate(vis.map(run, [(a, b) for a, b in zip(cuts[:-1], cuts[1:]) if b > a]))
     return out
