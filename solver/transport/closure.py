@@ -89,11 +89,11 @@ def normalise_closed(G, area, iterations=50, block=1024, active=None):
 
 
 # close_enclosed's Sinkhorn passes: each is one product through the links (the
-# first reuses the row sums'). Two passes at the exponent 2/3 leave the scaled
-# rows of the 50k floor 0.16% from 1 on average (signed -0.013%); six at 1/2,
-# bias8's, left 0.055% (signed -0.012%) for four products more; the last rows
-# over 1 are then capped (benchmarks/README.md, session 9)
-ENCLOSED_ITERATIONS = 2
+# first reuses the row sums'). On the 50k floor three passes at the exponent 2/3
+# leave the area-weighted mean row sum 0.035% under six passes at 1/2 (bias8's:
+# four products more); two passes left it 0.106% under, the rows they leave
+# over 1 being capped (benchmarks/README.md, session 9)
+ENCLOSED_ITERATIONS = 3
 ENCLOSED_EXPONENT = 2.0 / 3.0
 # ... and only rows this close to 1: the links' error. Rows further short are
 # the near field's quadrature loss (books between books, 4-11%), which belongs
