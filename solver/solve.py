@@ -476,7 +476,7 @@ class Solver:
                 rows, pairs = self.rows, self.ff.near_pairs
             else:                        # the hierarchy: its links stand in for entries and rows
                 rows = self.rows.gather_view(el, self.ff)
-                pairs = rows.near_pairs
+                pairs = None             # the view gives their CSR itself (GatherView.neighbours)
             pairs = pairs or (np.zeros(0, np.int64), np.zeros(0, np.int64))
             out = gather_corners(el, self.visibility, rows, self.lights, st.B, res.incident,
                                  self.irradiance, pairs, self.ff.open_frac, on_block=on_block)

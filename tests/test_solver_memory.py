@@ -399,3 +399,16 @@ def test_corner_blocks_bounded_by_points_and_pairs_give_the_same_corners(box, mo
     assert any(cnt[lo:hi].sum() > 400 and hi - lo < 97 for lo, hi in b)     # the pairs' cap cut some
     assert len(b) > 10
     assert np.array_equal(box.result(corners=True).corners, whole)
+
+
+@pytest.mark.parametrize("chunk", [1 << 20, 37])
+def test_the_view_s_neighbours_are_the_near_pairs_csr_entry_for_entry(box, chunk, kernel_path):
+    """GatherView.neighbours, a chunk at a time from the links' own ends: the CSR
+    corners._neighbours makes of near_pairs, every offset and member in order."""
+    from interleaved_radiosity.solver.transport import corners
+    view = box.rows.gather_view(box.elements, box.ff)
+    a, b = view.near_pairs
+    want = corners._neighbours(box.elements.n, (a.astype(np.int64), b.astype(np.int64)))
+    got = view.neighbours(chunk=chunk)
+    assert got[1].dtype == np.int32 and len(got[1]) == 2 * len(a) > 100
+    assert np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1])

@@ -100,7 +100,6 @@ class GatherView:
         # near: the matrix's near tier among the element links, facing (in passes:
         # int64 ids and float64 distances of every link at once took ~50 bytes a link)
         self._near = np.zeros(len(L.a), bool)
-        ka, kb = [], []
         for lo in range(0, len(L.a), NEAR_CHUNK):
             a = L.a[lo:lo + NEAR_CHUNK].astype(np.int64)
             b = L.b[lo:lo + NEAR_CHUNK].astype(np.int64)
@@ -110,12 +109,41 @@ class GatherView:
             if len(k):
                 k = k[facing(el, ff._pts, ff._plane_d, a[k], b[k])]
             self._near[lo + k] = True
-            ka.append(a[k].astype(np.int32))      # int32 as the links hold them: 8 bytes a pair, not 16
-            kb.append(b[k].astype(np.int32))
-        z = np.zeros(0, np.int32)
-        self.near_pairs = (np.concatenate(ka) if ka else z, np.concatenate(kb) if kb else z)
         self._groups = None           # far_sources' link orderings, made on first use
         self._table = None            # every element's far sources (prepare_far_sources)
+
+    @property
+    def near_pairs(self):
+        """(a, b) int32: the element links marked near, in the links' order (made
+        when asked, not held: 8 bytes a pair, ~30 MB on the 200k floor)."""
+        L = self.H.links
+        return L.a[self._near], L.b[self._near]
+
+    def neighbours(self, chunk=1 << 20):
+        """CSR (start, members) of each element's near partners both ways, int32
+        members: corners._neighbours(n, near_pairs) entry for entry (each
+        element's partners where it is the a end, in the links' order, then
+        where it is the b end, in the links' order), built a chunk at a time
+        without its concatenated copies and int64 argsort (~120 MB passing
+        through on the 200k floor). The links are sorted by (a, b), so each
+        a end's run is contiguous; the b ends are grouped by a counting pass."""
+        n = self.el.n
+        a, b = self.near_pairs
+        m = len(a)
+        ca = np.bincount(a, minlength=n)
+        start = np.zeros(n + 1, np.int64)
+        np.cumsum(ca + np.bincount(b, minlength=n), out=start[1:])
+        members = np.empty(2 * m, np.int32)
+        ga = _starts(a, n)
+        for lo in range(0, m, chunk):
+            x = a[lo:lo + chunk].astype(np.int64)
+            members[start[x] + np.arange(lo, lo + len(x)) - ga[x]] = b[lo:lo + chunk]
+        gb, ob = group_by(b, n)
+        for lo in range(0, m, chunk):
+            k = ob[lo:lo + chunk]
+            x = b[k].astype(np.int64)
+            members[start[x] + ca[x] + np.arange(lo, lo + len(k)) - gb[x]] = a[k]
+        return start, members
 
     entry_access = False      # entries() serves the near pairs only; far_sources() replaces rows
     whole = True

@@ -63,7 +63,7 @@ KERNEL_RATIO = 6.0      # ... and beyond this many of its diameters an emitter e
                         # (summed over hundreds, a kernel's 1e-3 error at 3 diameters shows)
 CHUNK = 1 << 15         # (point, element) pairs per batch (numpy path)
 POINTS_PER_BLOCK = 1 << 14   # corners gathered at a time (bounds the pairs' memory: ~100 MB a block on the floor)
-PAIRS_PER_BLOCK = 1 << 30    # ... and their near pairs (_blocks)
+PAIRS_PER_BLOCK = 1 << 17    # ... and their near pairs (_blocks; the 200k floor's 16k-corner blocks had 272k on average)
 JOB_SLOTS = 1 << 18     # ray targets per job of the compiled path (bounds its buffers: ~52 bytes a target, 13 MB a job)
 SLOPE_TOL = 1e-2        # ... for the pairs whose slope can change their point's light by this much
 SLOPE_MAX_PAIRS = 1 << 20  # ... on scenes with at most this many corner-cell pairs (the user box has
@@ -509,9 +509,12 @@ def gather_corners(el, vis, rows, lights, B, H, direct, pairs, open_frac, point_
     on_block(done, total): called before each block of corner points and after
     the last (a big scene's gather takes a minute); True stops the gather.
     """
-    p, e, index = corner_points(el)
-    start, members = _neighbours(el.n, pairs)
     is_emitter = el.emission.max(1) > 0
+    if hasattr(rows, "prepare_far_sources"):    # the hierarchy's: a table for the blocks, its orderings let go
+        rows.prepare_far_sources(min(FAR_PROBES, el.n - 1), is_emitter)     # (first: its peak under no corner array)
+    p, e, index = corner_points(el)
+    # the hierarchy's view gives its near pairs' CSR itself (GatherView.neighbours, int32)
+    start, members = rows.neighbours() if hasattr(rows, "neighbours") else _neighbours(el.n, pairs)
     # storages without cheap entries (the hierarchy, hierarchy/gather.py) give
     # every emitter's share of an element's light in one product
     emitter_share = None
@@ -523,8 +526,6 @@ def gather_corners(el, vis, rows, lights, B, H, direct, pairs, open_frac, point_
     ef = far_donors(el, vis, p, e, index) if FAR_DONORS else e
     wide = wide_sources(el, e)
     Hp = np.zeros((len(p), 3))
-    if hasattr(rows, "prepare_far_sources"):    # the hierarchy's: a table for the blocks, its orderings let go
-        rows.prepare_far_sources(min(FAR_PROBES, el.n - 1), is_emitter)
     links, kept = [], 0
     for lo, hi in _blocks(start, e):
         if on_block is not None and on_block(lo, len(p)):
