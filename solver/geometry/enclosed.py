@@ -23,14 +23,12 @@ from .blind import _directions, _frames
 from .visibility import quantise
 
 # per element: an opening of under 1/RAYS of the hemisphere's cosine weight may
-# pass, and only rows within closure.ENCLOSED_BAND (3%) of 1 are asked about. On
-# the 50k floor 32 rays answer as 64 do on all but 47 of 40,856 such rows
-# (0.12% of their area) for about half the CPU (1.03 against 1.94 s); 16 left
-# walls of the closed test box unenclosed (benchmarks/README.md, session 9)
-RAYS = 32
-CHUNK = 1 << 13     # elements per traced batch (RAYS x CHUNK rays, ~25 MB of temporaries a ray thread: the 200k
-                    # floor's closure peaked 164 MB over its start with 8k elements of 64 rays)
-
+# pass. Only rows within closure.ENCLOSED_BAND (3%) of 1 are asked about. 32 rays
+# answered otherwise on 47 of the 50k floor's 40,856 such rows, 16 left walls of
+# the closed test box unenclosed (benchmarks/README.md, session 9)
+RAYS = 64
+CHUNK = 1 << 12     # elements per traced batch (RAYS x CHUNK rays, ~25 MB of temporaries a ray thread: the 200k
+                    # floor's closure peaked 164 MB over its start with 8k elements)
 
 def enclosed(el, vis, rays: int = RAYS, among=None) -> np.ndarray:
     """(n,) bool: elements every probe of which reaches the front of an element.

@@ -89,12 +89,11 @@ def normalise_closed(G, area, iterations=50, block=1024, active=None):
 
 
 # close_enclosed's Sinkhorn passes: each is one product through the links (the
-# first reuses the row sums'). On the 50k floor three passes at the exponent 2/3
-# leave the area-weighted mean row sum 0.035% under six passes at 1/2 (bias8's:
-# four products more); two passes left it 0.106% under, the rows they leave
-# over 1 being capped (benchmarks/README.md, session 9)
-ENCLOSED_ITERATIONS = 3
-ENCLOSED_EXPONENT = 2.0 / 3.0
+# first is the row sums' own). Fewer passes, or the exponent 2/3, cost the 200k
+# floor objects within 3% of Cycles (192 of 307 with three passes at 2/3,
+# against 195 with these; benchmarks/README.md, session 9)
+ENCLOSED_ITERATIONS = 6
+ENCLOSED_EXPONENT = 0.5
 # ... and only rows this close to 1: the links' error. Rows further short are
 # the near field's quadrature loss (books between books, 4-11%), which belongs
 # to their close, dim neighbours: a row scale would hand it to every source
@@ -109,7 +108,7 @@ def enclosed_candidates(sums, active, band=ENCLOSED_BAND):
 
 
 def close_enclosed(product, area, sums, enclosed, active, iterations=ENCLOSED_ITERATIONS, band=ENCLOSED_BAND,
-                   exponent=ENCLOSED_EXPONENT):
+                   exponent=ENCLOSED_EXPONENT, first=None):
     """(d, closed): the symmetric scale d (n,) for a scene that is not closed as a whole but
     has elements whose every direction ends on geometry (geometry/enclosed.py):
     their rows, where within `band` of 1, are scaled to sum to 1 (the exact row
@@ -118,13 +117,14 @@ def close_enclosed(product, area, sums, enclosed, active, iterations=ENCLOSED_IT
     neighbours with them), a one-signed loss where that error is two-signed.
     `product(d)` is G @ d, `sums` the row sums of F, `enclosed` and `active`
     (n,) bool. A few Sinkhorn passes: the rows may end a little either side of
-    their targets, so the caller caps what is still over 1. `closed` (n,) bool:
-    the rows scaled to 1."""
+    their targets, so the caller caps what is still over 1. `first`: G 1, the
+    first pass's product, when the caller has it. `closed` (n,) bool: the rows
+    scaled to 1."""
     area = np.asarray(area, float)
     close = enclosed & enclosed_candidates(sums, active, band)
     target = area * np.where(close, 1.0, np.minimum(sums, 1.0))
     return sinkhorn(product, target, active, iterations=iterations, tol=1e-6, exponent=exponent,
-                    first=sums * area), close
+                    first=first), close
 
 
 @dataclass
@@ -149,7 +149,13 @@ def close_or_cap(rows, area, closure_correction, closed_tol, find_enclosed=None)
     storage with row_sums, normalise_closed, scale_symmetric and times.
     `find_enclosed(among)` is asked about the rows close_enclosed may scale only."""
     area = np.asarray(area, float)
-    sums = rows.row_sums(area)
+    g1 = None
+    if find_enclosed is not None:
+        # the hierarchy's rows (row_sums is G 1 / A there): G 1 kept, the first Sinkhorn pass's own product
+        g1 = rows.times(np.ones(len(area)))
+        sums = g1 / area
+    else:
+        sums = rows.row_sums(area)
     # Elements that see nothing (back faces facing the void) take no part:
     # they neither break the closure nor gather nor count as unshot.
     active = takes_part(sums)
@@ -162,7 +168,7 @@ def close_or_cap(rows, area, closure_correction, closed_tol, find_enclosed=None)
         t = time.perf_counter()
         enc = find_enclosed(enclosed_candidates(sums, active))
         if enc.any():
-            d, done = close_enclosed(rows.times, area, sums, enc, active)
+            d, done = close_enclosed(rows.times, area, sums, enc, active, first=g1)
             n_enclosed = int(done.sum())
             rows.scale_symmetric(d)
             sums = rows.row_sums(area)
