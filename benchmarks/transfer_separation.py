@@ -7,8 +7,11 @@ alternating (so that the load falls on both alike): the compiled transfer as
 the product runs it (hierarchy/product_kernels.transfer, d = centre[q] -
 centre[p] rounded to float32 per link, the p end's centre read once a run of
 links); `plain`, below: the same with both centres read per link (its first
-form); and `stored`, below: the kernel as it was before the separation left
-the links, reading a float32 (L,3) copy of d (12 bytes a link).
+form); `stored`, below: the kernel as it was before the separation left
+the links, reading a float32 (L,3) copy of d (12 bytes a link); and `packed`:
+product_kernels.transfer on `node_rows`' views, W, M and the centres in one
+cache-aligned row a node and H, Gr in another (tried in session 9, not kept:
+no faster, and 128 bytes a node a channel where the arrays apart take 96).
 One channel (as the product runs on trees over PER_CHANNEL_NODES) and three.
 Prints thread CPU and wall seconds (medians over --repeats, after one warm-up
 round) and whether the two give the same H and Gr bit for bit.
@@ -28,6 +31,23 @@ from interleaved_radiosity.solver.options import SolveOptions
 from interleaved_radiosity.solver.solve import Solver
 
 from .floor_scene import furnished_floor
+
+
+ROW_ALIGN = 64            # bytes: a cache line
+
+
+def node_rows(N, c, centre=False):
+    """Zeroed views (N,3,c) and (N,3,3,c), and with `centre` an (N,3), all in one
+    row a node of a buffer whose rows start on a cache line (rows padded to 64
+    bytes): the transfer reads (W, M, centre) or writes (H, Gr) of a link's far
+    node together. One channel: 128 bytes a node (96 apart)."""
+    width = 12 * c + (3 if centre else 0)
+    width = -(-width // (ROW_ALIGN // 8)) * (ROW_ALIGN // 8)
+    raw = np.zeros(N * width + ROW_ALIGN // 8)
+    off = (-raw.ctypes.data % ROW_ALIGN) // 8
+    buf = raw[off:off + N * width].reshape(N, width)
+    views = (buf[:, :3 * c].reshape(N, 3, c), buf[:, 3 * c:12 * c].reshape(N, 3, 3, c))
+    return views + ((buf[:, 12 * c:12 * c + 3],) if centre else ())
 
 
 @njit(nogil=True, cache=False)
@@ -105,15 +125,19 @@ def main(argv=None):
     rng = np.random.default_rng(0)
     for c in (1, 3):
         W, M = rng.standard_normal((N, 3, c)), rng.standard_normal((N, 3, 3, c))
-        times = {"recomputed": [], "plain": [], "stored": []}
+        times = {"recomputed": [], "plain": [], "stored": [], "packed": []}
+        Wp, Mp, cp = node_rows(N, c, centre=True)
+        Wp[:], Mp[:], cp[:] = W, M, centre
         same = True
         for r in range(a.repeats + 1):
             out = {}
-            for name in ("recomputed", "plain", "stored"):
-                Hh, Gr = np.zeros((N, 3, c)), np.zeros((N, 3, 3, c))
+            for name in ("recomputed", "plain", "stored", "packed"):
+                Hh, Gr = node_rows(N, c) if name == "packed" else (np.zeros((N, 3, c)), np.zeros((N, 3, 3, c)))
                 w0, c0 = time.perf_counter(), time.thread_time()
                 if name == "recomputed":           # as the product runs it
                     pk.transfer(L.p, L.q, L.coef, centre, W, M, Hh, Gr)
+                elif name == "packed":
+                    pk.transfer(L.p, L.q, L.coef, cp, Wp, Mp, Hh, Gr)
                 elif name == "plain":
                     plain(L.p, L.q, L.coef, centre, W, M, Hh, Gr)
                 else:
@@ -121,7 +145,7 @@ def main(argv=None):
                 if r:
                     times[name].append((time.thread_time() - c0, time.perf_counter() - w0))
                 out[name] = (Hh, Gr)
-            same &= all(np.array_equal(x, y) for o in ("recomputed", "plain") for x, y in zip(out[o], out["stored"]))
+            same &= all(np.array_equal(x, y) for o in ("recomputed", "plain", "packed") for x, y in zip(out[o], out["stored"]))
         print(f"{c} channel(s), medians of {a.repeats} (thread CPU / wall s): " + ", ".join(
             f"{k} {np.median([x[0] for x in v]):.3f} / {np.median([x[1] for x in v]):.3f}"
             for k, v in times.items()) + f"; bit for bit: {same}; load {os.getloadavg()[0]:.1f}", flush=True)

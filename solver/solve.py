@@ -283,8 +283,8 @@ class Solver:
         find = None
         if self.storage == "hierarchy":
             # `open_frac` < 1 elements (covered: their G counts the open part) are left to the cap
-            def find(active):
-                return enclosed(el, self.visibility) & (self.ff_open_frac >= 1.0) & active
+            def find(among):
+                return enclosed(el, self.visibility, among=among & (self.ff_open_frac >= 1.0))
         # the hierarchy's row sums carry its links' error (about 1%, docs/solver.md)
         tr = close_or_cap(rows, el.area, self.options.closure_correction,
                           HIERARCHY_CLOSED_TOL if self.storage == "hierarchy" else CLOSED_TOL, find)
@@ -481,7 +481,7 @@ class Solver:
                 rows, pairs = self.rows, self.ff.near_pairs
             else:                        # the hierarchy: its links stand in for entries and rows
                 rows = self.rows.gather_view(el, self.ff)
-                pairs = rows.near_pairs
+                pairs = None             # the view gives their CSR itself (GatherView.neighbours)
             pairs = pairs or (np.zeros(0, np.int64), np.zeros(0, np.int64))
             out = gather_corners(el, self.visibility, rows, self.lights, st.B, res.incident,
                                  self.irradiance, pairs, self.ff.open_frac, on_block=on_block)

@@ -350,3 +350,65 @@ def test_the_corner_outputs_are_zero_where_no_element_and_the_corner_s_value_els
     assert (r0.corners[-1] > 0).any()              # what the last real corner holds: not copied into the -1s
     np.testing.assert_allclose(r.corners[:-1], r0.corners, rtol=1e-12, atol=0)
     np.testing.assert_allclose(r.corner_incident[:-1], r0.corner_incident, rtol=1e-12, atol=0)
+
+
+def test_the_corners_read_a_far_source_table_the_same_rows_as_the_orderings(box, monkeypatch):
+    """prepare_far_sources: every element's far sources in one int32 table and the
+    orderings let go before the blocks; the corners are those read through the
+    orderings block by block, bit for bit, and the table's rows are the
+    orderings' own."""
+    from interleaved_radiosity.solver.transport import corners
+    view = box.rows.gather_view(box.elements, box.ff)
+    with_table = box.result(corners=True).corners
+    el = box.elements
+    skip = el.emission.max(1) > 0
+    k = min(corners.FAR_PROBES, el.n - 1)
+    view.release_groups()
+    ue = np.arange(0, el.n, 3)
+    want = view.far_sources(ue, k, skip)
+    assert view._groups is not None
+    view.prepare_far_sources(k, skip, chunk=97)
+    assert view._groups is None and view._table[2].dtype == np.int32
+    got = view.far_sources(ue, k, skip)
+    assert np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1])
+    monkeypatch.setattr(gather.GatherView, "prepare_far_sources", lambda self, k, skip: None)
+    view.release_groups()
+    assert np.array_equal(box.result(corners=True).corners, with_table)
+
+
+def test_the_gather_view_s_near_pairs_are_int32(box):
+    view = box.rows.gather_view(box.elements, box.ff)
+    a, b = view.near_pairs
+    assert a.dtype == b.dtype == np.int32 and len(a) == len(b) > 0
+
+
+def test_corner_blocks_bounded_by_points_and_pairs_give_the_same_corners(box, monkeypatch):
+    """_blocks: contiguous ranges over every point, each within both caps (or one
+    point); the corners gathered in many small blocks are those of one block."""
+    from interleaved_radiosity.solver.transport import corners
+    view = box.rows.gather_view(box.elements, box.ff)
+    start, _ = corners._neighbours(box.elements.n, view.near_pairs)
+    _, e, _ = corners.corner_points(box.elements)
+    whole = box.result(corners=True).corners
+    monkeypatch.setattr(corners, "POINTS_PER_BLOCK", 97)
+    monkeypatch.setattr(corners, "PAIRS_PER_BLOCK", 500)
+    b = corners._blocks(start, e)
+    assert b[0][0] == 0 and b[-1][1] == len(e) and all(x[1] == y[0] for x, y in zip(b, b[1:]))
+    cnt = start[e + 1] - start[e]
+    assert all(hi - lo <= 97 and (hi - lo == 1 or cnt[lo:hi].sum() <= 500) for lo, hi in b)
+    assert any(cnt[lo:hi].sum() > 400 and hi - lo < 97 for lo, hi in b)     # the pairs' cap cut some
+    assert len(b) > 10
+    assert np.array_equal(box.result(corners=True).corners, whole)
+
+
+@pytest.mark.parametrize("chunk", [1 << 20, 37])
+def test_the_view_s_neighbours_are_the_near_pairs_csr_entry_for_entry(box, chunk, kernel_path):
+    """GatherView.neighbours, a chunk at a time from the links' own ends: the CSR
+    corners._neighbours makes of near_pairs, every offset and member in order."""
+    from interleaved_radiosity.solver.transport import corners
+    view = box.rows.gather_view(box.elements, box.ff)
+    a, b = view.near_pairs
+    want = corners._neighbours(box.elements.n, (a.astype(np.int64), b.astype(np.int64)))
+    got = view.neighbours(chunk=chunk)
+    assert got[1].dtype == np.int32 and len(got[1]) == 2 * len(a) > 100
+    assert np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1])

@@ -22,26 +22,34 @@ import numpy as np
 from .blind import _directions, _frames
 from .visibility import quantise
 
-RAYS = 64           # per element: an opening of under 1/RAYS of the hemisphere's cosine weight may pass
-CHUNK = 1 << 13     # elements per traced batch (RAYS x CHUNK rays, ~50 MB of temporaries)
+# per element: an opening of under 1/RAYS of the hemisphere's cosine weight may
+# pass. Only rows within closure.ENCLOSED_BAND (3%) of 1 are asked about. 32 rays
+# answered otherwise on 47 of the 50k floor's 40,856 such rows, 16 left walls of
+# the closed test box unenclosed (benchmarks/README.md, session 9)
+RAYS = 64
+CHUNK = 1 << 12     # elements per traced batch (RAYS x CHUNK rays, ~25 MB of temporaries a ray thread: the 200k
+                    # floor's closure peaked 164 MB over its start with 8k elements)
 
-
-def enclosed(el, vis, rays: int = RAYS) -> np.ndarray:
-    """(n,) bool: elements every probe of which reaches the front of an element."""
+def enclosed(el, vis, rays: int = RAYS, among=None) -> np.ndarray:
+    """(n,) bool: elements every probe of which reaches the front of an element.
+    `among` (n,) bool: probe only these (the others are False); the closure asks
+    only about the rows it may scale (transport/closure.py, close_or_cap)."""
     from embreex import rtcore_scene
     from embreex.mesh_construction import TriangleMesh
 
     n = el.n
-    if n == 0:
-        return np.zeros(0, bool)
+    out = np.zeros(n, bool)
+    ask = np.arange(n) if among is None else np.flatnonzero(among)
+    if len(ask) == 0:
+        return out
     scene = rtcore_scene.EmbreeScene()
     TriangleMesh(scene, np.ascontiguousarray(vis.local(el.tri_vertices), np.float32))
     two_sided = np.zeros(int(el.face.max()) + 1, bool)
     two_sided[el.face[el.back]] = True
     d = _directions(rays)
 
-    def run(lo):
-        idx = np.arange(lo, min(n, lo + CHUNK))
+    def run(r):
+        idx = ask[r[0]:r[1]]
         nrm = el.normal[idx]
         t, b = _frames(nrm)
         world = (d[None, :, 0, None] * t[:, None] + d[None, :, 1, None] * b[:, None]
@@ -55,10 +63,18 @@ def enclosed(el, vis, rays: int = RAYS) -> np.ndarray:
         prim = np.asarray(hit["primID"])
         got = prim >= 0
         e = el.tri_element[np.where(got, prim, 0)]
-        facing = (np.einsum("ij,ij->i", el.normal[e], w) < 0) | two_sided[el.face[e]]
-        # nothing else (shadow-only geometry) in front of the element it reached
-        tfar = np.asarray(hit["tfar"], np.float32)
-        reach = np.maximum(np.where(got, tfar, 0) - np.float32(2 * vis.eps_local), 0).astype(np.float32)
-        free = vis.segments_free(o, np.ascontiguousarray(w * reach[:, None], np.float32))
-        return (got & facing & free).reshape(len(idx), rays).all(1)
-    return np.concatenate(vis.map(run, list(range(0, n, CHUNK))))
+        ok = got & ((np.einsum("ij,ij->i", el.normal[e], w) < 0) | two_sided[el.face[e]])
+        # nothing else (shadow-only geometry) in front of the element it reached: traced
+        # only for the rays that reached a front, of elements all of whose rays did
+        # (a ray that failed already decides its element)
+        ok &= np.repeat(ok.reshape(len(idx), rays).all(1), rays)
+        k = np.flatnonzero(ok)
+        tfar = np.asarray(hit["tfar"], np.float32)[k]
+        reach = np.maximum(tfar - np.float32(2 * vis.eps_local), 0).astype(np.float32)
+        ok[k] = vis.segments_free(np.ascontiguousarray(o[k]), np.ascontiguousarray(w[k] * reach[:, None], np.float32))
+        return ok.reshape(len(idx), rays).all(1)
+    # a multiple of the ray threads' count of equal batches of at most CHUNK: every thread busy to the end
+    parts = vis.threads * -(-len(ask) // (vis.threads * CHUNK))
+    cuts = np.linspace(0, len(ask), parts + 1).astype(np.int64)
+    out[ask] = np.concatenate(vis.map(run, [(a, b) for a, b in zip(cuts[:-1], cuts[1:]) if b > a]))
+    return out
