@@ -249,7 +249,16 @@ def _quadrature_jit(el, vis, src, dst, level, rec, rw):
         hit = vis._run(o[:k], d[:k], t[:k])
         vis._count(k, time.perf_counter() - t0)
         v.reshape(-1)[ray_of[:k]] = np.asarray(hit) != 0       # 0 = occluded, -1 = free
-    g2 = np.empty(P)
-    kernels.level_sum(ts, tws, ns, rec, rw, 2 * level, g2)
+    # the level-2L partner only where some ray is free: a pair whose every
+    # weighted ray is blocked gets 0 from _visible_share whatever g is (most
+    # near pairs the hierarchy hands over at 50k; the partner was 40% of the time)
+    g2 = np.zeros(P)
+    seen = np.flatnonzero((f * w * v).sum(1) != 0)
+    if len(seen) == P:
+        kernels.level_sum(ts, tws, ns, rec, rw, 2 * level, g2)
+    elif len(seen):
+        part = np.empty(len(seen))
+        kernels.level_sum(ts[seen], tws[seen], ns[seen], rec[seen], rw[seen], 2 * level, part)
+        g2[seen] = part
     g = np.maximum((4 * g2 - (f * w).sum(1)) / 3, 0.0)
     return _visible_share(g, f, w, v)
