@@ -114,7 +114,11 @@ if AVAILABLE:
             if p == q:
                 code[i] = DROP if (leaf_p or planar_p) else SELF
                 continue
-            cull = (planar_p and _behind(p, q, F, eps)) or (planar_q and _behind(q, p, F, eps))
+            # culled and element pairs leave as soon as that is known: their
+            # oracle's m is read by nobody (a quarter of the pairs at 50k)
+            if (planar_p and _behind(p, q, F, eps)) or (planar_q and _behind(q, p, F, eps)):
+                code[i] = CULL
+                continue
             d0 = F[q, F_CENTRE] - F[p, F_CENTRE]
             d1 = F[q, F_CENTRE + 1] - F[p, F_CENTRE + 1]
             d2 = F[q, F_CENTRE + 2] - F[p, F_CENTRE + 2]
@@ -128,12 +132,15 @@ if AVAILABLE:
             cone_p, cone_q = F[p, F_CONE], F[q, F_CONE]
             far = ratio < 1
             if far and ((ap - cone_p - spread > half_pi) or (aq - cone_q - spread > half_pi)):
-                cull = True
+                code[i] = CULL
+                continue
+            if leaf_p and leaf_q:
+                code[i] = ELEM
+                continue
             mp = half_pi - ap - cone_p - spread
             mq = half_pi - aq - cone_q - spread
             graze = np.sin(max(-mp, 0.0)) + np.sin(max(-mq, 0.0))
             front = far and (ap + cone_p < half_pi) and (aq + cone_q < half_pi) and (graze < 0.5)
-            both = leaf_p and leaf_q
             # the BF oracle (links._link_error)
             cp = np.cos(min(max(ap - cone_p - spread, 0.0), half_pi))
             cq = np.cos(min(max(aq - cone_q - spread, 0.0), half_pi))
@@ -144,11 +151,7 @@ if AVAILABLE:
             moves[i] = mv
             resolved = (leaf_p or F[p, F_APART] == 0) and (leaf_q or F[q, F_APART] == 0)
             rr = min(ratio, 1.0)
-            if cull:
-                code[i] = CULL
-            elif both:
-                code[i] = ELEM
-            elif front and ratio < theta and mv * (rr * rr + graze) < tol:
+            if front and ratio < theta and mv * (rr * rr + graze) < tol:
                 code[i] = ACCEPT
             else:
                 code[i] = SHAFT if (resolved and ratio < theta) else SPLIT

@@ -116,7 +116,7 @@ def _link_error(tree, p, q, r, ap, aq, spread):
 def _classify_numpy(tree, P, Q, leaf, planar, eps, theta, tol):
     """What becomes of each candidate pair (P, Q): a code (link_kernels' DROP
     ... SPLIT), why it is refined (NEAR, FACING, ERROR) and what it may move
-    (the oracle's m). The rules are the module docstring's; the compiled
+    (the oracle's m; 0 for culled and element pairs). The rules are the module docstring's; the compiled
     `link_kernels.classify` is the same, one pair at a time."""
     n = len(P)
     code = np.full(n, lk.SPLIT, np.int8)
@@ -156,7 +156,7 @@ def _classify_numpy(tree, P, Q, leaf, planar, eps, theta, tol):
     c = np.where(both, lk.ELEM, c)
     code[o] = np.where(cull, lk.CULL, c)
     reason[o] = np.where(ratio >= theta, lk.NEAR, np.where(~front, lk.FACING, lk.ERROR))
-    moves[o] = mv
+    moves[o] = np.where(cull | both, 0.0, mv)     # nobody reads a culled or element pair's m
     return code, reason, moves
 
 
