@@ -259,3 +259,37 @@ def test_row_sums_of_one_quad_faces_next_to_a_box_match_monte_carlo(backend):
     # 8,192 rays: one standard deviation at most 0.0055 per element
     assert np.all(np.abs(ours[on_box] - mc[on_box]) < 0.03), (ours[on_box], mc[on_box])
     assert np.all(np.abs(ours[~on_box] - mc[~on_box]) < 0.03), (ours[~on_box], mc[~on_box])
+
+
+def test_blocked_near_pairs_skip_the_richardson_partner_and_keep_their_values(monkeypatch):
+    """Near pairs whose every ray is blocked (a plate between two parallel
+    squares) get 0 whatever their unoccluded value is, so the compiled path
+    asks the level-2L partner (kernels.level_sum) only of the pairs with a
+    free ray; the values are those of the partner asked of every pair."""
+    assert kernels.AVAILABLE, f"numba did not import ({kernels.WHY_NOT}): make venv installs it"
+    from interleaved_radiosity.solver.transport import nearfield
+
+    plate = [(-0.5, -0.5, 0.5), (1.5, -0.5, 0.5), (1.5, 1.5, 0.5), (-0.5, 1.5, 0.5)]
+    shift = lambda q: [(x + 5, y, z) for x, y, z in q]
+    arr = quads_to_arrays([FLOOR, UNIT_DOWN, plate, shift(FLOOR), shift(UNIT_DOWN)]).validated()
+    el = build_elements(arr, 0.34)
+    ff = FormFactors(el, Visibility(arr.vertices[arr.triangles]), cache_memory_mb=0)
+    pairs = lambda f0, f1: np.array([(i, j) for i in np.flatnonzero(el.face == f0) for j in np.flatnonzero(el.face == f1)])
+    blocked, seen = pairs(0, 1), pairs(3, 4)
+    ab = np.concatenate([blocked, seen])
+    a, b = ab.min(1), ab.max(1)
+    rows = []
+    level_sum = kernels.level_sum
+
+    def spy(*args):
+        rows.append(len(args[-1]))
+        return level_sum(*args)
+    monkeypatch.setattr(kernels, "level_sum", spy)
+    g = ff._near(a, b)
+    assert sum(rows) == len(seen)          # the partner for the pairs with a free ray only
+    monkeypatch.setattr(nearfield, "PARTNER_ALL", True)
+    rows.clear()
+    g_all = ff._near(a, b)
+    assert sum(rows) == len(a)
+    assert np.array_equal(g, g_all)
+    assert np.all(g[:len(blocked)] == 0) and np.all(g[len(blocked):] > 0)

@@ -53,6 +53,19 @@ def test_every_code_is_exercised_and_the_compiled_classification_agrees(box):
     assert np.allclose(m1[same], m2[same], rtol=1e-9, atol=0)
 
 
+def test_culled_and_element_pairs_leave_the_classification_without_an_oracle_value(box):
+    """The compiled kernel stops at a pair's cull or at two leaves (nobody reads
+    their m, a quarter of the pairs on the floor); both paths then give m = 0
+    there, and the oracle's m (mostly > 0) everywhere else."""
+    s, tree, P, Q = box
+    leaf, planar, eps = _args(s, tree)
+    for code, _, moves in (links._classify_numpy(tree, P, Q, leaf, planar, eps, 0.5, 5e-4),
+                           links._classify(tree, P, Q, leaf, planar, eps, 0.5, 5e-4)):
+        gone = (code == lk.CULL) | (code == lk.ELEM)
+        assert gone.sum() > 1000 and np.all(moves[gone] == 0)
+        assert (moves[(code == lk.ACCEPT) | (code == lk.SHAFT) | (code == lk.SPLIT)] > 0).mean() > 0.5
+
+
 @pytest.mark.parametrize("n", [4, 8, 40])
 def test_the_compiled_rays_are_the_numpy_rays_bit_for_bit(box, n):
     s, tree, P, Q = box

@@ -32,6 +32,7 @@ TIERS = ((0.3, 3), (1.0, 2), (1.5, 1))
 NEAR_RATIO = TIERS[-1][0]
 AREA_TIE = 1e-9   # relative: areas this close are equal (rounding, not geometry)
 _CHUNK = 768  # pairs per batch: the level-6 partner makes (P, 72, 2, 4, 3) arrays
+PARTNER_ALL = False   # True: the Richardson partner of every pair, blocked or not (the tests compare)
 
 
 def source_is_a(area_a, area_b, a, b):
@@ -253,7 +254,7 @@ def _quadrature_jit(el, vis, src, dst, level, rec, rw):
     # weighted ray is blocked gets 0 from _visible_share whatever g is (most
     # near pairs the hierarchy hands over at 50k; the partner was 40% of the time)
     g2 = np.zeros(P)
-    seen = np.flatnonzero((f * w * v).sum(1) != 0)
+    seen = np.arange(P) if PARTNER_ALL else np.flatnonzero((f * w * v).sum(1) != 0)
     if len(seen) == P:
         kernels.level_sum(ts, tws, ns, rec, rw, 2 * level, g2)
     elif len(seen):
