@@ -136,3 +136,30 @@ def test_far_sources_compiled_and_numpy_agree():
     assert np.array_equal(t2, t3)
     assert np.allclose(w2, w3, rtol=1e-12, atol=0)
     assert not skip[t2[w2 > 0]].any(), "no emitter is a far probe"
+
+
+@pytest.mark.parametrize("any_free", [False, True])
+def test_the_samplers_free_fractions_are_the_share_of_its_own_rays_that_are_free(box, any_free):
+    """Sampler counts each link's free rays part by part (no per-ray answer
+    matrix); the fraction must be the mean of the n answers of the rays it
+    draws, closed links and, for a shaft test, the rays after a free one
+    counted blocked, traced here one by one from the same draws."""
+    s, tree, P, Q = box
+    leaf, planar, eps = _args(s, tree)
+    code, _, _ = links._classify_numpy(tree, P, Q, leaf, planar, eps, 0.5, 5e-4)
+    ip, iq = P[code == lk.ACCEPT][:6000], Q[code == lk.ACCEPT][:6000]
+    n = 4
+    closed = np.zeros(len(ip), bool)
+    closed[::7] = True
+    sampler = link_rays.Sampler(tree, s.ff, s.ff.vis, seed=5)
+    base = sampler.counter
+    free, k, traced = sampler(ip, iq, n, closed, any_free)
+    o, d = sampler.rays(ip, iq, n, base)
+    hit = s.ff.vis.segments_free(o, d).reshape(len(ip), n)
+    hit[closed] = False
+    if any_free:                      # the first ray alone; the other n - 1 only when it was blocked
+        hit[hit[:, 0], 1:] = False
+    assert np.array_equal(free, hit.mean(1)) and np.all(k == n)
+    assert 0 < free.mean() < 1 and np.all(free[closed] == 0)
+    open_ = ~closed
+    assert traced == (open_.sum() * n if not any_free else open_.sum() + (open_ & ~hit[:, 0]).sum() * (n - 1))

@@ -50,29 +50,33 @@ class Sampler:
         if m * n >= SPLIT_RAYS:                    # one part a thread at least (else the main thread
             per = min(per, -(-m // self.vis.threads))   # traced a small call alone, the other core idle)
         parts = [(lo, min(lo + per, m)) for lo in range(0, m, per)]
-        trace = np.ones(m, bool) if closed is None else ~np.asarray(closed, bool)
+        trace = None if closed is None else ~np.asarray(closed, bool)
         rounds = _rounds(n) if any_free else [(0, n)]
 
         def run(ab):
+            """Free rays per link of the part (counted, not stored: the free
+            fraction is that count over n, the mean of a row of n answers with
+            the untraced ones blocked) and the rays traced."""
             a, b = ab
-            hit = np.zeros((b - a, n), bool)
-            t = np.flatnonzero(trace[a:b])
+            got = np.zeros(b - a, np.int64)
+            t = np.arange(b - a) if trace is None else np.flatnonzero(trace[a:b])
             cast = 0
             if len(t):
-                ia, ib = ip[a:b][t], iq[a:b][t]
-                live = np.arange(len(t))
+                ia, ib = (ip[a:b], iq[a:b]) if trace is None else (ip[a:b][t], iq[a:b][t])
+                live = None                                   # None: every traced link of the part
                 for j0, j1 in rounds:
-                    if not len(live):
+                    if live is not None and not len(live):
                         break
-                    o, d = self.rays(ia[live], ib[live], n, base + 3 * a * n, rows=t[live], j0=j0, j1=j1)
-                    f = self.vis.segments_free(o, d).reshape(len(live), j1 - j0)
-                    hit[t[live], j0:j1] = f
-                    cast += f.size
-                    live = live[~f.any(1)]
-            return hit, cast
+                    pa, pb, rows = (ia, ib, t) if live is None else (ia[live], ib[live], t[live])
+                    o, d = self.rays(pa, pb, n, base + 3 * a * n, rows=rows, j0=j0, j1=j1)
+                    c = np.count_nonzero(self.vis.segments_free(o, d).reshape(len(rows), j1 - j0), axis=1)
+                    got[rows] += c
+                    cast += len(rows) * (j1 - j0)
+                    live = np.flatnonzero(c == 0) if live is None else live[c == 0]
+            return got, cast
         out = self.vis.map(run, parts)
-        hit = np.concatenate([h for h, _ in out]) if out else np.zeros((0, n), bool)
-        return hit.mean(1), np.full(m, n), sum(c for _, c in out)
+        got = np.concatenate([g for g, _ in out]) if out else np.zeros(0, np.int64)
+        return got / n, np.full(m, n), sum(c for _, c in out)
 
     def rays(self, ip, iq, n, base, rows=None, j0=0, j1=None):
         """float32 origins and vectors ((m (j1 - j0), 3)) of segments j0 <= j < j1
