@@ -31,6 +31,7 @@ TIERS = ((0.3, 3), (1.0, 2), (1.5, 1))
 NEAR_RATIO = TIERS[-1][0]
 AREA_TIE = 1e-9   # relative: areas this close are equal (rounding, not geometry)
 _CHUNK = 768  # pairs per batch: the level-6 partner makes (P, 72, 2, 4, 3) arrays
+PARTNER_ALL = False   # True: the Richardson partner of every pair, blocked or not (the tests compare)
 
 
 def source_is_a(area_a, area_b, a, b):
@@ -245,7 +246,16 @@ def _quadrature_jit(el, vis, src, dst, level, rec, rw):
     w *= vis.unit * vis.unit
     if k:
         v.reshape(-1)[ray_of[:k]] = vis.segments_run(o[:k], d[:k], t[:k])
-    g2 = np.empty(P)
-    kernels.level_sum(ts, tws, ns, rec, rw, 2 * level, g2)
+    # the level-2L partner only where some ray is free: a pair whose every
+    # weighted ray is blocked gets 0 from _visible_share whatever g is (most
+    # near pairs the hierarchy hands over at 50k; the partner was 40% of the time)
+    g2 = np.zeros(P)
+    seen = np.arange(P) if PARTNER_ALL else np.flatnonzero((f * w * v).sum(1) != 0)
+    if len(seen) == P:
+        kernels.level_sum(ts, tws, ns, rec, rw, 2 * level, g2)
+    elif len(seen):
+        part = np.empty(len(seen))
+        kernels.level_sum(ts[seen], tws[seen], ns[seen], rec[seen], rw[seen], 2 * level, part)
+        g2[seen] = part
     g = np.maximum((4 * g2 - (f * w).sum(1)) / 3, 0.0)
     return _visible_share(g, f, w, v)
