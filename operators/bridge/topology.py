@@ -97,12 +97,19 @@ def lit_inside(part, closed, tri_xyz, tri_poly, points):
     if len(points) == 0 or not closed.any():
         return hit
     tpart = part[tri_poly]
-    for q in np.unique(part[closed]):
-        t = tri_xyz[tpart == q]
-        lo, hi = t.min((0, 1)), t.max((0, 1))
-        near = points[((points > lo) & (points < hi)).all(1)]    # outside the box: no winding
-        if len(near) and (winding_numbers(near, t) > 0.5).any():
-            hit[part == q] = True
+    keep = np.flatnonzero(closed[tri_poly])
+    order = keep[np.argsort(tpart[keep], kind="stable")]     # the closed parts' triangles, part by part
+    labels, first = np.unique(tpart[order], return_index=True)
+    lo = np.minimum.reduceat(tri_xyz[order].min(1), first)   # (parts, 3) boxes
+    hi = np.maximum.reduceat(tri_xyz[order].max(1), first)
+    ends = np.append(first[1:], len(order))
+    # a point outside a part's box has no winding about it: only parts whose box holds
+    # a point are summed (a mesh of thousands of small closed parts, books, costs one pass)
+    holds = ((points[None] > lo[:, None]) & (points[None] < hi[:, None])).all(2)      # (parts, K)
+    for g in np.flatnonzero(holds.any(1)):
+        t = tri_xyz[order[first[g]:ends[g]]]
+        if (winding_numbers(points[holds[g]], t) > 0.5).any():
+            hit[part == labels[g]] = True
     return hit
 
 
