@@ -437,13 +437,13 @@ def _export(depsgraph, t0, require_light, receivers, two_sided) -> Export:
     face_rho = np.clip(face_rho, 0.0, MAX_REFLECTANCE)
     face_rad = np.maximum(np.concatenate(emis), 0.0)
     emitting = face_rad.max(axis=1) > 0
+    all_verts, all_tris, all_tf = np.concatenate(verts), np.concatenate(tris), np.concatenate(tri_face)
     if auto_parts:
-        all_verts, all_tris, all_tf = np.concatenate(verts), np.concatenate(tris), np.concatenate(tri_face)
         _lit_inside_out(auto_parts, sides, maps, (all_verts, all_tris, all_tf, emitting), lights, warn)
     arrays = SceneArrays(
-        vertices=np.concatenate(verts),
-        triangles=np.concatenate(tris),
-        tri_face=np.concatenate(tri_face),
+        vertices=all_verts,
+        triangles=all_tris,
+        tri_face=all_tf,
         face_reflectance=face_rho,
         face_emission=math.pi * face_rad,
         face_two_sided=np.concatenate(sides) | emitting,
