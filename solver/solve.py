@@ -20,6 +20,7 @@ from .geometry.elements import build_elements
 from .geometry.emitter_split import emitter_split
 from .geometry.enclosed import enclosed
 from .geometry.occluders import simplify
+from .geometry import outlines
 from .geometry.visibility import Visibility
 from .hierarchy import matrix as hierarchy
 from .iterate import methods
@@ -48,6 +49,8 @@ HIERARCHY_FROM = 60_000
 HIERARCHY_CLOSED_TOL = 0.03
 # the hierarchy's conjugate gradients start from the preview (benchmarks/README.md)
 WARM_START = True
+# the coarse split's cells cut along what stands on them and lamps close in front (geometry/outlines.py)
+OUTLINE_CUTS = True
 
 
 class Solver:
@@ -136,9 +139,12 @@ class Solver:
             if near is not None:
                 split = near if split is None else np.maximum(split, near)
         coarse, self.coarse_size = coarse_split(scene, self.options.coarse_divisions)
+        cuts = None
         if coarse is not None:
             split = coarse if split is None else np.maximum(split, coarse)
-        self.elements = el = build_elements(scene, self.options.max_element_size, split)
+            if OUTLINE_CUTS:       # the large faces' cells cut along contact lines and lamp outlines
+                cuts = outlines.segments(scene, np.flatnonzero(coarse > 1))
+        self.elements = el = build_elements(scene, self.options.max_element_size, split, cuts)
         self.timings["elements"] = time.perf_counter() - t
         if el.degenerate:
             self.warnings.append(f"{el.degenerate} degenerate triangle(s) skipped (zero area)")

@@ -53,9 +53,9 @@ def _bottom_corners(arr, bottom, **kw):
 def test_a_room_of_one_quad_a_wall_bakes_like_the_same_room_gridded():
     """The bottom corners of a box standing on a one-quad floor read the floor as
     one element, its mean: they came out 26-179% (mean 84%) off the same room
-    with every plane in 16 x 16 quads. Split by default, 1-55% (mean 28%): these
-    contact corners are the hardest points of the room (the split's triangles
-    do not follow the box's outline; 24 divisions: mean 11%)."""
+    with every plane in 16 x 16 quads. Split by default, 1-55% (mean 28%) while
+    the split's triangles ran across the box's foot and the lamp's outline;
+    cut along both (geometry/outlines.py), 3-21% (mean 10%)."""
     coarse, bottom = room_with_box(cuts=1)
     fine, _ = room_with_box(cuts=16)
     want, n_fine = _bottom_corners(fine, bottom)
@@ -63,4 +63,4 @@ def test_a_room_of_one_quad_a_wall_bakes_like_the_same_room_gridded():
     off, n_off = _bottom_corners(coarse, bottom, coarse_divisions=0)
     assert n_off < n < n_fine
     err, err_off = np.abs(got / want - 1).mean(), np.abs(off / want - 1).mean()
-    assert err < 0.35 and err_off > 0.6, (got, off, want)
+    assert err < 0.15 and err_off > 0.6, (got, off, want)

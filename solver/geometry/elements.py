@@ -14,6 +14,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from ..scene import SceneArrays
+from . import outlines
 
 # Relative to the scene diagonal squared: triangles smaller than this are
 # degenerate (zero area, collinear or repeated vertices) and get no element.
@@ -91,8 +92,10 @@ def _split_template(k):
     return bary, corner_sub
 
 
-def build_elements(scene: SceneArrays, max_element_size: float = np.inf, split=None) -> Elements:
-    """Elements of `scene`; `split` (T,) forces at least that k per input triangle."""
+def build_elements(scene: SceneArrays, max_element_size: float = np.inf, split=None, cuts=None) -> Elements:
+    """Elements of `scene`; `split` (T,) forces at least that k per input triangle;
+    `cuts` (outlines.segments: tri, a, b) cuts the split triangles it names along
+    its segments (geometry/outlines.py)."""
     V, T, tf = scene.vertices, scene.triangles, scene.tri_face
     tri = V[T]                                            # (T,3,3)
     lo, hi = V.min(0), V.max(0)
@@ -140,10 +143,19 @@ def build_elements(scene: SceneArrays, max_element_size: float = np.inf, split=N
     s_tris, s_face, s_src = [], [], []
     st = np.flatnonzero(receiver & ~whole[tf])
     n_el = len(wf)
+    cut_here = np.zeros(len(T), bool)
+    if cuts is not None and len(cuts[0]):
+        cut_here[cuts[0]] = True
+    c_sub, c_own = [], []
     for k in np.unique(k_tri[st]) if len(st) else []:
         sel = st[k_tri[st] == k]
         bary, corner_sub = _split_template(int(k))
         sub = np.einsum("skc,tcj->tskj", bary, tri[sel])  # (t,k^2,3,3)
+        c = cut_here[sel]
+        if c.any():                                       # cut along outlines below
+            c_sub.append(sub[c].reshape(-1, 3, 3))
+            c_own.append(np.repeat(sel[c], len(bary)))
+            sel, sub = sel[~c], sub[~c]
         ids = n_el + np.arange(len(sel) * len(bary)).reshape(len(sel), len(bary))
         corner_element[sel] = ids[:, corner_sub]
         s_tris.append(sub.reshape(-1, 3, 3))
@@ -156,9 +168,17 @@ def build_elements(scene: SceneArrays, max_element_size: float = np.inf, split=N
         s_src = np.concatenate(s_src)
     else:
         s_tris, s_face, s_src = np.zeros((0, 3, 3)), np.zeros(0, int), np.zeros(0, int)
-    src = np.concatenate([w_src, np.stack([s_src, np.full(len(s_src), -1)], axis=1)])
     s_pair = np.stack([s_tris, s_tris], axis=1)
     s_w = np.tile([1.0, 0.0], (len(s_tris), 1))
+    if c_sub:                      # the pieces of the triangles cut along outlines
+        poly, nv, own = outlines.cut(np.concatenate(c_sub), np.concatenate(c_own), normal, cuts,
+                                     outlines.EPS * diagonal, outlines.budget(len(T)))
+        c_tris, c_w, c_own = outlines.elements_of(poly, nv, own)
+        ct = np.flatnonzero(cut_here & receiver & ~whole[tf])
+        corner_element[ct] = outlines.corner_elements(tri[ct], ct, c_tris, c_w, c_own, n_el)
+        s_pair, s_w = np.concatenate([s_pair, c_tris]), np.concatenate([s_w, c_w])
+        s_face, s_src = np.concatenate([s_face, tf[c_own]]), np.concatenate([s_src, c_own])
+    src = np.concatenate([w_src, np.stack([s_src, np.full(len(s_src), -1)], axis=1)])
 
     tris = np.concatenate([w_tris, s_pair])
     tri_weight = np.concatenate([w_wt, s_w])
