@@ -97,23 +97,26 @@ def _square(n=(0, 0, 1)):
 def test_a_cut_splits_the_pieces_a_segment_runs_through_and_keeps_their_area():
     sub = _square()                                  # two triangles of the unit square, input triangles 0 and 1
     normal = np.array([[0, 0, 1.0], [0, 0, 1.0]])
-    # a segment x = 0.3 from y = 0.05 to 0.2: runs only through triangle 0 (below the diagonal)
-    seg = (np.array([0]), np.array([[0.3, 0.05, 0]]), np.array([[0.3, 0.2, 0]]))
+    # a segment x = 0.7 from y = 0 to 0.6: runs only through triangle 0 (below the diagonal)
+    seg = (np.array([0]), np.array([[0.7, 0.0, 0]]), np.array([[0.7, 0.6, 0]]))
     poly, nv, own = outlines.cut(sub, np.array([0, 1]), normal, seg, 1e-9, 100)
     assert len(poly) == 3 and sorted(own.tolist()) == [0, 0, 1]
     area = outlines._area(poly, nv)
     assert area.sum() == pytest.approx(1.0)
-    left = [i for i in range(3) if own[i] == 0 and (poly[i, :nv[i], 0] <= 0.3 + 1e-12).all()]
-    assert len(left) == 1 and area[left[0]] == pytest.approx(0.5 * 0.3 * 0.3)
-    # a segment that stops short of a piece does not cut it; nor does one leaving a sliver
-    short = (np.array([1]), np.array([[0.3, 0.05, 0]]), np.array([[0.3, 0.2, 0]]))
+    left = [i for i in range(3) if own[i] == 0 and (poly[i, :nv[i], 0] <= 0.7 + 1e-12).all()]
+    assert len(left) == 1 and area[left[0]] == pytest.approx(0.5 * 0.7 * 0.7)
+    # a segment that stops short of a piece does not cut it; nor one leaving a sliver, nor a short one
+    short = (np.array([1]), np.array([[0.7, 0.0, 0]]), np.array([[0.7, 0.6, 0]]))
     assert len(outlines.cut(sub, np.array([0, 1]), normal, short, 1e-9, 100)[0]) == 2
-    sliver = (np.array([0]), np.array([[0.995, 0.0, 0]]), np.array([[0.995, 0.5, 0]]))
+    sliver = (np.array([0]), np.array([[0.995, 0.0, 0]]), np.array([[0.995, 0.9, 0]]))
     assert len(outlines.cut(sub, np.array([0, 1]), normal, sliver, 1e-9, 100)[0]) == 2
+    tiny = (np.array([0]), np.array([[0.7, 0.0, 0]]), np.array([[0.7, 0.3, 0]]))     # under MIN_LENGTH of the cell
+    assert len(outlines.cut(sub, np.array([0, 1]), normal, tiny, 1e-9, 100)[0]) == 2
     # within the budget: two cuts allowed, a third segment not taken
     three = (np.zeros(3, int), np.array([[0.3, 0, 0], [0.5, 0, 0], [0.7, 0, 0]]),
-             np.array([[0.3, 0.1, 0], [0.5, 0.1, 0], [0.7, 0.1, 0]]))
+             np.array([[0.3, 0.4, 0], [0.5, 0.4, 0], [0.7, 0.4, 0]]))
     assert len(outlines.cut(sub[:1], np.array([0]), normal, three, 1e-9, 2)[0]) == 3
+    assert len(outlines.cut(sub[:1], np.array([0]), normal, three, 1e-9, 100)[0]) == 4
 
 
 def test_pieces_of_many_corners_become_elements_of_two_triangles_each():

@@ -11,7 +11,9 @@ large, and is left as it is.
 
 This picks, per input triangle, the k of a k x k split (geometry/elements.py
 splits by the longest edge, as max_element_size does), within an element
-budget: past it the size grows until the split fits.
+budget: past it the size grows until the split fits. The cells of these
+triangles are then cut along the outlines of what stands on them and of
+lamps close in front (outlines.py), so that none lies half under a box.
 """
 from __future__ import annotations
 

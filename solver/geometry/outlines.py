@@ -35,6 +35,10 @@ TOL = 2e-4            # of the scene's diagonal: a vertex this close to a face's
 MIN_SHARE = 0.02      # a cut leaving less than this share of a piece's area on one side is skipped
 MAXV = 12             # corners a piece may have (a cut adds at most one); pieces at it are not cut again
 MAX_WORK = 1 << 26    # (plane, vertex or triangle) tests looked at in all, largest faces first
+MAX_TESTS = 1 << 21   # (piece, segment) tests of the cutting rounds in all
+MIN_LENGTH = 0.25     # a segment shorter than this share of a cell's longest edge does not cut it
+MAX_PAIRS = 1 << 21   # (cell, segment) pairs looked at in all ...
+PAIR_BLOCK = 1 << 12  # ... a block of this many cells at a time
 BUDGET_SHARE = 0.25   # the cuts add at most this share of the scene's triangles ...
 BUDGET_MIN = 4096     # ... or this many pieces, whichever is more ...
 BUDGET_MAX = 20_000   # ... and never more than this
@@ -165,29 +169,59 @@ def _through(poly, nv, n, a, b, eps):
     return ~parallel_out & ((hi - lo) * np.linalg.norm(b - a, axis=1) > eps)
 
 
+def _candidates(sub, owner, seg, eps):
+    """For each sub-triangle, the segments of its input triangle that may cut it:
+    their boxes overlap, and the segment is at least MIN_LENGTH of the cell's
+    longest edge (a small foot inside a big cell hides little of it; cutting the
+    cell along its lines would only make slivers). CSR (start, count, segment
+    ids), longest segments first; at most MAX_PAIRS pairs looked at."""
+    m = len(sub)
+    st, sa, sb = seg
+    length = np.linalg.norm(sb - sa, axis=1)
+    order = np.lexsort((-length, st))                          # by triangle, longest first
+    T = int(max(st.max(), owner.max())) + 1
+    t_count = np.bincount(st, minlength=T)
+    t_start = np.concatenate([[0], np.cumsum(t_count)[:-1]])
+    cnt = np.minimum(t_count[owner], max(1, MAX_PAIRS // max(m, 1)))
+    edge = np.sqrt(((sub - sub[:, [1, 2, 0]]) ** 2).sum(-1).max(1))
+    lo, hi = sub.min(1) - eps, sub.max(1) + eps
+    slo, shi = np.minimum(sa, sb), np.maximum(sa, sb)
+    keep_i, keep_j = [], []
+    first = np.cumsum(cnt) - cnt
+    for b0 in range(0, m, PAIR_BLOCK):                         # a block of cells at a time (bounded temporaries)
+        c = cnt[b0:b0 + PAIR_BLOCK]
+        i = b0 + np.repeat(np.arange(len(c)), c)
+        j = order[t_start[owner[i]] + np.arange(len(i)) - np.repeat(first[b0:b0 + PAIR_BLOCK] - first[b0], c)]
+        ok = (slo[j] <= hi[i]).all(1) & (shi[j] >= lo[i]).all(1) & (length[j] >= MIN_LENGTH * edge[i])
+        keep_i.append(i[ok])
+        keep_j.append(j[ok])
+    i, j = np.concatenate(keep_i), np.concatenate(keep_j)
+    count = np.bincount(i, minlength=m)
+    return np.concatenate([[0], np.cumsum(count)[:-1]]), count, j
+
+
 def cut(sub, owner, normal, seg, eps, budget):
     """Cut sub-triangles `sub` (m,3,3) of input triangles `owner` (m,) along the
     segments `seg` = (tri, a, b) of their input triangles (normal (T,3) per input
-    triangle). Returns (polygons (P,MAXV,3), corner counts (P,), owner (P,))."""
+    triangle). Returns (polygons (P,MAXV,3), corner counts (P,), owner (P,)).
+    Each piece is tested only against the segments of the cell it came from
+    (_candidates), one a round; at most MAX_TESTS piece tests in all."""
     m = len(sub)
     poly = np.zeros((m, MAXV, 3))
     poly[:, :3] = sub
     nv = np.full(m, 3)
     st, sa, sb = seg
-    if not len(st):
+    if not len(st) or not m:
         return poly, nv, owner
-    length = np.linalg.norm(sb - sa, axis=1)
-    order = np.lexsort((-length, st))                       # by triangle, longest first
-    st, sa, sb = st[order], sa[order], sb[order]
-    T = len(normal)
-    count = np.bincount(st, minlength=T)
-    start = np.concatenate([[0], np.cumsum(count)[:-1]])
-    added = 0
-    for r in range(int(count.max())):                        # one segment per triangle a round
-        act = np.flatnonzero((count[owner] > r) & (nv < MAXV))
-        if not len(act) or added >= budget:
+    start, count, cand = _candidates(sub, owner, seg, eps)
+    root = np.arange(m)                                        # the cell each piece came from
+    added = work = 0
+    for r in range(int(count.max()) if m else 0):              # one candidate segment per cell a round
+        act = np.flatnonzero((count[root] > r) & (nv < MAXV))
+        work += len(act)
+        if not len(act) or added >= budget or work > MAX_TESTS:
             break
-        k = start[owner[act]] + r
+        k = cand[start[root[act]] + r]
         a, b, n = sa[k], sb[k], normal[owner[act]]
         line = _unit(np.cross(n, b - a))
         s = np.einsum("pmk,pk->pm", poly[act] - a[:, None], line)
@@ -208,6 +242,7 @@ def cut(sub, owner, normal, seg, eps, budget):
         poly = np.concatenate([poly, neg])
         nv = np.concatenate([nv, nneg])
         owner = np.concatenate([owner, owner[g]])
+        root = np.concatenate([root, root[g]])
         added += len(g)
     return poly, nv, owner
 
