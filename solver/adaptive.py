@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .geometry.outlines import holding
 from .geometry.visibility import Visibility
 from .options import SolveOptions
 from .solve import Solver
@@ -218,6 +219,13 @@ def locate(elements, tri, points):
         j = np.minimum(j, kk - 1 - i)
         down = ((uk - i) + (vk - j) > 1) & (i + j < kk - 1)
         out[m] = first[tri[m]] + table[i, j, down.astype(int)]
+    # triangles cut along outlines (geometry/outlines.py) do not follow the template:
+    # their points are looked up among their own elements
+    per_tri = np.bincount(el.source_tri[ids, 0], minlength=len(el.split))
+    cut = (k > 1) & (per_tri[tri] != k * k)
+    if cut.any():
+        hit = holding(points[cut], tri[cut], el.tris[ids], el.tri_weight[ids], el.source_tri[ids, 0])
+        out[np.flatnonzero(cut)[hit >= 0]] = ids[hit[hit >= 0]]
     return out
 
 

@@ -160,3 +160,14 @@ def test_the_cut_elements_stay_within_their_budget(monkeypatch):
     base = build_elements(arr, np.inf, k).n
     monkeypatch.setattr(outlines, "BUDGET_MIN", 5)
     assert base < build_elements(arr, np.inf, k, seg).n <= base + 5 * 2 < full
+
+
+def test_adaptive_locate_finds_the_cut_elements_that_hold_a_point():
+    """adaptive.locate read a split triangle's element from the k x k template;
+    a cut triangle's pieces do not follow it."""
+    from interleaved_radiosity.solver.adaptive import locate
+    arr, _ = room_with_box(cuts=1)
+    el = Solver(arr, SolveOptions(), defer=True).elements
+    front = np.flatnonzero(~el.back & (el.source_tri[:, 1] < 0))
+    got = locate(el, el.source_tri[front, 0], el.centroid[front])
+    assert (got == front).all()

@@ -270,28 +270,36 @@ def elements_of(poly, nv, owner):
     return np.concatenate(tris), np.concatenate(wts), np.concatenate(own)
 
 
+def holding(points, owner, tris, wts, el_owner):
+    """(P,) index into `tris` (n,2,3,3) of the element, among those of input
+    triangle owner[p] (el_owner (n,)), whose triangles hold each point (in
+    their plane); -1 if none."""
+    order = np.argsort(el_owner, kind="stable")
+    lo = np.searchsorted(el_owner[order], owner, "left")
+    hi = np.searchsorted(el_owner[order], owner, "right")
+    cnt = hi - lo
+    q = np.repeat(np.arange(len(owner)), cnt)                # (pairs,) query point
+    e = order[np.repeat(lo, cnt) + np.arange(cnt.sum()) - np.repeat(np.cumsum(cnt) - cnt, cnt)]
+    x = points[q]
+    inside = np.zeros(len(q), bool)
+    for s in range(2):
+        A, B, C = tris[e, s, 0], tris[e, s, 1], tris[e, s, 2]
+        n = np.cross(B - A, C - A)
+        w = [np.einsum("pk,pk->p", np.cross(Q - P, x - P), n) for P, Q in ((A, B), (B, C), (C, A))]
+        inside |= (w[0] >= 0) & (w[1] >= 0) & (w[2] >= 0) & (wts[e, s] > 0)
+    hit = np.full(len(owner), -1)
+    np.maximum.at(hit, q[inside], e[inside])
+    return hit
+
+
 def corner_elements(tri_pts, owner_tri, tris, wts, el_owner, first_id):
     """(t,3) the element (first_id + index into tris) holding each corner of input
     triangles tri_pts (t,3,3) (ids owner_tri (t,)): the element among those of the
     same input triangle that contains the corner moved a hair towards the centre."""
     c = tri_pts.mean(1, keepdims=True)
     p = tri_pts + 1e-6 * (c - tri_pts)                       # (t,3,3)
-    order = np.argsort(el_owner, kind="stable")
-    lo = np.searchsorted(el_owner[order], owner_tri, "left")
-    hi = np.searchsorted(el_owner[order], owner_tri, "right")
-    cnt = hi - lo
-    q = np.repeat(np.arange(len(owner_tri)), cnt)            # (pairs,) query triangle
-    e = order[np.repeat(lo, cnt) + np.arange(cnt.sum()) - np.repeat(np.cumsum(cnt) - cnt, cnt)]
     out = np.full((len(owner_tri), 3), -1)
     for corner in range(3):
-        x = p[q, corner]
-        inside = np.zeros(len(q), bool)
-        for s in range(2):
-            A, B, C = tris[e, s, 0], tris[e, s, 1], tris[e, s, 2]
-            n = np.cross(B - A, C - A)
-            w = [np.einsum("pk,pk->p", np.cross(Q - P, x - P), n) for P, Q in ((A, B), (B, C), (C, A))]
-            inside |= (w[0] >= 0) & (w[1] >= 0) & (w[2] >= 0) & (wts[e, s] > 0)
-        hit = np.full(len(owner_tri), -1)
-        np.maximum.at(hit, q[inside], e[inside])
+        hit = holding(p[:, corner], owner_tri, tris, wts, el_owner)
         out[:, corner] = np.where(hit >= 0, first_id + hit, -1)
     return out
