@@ -140,7 +140,9 @@ def test_a_wall_crossing_the_floor_is_not_an_outline_and_a_floating_box_is_not_e
     k, _ = coarse_split(arr)
     floor = np.flatnonzero((np.abs(V[arr.triangles][..., 2]).max(1) < 1e-9) & (k > 1))
     seg = outlines.segments(arr, floor)
-    foot = (np.abs(seg[1][:, 2]) < 1e-9) & (seg[1][:, 0] > 0.5) & (seg[1][:, 0] < 1.5)
+    centre, scale = outlines.local_frame(V)
+    a = seg[1] * scale + centre                          # the segments are in the scene's local frame
+    foot = (np.abs(a[:, 2]) < 1e-9) & (a[:, 0] > 0.5) & (a[:, 0] < 1.5)
     assert foot.sum() >= 4, "the box's four sides on the floor"
     lifted = dataclasses.replace(arr, vertices=V.copy())
     lifted.vertices[box, 2] += 0.05
@@ -171,3 +173,16 @@ def test_adaptive_locate_finds_the_cut_elements_that_hold_a_point():
     front = np.flatnonzero(~el.back & (el.source_tri[:, 1] < 0))
     got = locate(el, el.source_tri[front, 0], el.centroid[front])
     assert (got == front).all()
+
+
+def test_the_cuts_are_the_same_at_any_scale_and_offset():
+    """Decided in the scene's local frame on the 2^-40 grid: the room at 37.5x,
+    moved 1 km away, gets the same pieces (the grid-aligned random rooms of
+    test_solver_scale.py had their cuts flip at other scales otherwise)."""
+    arr, _ = room_with_box(cuts=1)
+    big = dataclasses.replace(arr, vertices=arr.vertices * 37.5 + 1000.0)
+    a = Solver(arr, SolveOptions(), defer=True).elements
+    b = Solver(big, SolveOptions(), defer=True).elements
+    assert a.n == b.n
+    assert np.allclose(b.area, a.area * 37.5 ** 2, rtol=1e-9)
+    assert np.allclose(b.centroid, a.centroid * 37.5 + 1000.0, rtol=0, atol=1e-9 * 37.5 * 6)

@@ -146,14 +146,15 @@ def build_elements(scene: SceneArrays, max_element_size: float = np.inf, split=N
     cut_here = np.zeros(len(T), bool)
     if cuts is not None and len(cuts[0]):
         cut_here[cuts[0]] = True
+        frame = outlines.local_frame(V)
     c_sub, c_own = [], []
     for k in np.unique(k_tri[st]) if len(st) else []:
         sel = st[k_tri[st] == k]
         bary, corner_sub = _split_template(int(k))
         sub = np.einsum("skc,tcj->tskj", bary, tri[sel])  # (t,k^2,3,3)
         c = cut_here[sel]
-        if c.any():                                       # cut along outlines below
-            c_sub.append(sub[c].reshape(-1, 3, 3))
+        if c.any():                # cut along outlines below, in the local frame the segments are in
+            c_sub.append(np.einsum("skc,tcj->tskj", bary, outlines.to_local(tri[sel[c]], frame)).reshape(-1, 3, 3))
             c_own.append(np.repeat(sel[c], len(bary)))
             sel, sub = sel[~c], sub[~c]
         ids = n_el + np.arange(len(sel) * len(bary)).reshape(len(sel), len(bary))
@@ -171,9 +172,12 @@ def build_elements(scene: SceneArrays, max_element_size: float = np.inf, split=N
     s_pair = np.stack([s_tris, s_tris], axis=1)
     s_w = np.tile([1.0, 0.0], (len(s_tris), 1))
     if c_sub:                      # the pieces of the triangles cut along outlines
-        poly, nv, own = outlines.cut(np.concatenate(c_sub), np.concatenate(c_own), normal, cuts,
-                                     outlines.EPS * diagonal, outlines.budget(len(T)))
+        lt = outlines.to_local(tri, frame)
+        _, l_normal = _tri_area_normal(lt)
+        poly, nv, own = outlines.cut(np.concatenate(c_sub), np.concatenate(c_own), l_normal, cuts,
+                                     outlines.EPS, outlines.budget(len(T)))
         c_tris, c_w, c_own = outlines.elements_of(poly, nv, own)
+        c_tris = c_tris * frame[1] + frame[0]                 # back to the scene's frame
         ct = np.flatnonzero(cut_here & receiver & ~whole[tf])
         corner_element[ct] = outlines.corner_elements(tri[ct], ct, c_tris, c_w, c_own, n_el)
         s_pair, s_w = np.concatenate([s_pair, c_tris]), np.concatenate([s_w, c_w])

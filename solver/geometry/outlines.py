@@ -30,6 +30,7 @@ from __future__ import annotations
 import numpy as np
 
 from .emitter_split import CLOSE
+from .visibility import quantise
 
 TOL = 2e-4            # of the scene's diagonal: a vertex this close to a face's plane lies on it
 MIN_SHARE = 0.02      # a cut leaving less than this share of a piece's area on one side is skipped
@@ -64,17 +65,30 @@ def _boundary_edges(T, tf, tris):
     return e[cnt[inv.reshape(-1)] == 1]
 
 
+def local_frame(V):
+    """(centre, scale) of the scene's local frame: x_local = (x - centre) / scale."""
+    lo, hi = V.min(0), V.max(0)
+    return 0.5 * (lo + hi), float(np.linalg.norm(hi - lo)) or 1.0
+
+
+def to_local(x, frame):
+    """Points in the local frame on the 2^-40 grid (visibility.py): the same scene
+    at any scale or offset gets the same numbers, so the same cuts."""
+    return quantise((x - frame[0]) / frame[1])
+
+
 def segments(scene, cut_tri):
     """The outline segments in the planes of input triangles `cut_tri`: (tri (S,),
-    a (S,3), b (S,3)), each segment listed under every triangle of `cut_tri` it
-    runs through (by their planes' bounding boxes: the cutter tests the pieces)."""
-    V, T, tf = scene.vertices, scene.triangles, scene.tri_face
+    a (S,3), b (S,3)) in the scene's local frame (local_frame), each segment
+    listed under every triangle of `cut_tri` whose box it meets (the cutter
+    tests the pieces)."""
+    T, tf = scene.triangles, scene.tri_face
     empty = (np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros((0, 3)))
     cut_tri = np.asarray(cut_tri, np.int64)
     if not len(cut_tri):
         return empty
-    diag = float(np.linalg.norm(V.max(0) - V.min(0))) or 1.0
-    tol = TOL * diag
+    V = to_local(scene.vertices, local_frame(scene.vertices))
+    tol = TOL
     tri = V[T]
     cr = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
     area = 0.5 * np.linalg.norm(cr, axis=1)
