@@ -59,11 +59,37 @@ def test_culled_and_element_pairs_leave_the_classification_without_an_oracle_val
     there, and the oracle's m (mostly > 0) everywhere else."""
     s, tree, P, Q = box
     leaf, planar, eps = _args(s, tree)
-    for code, _, moves in (links._classify_numpy(tree, P, Q, leaf, planar, eps, 0.5, 5e-4),
-                           links._classify(tree, P, Q, leaf, planar, eps, 0.5, 5e-4)):
+    for code, reason, moves in (links._classify_numpy(tree, P, Q, leaf, planar, eps, 0.5, 5e-4),
+                                links._classify(tree, P, Q, leaf, planar, eps, 0.5, 5e-4)):
         gone = (code == lk.CULL) | (code == lk.ELEM)
         assert gone.sum() > 1000 and np.all(moves[gone] == 0)
-        assert (moves[(code == lk.ACCEPT) | (code == lk.SHAFT) | (code == lk.SPLIT)] > 0).mean() > 0.5
+        read = (code == lk.ACCEPT) | (code == lk.SHAFT) | ((code == lk.SPLIT) & (reason != lk.NEAR))
+        assert (moves[read] > 0).mean() > 0.5
+
+
+def test_pairs_refined_as_too_close_leave_before_the_oracle(box):
+    """A pair too close for a link (ratio >= theta, refined with reason NEAR)
+    gets m = 0 from both paths (nobody reads it; the kernel skips the oracle's
+    trigonometry and, when no cone can cull it, the cones' angles too), and the
+    codes and reasons are those the oracle would give: with a theta over 1
+    (pairs at ratio 1 to theta are then shafts or refined for facing, and read)
+    both paths still agree."""
+    s, tree, P, Q = box
+    leaf, planar, eps = _args(s, tree)
+    for theta in (0.5, 1.5):
+        got = [links._classify_numpy(tree, P, Q, leaf, planar, eps, theta, 5e-4),
+               links._classify(tree, P, Q, leaf, planar, eps, theta, 5e-4)]
+        for code, reason, moves in got:
+            near = (code == lk.SPLIT) & (reason == lk.NEAR)
+            assert near.sum() > 1000 and np.all(moves[near] == 0)
+        (c1, r1, m1), (c2, r2, m2) = got
+        refined = (c1 == lk.SPLIT) | (c1 == lk.SHAFT)
+        assert (c1 != c2).mean() < 1e-4 and (r1[refined] != r2[refined]).mean() < 1e-4
+        same = c1 == c2
+        assert np.allclose(m1[same], m2[same], rtol=1e-9, atol=0)
+        if theta > 1:
+            facing = (r1 == lk.FACING) & ((c1 == lk.SHAFT) | (c1 == lk.SPLIT))
+            assert facing.any() and (m1[facing] > 0).any()
 
 
 @pytest.mark.parametrize("n", [4, 8, 40])

@@ -125,17 +125,31 @@ if AVAILABLE:
             r = np.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
             rs = max(r, 1e-300)
             ratio = (F[p, F_RADIUS] + F[q, F_RADIUS]) / rs
+            far = ratio < 1
+            # a pair too close for a link (ratio >= theta) that is neither culled nor
+            # two leaves is refined, and nobody reads its m: it leaves before the
+            # oracle, and before the cones' angles when no cone can cull it (not far)
+            if not far and (leaf_p and leaf_q or ratio >= theta):
+                if leaf_p and leaf_q:
+                    code[i] = ELEM
+                else:
+                    code[i] = SPLIT
+                    reason[i] = NEAR
+                continue
             h0, h1, h2 = d0 / rs, d1 / rs, d2 / rs
             spread = np.arcsin(min(ratio, 1.0)) if ratio < 1 else half_pi
             ap = np.arccos(_clip1(F[p, F_NORMAL] * h0 + F[p, F_NORMAL + 1] * h1 + F[p, F_NORMAL + 2] * h2))
             aq = np.arccos(_clip1(-(F[q, F_NORMAL] * h0) - F[q, F_NORMAL + 1] * h1 - F[q, F_NORMAL + 2] * h2))
             cone_p, cone_q = F[p, F_CONE], F[q, F_CONE]
-            far = ratio < 1
             if far and ((ap - cone_p - spread > half_pi) or (aq - cone_q - spread > half_pi)):
                 code[i] = CULL
                 continue
             if leaf_p and leaf_q:
                 code[i] = ELEM
+                continue
+            if ratio >= theta:
+                code[i] = SPLIT
+                reason[i] = NEAR
                 continue
             mp = half_pi - ap - cone_p - spread
             mq = half_pi - aq - cone_q - spread

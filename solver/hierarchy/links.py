@@ -116,8 +116,10 @@ def _link_error(tree, p, q, r, ap, aq, spread):
 def _classify_numpy(tree, P, Q, leaf, planar, eps, theta, tol):
     """What becomes of each candidate pair (P, Q): a code (link_kernels' DROP
     ... SPLIT), why it is refined (NEAR, FACING, ERROR) and what it may move
-    (the oracle's m; 0 for culled and element pairs). The rules are the module docstring's; the compiled
-    `link_kernels.classify` is the same, one pair at a time."""
+    (the oracle's m; 0 for culled and element pairs and for pairs too close
+    for a link, ratio >= theta, whose m nobody reads). The rules are the
+    module docstring's; the compiled `link_kernels.classify` is the same, one
+    pair at a time."""
     n = len(P)
     code = np.full(n, lk.SPLIT, np.int8)
     reason = np.full(n, lk.ERROR, np.int8)
@@ -156,7 +158,8 @@ def _classify_numpy(tree, P, Q, leaf, planar, eps, theta, tol):
     c = np.where(both, lk.ELEM, c)
     code[o] = np.where(cull, lk.CULL, c)
     reason[o] = np.where(ratio >= theta, lk.NEAR, np.where(~front, lk.FACING, lk.ERROR))
-    moves[o] = np.where(cull | both, 0.0, mv)     # nobody reads a culled or element pair's m
+    # nobody reads the m of a culled pair, an element pair or one refined as too close (ratio >= theta)
+    moves[o] = np.where(cull | both | (ratio >= theta), 0.0, mv)
     return code, reason, moves
 
 
