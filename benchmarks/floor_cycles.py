@@ -12,7 +12,13 @@ adaptive sampling) once per seed in `--seeds`.
 
 Per object: ours = the area-weighted mean of its front elements' exitance / pi
 (radiance, what both bakes store); Cycles = the mean of its corners weighted by
-area / 3 of every triangle at them (corner_weights). Compared per channel:
+area / 3 of every triangle at them (corner_weights). With `--corners` ours is
+what the bake writes: the final gather at each corner's point, weighted the
+same way as Cycles' corners (area / 3 of each triangle at each of its corners),
+so both sides are the same quadrature of the object's radiance; for small
+objects at these element sizes that differs from the element mean by several
+per cent (the element mean is the energy-consistent one, the corner mean is
+what the user sees and what Cycles stores). Compared per channel:
 rel = ours / Cycles - 1; an object's figure is the channel mean of rel, and
 its worst channel. Two seeds give each object's Cycles noise: the mean of the
 two has a standard error of |a - b| / 2. Lamps (emitters) are left out.
@@ -38,24 +44,48 @@ from .floor_scene import furnished_floor
 from .run_hierarchy import parse_opts
 
 
-def ours(floor, opts: dict):
-    """(O,3) per-object mean radiance of our bake, and the run's facts."""
+def _object_means(O, obj, w, values):
+    """(O,3) weighted mean of `values` (N,3) per object `obj` (N,), radiance (/ pi)."""
+    num = np.zeros((O, 3))
+    np.add.at(num, obj, values * w[:, None])
+    den = np.bincount(obj, weights=w, minlength=O)
+    return num / np.where(den > 0, den, 1.0)[:, None] / np.pi
+
+
+def corner_means(floor, result):
+    """(O,3) per-object mean radiance of the corners the bake writes (Result.corners,
+    (T,3,3) exitance at each input triangle's corners), each corner weighted by a
+    third of its triangle's area, as oracle.corner_weights weights Cycles' corners."""
+    el = result.elements
+    T = el.input_triangles
+    V = el.input_vertices
+    area = 0.5 * np.linalg.norm(np.cross(V[T[:, 1]] - V[T[:, 0]], V[T[:, 2]] - V[T[:, 0]]), axis=1)
+    has = el.corner_element >= 0                                   # (T,3): a corner with a front element
+    obj = np.repeat(floor.face_object[floor.arrays.tri_face][:, None], 3, axis=1)
+    w = np.repeat(area[:, None] / 3.0, 3, axis=1)
+    return _object_means(len(floor.object_names), obj[has], w[has], result.corners[has])
+
+
+def ours(floor, opts: dict, corners: bool = False):
+    """(O,3) per-object mean radiance of our bake, and the run's facts. `corners`:
+    the means of the written corners (the final gather) instead of the elements'."""
     t = time.perf_counter()
-    s = Solver(floor.arrays, SolveOptions(corner_gather=False, **opts))
+    s = Solver(floor.arrays, SolveOptions(corner_gather=corners, **opts))
     s.advance()
-    r = s.result()
+    r = s.result(corners=corners)
     wall = time.perf_counter() - t
     el = r.elements
     front = ~el.back
-    obj = floor.face_object[el.face[front]]
-    w = el.area[front]
-    O = len(floor.object_names)
-    num = np.zeros((O, 3))
-    np.add.at(num, obj, r.radiosity[front] * w[:, None])
-    den = np.bincount(obj, weights=w, minlength=O)
-    means = num / np.where(den > 0, den, 1.0)[:, None] / np.pi
+    means = _object_means(len(floor.object_names), floor.face_object[el.face[front]], el.area[front],
+                          r.radiosity[front])
     facts = {"seconds": wall, "elements": r.stats["elements"], "storage": r.stats["storage"],
-             "stop": r.stop_reason, "links": r.stats.get("links"), "unshot": r.history[-1]["unshot"]}
+             "stop": r.stop_reason, "links": r.stats.get("links"), "unshot": r.history[-1]["unshot"],
+             "timings": {k: v for k, v in r.timings.items() if v is not None}}
+    if corners:
+        if r.corners is None:
+            raise RuntimeError("the bake returned no corners")
+        facts["element_means"] = means.tolist()
+        means = corner_means(floor, r)
     return means, facts
 
 
@@ -129,6 +159,8 @@ def main(argv=None):
     ap.add_argument("--samples", type=int, default=64)
     ap.add_argument("--seeds", default="1,2")
     ap.add_argument("--opt", default="storage=hierarchy", help="our SolveOptions, e.g. 'link_tolerance=1e-3'")
+    ap.add_argument("--corners", action="store_true",
+                    help="ours from the written corners (the final gather), weighted as Cycles' corners")
     ap.add_argument("--stage", default="all", choices=("all", "ours", "cycles"))
     ap.add_argument("--out", default="benchmarks/out")
     ap.add_argument("--fresh", action="store_true", help="recompute cached stages")
@@ -136,12 +168,12 @@ def main(argv=None):
     os.makedirs(a.out, exist_ok=True)
     floor = furnished_floor(a.target)
     opts = parse_opts(a.opt)
-    tag = a.opt.replace("=", "").replace(",", "_")
+    tag = a.opt.replace("=", "").replace(",", "_") + ("_corners" if a.corners else "")
     report = {"machine": machine(), "target": a.target, "faces": floor.n_faces,
               "objects": len(floor.object_names), "options": opts}
     if a.stage in ("all", "ours"):
         mine, facts = _cached(os.path.join(a.out, f"floor_cycles_ours{a.target}_{tag}.npz"), a.fresh,
-                              lambda: ours(floor, opts))
+                              lambda: ours(floor, opts, a.corners))
         report["ours"] = facts
         print("ours", json.dumps(facts, default=str), flush=True)
     cyc = []
@@ -161,6 +193,12 @@ def main(argv=None):
         report["summary"] = summary(rows)
         report["rows"] = rows
         print(json.dumps(report["summary"], indent=1))
+        if a.corners and "element_means" in report["ours"]:
+            # the same objects with the element means, for the comparison of the two
+            el_rows = compare(floor, np.array(report["ours"]["element_means"]), np.array(cyc))
+            report["summary_element_means"] = summary(el_rows)
+            print("element means:", json.dumps({k: report["summary_element_means"][k]
+                                                for k in ("over_3pct", "abs_rel_percentiles")}))
         with open(os.path.join(a.out, f"floor_cycles{a.target}_{tag}_s{a.samples}.json"), "w") as f:
             json.dump(report, f, indent=1)
 

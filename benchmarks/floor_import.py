@@ -25,7 +25,7 @@ import numpy as np
 from interleaved_radiosity.operators.bridge.export import export_scene
 
 from .floor_scene import Floor, face_areas, furnished_floor, write_obj
-from .user_scenes import _empty_file, make_diffuse
+from .user_scenes import Scene, _empty_file, make_diffuse
 
 
 def import_floor(floor: Floor, workdir: str = "benchmarks/out", name: str = "floor") -> dict:
@@ -84,6 +84,25 @@ def compare(floor: Floor, export) -> dict:
         "two_sided_faces": [int(np.count_nonzero(a.face_two_sided)), int(np.count_nonzero(b.face_two_sided))],
         "warnings": list(export.warnings),
     }
+
+
+def imported_floor(target: int = 2000, workdir: str = "benchmarks/out") -> Scene:
+    """The furnished floor of about `target` faces, written as OBJ and imported, as a
+    run_truth scene: every imported mesh in name order, the lamps as its emitters.
+    At 2,000 faces (2 x 2 rooms, 84 objects) the objects are a few faces each: the
+    corners the bake writes are then far from the element means, which is what
+    run_truth's per-corner comparison with Cycles measures here."""
+    floor = furnished_floor(target)
+    os.makedirs(workdir, exist_ok=True)
+    import_floor(floor, workdir, name=f"floor{target}")
+    objs = sorted((o for o in bpy.context.scene.objects if o.type == "MESH"), key=lambda o: o.name)
+    lit = {n for n, s in zip(floor.object_names, floor.object_strength) if s > 0}
+    return Scene(f"imported_floor{target}", objs, {o.name for o in objs if o.name in lit},
+                 {"target_faces": target, "faces": int(floor.n_faces), "objects": len(objs)})
+
+
+# run_truth's scenes beyond user_scenes.BUILDERS (not in its default list: a bigger truth)
+BUILDERS = {"imported_floor2k": lambda: imported_floor(2000)}
 
 
 def round_trip(target: int, seed: int = 0, workdir: str = "benchmarks/out", **kw) -> tuple[Floor, object, dict]:

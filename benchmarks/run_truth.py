@@ -30,6 +30,7 @@ import time
 import bpy
 import numpy as np
 
+from . import floor_import
 from . import truth_metrics as tm
 from . import user_scenes
 from .common import machine, save
@@ -56,13 +57,17 @@ CONFIGS = {
     "auto_never_adaptive1": {"method": "auto", "two_sided": "NEVER", "adaptive_levels": 1},
     "auto_size0.25": {"method": "auto", "max_element_size": 0.25},
     "auto_size0.125": {"method": "auto", "max_element_size": 0.125},
+    "hierarchy": {"storage": "hierarchy"},
 }
 SCENE_CONFIGS = {
     "user_cornell": ("default", "auto", "auto_never", "auto_never_adaptive1"),
     "imported_room": ("default", "auto", "auto_never", "auto_size0.25", "auto_size0.125"),
     "imported_room_sub15": ("default", "auto", "auto_never", "auto_never_adaptive1"),
+    "imported_floor2k": ("default", "hierarchy"),
 }
 QUICK_CONFIGS = ("auto", "auto_never")
+# every scene run_truth knows; `--scenes` defaults to the user scenes only
+SCENES = {**user_scenes.BUILDERS, **floor_import.BUILDERS}
 
 
 def _oracle():
@@ -156,7 +161,7 @@ def bake_ours(name, kwargs, report_dir):
 
 def build_with_truth(key, args):
     """Build scene `key`; its corner geometry, corner weights and (cached) truth."""
-    scene = user_scenes.BUILDERS[key]()
+    scene = SCENES[key]()
     _, _, weights_of = _oracle()
     pos, which, segs = tm.corner_geometry(scene.objects)
     geo = {"pos": pos, "which": which, "edge_distance": tm.edge_distance(pos, segs)}
@@ -176,7 +181,7 @@ def object_means(scene, geo, weights, x):
 
 def _summariser(key, args):
     """Build scene `key` (and its finer object-mean truth, if any); a function bake -> stats."""
-    finer = user_scenes.BUILDERS[key]().object_truth_from
+    finer = SCENES[key]().object_truth_from
     ref_means = None
     if finer:      # the finer scene's truth first (building it empties the file)
         fs, fg, fw, ft, _, _ = build_with_truth(finer, args)
@@ -392,7 +397,8 @@ def markdown(res):
 def main(argv=None):
     ap = argparse.ArgumentParser()
     ap.add_argument("--out", default="benchmarks/out")
-    ap.add_argument("--scenes", default=",".join(user_scenes.BUILDERS))
+    ap.add_argument("--scenes", default=",".join(user_scenes.BUILDERS),
+                    help=f"comma-separated, of: {', '.join(SCENES)}")
     ap.add_argument("--quick", action="store_true", help="256-sample truth, Cycles 16/64, auto configs only")
     ap.add_argument("--truth-samples", type=int, default=None)
     ap.add_argument("--also-truth", default="",
