@@ -159,3 +159,33 @@ def overlapping_room(cuts=12, overlap=0.005):
     arr = quads_to_arrays(quads, reflectance=[[0.6] * 3] * (F - 1) + [[0.0] * 3],
                           emission=[[0.0] * 3] * (F - 1) + [[5.0] * 3], two_sided=True)
     return arr.validated(), (np.zeros(3), np.array([L, W, H]))
+
+
+def lamp_rooms(n_rooms=3, cuts=4):
+    """n_rooms closed 4 x 3 x 2.5 m rooms in a row along x, 10 cm apart, their
+    faces cuts x cuts quads, each with four 40 cm lamps of 2 x 2 quads, two-sided,
+    1 cm under its ceiling (n_rooms x 32 emitter elements). Validated arrays."""
+    L, W, H, gap = 4.0, 3.0, 2.5, 0.1
+    quads, em = [], []
+    for r in range(n_rooms):
+        x0 = r * (L + gap)
+        planes = [grid_quads((x0, 0, 0), (L, 0, 0), (0, W, 0), cuts, cuts),         # floor, up
+                  grid_quads((x0, 0, H), (0, W, 0), (L, 0, 0), cuts, cuts),         # ceiling, down
+                  grid_quads((x0, 0, 0), (0, 0, H), (L, 0, 0), cuts, cuts),
+                  grid_quads((x0, W, 0), (L, 0, 0), (0, 0, H), cuts, cuts),
+                  grid_quads((x0, 0, 0), (0, W, 0), (0, 0, H), cuts, cuts),
+                  grid_quads((x0 + L, 0, 0), (0, 0, H), (0, W, 0), cuts, cuts)]
+        for p in planes:
+            quads += p
+            em += [False] * len(p)
+        for cx in (x0 + 1.0, x0 + 3.0):
+            for cy in (1.0, 2.0):
+                lq = grid_quads((cx - 0.2, cy - 0.2, H - 0.01), (0, 0.4, 0), (0.4, 0, 0), 2, 2)   # facing down
+                quads += lq
+                em += [True] * len(lq)
+    em = np.array(em)
+    F = len(quads)
+    arr = quads_to_arrays(quads, reflectance=np.where(em[:, None], 0.0, 0.6) * np.ones((F, 3)),
+                          emission=np.where(em[:, None], 10.0, 0.0) * np.ones((F, 3)))
+    arr.face_two_sided = em.copy()
+    return arr.validated()

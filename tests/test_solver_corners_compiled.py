@@ -75,3 +75,35 @@ def test_corners_in_blocks_are_the_corners_all_at_once(solved, monkeypatch, comp
     (B2, H2), _ = _gather(s, res, compiled, monkeypatch, point_emitters=0)
     np.testing.assert_allclose(B2, B1, rtol=1e-13, atol=0)
     np.testing.assert_allclose(H2, H1, rtol=1e-13, atol=0)
+
+
+@pytest.mark.parametrize("compiled", [True, False])
+def test_many_lamps_in_many_rooms_light_each_room_as_one_by_one(monkeypatch, compiled):
+    """Past POINT_EMITTERS emitter elements the corners take the far emitters' light
+    as one unoccluded kernel sum times the free share of EMITTER_SAMPLES rays. The
+    rays' targets were the same for every corner, spread over every emitter: in
+    rooms side by side (96 lamp elements, half of them facing up and worth nothing
+    to a floor) a room whose lamps got few of them came out dark and another
+    bright (here 1.9% and 3.2% a room in the mean, 8.6% at one corner; the 10k
+    furnished floor's floors 12-29% dark and 31% bright). Picked per corner in
+    proportion to what each brings it, the floors agree with every emitter
+    gathered one by one."""
+    from solver_helpers import lamp_rooms
+    monkeypatch.setattr(kernels, "AVAILABLE", compiled)
+    arr = lamp_rooms()
+    s = Solver(arr, SolveOptions(storage="matrix", coarse_divisions=0, tolerance=1e-6))
+    s.advance()
+    res = s.result()
+    el = s.elements
+    assert (el.emission.max(1) > 0).sum() > 2 * 32        # more than the rays' targets: picks do matter
+    H = {}
+    for pe in (16, 10**6):                                 # the many-emitter path; each emitter one by one
+        _, H[pe] = gather_corners(el, s.visibility, s.rows, s.lights, s.state.B, res.incident, s.irradiance,
+                                  s.ff.near_pairs, s.ff.open_frac, point_emitters=pe)
+    ce = el.corner_element
+    floor = (ce >= 0) & (el.centroid[np.maximum(ce, 0), 2] < 1e-6) & (el.normal[np.maximum(ce, 0), 2] > 0.99)
+    rel = H[16][floor].mean(-1) / H[10**6][floor].mean(-1) - 1
+    x = arr.vertices[arr.triangles][floor][:, 0]
+    per_room = [rel[(x >= r * 4.1) & (x <= r * 4.1 + 4.0)].mean() for r in range(3)]
+    assert np.abs(rel).max() < 0.04, np.abs(rel).max()
+    assert np.abs(per_room).max() < 0.01, per_room

@@ -53,6 +53,7 @@ from .far_donor import buried_values, far_donors
 from .far_field import FAR_PROBES, SEEN_NEAR, far_openness, far_share
 from .analytic import clip_triangles, point_polygon_factor, subtriangle_points
 from .direct import irradiance_at
+from .emitter_tree import emitter_tree
 
 INSET = 1e-4            # corner nudge into its face, of the scene diagonal (Cycles: 1e-4 m on a ~1 m scene)
 EMITTER_LEVEL = 3       # 9 ray targets a triangle on an emitter (its shadows are the sharpest)
@@ -186,14 +187,18 @@ def _far_factors(el, vis, p, n, j):
 
 def _many_emitters(el, vis, p, n, B):
     """(P,3) irradiance at the corners from emitter elements that are many (a lamp
-    split finely). Those within KERNEL_RATIO of their diameter: point by point, as
-    near elements. The rest: the point kernel summed over them, times one
-    visibility share per corner from rays to EMITTER_SAMPLES of them spread over
-    the lamp (kernel-weighted)."""
+    split finely, or many lamps). Those within KERNEL_RATIO of their diameter:
+    point by point, as near elements. The rest: the point kernel summed over
+    them, times the free share of rays to EMITTER_SAMPLES of them picked per
+    corner in proportion to what each brings it (_flat_picks; the compiled path:
+    emitter_sums.tree_picks). The picks used to be the same for every corner,
+    spread over all the emitters: in a building with lamps in every room a
+    corner's share then came from other rooms' lamps, and whole floors of the
+    furnished floor at 10k came out 12-29% dark or 31% bright at their corners
+    (their elements within 2%)."""
     emit = np.flatnonzero(el.emission.max(1) > 0)
     out = np.zeros((len(p), 3))
-    spread = emit[np.lexsort(el.centroid[emit].T[::-1])]          # spatially sorted: strided picks spread
-    pick = np.searchsorted(emit, spread[np.linspace(0, len(emit) - 1, min(EMITTER_SAMPLES, len(emit))).astype(int)])
+    m = min(EMITTER_SAMPLES, len(emit))
     for lo in range(0, len(p), 512):
         P, N = p[lo:lo + 512], n[lo:lo + 512]
         r = el.centroid[emit][None] - P[:, None]                      # (c,m,3)
@@ -203,14 +208,7 @@ def _many_emitters(el, vis, p, n, B):
         k = np.where((cp > 0) & (cj > 0), el.area[emit] * cp * cj / (np.pi * d2 * d2), 0.0)
         near = d2 < (KERNEL_RATIO * el.diameter[emit]) ** 2
         k[near] = 0.0
-        ks = k[:, pick]
-        v = np.zeros_like(ks)
-        a, b = np.nonzero(ks > 0)
-        if len(a):
-            v[a, b] = vis.visible(P[a], N[a], el.centroid[emit[pick[b]]], el.normal[emit[pick[b]]])
-        tot = ks.sum(1)
-        share = np.where(tot > 0, (ks * v).sum(1) / np.where(tot > 0, tot, 1), 0.0)
-        out[lo:lo + 512] = share[:, None] * (k @ B[emit])
+        out[lo:lo + 512] = _picked_light(vis, P, N, k @ B[emit], *_flat_picks(el, emit, k, B, m))
         a, b = np.nonzero(near)
         if len(a):
             f = _point_factors(el, vis, P[a], N[a], emit[b], True)
@@ -305,27 +303,30 @@ def _compiled(el, vis, rows, p, n, e, pi, pj, kind, start, members, B, many):
 
     # the many emitters: their far kernels summed, and the near (corner, emitter) pairs
     if many:
-        spread = emit[np.lexsort(el.centroid[emit].T[::-1])]
-        pick = np.searchsorted(emit, spread[np.linspace(0, len(emit) - 1, min(EMITTER_SAMPLES, len(emit))).astype(int)])
         kB = np.zeros((P, B.shape[1]))
-        ks = np.zeros((P, len(pick)))
         cnt = np.zeros(P, np.int64)
+        m = min(EMITTER_SAMPLES, len(emit))
+        tpos, tnrm, tcol = np.zeros((P, m, 3)), np.zeros((P, m, 3)), np.zeros((P, m, 3))
         # through the emitters' tree (emitter_sums.py: every corner against every
         # emitter grew as n^2), built once a gather; the numpy path (_many_emitters)
         # sums every emitter: the two differ by the far nodes' one-kernel error
         # (none where every emitter is within 1/THETA node radii, as on the tests' box)
         tr = emitter_sums.cached_tree(el, emit, B, KERNEL_RATIO)
-        vis.map(lambda r: emitter_sums.tree_kernels(p[r[0]:r[1]], n[r[0]:r[1]], emit, pick, cen, nrm, area, diam, Bc,
-                                                    KERNEL_RATIO, emitter_sums.THETA, *tr, kB[r[0]:r[1]], ks[r[0]:r[1]],
-                                                    cnt[r[0]:r[1]]),
-                _chunks(P, T))
+        nopick = np.zeros(0, np.int64)
+
+        def walk(r):
+            sl = slice(r[0], r[1])
+            emitter_sums.tree_kernels(p[sl], n[sl], emit, nopick, cen, nrm, area, diam, Bc, KERNEL_RATIO,
+                                      emitter_sums.THETA, *tr, kB[sl], np.zeros((r[1] - r[0], 0)), cnt[sl])
+            emitter_sums.tree_picks(p[sl], n[sl], emit, m, cen, nrm, area, diam, Bc, KERNEL_RATIO,
+                                    emitter_sums.THETA, *tr, tpos[sl], tnrm[sl], tcol[sl])
+        vis.map(walk, _chunks(P, T))
         off = np.concatenate([[0], np.cumsum(cnt)])
         ni, nj = np.empty(off[-1], np.int64), np.empty(off[-1], np.int64)
         centre_, _, radius_, lim_, _, *walk = tr
         emitter_sums.tree_near_pairs(p, emit, cen, diam, KERNEL_RATIO, centre_, radius_, lim_, *walk, off, ni, nj)
         pi, pj = np.concatenate([pi, ni]), np.concatenate([pj, nj])
         kind = np.concatenate([kind, np.ones(len(ni), np.int8)])
-        picked = np.ascontiguousarray(np.tile(emit[pick], (P, 1)))
 
     # the pairs: factors, rays to their targets, the free share
     pi, pj = np.ascontiguousarray(pi, np.int64), np.ascontiguousarray(pj, np.int64)
@@ -369,22 +370,46 @@ def _compiled(el, vis, rows, p, n, e, pi, pj, kind, start, members, B, many):
     jobs = [lambda r=r: pairs(r) for r in zip(cuts[:-1], cuts[1:]) if r[1] > r[0]]
     corner_parts = _chunks(P, max(T, -(-P * k // JOB_SLOTS)))
     jobs += [lambda r=r: probes(r, top, wtop, inv, pv) for r in corner_parts]
-    if many:
-        mv = np.empty(P * len(pick))
-        ar = np.arange(P)
-        jobs += [lambda r=r: probes(r, picked, ks, ar, mv) for r in _chunks(P, max(T, -(-P * len(pick) // JOB_SLOTS)))]
     vis.map(lambda job: job(), jobs)
 
     wp = wtop[inv]
     tot = wp.sum(1)
     seen = np.where(tot > 0, (wp * pv.reshape(P, k)).sum(1) / np.where(tot > 0, tot, 1), 1.0)
-    Hmany = None
-    if many:
-        mv = mv.reshape(P, len(pick))
-        tot = ks.sum(1)
-        share = np.where(tot > 0, (ks * mv).sum(1) / np.where(tot > 0, tot, 1), 0.0)
-        Hmany = share[:, None] * kB
+    Hmany = _picked_light(vis, p, n, kB, tpos, tnrm, tcol) if many else None
     return seen, Hmany, pi, pj, f
+
+
+def _picked_light(vis, p, n, kB, tpos, tnrm, tcol):
+    """(P,3) the far emitters' light at the corners: their unoccluded kernel sum kB
+    times, per channel, the free share of each corner's picks (tpos, tnrm, tcol
+    (P,m,3): targets, their normals, colours; zeros where no pick), weighted by
+    the picks' colours: all free gives kB itself."""
+    P, m = tcol.shape[:2]
+    live = tcol.sum(-1) > 0
+    v = np.zeros((P, m))
+    if live.any():
+        rep = np.broadcast_to(np.arange(P)[:, None], (P, m))[live]
+        v[live] = vis.visible(p[rep], n[rep], tpos[live], tnrm[live])
+    den = tcol.sum(1)
+    num = (tcol * v[..., None]).sum(1)
+    return kB * np.where(den > 0, num / np.where(den > 0, den, 1.0), 0.0)
+
+
+def _flat_picks(el, emit, k, B, m):
+    """The numpy path's picks (emitter_sums.tree_picks with every node opened): per
+    corner (rows of the far kernels k (c, len(emit))), m emitters where the running
+    sum of k B (channels summed, emitters in the emitter tree's member order)
+    passes (s + 1/2) / m of its total; their targets, normals and colours (c,m,3)."""
+    order = np.searchsorted(emit, emitter_tree(el, emit).members)
+    Bs = B[emit].sum(1)
+    cum = np.cumsum(k[:, order] * Bs[order], axis=1)
+    W = cum[:, -1]
+    thr = (np.arange(m) + 0.5) / m * W[:, None]                          # (c,m)
+    idx = np.stack([(cum < thr[:, s:s + 1]).sum(1) for s in range(m)], axis=1).clip(0, len(emit) - 1)
+    j = emit[order[idx]]                                                  # (c,m) element ids
+    col = B[j] / np.where(Bs[order[idx]] > 0, Bs[order[idx]], 1.0)[..., None]
+    col = np.where((W > 0)[:, None, None], col, 0.0)
+    return el.centroid[j], el.normal[j], col
 
 
 def _bary(L):
