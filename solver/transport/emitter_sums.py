@@ -1,9 +1,12 @@
 """The many emitters' point kernels at the corners, through the emitter tree.
 
-corners.py's many-emitter path (a lamp split into more than POINT_EMITTERS
-elements) gives each corner kB = sum over the emitters beyond KERNEL_RATIO of
-their diameters of A_j cos_p cos_j / (pi d^4) B_j, the kernels at EMITTER_SAMPLES
-picked emitters, and the (corner, emitter) pairs within KERNEL_RATIO.
+corners.py's many-emitter path (more than POINT_EMITTERS emitter elements: a
+lamp split finely, or many lamps) gives each corner kB = sum over the emitters
+beyond KERNEL_RATIO of their diameters of A_j cos_p cos_j / (pi d^4) B_j, the
+(corner, emitter) pairs within KERNEL_RATIO, and (tree_picks) the targets of
+its EMITTER_SAMPLES shadow rays, stratified over the walk's far terms by what
+each brings the corner (tree_kernels' kernels at fixed picks serve the tests
+and benchmarks/corner_emitters.py).
 corner_kernels.emitter_kernels does it against every emitter: corners times
 emitters, 4 M corners by 15,876 emitters on the 1M floor (n^2: the corners'
 stage grew 9.8x from 200k to 1M). Here each corner walks the tree of
