@@ -319,7 +319,7 @@ def _compiled(el, vis, rows, p, n, e, pi, pj, kind, start, members, B, many):
             emitter_sums.tree_kernels(p[sl], n[sl], emit, nopick, cen, nrm, area, diam, Bc, KERNEL_RATIO,
                                       emitter_sums.THETA, *tr, kB[sl], np.zeros((r[1] - r[0], 0)), cnt[sl])
             emitter_sums.tree_picks(p[sl], n[sl], emit, m, cen, nrm, area, diam, Bc, KERNEL_RATIO,
-                                    emitter_sums.THETA, *tr, tpos[sl], tnrm[sl], tcol[sl])
+                                    emitter_sums.THETA, *tr, kB[sl].sum(1), tpos[sl], tnrm[sl], tcol[sl])
         vis.map(walk, _chunks(P, T))
         off = np.concatenate([[0], np.cumsum(cnt)])
         ni, nj = np.empty(off[-1], np.int64), np.empty(off[-1], np.int64)

@@ -140,77 +140,73 @@ if AVAILABLE:
 
     @njit(nogil=True, cache=True)
     def tree_picks(p, n, emit, m, centroid, normal, area, diameter, B, ratio, theta,
-                   centre, nrm, radius, lim, AB, pos, lo, hi, child_start, child, roots, tpos, tnrm, tcol):
+                   centre, nrm, radius, lim, AB, pos, lo, hi, child_start, child, roots, W, tpos, tnrm, tcol):
         """m ray targets a corner among the far terms of tree_kernels' walk (far
         nodes and far members, in the walk's order: spatially grouped), stratified
         by their weight w = kernel x (A B / pi of a node, or B of a member) summed
         over channels: pick s is the term where the running sum of w passes
-        (s + 1/2) W / m. Each pick's target (a node's centre or a member's
-        centroid), its normal, and its colour (w's channels over their sum) go to
-        tpos, tnrm, tcol (P,m,3); a corner with no far term keeps zeros."""
+        (s + 1/2) W / m, W (P,) the sum of w (tree_kernels' kB summed over
+        channels: the same walk). Each pick's target (a node's centre or a
+        member's centroid), its normal, and its colour (w's channels over their
+        sum) go to tpos, tnrm, tcol (P,m,3); a corner with no far term keeps zeros."""
         N = len(radius)
         stack = np.empty(N, np.int64)
         for i in range(len(p)):
             px, py, pz = p[i, 0], p[i, 1], p[i, 2]
             nx, ny, nz = n[i, 0], n[i, 1], n[i, 2]
-            W = 0.0
-            for rep in range(2):
-                if rep == 1 and not W > 0.0:
-                    break
-                cum = 0.0
-                s = 0
-                sp = 0
-                for q in range(len(roots) - 1, -1, -1):
-                    stack[sp] = roots[q]
-                    sp += 1
-                while sp > 0:
-                    sp -= 1
-                    c = stack[sp]
-                    rx, ry, rz = centre[c, 0] - px, centre[c, 1] - py, centre[c, 2] - pz
-                    d = np.sqrt(rx * rx + ry * ry + rz * rz)
-                    cp = rx * nx + ry * ny + rz * nz
-                    cj = -(rx * nrm[c, 0] + ry * nrm[c, 1] + rz * nrm[c, 2])
-                    if d - radius[c] > lim[c] * (1 + 1e-9) and radius[c] < theta * d:
-                        if cp > 0.0 and cj > 0.0:
-                            kk = cp * cj / (d * d * d * d)
-                            w0, w1, w2 = kk * AB[c, 0], kk * AB[c, 1], kk * AB[c, 2]
-                            w = w0 + w1 + w2
-                            if rep == 0:
-                                W += w
-                            elif w > 0.0:
-                                cum += w
-                                while s < m and (s + 0.5) * W / m <= cum:
-                                    tpos[i, s, 0], tpos[i, s, 1], tpos[i, s, 2] = centre[c, 0], centre[c, 1], centre[c, 2]
-                                    tnrm[i, s, 0], tnrm[i, s, 1], tnrm[i, s, 2] = nrm[c, 0], nrm[c, 1], nrm[c, 2]
-                                    tcol[i, s, 0], tcol[i, s, 1], tcol[i, s, 2] = w0 / w, w1 / w, w2 / w
-                                    s += 1
-                        continue
-                    if child_start[c + 1] > child_start[c]:
-                        for q in range(child_start[c + 1] - 1, child_start[c] - 1, -1):
-                            stack[sp] = child[q]
-                            sp += 1
-                        continue
-                    for t in range(lo[c], hi[c]):
-                        j = emit[pos[t]]
-                        ex, ey, ez = centroid[j, 0] - px, centroid[j, 1] - py, centroid[j, 2] - pz
-                        d2 = ex * ex + ey * ey + ez * ez
-                        cp = ex * nx + ey * ny + ez * nz
-                        cj = -(ex * normal[j, 0] + ey * normal[j, 1] + ez * normal[j, 2])
-                        lm = ratio * diameter[j]
-                        if not (cp > 0.0 and cj > 0.0 and d2 >= lm * lm):
-                            continue
-                        kk = area[j] / np.pi * cp * cj / (d2 * d2)
-                        w0, w1, w2 = kk * B[j, 0], kk * B[j, 1], kk * B[j, 2]
+            Wi = W[i]
+            if not Wi > 0.0:
+                continue
+            cum = 0.0
+            s = 0
+            sp = 0
+            for q in range(len(roots) - 1, -1, -1):
+                stack[sp] = roots[q]
+                sp += 1
+            while sp > 0 and s < m:          # every pick placed: the rest of the walk adds none
+                sp -= 1
+                c = stack[sp]
+                rx, ry, rz = centre[c, 0] - px, centre[c, 1] - py, centre[c, 2] - pz
+                d = np.sqrt(rx * rx + ry * ry + rz * rz)
+                cp = rx * nx + ry * ny + rz * nz
+                cj = -(rx * nrm[c, 0] + ry * nrm[c, 1] + rz * nrm[c, 2])
+                if d - radius[c] > lim[c] * (1 + 1e-9) and radius[c] < theta * d:
+                    if cp > 0.0 and cj > 0.0:
+                        kk = cp * cj / (d * d * d * d)
+                        w0, w1, w2 = kk * AB[c, 0], kk * AB[c, 1], kk * AB[c, 2]
                         w = w0 + w1 + w2
-                        if rep == 0:
-                            W += w
-                        elif w > 0.0:
+                        if w > 0.0:
                             cum += w
-                            while s < m and (s + 0.5) * W / m <= cum:
-                                tpos[i, s, 0], tpos[i, s, 1], tpos[i, s, 2] = centroid[j, 0], centroid[j, 1], centroid[j, 2]
-                                tnrm[i, s, 0], tnrm[i, s, 1], tnrm[i, s, 2] = normal[j, 0], normal[j, 1], normal[j, 2]
+                            while s < m and (s + 0.5) * Wi / m <= cum:
+                                tpos[i, s, 0], tpos[i, s, 1], tpos[i, s, 2] = centre[c, 0], centre[c, 1], centre[c, 2]
+                                tnrm[i, s, 0], tnrm[i, s, 1], tnrm[i, s, 2] = nrm[c, 0], nrm[c, 1], nrm[c, 2]
                                 tcol[i, s, 0], tcol[i, s, 1], tcol[i, s, 2] = w0 / w, w1 / w, w2 / w
                                 s += 1
+                    continue
+                if child_start[c + 1] > child_start[c]:
+                    for q in range(child_start[c + 1] - 1, child_start[c] - 1, -1):
+                        stack[sp] = child[q]
+                        sp += 1
+                    continue
+                for t in range(lo[c], hi[c]):
+                    j = emit[pos[t]]
+                    ex, ey, ez = centroid[j, 0] - px, centroid[j, 1] - py, centroid[j, 2] - pz
+                    d2 = ex * ex + ey * ey + ez * ez
+                    cp = ex * nx + ey * ny + ez * nz
+                    cj = -(ex * normal[j, 0] + ey * normal[j, 1] + ez * normal[j, 2])
+                    lm = ratio * diameter[j]
+                    if not (cp > 0.0 and cj > 0.0 and d2 >= lm * lm):
+                        continue
+                    kk = area[j] / np.pi * cp * cj / (d2 * d2)
+                    w0, w1, w2 = kk * B[j, 0], kk * B[j, 1], kk * B[j, 2]
+                    w = w0 + w1 + w2
+                    if w > 0.0:
+                        cum += w
+                        while s < m and (s + 0.5) * Wi / m <= cum:
+                            tpos[i, s, 0], tpos[i, s, 1], tpos[i, s, 2] = centroid[j, 0], centroid[j, 1], centroid[j, 2]
+                            tnrm[i, s, 0], tnrm[i, s, 1], tnrm[i, s, 2] = normal[j, 0], normal[j, 1], normal[j, 2]
+                            tcol[i, s, 0], tcol[i, s, 1], tcol[i, s, 2] = w0 / w, w1 / w, w2 / w
+                            s += 1
 
     @njit(nogil=True, cache=True)
     def tree_near_pairs(p, emit, centroid, diameter, ratio, centre, radius, lim, pos, lo, hi, child_start,
