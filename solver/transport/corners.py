@@ -65,6 +65,7 @@ KERNEL_RATIO = 6.0      # ... and beyond this many of its diameters an emitter e
 CHUNK = 1 << 15         # (point, element) pairs per batch (numpy path)
 POINTS_PER_BLOCK = 1 << 14   # corners gathered at a time (bounds the pairs' memory: ~100 MB a block on the floor)
 PAIRS_PER_BLOCK = 1 << 17    # ... and their near pairs (_blocks; the 200k floor's 16k-corner blocks had 272k on average)
+PICK_CHUNK = 2048        # corners whose many-emitter picks (3 x 32 x 3 floats each) and rays are held at once
 JOB_SLOTS = 1 << 18     # ray targets per job of the compiled path (bounds its buffers: ~52 bytes a target, 13 MB a job)
 SLOPE_TOL = 1e-2        # ... for the pairs whose slope can change their point's light by this much
 SLOPE_MAX_PAIRS = 1 << 20  # ... on scenes with at most this many corner-cell pairs (the user box has
@@ -305,8 +306,6 @@ def _compiled(el, vis, rows, p, n, e, pi, pj, kind, start, members, B, many):
     if many:
         kB = np.zeros((P, B.shape[1]))
         cnt = np.zeros(P, np.int64)
-        m = min(EMITTER_SAMPLES, len(emit))
-        tpos, tnrm, tcol = np.zeros((P, m, 3)), np.zeros((P, m, 3)), np.zeros((P, m, 3))
         # through the emitters' tree (emitter_sums.py: every corner against every
         # emitter grew as n^2), built once a gather; the numpy path (_many_emitters)
         # sums every emitter: the two differ by the far nodes' one-kernel error
@@ -314,13 +313,10 @@ def _compiled(el, vis, rows, p, n, e, pi, pj, kind, start, members, B, many):
         tr = emitter_sums.cached_tree(el, emit, B, KERNEL_RATIO)
         nopick = np.zeros(0, np.int64)
 
-        def walk(r):
-            sl = slice(r[0], r[1])
-            emitter_sums.tree_kernels(p[sl], n[sl], emit, nopick, cen, nrm, area, diam, Bc, KERNEL_RATIO,
-                                      emitter_sums.THETA, *tr, kB[sl], np.zeros((r[1] - r[0], 0)), cnt[sl])
-            emitter_sums.tree_picks(p[sl], n[sl], emit, m, cen, nrm, area, diam, Bc, KERNEL_RATIO,
-                                    emitter_sums.THETA, *tr, kB[sl].sum(1), tpos[sl], tnrm[sl], tcol[sl])
-        vis.map(walk, _chunks(P, T))
+        vis.map(lambda r: emitter_sums.tree_kernels(p[r[0]:r[1]], n[r[0]:r[1]], emit, nopick, cen, nrm, area, diam,
+                                                    Bc, KERNEL_RATIO, emitter_sums.THETA, *tr, kB[r[0]:r[1]],
+                                                    np.zeros((r[1] - r[0], 0)), cnt[r[0]:r[1]]),
+                _chunks(P, T))
         off = np.concatenate([[0], np.cumsum(cnt)])
         ni, nj = np.empty(off[-1], np.int64), np.empty(off[-1], np.int64)
         centre_, _, radius_, lim_, _, *walk = tr
@@ -375,11 +371,24 @@ def _compiled(el, vis, rows, p, n, e, pi, pj, kind, start, members, B, many):
     wp = wtop[inv]
     tot = wp.sum(1)
     seen = np.where(tot > 0, (wp * pv.reshape(P, k)).sum(1) / np.where(tot > 0, tot, 1), 1.0)
-    Hmany = _picked_light(vis, p, n, kB, tpos, tnrm, tcol) if many else None
+    Hmany = None
+    if many:
+        m = min(EMITTER_SAMPLES, len(emit))
+        Hmany = np.zeros_like(kB)
+
+        def lit(r):
+            """A part of the corners: its picks (tree_picks) and their rays, traced here
+            (one part a ray thread; the picks' arrays bounded by PICK_CHUNK corners)."""
+            sl = slice(r[0], r[1])
+            tpos, tnrm, tcol = (np.zeros((r[1] - r[0], m, 3)) for _ in range(3))
+            emitter_sums.tree_picks(p[sl], n[sl], emit, m, cen, nrm, area, diam, Bc, KERNEL_RATIO,
+                                    emitter_sums.THETA, *tr, kB[sl].sum(1), tpos, tnrm, tcol)
+            Hmany[sl] = _picked_light(vis, p[sl], n[sl], kB[sl], tpos, tnrm, tcol, threads=1)
+        vis.map(lit, [(lo, min(lo + PICK_CHUNK, P)) for lo in range(0, P, PICK_CHUNK)])
     return seen, Hmany, pi, pj, f
 
 
-def _picked_light(vis, p, n, kB, tpos, tnrm, tcol):
+def _picked_light(vis, p, n, kB, tpos, tnrm, tcol, threads=None):
     """(P,3) the far emitters' light at the corners: their unoccluded kernel sum kB
     times, per channel, the free share of each corner's picks (tpos, tnrm, tcol
     (P,m,3): targets, their normals, colours; zeros where no pick), weighted by
@@ -389,7 +398,7 @@ def _picked_light(vis, p, n, kB, tpos, tnrm, tcol):
     v = np.zeros((P, m))
     if live.any():
         rep = np.broadcast_to(np.arange(P)[:, None], (P, m))[live]
-        v[live] = vis.visible(p[rep], n[rep], tpos[live], tnrm[live])
+        v[live] = vis.visible(p[rep], n[rep], tpos[live], tnrm[live], threads=threads)
     den = tcol.sum(1)
     num = (tcol * v[..., None]).sum(1)
     return kB * np.where(den > 0, num / np.where(den > 0, den, 1.0), 0.0)
