@@ -1,9 +1,12 @@
 """The many emitters' point kernels at the corners, through the emitter tree.
 
-corners.py's many-emitter path (a lamp split into more than POINT_EMITTERS
-elements) gives each corner kB = sum over the emitters beyond KERNEL_RATIO of
-their diameters of A_j cos_p cos_j / (pi d^4) B_j, the kernels at EMITTER_SAMPLES
-picked emitters, and the (corner, emitter) pairs within KERNEL_RATIO.
+corners.py's many-emitter path (more than POINT_EMITTERS emitter elements: a
+lamp split finely, or many lamps) gives each corner kB = sum over the emitters
+beyond KERNEL_RATIO of their diameters of A_j cos_p cos_j / (pi d^4) B_j, the
+(corner, emitter) pairs within KERNEL_RATIO, and (tree_picks) the targets of
+its EMITTER_SAMPLES shadow rays, stratified over the walk's far terms by what
+each brings the corner (tree_kernels' kernels at fixed picks serve the tests
+and benchmarks/corner_emitters.py).
 corner_kernels.emitter_kernels does it against every emitter: corners times
 emitters, 4 M corners by 15,876 emitters on the 1M floor (n^2: the corners'
 stage grew 9.8x from 200k to 1M). Here each corner walks the tree of
@@ -134,6 +137,76 @@ if AVAILABLE:
                 lm = ratio * diameter[j]
                 far = d2 >= lm * lm
                 ks[i, s] = area[j] / np.pi * cp * cj / (d2 * d2) if (cp > 0.0 and cj > 0.0 and far) else 0.0
+
+    @njit(nogil=True, cache=True)
+    def tree_picks(p, n, emit, m, centroid, normal, area, diameter, B, ratio, theta,
+                   centre, nrm, radius, lim, AB, pos, lo, hi, child_start, child, roots, W, tpos, tnrm, tcol):
+        """m ray targets a corner among the far terms of tree_kernels' walk (far
+        nodes and far members, in the walk's order: spatially grouped), stratified
+        by their weight w = kernel x (A B / pi of a node, or B of a member) summed
+        over channels: pick s is the term where the running sum of w passes
+        (s + 1/2) W / m, W (P,) the sum of w (tree_kernels' kB summed over
+        channels: the same walk). Each pick's target (a node's centre or a
+        member's centroid), its normal, and its colour (w's channels over their
+        sum) go to tpos, tnrm, tcol (P,m,3); a corner with no far term keeps zeros."""
+        N = len(radius)
+        stack = np.empty(N, np.int64)
+        for i in range(len(p)):
+            px, py, pz = p[i, 0], p[i, 1], p[i, 2]
+            nx, ny, nz = n[i, 0], n[i, 1], n[i, 2]
+            Wi = W[i]
+            if not Wi > 0.0:
+                continue
+            cum = 0.0
+            s = 0
+            sp = 0
+            for q in range(len(roots) - 1, -1, -1):
+                stack[sp] = roots[q]
+                sp += 1
+            while sp > 0 and s < m:          # every pick placed: the rest of the walk adds none
+                sp -= 1
+                c = stack[sp]
+                rx, ry, rz = centre[c, 0] - px, centre[c, 1] - py, centre[c, 2] - pz
+                d = np.sqrt(rx * rx + ry * ry + rz * rz)
+                cp = rx * nx + ry * ny + rz * nz
+                cj = -(rx * nrm[c, 0] + ry * nrm[c, 1] + rz * nrm[c, 2])
+                if d - radius[c] > lim[c] * (1 + 1e-9) and radius[c] < theta * d:
+                    if cp > 0.0 and cj > 0.0:
+                        kk = cp * cj / (d * d * d * d)
+                        w0, w1, w2 = kk * AB[c, 0], kk * AB[c, 1], kk * AB[c, 2]
+                        w = w0 + w1 + w2
+                        if w > 0.0:
+                            cum += w
+                            while s < m and (s + 0.5) * Wi / m <= cum:
+                                tpos[i, s, 0], tpos[i, s, 1], tpos[i, s, 2] = centre[c, 0], centre[c, 1], centre[c, 2]
+                                tnrm[i, s, 0], tnrm[i, s, 1], tnrm[i, s, 2] = nrm[c, 0], nrm[c, 1], nrm[c, 2]
+                                tcol[i, s, 0], tcol[i, s, 1], tcol[i, s, 2] = w0 / w, w1 / w, w2 / w
+                                s += 1
+                    continue
+                if child_start[c + 1] > child_start[c]:
+                    for q in range(child_start[c + 1] - 1, child_start[c] - 1, -1):
+                        stack[sp] = child[q]
+                        sp += 1
+                    continue
+                for t in range(lo[c], hi[c]):
+                    j = emit[pos[t]]
+                    ex, ey, ez = centroid[j, 0] - px, centroid[j, 1] - py, centroid[j, 2] - pz
+                    d2 = ex * ex + ey * ey + ez * ez
+                    cp = ex * nx + ey * ny + ez * nz
+                    cj = -(ex * normal[j, 0] + ey * normal[j, 1] + ez * normal[j, 2])
+                    lm = ratio * diameter[j]
+                    if not (cp > 0.0 and cj > 0.0 and d2 >= lm * lm):
+                        continue
+                    kk = area[j] / np.pi * cp * cj / (d2 * d2)
+                    w0, w1, w2 = kk * B[j, 0], kk * B[j, 1], kk * B[j, 2]
+                    w = w0 + w1 + w2
+                    if w > 0.0:
+                        cum += w
+                        while s < m and (s + 0.5) * Wi / m <= cum:
+                            tpos[i, s, 0], tpos[i, s, 1], tpos[i, s, 2] = centroid[j, 0], centroid[j, 1], centroid[j, 2]
+                            tnrm[i, s, 0], tnrm[i, s, 1], tnrm[i, s, 2] = normal[j, 0], normal[j, 1], normal[j, 2]
+                            tcol[i, s, 0], tcol[i, s, 1], tcol[i, s, 2] = w0 / w, w1 / w, w2 / w
+                            s += 1
 
     @njit(nogil=True, cache=True)
     def tree_near_pairs(p, emit, centroid, diameter, ratio, centre, radius, lim, pos, lo, hi, child_start,
