@@ -4,6 +4,7 @@
     OPENBLAS_NUM_THREADS=1 .venv/bin/python -m benchmarks.bake_profile --scene user_cornell --check-rays
     OPENBLAS_NUM_THREADS=1 .venv/bin/python -m benchmarks.bake_profile --scene user_cornell --ray-costs
     OPENBLAS_NUM_THREADS=1 .venv/bin/python -m benchmarks.bake_profile --scene user_cornell --parts
+    OPENBLAS_NUM_THREADS=1 .venv/bin/python -m benchmarks.bake_profile --parts --set storage=hierarchy --set link_tolerance=5e-2
 
 The scene is built as run_truth builds it (benchmarks/user_scenes.py) and
 exported as the Bake operator exports it, with the default settings; then the
@@ -17,8 +18,11 @@ rays of one bake and times, on one thread (thread CPU, best of 3, the first
 2 M rays), clear.py's decisions against Embree tracing them all, and Embree
 on the rays clear.py leaves to it. --parts: thread CPU seconds and calls of
 the solver's parts (PARTS, wrapped; inclusive: a part's time holds the parts
-it calls on its own thread), summed over the last repeat. Put another package first
-on PYTHONPATH to time it (an archive of main's tree, say).
+it calls on its own thread), summed over the last repeat. --set NAME=VALUE
+(repeatable) changes one SolveOptions field of the default (numbers, true/false
+or a word), --settings NAME=VALUE one BakeSettings field (the options then come
+from those settings). Put another package first on PYTHONPATH to time it (an
+archive of main's tree, say).
 """
 from __future__ import annotations
 
@@ -32,14 +36,36 @@ import bpy  # noqa: F401  (user_scenes builds with it)
 from . import user_scenes
 
 
-def _export(key):
+def _value(text):
+    """A --set value: true/false, a number, else the word itself."""
+    low = text.lower()
+    if low in ("true", "false"):
+        return low == "true"
+    for cast in (int, float):
+        try:
+            return cast(text)
+        except ValueError:
+            pass
+    return text
+
+
+def _pairs(items):
+    out = {}
+    for it in items or ():
+        k, _, v = it.partition("=")
+        out[k.strip()] = _value(v.strip())
+    return out
+
+
+def _export(key, settings=None, options=None):
+    import dataclasses
     user_scenes.BUILDERS[key]()
     from interleaved_radiosity.operators.bake.settings import BakeSettings
     from interleaved_radiosity.operators.bridge import export as export_mod
-    s = BakeSettings()
+    s = BakeSettings(**(settings or {}))
     ex = export_mod.export_scene(bpy.context.evaluated_depsgraph_get(), receivers=s.receivers,
                                  two_sided=s.two_sided)
-    return ex.arrays, s.solve_options()
+    return ex.arrays, dataclasses.replace(s.solve_options(), **(options or {})).validate()
 
 
 # module:attribute (Class.method) of the parts --parts times; missing ones are skipped
@@ -55,6 +81,18 @@ PARTS = (
     "transport.near_slope:slopes", "transport.dense:DenseMatrix.entries", "geometry.blind:blind_backs",
     "geometry.occluders:simplify", "geometry.emitter_split:emitter_split", "geometry.elements:build_elements",
     "transport.gap:open_slits_dense", "transport.closure:close_or_cap",
+    # the stages and the hierarchy's parts (what a Draft bake spends)
+    "solve:Solver._build_elements", "solve:Solver._build_visibility", "solve:Solver._direct_light",
+    "solve:Solver._drop_blind_backs", "solve:Solver._preview", "solve:Solver._whole_matrix",
+    "solve:Solver._close_or_cap", "solve:Solver.advance", "solve:Solver.result",
+    "geometry.coarse_split:coarse_split", "geometry.enclosed:enclosed", "transport.first_bounce:emitter_bounce",
+    "transport.formfactor:FormFactors.__init__", "hierarchy.matrix:build", "hierarchy.links:refine",
+    "hierarchy.matrix:HierarchyMatrix.gather_view", "hierarchy.gather:GatherView.__init__",
+    "hierarchy.gather:GatherView.prepare_far_sources", "hierarchy.gather:GatherView.neighbours",
+    "hierarchy.gather:GatherView.entries", "hierarchy.matrix:HierarchyMatrix.times",
+    "transport.corners:gather_corners", "transport.corners:corner_points", "transport.far_donor:buried_values",
+    "transport.near_slope:seen_offsets", "transport.near_slope:correction", "transport.direct:irradiance_at",
+    "transport.extra_pairs:with_wide_pairs", "transport.gap:find_cavities",
 )
 
 
@@ -154,13 +192,16 @@ def main(argv=None):
     ap.add_argument("--check-rays", action="store_true")
     ap.add_argument("--ray-costs", action="store_true")
     ap.add_argument("--parts", action="store_true")
+    ap.add_argument("--set", action="append", metavar="NAME=VALUE", help="a SolveOptions field (repeatable)")
+    ap.add_argument("--settings", action="append", metavar="NAME=VALUE", help="a BakeSettings field (repeatable)")
     args = ap.parse_args(argv)
     import interleaved_radiosity
     from interleaved_radiosity.solver.warm_up import warm_up
     solve_mod = importlib.import_module("interleaved_radiosity.solver.solve")
-    arrays, opts = _export(args.scene)
+    arrays, opts = _export(args.scene, _pairs(args.settings), _pairs(args.set))
     warm_up()
-    print(f"{args.scene}, package {os.path.dirname(interleaved_radiosity.__file__)}")
+    print(f"{args.scene}, package {os.path.dirname(interleaved_radiosity.__file__)}; "
+          f"settings {_pairs(args.settings)}, options {_pairs(args.set)}")
     if args.ray_costs:
         return _ray_costs(solve_mod, arrays, opts)
     check = _check_rays() if args.check_rays else None

@@ -51,6 +51,7 @@ CACHE_VERSION = 1                 # bump when the truth settings change
 # radiosity.bake); "default" is what a user gets by pressing Bake
 CONFIGS = {
     "default": {},
+    "draft": {"quality": "DRAFT"},        # the Draft quality (SolveOptions.for_quality, corner_select.py)
     "auto": {"method": "auto"},
     "auto_never": {"method": "auto", "two_sided": "NEVER"},
     "auto_never_adaptive1": {"method": "auto", "two_sided": "NEVER", "adaptive_levels": 1},
@@ -58,9 +59,9 @@ CONFIGS = {
     "auto_size0.125": {"method": "auto", "max_element_size": 0.125},
 }
 SCENE_CONFIGS = {
-    "user_cornell": ("default", "auto", "auto_never", "auto_never_adaptive1"),
-    "imported_room": ("default", "auto", "auto_never", "auto_size0.25", "auto_size0.125"),
-    "imported_room_sub15": ("default", "auto", "auto_never", "auto_never_adaptive1"),
+    "user_cornell": ("default", "draft", "auto", "auto_never", "auto_never_adaptive1"),
+    "imported_room": ("default", "draft", "auto", "auto_never", "auto_size0.25", "auto_size0.125"),
+    "imported_room_sub15": ("default", "draft", "auto", "auto_never", "auto_never_adaptive1"),
 }
 QUICK_CONFIGS = ("auto", "auto_never")
 

@@ -20,7 +20,7 @@ import bpy
 from ..solver.options import METHODS, STORAGES
 from ..solver.scene import SceneError
 from .bake.pipeline import ProgressPrinter, atomic_write, collapse_warnings, run_bake, write_report
-from .bake.settings import BakeSettings
+from .bake.settings import QUALITY_NAMES, BakeSettings
 from .bridge import build
 from .bridge.export import ExportError
 from .bridge.writeback import WritebackError
@@ -69,6 +69,9 @@ def _nonneg_float(s):
 def _add_solver_args(p, reference_default=False):
     d = BakeSettings()
     g = p.add_argument_group("solver")
+    g.add_argument("--quality", type=str.upper, choices=QUALITY_NAMES, default=d.quality,
+                   help="FULL (default): every corner gathered at its own point; DRAFT: about twice as fast, "
+                        "the corners gathered only near other geometry, about twice the error")
     g.add_argument("--method", choices=METHODS, default=d.method)
     g.add_argument("--storage", choices=STORAGES, default=d.storage,
                    help="matrix: every pair's form factor; hierarchy: cluster links (large scenes); "
@@ -138,7 +141,7 @@ def build_parser(prog="python -m interleaved_radiosity"):
 
 def settings_from_args(a):
     s = BakeSettings(
-        method=a.method, storage=a.storage, shots_per_session=a.shots_per_session,
+        quality=a.quality, method=a.method, storage=a.storage, shots_per_session=a.shots_per_session,
         gathers_per_session=a.gathers_per_session, max_steps=a.max_steps,
         tolerance=a.tolerance, time_limit=a.time_limit, max_element_size=a.max_element_size,
         coarse_divisions=a.split_large_faces,
@@ -202,7 +205,12 @@ def _summary(report, out=None):
     solver = ("full matrix" if stats.get("storage") != "hierarchy" else
               f"hierarchy ({links['cluster_links']:,} cluster links, {links['element_links']:,} element links, "
               f"{links['bytes'] / 2**20:,.0f} MB)")
-    print(f"solver: {solver}; form factors: {report['kernels']['status']}", file=out, flush=True)
+    gathered = stats.get("corner_points_gathered")
+    corners = ("" if gathered is None else
+               f"; corners gathered at their point: {gathered:,} of {stats['corner_points']:,}")
+    quality = report["settings"].get("quality", "FULL").lower()
+    print(f"quality: {quality}; solver: {solver}{corners}; form factors: {report['kernels']['status']}",
+          file=out, flush=True)
     for w in collapse_warnings(sc["warnings"]):    # repeats as one line with a count; the report has all
         print(f"warning: {w}", file=sys.stderr)
 

@@ -2,13 +2,18 @@
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
 
 METHODS = ("interleaved", "auto", "shooting", "overshooting", "gathering", "exact")
 STORAGES = ("auto", "matrix", "hierarchy")
 REFERENCE_KINDS = ("auto", "exact", "hierarchy")
+QUALITIES = ("full", "draft")
+# what the Draft quality changes besides the corners it gathers (SolveOptions.for_quality;
+# chosen by measurement: benchmarks/README.md, "A Draft quality")
+DRAFT_LINK_TOLERANCE = 5e-2
+DRAFT_LINK_RAYS = 4
 
 
 @dataclass
@@ -47,6 +52,9 @@ class SolveOptions:
     link_rays: int = 4                  # hierarchy: visibility rays per cluster link
     threads: int = 2                    # ray-tracing threads
     history_limit: int = 2000           # at most this many history rows (evenly strided)
+    quality: str = "full"               # "draft": the corners gathered only near other geometry
+                                        # (transport/corner_select.py), the hierarchy at a looser link
+                                        # tolerance (for_quality)
 
     def validate(self) -> "SolveOptions":
         if self.method not in METHODS:
@@ -59,6 +67,8 @@ class SolveOptions:
             raise ValueError(f"max_steps must be a non-negative integer, got {self.max_steps}")
         if self.storage not in STORAGES:
             raise ValueError(f"unknown storage {self.storage!r}; choose one of {', '.join(STORAGES)}")
+        if self.quality not in QUALITIES:
+            raise ValueError(f"unknown quality {self.quality!r}; choose one of {', '.join(QUALITIES)}")
         if self.reference_kind not in REFERENCE_KINDS:
             raise ValueError(f"unknown reference_kind {self.reference_kind!r}; choose one of {', '.join(REFERENCE_KINDS)}")
         if not (self.reference_link_factor >= 1):
@@ -82,6 +92,17 @@ class SolveOptions:
         if not (self.memory_budget_mb > 0):
             raise ValueError(f"memory_budget_mb must be > 0, got {self.memory_budget_mb}")
         return self
+
+    def for_quality(self) -> "SolveOptions":
+        """These options with the quality's own choices (the same options again when
+        applied twice): Draft takes the hierarchy where the storage is left to
+        "auto" (the links are cheaper than the matrix's form factors on a 5k-element
+        scene) at a link tolerance of at least DRAFT_LINK_TOLERANCE."""
+        if self.quality != "draft":
+            return self
+        return replace(self, storage="hierarchy" if self.storage == "auto" else self.storage,
+                       link_tolerance=max(self.link_tolerance, DRAFT_LINK_TOLERANCE),
+                       link_rays=min(self.link_rays, DRAFT_LINK_RAYS))
 
     def as_dict(self) -> dict:
         d = asdict(self)

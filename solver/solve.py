@@ -28,6 +28,7 @@ from . import reference
 from .options import Progress, Result, SolveOptions
 from .scene import SceneArrays, SceneError
 from .transport.closure import CLOSED_TOL, close_or_cap
+from .transport.corner_select import NEAR_SPAN
 from .transport.corners import gather_corners
 from .transport.gap import find_cavities, open_slits_dense, open_slits_packed
 from .transport.dense import DenseMatrix
@@ -57,7 +58,7 @@ class Solver:
 
     def __init__(self, scene: SceneArrays, options: SolveOptions | None = None, split=None,
                  defer: bool = False):
-        self.options = opts = (options or SolveOptions()).validate()
+        self.options = opts = (options or SolveOptions()).for_quality().validate()
         allocator.configure()          # large buffers mapped apart, returned when freed (allocator.py)
         self._t0 = time.perf_counter()
         self._paused = 0.0
@@ -484,7 +485,8 @@ class Solver:
                 pairs = None             # the view gives their CSR itself (GatherView.neighbours)
             pairs = pairs or (np.zeros(0, np.int64), np.zeros(0, np.int64))
             out = gather_corners(el, self.visibility, rows, self.lights, st.B, res.incident,
-                                 self.irradiance, pairs, self.ff.open_frac, on_block=on_block)
+                                 self.irradiance, pairs, self.ff.open_frac, on_block=on_block,
+                                 near_span=NEAR_SPAN if self.options.quality == "draft" else None, stats=stats)
             if out is None:
                 res.warnings.append("the final gather at the corners was stopped: "
                                     "the corners show their element's value")

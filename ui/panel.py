@@ -58,6 +58,7 @@ def draw_bake(layout, context):
         box.label(text=kernels.REASON[:80])
     col = layout.column()
     col.enabled = not _running(context)
+    col.prop(s, "quality", expand=True)
     col.prop(s, "method")
     if s.method in ("interleaved", "auto"):       # auto interleaves when the matrix does not fit
         sub = col.column(align=True)

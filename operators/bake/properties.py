@@ -29,6 +29,13 @@ METHOD_ITEMS = {
 }
 
 
+QUALITY_ITEMS = [
+    ("FULL", "Full", "Every corner evaluated at its own point (the final gather): the most accurate bake"),
+    ("DRAFT", "Draft", "About twice as fast: the corners gathered only near other geometry (edges, contacts), "
+                       "the rest smoothed from the elements, and the hierarchy's coarser links; "
+                       "about twice the error of Full"),
+]
+
 STORAGE_ITEMS = [
     ("auto", "Automatic", "The full matrix while it fits in memory (about 55,000 elements), the hierarchy beyond"),
     ("matrix", "Full Matrix", "A form factor for every pair of elements: exact for the elements, memory grows as n^2"),
@@ -43,6 +50,8 @@ def bake_properties(skip_save=False) -> dict:
     d = BakeSettings()
     o = {"options": {"SKIP_SAVE"}} if skip_save else {}
     return {
+        "quality": EnumProperty(name="Quality", default=d.quality, items=QUALITY_ITEMS,
+                                description="Full: the most accurate bake; Draft: a quicker, rougher one", **o),
         "method": EnumProperty(name="Method", default=d.method, description="How the radiosity system is solved",
                                items=[(m, *METHOD_ITEMS[m]) for m in METHODS], **o),
         "storage": EnumProperty(name="Solver", default=d.storage, items=STORAGE_ITEMS,

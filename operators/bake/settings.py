@@ -9,10 +9,11 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from ...solver.options import SolveOptions
+from ...solver.options import QUALITIES, SolveOptions
 from ..bridge.export import RECEIVERS, TWO_SIDED
 
 _SOLVE = SolveOptions()
+QUALITY_NAMES = tuple(q.upper() for q in QUALITIES)     # FULL | DRAFT, as Blender enums are spelt
 
 
 def _none_if_zero(x):
@@ -21,6 +22,7 @@ def _none_if_zero(x):
 
 @dataclass
 class BakeSettings:
+    quality: str = _SOLVE.quality.upper()   # FULL | DRAFT (SolveOptions.quality, for_quality)
     method: str = _SOLVE.method
     storage: str = _SOLVE.storage      # auto | matrix | hierarchy (solver/hierarchy/)
     shots_per_session: int = _SOLVE.shots_per_session
@@ -59,10 +61,13 @@ class BakeSettings:
             reference=bool(self.reference),
             threads=int(self.threads),
             memory_budget_mb=float(self.memory_budget_mb),
-        ).validate()
+            quality=str(self.quality).lower(),
+        ).for_quality().validate()
 
     def validate(self) -> "BakeSettings":
         """Raise ValueError naming the first bad setting."""
+        if self.quality not in QUALITY_NAMES:
+            raise ValueError(f"quality must be one of {', '.join(QUALITY_NAMES)}, got {self.quality!r}")
         self.solve_options()
         if self.receivers not in RECEIVERS:
             raise ValueError(f"receivers must be one of {', '.join(RECEIVERS)}, got {self.receivers!r}")

@@ -47,7 +47,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import corner_kernels, emitter_sums, extra_pairs, kernels, near_slope
+from . import corner_kernels, corner_select, emitter_sums, extra_pairs, kernels, near_slope
 from .extra_pairs import gap_corners, wide_sources, with_gap_pairs, with_wide_pairs
 from .far_donor import buried_values, far_donors
 from .far_field import FAR_PROBES, SEEN_NEAR, far_openness, far_share
@@ -494,7 +494,7 @@ def _blocks(start, e):
 
 
 def gather_corners(el, vis, rows, lights, B, H, direct, pairs, open_frac, point_emitters=POINT_EMITTERS,
-                   on_block=None):
+                   on_block=None, near_span=None, stats=None):
     """(T,3,3) radiosity and (T,3,3) incident irradiance at the input triangle
     corners (zeros where no element), or None when `on_block` stopped it.
 
@@ -508,6 +508,10 @@ def gather_corners(el, vis, rows, lights, B, H, direct, pairs, open_frac, point_
     (_compiled), else in numpy; both give the same numbers (tested).
     on_block(done, total): called before each block of corner points and after
     the last (a big scene's gather takes a minute); True stops the gather.
+    near_span (the Draft quality): only the corners within that many element
+    diameters of a near partner outside their plane are gathered, the others
+    take the elements' values smoothed at their vertex (corner_select.py).
+    stats: a dict given the corner points' count and how many were gathered.
     """
     is_emitter = el.emission.max(1) > 0
     if hasattr(rows, "prepare_far_sources"):    # the hierarchy's: a table for the blocks, its orderings let go
@@ -524,26 +528,39 @@ def gather_corners(el, vis, rows, lights, B, H, direct, pairs, open_frac, point_
     # before the next (every corner's sums are its own: the same numbers)
     gap = gap_corners(el, rows, B, H, direct) if extra_pairs.GAP_SHARE is not None else None
     ef = far_donors(el, vis, p, e, index) if FAR_DONORS else e
-    wide = wide_sources(el, e)
-    Hp = np.zeros((len(p), 3))
+    # Draft: the points gathered (`at`), the rest smoothed (corner_select.py); None: every point
+    at = None if near_span is None else np.flatnonzero(corner_select.near_corners(el, p, e, start, members, near_span))
+    wide = wide_sources(el, e) if at is None or corner_select.WIDE else None
+    passes = SLOPE_PASSES if at is None else corner_select.SLOPE_PASSES
+    Hp = np.zeros((len(p), 3)) if at is None else corner_select.smoothed(el, index, H)
     links, kept = [], 0
-    for lo, hi in _blocks(start, e):
-        if on_block is not None and on_block(lo, len(p)):
+    todo = len(p) if at is None else len(at)
+    if stats is not None:
+        stats["corner_points"], stats["corner_points_gathered"] = int(len(p)), int(todo)
+    for lo, hi in _blocks(start, e if at is None else e[at]):
+        if on_block is not None and on_block(lo, todo):
             return None
-        sl = slice(lo, hi)
+        sl = slice(lo, hi) if at is None else at[lo:hi]
         Hp[sl], (li, lj, lf) = _gather_points(el, vis, rows, lights, B, H, direct, open_frac, p[sl], e[sl], start,
                                               members, point_emitters, emitter_share, gap, ef[sl], wide)
-        if SLOPE_PASSES and kept <= SLOPE_MAX_PAIRS:    # compact: a big scene's near pairs are millions
+        li = li + lo if at is None else at[lo + li]
+        if passes and kept <= SLOPE_MAX_PAIRS:    # compact: a big scene's near pairs are millions
             kept += len(li)      # over the cap the slopes are not used: let go now, not after the last block
-            links = [] if kept > SLOPE_MAX_PAIRS else links + [((li + lo).astype(np.int32), lj.astype(np.int32),
+            links = [] if kept > SLOPE_MAX_PAIRS else links + [(li.astype(np.int32), lj.astype(np.int32),
                                                                  lf.astype(np.float32))]
     if on_block is not None:
-        on_block(len(p), len(p))
+        on_block(todo, todo)
     if hasattr(rows, "release_groups"):      # the hierarchy's far-source orderings: read in the blocks only
         rows.release_groups()
     Bp = el.emission[e] + el.reflectance[e] * Hp
+    rest = None
+    if at is not None:                 # the points not gathered keep the smoothed radiosity itself
+        rest = np.ones(len(p), bool)
+        rest[at] = False
+        Bs = corner_select.smoothed(el, index, B)
+        Bp[rest] = Bs[rest]
     # (over SLOPE_MAX_PAIRS `links` is empty: a big scene's cells are small against their light's slope, kept flat)
-    if SLOPE_PASSES and links:
+    if passes and links:
         # the near cells linear, from the corners' own values (near_slope.py);
         # only the pairs whose correction can reach SLOPE_TOL of their point's light
         li, lj, lf = (np.concatenate(x) for x in zip(*links))
@@ -554,7 +571,7 @@ def gather_corners(el, vis, rows, lights, B, H, direct, pairs, open_frac, point_
         li, lj, lf = li[keep], lj[keep], lf[keep]
         dx = near_slope.seen_offsets(el, p, el.normal[e], li, lj, vis.map, vis.threads)
         H0 = Hp
-        for k in range(SLOPE_PASSES):
+        for k in range(passes):
             if k:
                 g = near_slope.slopes(el, p, e, Bp)
             # elements buried at their centroid: seen at their open corners' mean, flat
@@ -563,6 +580,8 @@ def gather_corners(el, vis, rows, lights, B, H, direct, pairs, open_frac, point_
             Bn = np.where(buried[:, None], Bvis, B)
             Hp = np.maximum(H0 + near_slope.correction(B, g, len(p), li, lj, lf, dx, Bn), 0.0)
             Bp = el.emission[e] + el.reflectance[e] * Hp
+            if rest is not None:
+                Bp[rest] = Bs[rest]
     # indexed whole, then zeroed where no element (index -1 reads the last corner):
     # filling zeros through a mask took a masked copy of each and of the index (27 + 27 + 9 MB at 200k)
     none = index < 0
