@@ -93,6 +93,11 @@ PARTS = (
     "transport.corners:gather_corners", "transport.corners:corner_points", "transport.far_donor:buried_values",
     "transport.near_slope:seen_offsets", "transport.near_slope:correction", "transport.direct:irradiance_at",
     "transport.extra_pairs:with_wide_pairs", "transport.gap:find_cavities",
+    "hierarchy.gather:GatherView.far_sources", "hierarchy.link_kernels:far_sources",
+    "geometry.visibility:Visibility.segments_run", "transport.corner_kernels:probe_rays",
+    "transport.corner_kernels:corner_shares", "transport.corner_select:near_corners",
+    "transport.corner_select:smoothed", "transport.corner_select:uneven", "solve:Solver.incident",
+    "solve:Solver.error_bound", "transport.emitter_sums:cached_tree", "transport.emitter_sums:tree_kernels",
 )
 
 

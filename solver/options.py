@@ -14,6 +14,7 @@ QUALITIES = ("full", "draft")
 # chosen by measurement: benchmarks/README.md, "A Draft quality")
 DRAFT_LINK_TOLERANCE = 5e-2
 DRAFT_LINK_RAYS = 4
+DRAFT_TOLERANCE = 1e-3
 
 
 @dataclass
@@ -97,12 +98,14 @@ class SolveOptions:
         """These options with the quality's own choices (the same options again when
         applied twice): Draft takes the hierarchy where the storage is left to
         "auto" (the links are cheaper than the matrix's form factors on a 5k-element
-        scene) at a link tolerance of at least DRAFT_LINK_TOLERANCE."""
+        scene) at a link tolerance of at least DRAFT_LINK_TOLERANCE, and stops at an
+        unshot fraction of DRAFT_TOLERANCE where a tighter one was asked for."""
         if self.quality != "draft":
             return self
         return replace(self, storage="hierarchy" if self.storage == "auto" else self.storage,
                        link_tolerance=max(self.link_tolerance, DRAFT_LINK_TOLERANCE),
-                       link_rays=min(self.link_rays, DRAFT_LINK_RAYS))
+                       link_rays=min(self.link_rays, DRAFT_LINK_RAYS),
+                       tolerance=max(self.tolerance, DRAFT_TOLERANCE))
 
     def as_dict(self) -> dict:
         d = asdict(self)

@@ -6,8 +6,10 @@ a block, a wall's rim behind the wall it overlaps. Away from that, the light
 over a corner is smooth at the scale of its elements, and the elements' values
 averaged at the vertex (what a bake without the gather writes) are close to
 the point's own. So Draft gathers only the corners within NEAR_SPAN element
-diameters of a near partner outside their own plane; the others take the
-smoothed element values. On the user box that is a minority of the corners for
+diameters of a near partner outside their own plane, and those whose element's
+value is far from the smoothed one (`uneven`: a cell under a block, which has no
+near partner it faces, among lit ones); the others take the smoothed element
+values. On the user box that is a minority of the corners for
 most of the gather's gain (benchmarks/README.md, "A Draft quality").
 """
 from __future__ import annotations
@@ -16,6 +18,7 @@ import numpy as np
 
 NEAR_SPAN = 0.75        # corners within this many diameters (the larger of the two elements') of a near
                         # partner outside their plane are gathered
+UNEVEN = 0.5            # ... and those whose element's value differs from the smoothed one by more than this
 PLANE = 1e-3            # a partner whose centroid is within this of its diameter of the corner's plane is in it
 WIDE = False           # the gathered corners also gather the sources around large elements (extra_pairs.wide_sources)
 SLOPE_PASSES = 0        # ... and read their near cells linear (near_slope.py; corners.SLOPE_PASSES)
@@ -39,6 +42,14 @@ def near_corners(el, p, e, start, members, span=NEAR_SPAN):
         hit = (h > PLANE * el.diameter[pj]) & (np.einsum("ij,ij->i", r, r) < reach * reach)
         out[lo + pi[hit]] = True
     return out
+
+
+def uneven(Be, Bs, ratio=UNEVEN):
+    """(P,) bool: corners whose element's value Be (P,C) differs from the smoothed
+    value Bs (P,C) at their vertex by more than `ratio` of it (in some channel;
+    values under 1e-3 of the largest count as that)."""
+    floor = 1e-3 * max(float(Bs.max()) if Bs.size else 0.0, 1e-300)
+    return (np.abs(Be - Bs) > ratio * np.maximum(Bs, floor)).any(1)
 
 
 def smoothed(el, index, X):

@@ -514,8 +514,10 @@ def gather_corners(el, vis, rows, lights, B, H, direct, pairs, open_frac, point_
     stats: a dict given the corner points' count and how many were gathered.
     """
     is_emitter = el.emission.max(1) > 0
-    if hasattr(rows, "prepare_far_sources"):    # the hierarchy's: a table for the blocks, its orderings let go
-        rows.prepare_far_sources(min(FAR_PROBES, el.n - 1), is_emitter)     # (first: its peak under no corner array)
+    # the hierarchy's: a table for the blocks, its orderings let go (first: its peak under no
+    # corner array); Draft asks for its few gathered corners' elements only, in the blocks
+    if hasattr(rows, "prepare_far_sources") and near_span is None:
+        rows.prepare_far_sources(min(FAR_PROBES, el.n - 1), is_emitter)
     p, e, index = corner_points(el)
     # the hierarchy's view gives its near pairs' CSR itself (GatherView.neighbours, int32)
     start, members = rows.neighbours() if hasattr(rows, "neighbours") else _neighbours(el.n, pairs)
@@ -529,7 +531,11 @@ def gather_corners(el, vis, rows, lights, B, H, direct, pairs, open_frac, point_
     gap = gap_corners(el, rows, B, H, direct) if extra_pairs.GAP_SHARE is not None else None
     ef = far_donors(el, vis, p, e, index) if FAR_DONORS else e
     # Draft: the points gathered (`at`), the rest smoothed (corner_select.py); None: every point
-    at = None if near_span is None else np.flatnonzero(corner_select.near_corners(el, p, e, start, members, near_span))
+    at = None
+    if near_span is not None:
+        Bs = corner_select.smoothed(el, index, B)
+        at = np.flatnonzero(corner_select.near_corners(el, p, e, start, members, near_span)
+                            | corner_select.uneven(B[e], Bs))
     wide = wide_sources(el, e) if at is None or corner_select.WIDE else None
     passes = SLOPE_PASSES if at is None else corner_select.SLOPE_PASSES
     Hp = np.zeros((len(p), 3)) if at is None else corner_select.smoothed(el, index, H)
@@ -557,7 +563,6 @@ def gather_corners(el, vis, rows, lights, B, H, direct, pairs, open_frac, point_
     if at is not None:                 # the points not gathered keep the smoothed radiosity itself
         rest = np.ones(len(p), bool)
         rest[at] = False
-        Bs = corner_select.smoothed(el, index, B)
         Bp[rest] = Bs[rest]
     # (over SLOPE_MAX_PAIRS `links` is empty: a big scene's cells are small against their light's slope, kept flat)
     if passes and links:
