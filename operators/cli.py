@@ -70,8 +70,8 @@ def _add_solver_args(p, reference_default=False):
     d = BakeSettings()
     g = p.add_argument_group("solver")
     g.add_argument("--quality", type=str.upper, choices=QUALITY_NAMES, default=d.quality,
-                   help="FULL (default): every corner gathered at its own point; DRAFT: about twice as fast, "
-                        "the corners gathered only near other geometry, about twice the error")
+                   help="FULL (default): every corner gathered at its own point; DRAFT: faster and rougher, "
+                        "the corners gathered only near other geometry, the rest smoothed")
     g.add_argument("--method", choices=METHODS, default=d.method)
     g.add_argument("--storage", choices=STORAGES, default=d.storage,
                    help="matrix: every pair's form factor; hierarchy: cluster links (large scenes); "

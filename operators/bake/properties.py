@@ -31,9 +31,9 @@ METHOD_ITEMS = {
 
 QUALITY_ITEMS = [
     ("FULL", "Full", "Every corner evaluated at its own point (the final gather): the most accurate bake"),
-    ("DRAFT", "Draft", "About twice as fast: the corners gathered only near other geometry (edges, contacts), "
-                       "the rest smoothed from the elements, and the hierarchy's coarser links; "
-                       "about twice the error of Full"),
+    ("DRAFT", "Draft", "Faster and rougher: the corners gathered at their point only near other geometry "
+                       "(edges, contacts), the rest smoothed from the elements; the hierarchy's coarser links "
+                       "and a looser stop (tolerance at least 1e-3)"),
 ]
 
 STORAGE_ITEMS = [
