@@ -52,6 +52,7 @@ CACHE_VERSION = 1                 # bump when the truth settings change
 CONFIGS = {
     "default": {},
     "draft": {"quality": "DRAFT"},        # the Draft quality (SolveOptions.for_quality, corner_select.py)
+    "draft_matrix": {"quality": "DRAFT", "storage": "matrix"},   # its corners and stop on the full matrix
     "auto": {"method": "auto"},
     "auto_never": {"method": "auto", "two_sided": "NEVER"},
     "auto_never_adaptive1": {"method": "auto", "two_sided": "NEVER", "adaptive_levels": 1},
