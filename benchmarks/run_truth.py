@@ -81,12 +81,17 @@ def register_addon():
 
     Then one throw-away bake per process: the first bake also loads (on a
     fresh checkout: compiles) the numba kernels, which a Blender session does
-    at start-up in a thread. Returns that first bake's seconds (None later).
+    at start-up in a thread (solver/warm_up.py, called here too: the
+    throw-away bake takes the matrix path, and Draft's hierarchy kernels would
+    otherwise load inside the first Draft bake). Returns that first bake's
+    seconds (None later).
     """
     if _WARM:
         return None
     import interleaved_radiosity
+    from interleaved_radiosity.solver.warm_up import warm_up
     interleaved_radiosity.register()
+    warm_up()
     t = time.perf_counter()
     bpy.ops.radiosity.bake(attribute="RWarm", method="auto", two_sided="NEVER", tolerance=1e-2)
     _WARM.append(time.perf_counter() - t)
