@@ -52,6 +52,8 @@ CACHE_VERSION = 1                 # bump when the truth settings change
 # radiosity.bake); "default" is what a user gets by pressing Bake
 CONFIGS = {
     "default": {},
+    "draft": {"quality": "DRAFT"},        # the Draft quality (SolveOptions.for_quality, corner_select.py)
+    "draft_matrix": {"quality": "DRAFT", "storage": "matrix"},   # its corners and stop on the full matrix
     "auto": {"method": "auto"},
     "auto_never": {"method": "auto", "two_sided": "NEVER"},
     "auto_never_adaptive1": {"method": "auto", "two_sided": "NEVER", "adaptive_levels": 1},
@@ -60,9 +62,9 @@ CONFIGS = {
     "hierarchy": {"storage": "hierarchy"},
 }
 SCENE_CONFIGS = {
-    "user_cornell": ("default", "auto", "auto_never", "auto_never_adaptive1"),
-    "imported_room": ("default", "auto", "auto_never", "auto_size0.25", "auto_size0.125"),
-    "imported_room_sub15": ("default", "auto", "auto_never", "auto_never_adaptive1"),
+    "user_cornell": ("default", "draft", "auto", "auto_never", "auto_never_adaptive1"),
+    "imported_room": ("default", "draft", "auto", "auto_never", "auto_size0.25", "auto_size0.125"),
+    "imported_room_sub15": ("default", "draft", "auto", "auto_never", "auto_never_adaptive1"),
     "imported_floor2k": ("default", "hierarchy"),
 }
 QUICK_CONFIGS = ("auto", "auto_never")
@@ -84,12 +86,17 @@ def register_addon():
 
     Then one throw-away bake per process: the first bake also loads (on a
     fresh checkout: compiles) the numba kernels, which a Blender session does
-    at start-up in a thread. Returns that first bake's seconds (None later).
+    at start-up in a thread (solver/warm_up.py, called here too: the
+    throw-away bake takes the matrix path, and Draft's hierarchy kernels would
+    otherwise load inside the first Draft bake). Returns that first bake's
+    seconds (None later).
     """
     if _WARM:
         return None
     import interleaved_radiosity
+    from interleaved_radiosity.solver.warm_up import warm_up
     interleaved_radiosity.register()
+    warm_up()
     t = time.perf_counter()
     bpy.ops.radiosity.bake(attribute="RWarm", method="auto", two_sided="NEVER", tolerance=1e-2)
     _WARM.append(time.perf_counter() - t)
