@@ -379,16 +379,23 @@ def _compiled(el, vis, rows, p, n, e, pi, pj, kind, start, members, B, many):
         def lit(r):
             """A part of the corners: its picks (tree_picks) and their rays, traced here
             (one part a ray thread; the picks' arrays bounded by PICK_CHUNK corners)."""
-            sl = slice(r[0], r[1])
-            tpos, tnrm, tcol = (np.zeros((r[1] - r[0], m, 3)) for _ in range(3))
+            sl, c = slice(r[0], r[1]), r[1] - r[0]
+            tpos, tnrm, tcol = (np.zeros((c, m, 3)) for _ in range(3))
             emitter_sums.tree_picks(p[sl], n[sl], emit, m, cen, nrm, area, diam, Bc, KERNEL_RATIO,
                                     emitter_sums.THETA, *tr, kB[sl].sum(1), tpos, tnrm, tcol)
-            Hmany[sl] = _picked_light(vis, p[sl], n[sl], kB[sl], tpos, tnrm, tcol, threads=1)
+            # the probes' rays to the picks as if they were elements (target i * m + s)
+            v = np.empty(c * m)
+            ro, rd, rt, rs = (np.empty((c * m, 3), np.float32), np.empty((c * m, 3), np.float32),
+                              np.empty(c * m, np.float32), np.empty(c * m, np.int64))
+            k = corner_kernels.probe_rays(p[sl], n[sl], np.arange(c), np.arange(c * m).reshape(c, m), tcol.sum(-1),
+                                          tpos.reshape(-1, 3), tnrm.reshape(-1, 3), centre, unit, eps, v, ro, rd, rt, rs)
+            v[rs[:k][vis.segments_run(ro[:k], rd[:k], rt[:k])]] = 1.0
+            Hmany[sl] = kB[sl] * _free_share(tcol, v.reshape(c, m))
         vis.map(lit, [(lo, min(lo + PICK_CHUNK, P)) for lo in range(0, P, PICK_CHUNK)])
     return seen, Hmany, pi, pj, f
 
 
-def _picked_light(vis, p, n, kB, tpos, tnrm, tcol, threads=None):
+def _picked_light(vis, p, n, kB, tpos, tnrm, tcol):
     """(P,3) the far emitters' light at the corners: their unoccluded kernel sum kB
     times, per channel, the free share of each corner's picks (tpos, tnrm, tcol
     (P,m,3): targets, their normals, colours; zeros where no pick), weighted by
@@ -398,10 +405,16 @@ def _picked_light(vis, p, n, kB, tpos, tnrm, tcol, threads=None):
     v = np.zeros((P, m))
     if live.any():
         rep = np.broadcast_to(np.arange(P)[:, None], (P, m))[live]
-        v[live] = vis.visible(p[rep], n[rep], tpos[live], tnrm[live], threads=threads)
+        v[live] = vis.visible(p[rep], n[rep], tpos[live], tnrm[live])
+    return kB * _free_share(tcol, v)
+
+
+def _free_share(tcol, v):
+    """(P,3) per channel, the picks' free share v (P,m) weighted by their colours
+    tcol (P,m,3); 0 where a corner has no pick."""
     den = tcol.sum(1)
     num = (tcol * v[..., None]).sum(1)
-    return kB * np.where(den > 0, num / np.where(den > 0, den, 1.0), 0.0)
+    return np.where(den > 0, num / np.where(den > 0, den, 1.0), 0.0)
 
 
 def _flat_picks(el, emit, k, B, m):
