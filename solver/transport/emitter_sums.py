@@ -79,55 +79,88 @@ if AVAILABLE:
     from numba import njit
 
     @njit(nogil=True, cache=True)
+    def _term(w0, w1, w2, x, y, z, ux, uy, uz, W, m, cum, s, acc, tp, tn, tc):
+        """One far term of a corner's walk, of weight (w0, w1, w2) at (x, y, z) with
+        normal u: W <= 0 adds it to acc; W > 0 places the picks whose stratum it
+        ends (tree_picks). Returns (cum, s): the running weight and picks placed."""
+        if W <= 0.0:
+            acc[0] += w0
+            acc[1] += w1
+            acc[2] += w2
+            return cum, s
+        w = w0 + w1 + w2
+        if w > 0.0:
+            cum += w
+            while s < m and (s + 0.5) * W / m <= cum:
+                tp[s, 0], tp[s, 1], tp[s, 2] = x, y, z
+                tn[s, 0], tn[s, 1], tn[s, 2] = ux, uy, uz
+                tc[s, 0], tc[s, 1], tc[s, 2] = w0 / w, w1 / w, w2 / w
+                s += 1
+        return cum, s
+
+    @njit(nogil=True, cache=True)
+    def _walk(px, py, pz, nx, ny, nz, emit, centroid, normal, area, diameter, B, ratio, theta,
+              centre, nrm, radius, lim, AB, pos, lo, hi, child_start, child, roots, stack, W, m, acc, tp, tn, tc):
+        """The walk of the module docstring for one corner at p with normal n. Its
+        far terms (a far node: one kernel from its centre, with its members'
+        summed A B / pi; a far member: its own kernel times B) come in one fixed,
+        spatially grouped order. W <= 0: their sums go to acc[0:3] and the near
+        members' count to acc[3]. W > 0: the m picks of tree_picks go to tp, tn,
+        tc (m,3), and the walk stops at the last one."""
+        cum, s = 0.0, 0
+        sp = 0
+        for q in range(len(roots) - 1, -1, -1):
+            stack[sp] = roots[q]
+            sp += 1
+        while sp > 0 and (W <= 0.0 or s < m):
+            sp -= 1
+            c = stack[sp]
+            rx, ry, rz = centre[c, 0] - px, centre[c, 1] - py, centre[c, 2] - pz
+            d = np.sqrt(rx * rx + ry * ry + rz * rz)
+            cp = rx * nx + ry * ny + rz * nz
+            cj = -(rx * nrm[c, 0] + ry * nrm[c, 1] + rz * nrm[c, 2])
+            if d - radius[c] > lim[c] * (1 + 1e-9) and radius[c] < theta * d:
+                if cp > 0.0 and cj > 0.0:
+                    kk = cp * cj / (d * d * d * d)
+                    cum, s = _term(kk * AB[c, 0], kk * AB[c, 1], kk * AB[c, 2], centre[c, 0], centre[c, 1],
+                                   centre[c, 2], nrm[c, 0], nrm[c, 1], nrm[c, 2], W, m, cum, s, acc, tp, tn, tc)
+                continue
+            if child_start[c + 1] > child_start[c]:
+                for q in range(child_start[c + 1] - 1, child_start[c] - 1, -1):
+                    stack[sp] = child[q]
+                    sp += 1
+                continue
+            for t in range(lo[c], hi[c]):
+                j = emit[pos[t]]
+                ex, ey, ez = centroid[j, 0] - px, centroid[j, 1] - py, centroid[j, 2] - pz
+                d2 = ex * ex + ey * ey + ez * ez
+                cp = ex * nx + ey * ny + ez * nz
+                cj = -(ex * normal[j, 0] + ey * normal[j, 1] + ez * normal[j, 2])
+                lm = ratio * diameter[j]
+                if d2 < lm * lm:
+                    acc[3] += 1.0
+                elif cp > 0.0 and cj > 0.0:
+                    kk = area[j] / np.pi * cp * cj / (d2 * d2)
+                    cum, s = _term(kk * B[j, 0], kk * B[j, 1], kk * B[j, 2], centroid[j, 0], centroid[j, 1],
+                                   centroid[j, 2], normal[j, 0], normal[j, 1], normal[j, 2], W, m, cum, s,
+                                   acc, tp, tn, tc)
+
+    @njit(nogil=True, cache=True)
     def tree_kernels(p, n, emit, pick, centroid, normal, area, diameter, B, ratio, theta,
                      centre, nrm, radius, lim, AB, pos, lo, hi, child_start, child, roots, kB, ks, near):
         """corner_kernels.emitter_kernels' outputs (kB, ks, near) by the walk of
         the module docstring; ks exactly, at the picks."""
-        N = len(radius)
-        stack = np.empty(N, np.int64)
+        stack = np.empty(len(radius), np.int64)
+        acc = np.empty(4)
+        none = np.empty((0, 3))
         for i in range(len(p)):
             px, py, pz = p[i, 0], p[i, 1], p[i, 2]
             nx, ny, nz = n[i, 0], n[i, 1], n[i, 2]
-            cnt = 0
-            s0, s1, s2 = 0.0, 0.0, 0.0
-            sp = 0
-            for q in range(len(roots) - 1, -1, -1):
-                stack[sp] = roots[q]
-                sp += 1
-            while sp > 0:
-                sp -= 1
-                c = stack[sp]
-                rx, ry, rz = centre[c, 0] - px, centre[c, 1] - py, centre[c, 2] - pz
-                d = np.sqrt(rx * rx + ry * ry + rz * rz)
-                cp = rx * nx + ry * ny + rz * nz
-                cj = -(rx * nrm[c, 0] + ry * nrm[c, 1] + rz * nrm[c, 2])
-                if d - radius[c] > lim[c] * (1 + 1e-9) and radius[c] < theta * d:
-                    if cp > 0.0 and cj > 0.0:
-                        kk = cp * cj / (d * d * d * d)
-                        s0 += kk * AB[c, 0]
-                        s1 += kk * AB[c, 1]
-                        s2 += kk * AB[c, 2]
-                    continue
-                if child_start[c + 1] > child_start[c]:
-                    for q in range(child_start[c + 1] - 1, child_start[c] - 1, -1):
-                        stack[sp] = child[q]
-                        sp += 1
-                    continue
-                for t in range(lo[c], hi[c]):
-                    j = emit[pos[t]]
-                    ex, ey, ez = centroid[j, 0] - px, centroid[j, 1] - py, centroid[j, 2] - pz
-                    d2 = ex * ex + ey * ey + ez * ez
-                    cp = ex * nx + ey * ny + ez * nz
-                    cj = -(ex * normal[j, 0] + ey * normal[j, 1] + ez * normal[j, 2])
-                    lm = ratio * diameter[j]
-                    far = d2 >= lm * lm
-                    kk = area[j] / np.pi * cp * cj / (d2 * d2) if (cp > 0.0 and cj > 0.0 and far) else 0.0
-                    cnt += 0 if far else 1
-                    s0 += kk * B[j, 0]
-                    s1 += kk * B[j, 1]
-                    s2 += kk * B[j, 2]
-            kB[i, 0], kB[i, 1], kB[i, 2] = s0, s1, s2
-            near[i] = cnt
+            acc[:] = 0.0
+            _walk(px, py, pz, nx, ny, nz, emit, centroid, normal, area, diameter, B, ratio, theta, centre, nrm,
+                  radius, lim, AB, pos, lo, hi, child_start, child, roots, stack, 0.0, 0, acc, none, none, none)
+            kB[i, 0], kB[i, 1], kB[i, 2] = acc[0], acc[1], acc[2]
+            near[i] = int(acc[3])
             for s in range(len(pick)):
                 j = emit[pick[s]]
                 ex, ey, ez = centroid[j, 0] - px, centroid[j, 1] - py, centroid[j, 2] - pz
@@ -149,64 +182,13 @@ if AVAILABLE:
         channels: the same walk). Each pick's target (a node's centre or a
         member's centroid), its normal, and its colour (w's channels over their
         sum) go to tpos, tnrm, tcol (P,m,3); a corner with no far term keeps zeros."""
-        N = len(radius)
-        stack = np.empty(N, np.int64)
+        stack = np.empty(len(radius), np.int64)
+        acc = np.empty(4)
         for i in range(len(p)):
-            px, py, pz = p[i, 0], p[i, 1], p[i, 2]
-            nx, ny, nz = n[i, 0], n[i, 1], n[i, 2]
-            Wi = W[i]
-            if not Wi > 0.0:
-                continue
-            cum = 0.0
-            s = 0
-            sp = 0
-            for q in range(len(roots) - 1, -1, -1):
-                stack[sp] = roots[q]
-                sp += 1
-            while sp > 0 and s < m:          # every pick placed: the rest of the walk adds none
-                sp -= 1
-                c = stack[sp]
-                rx, ry, rz = centre[c, 0] - px, centre[c, 1] - py, centre[c, 2] - pz
-                d = np.sqrt(rx * rx + ry * ry + rz * rz)
-                cp = rx * nx + ry * ny + rz * nz
-                cj = -(rx * nrm[c, 0] + ry * nrm[c, 1] + rz * nrm[c, 2])
-                if d - radius[c] > lim[c] * (1 + 1e-9) and radius[c] < theta * d:
-                    if cp > 0.0 and cj > 0.0:
-                        kk = cp * cj / (d * d * d * d)
-                        w0, w1, w2 = kk * AB[c, 0], kk * AB[c, 1], kk * AB[c, 2]
-                        w = w0 + w1 + w2
-                        if w > 0.0:
-                            cum += w
-                            while s < m and (s + 0.5) * Wi / m <= cum:
-                                tpos[i, s, 0], tpos[i, s, 1], tpos[i, s, 2] = centre[c, 0], centre[c, 1], centre[c, 2]
-                                tnrm[i, s, 0], tnrm[i, s, 1], tnrm[i, s, 2] = nrm[c, 0], nrm[c, 1], nrm[c, 2]
-                                tcol[i, s, 0], tcol[i, s, 1], tcol[i, s, 2] = w0 / w, w1 / w, w2 / w
-                                s += 1
-                    continue
-                if child_start[c + 1] > child_start[c]:
-                    for q in range(child_start[c + 1] - 1, child_start[c] - 1, -1):
-                        stack[sp] = child[q]
-                        sp += 1
-                    continue
-                for t in range(lo[c], hi[c]):
-                    j = emit[pos[t]]
-                    ex, ey, ez = centroid[j, 0] - px, centroid[j, 1] - py, centroid[j, 2] - pz
-                    d2 = ex * ex + ey * ey + ez * ez
-                    cp = ex * nx + ey * ny + ez * nz
-                    cj = -(ex * normal[j, 0] + ey * normal[j, 1] + ez * normal[j, 2])
-                    lm = ratio * diameter[j]
-                    if not (cp > 0.0 and cj > 0.0 and d2 >= lm * lm):
-                        continue
-                    kk = area[j] / np.pi * cp * cj / (d2 * d2)
-                    w0, w1, w2 = kk * B[j, 0], kk * B[j, 1], kk * B[j, 2]
-                    w = w0 + w1 + w2
-                    if w > 0.0:
-                        cum += w
-                        while s < m and (s + 0.5) * Wi / m <= cum:
-                            tpos[i, s, 0], tpos[i, s, 1], tpos[i, s, 2] = centroid[j, 0], centroid[j, 1], centroid[j, 2]
-                            tnrm[i, s, 0], tnrm[i, s, 1], tnrm[i, s, 2] = normal[j, 0], normal[j, 1], normal[j, 2]
-                            tcol[i, s, 0], tcol[i, s, 1], tcol[i, s, 2] = w0 / w, w1 / w, w2 / w
-                            s += 1
+            if W[i] > 0.0:
+                _walk(p[i, 0], p[i, 1], p[i, 2], n[i, 0], n[i, 1], n[i, 2], emit, centroid, normal, area, diameter,
+                      B, ratio, theta, centre, nrm, radius, lim, AB, pos, lo, hi, child_start, child, roots, stack,
+                      W[i], m, acc, tpos[i], tnrm[i], tcol[i])
 
     @njit(nogil=True, cache=True)
     def tree_near_pairs(p, emit, centroid, diameter, ratio, centre, radius, lim, pos, lo, hi, child_start,
