@@ -79,6 +79,14 @@ if AVAILABLE:
     from numba import njit
 
     @njit(nogil=True, cache=True)
+    def _push_children(c, child_start, child, stack, sp):
+        """Push node c's children (the first on top); the new stack size."""
+        for q in range(child_start[c + 1] - 1, child_start[c] - 1, -1):
+            stack[sp] = child[q]
+            sp += 1
+        return sp
+
+    @njit(nogil=True, cache=True)
     def _term(w0, w1, w2, x, y, z, ux, uy, uz, W, m, cum, s, acc, tp, tn, tc):
         """One far term of a corner's walk, of weight (w0, w1, w2) at (x, y, z) with
         normal u: W <= 0 adds it to acc; W > 0 places the picks whose stratum it
@@ -126,9 +134,7 @@ if AVAILABLE:
                                    centre[c, 2], nrm[c, 0], nrm[c, 1], nrm[c, 2], W, m, cum, s, acc, tp, tn, tc)
                 continue
             if child_start[c + 1] > child_start[c]:
-                for q in range(child_start[c + 1] - 1, child_start[c] - 1, -1):
-                    stack[sp] = child[q]
-                    sp += 1
+                sp = _push_children(c, child_start, child, stack, sp)
                 continue
             for t in range(lo[c], hi[c]):
                 j = emit[pos[t]]
@@ -213,9 +219,7 @@ if AVAILABLE:
                 if np.sqrt(rx * rx + ry * ry + rz * rz) - radius[c] > lim[c] * (1 + 1e-9):
                     continue
                 if child_start[c + 1] > child_start[c]:
-                    for q in range(child_start[c + 1] - 1, child_start[c] - 1, -1):
-                        stack[sp] = child[q]
-                        sp += 1
+                    sp = _push_children(c, child_start, child, stack, sp)
                     continue
                 for t in range(lo[c], hi[c]):
                     j = emit[pos[t]]
