@@ -47,13 +47,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import corner_kernels, corner_select, emitter_sums, extra_pairs, kernels, near_slope
+from . import corner_kernels, corner_select, emitter_picks, emitter_sums, extra_pairs, kernels, near_slope
 from .extra_pairs import gap_corners, wide_sources, with_gap_pairs, with_wide_pairs
 from .far_donor import buried_values, far_donors
 from .far_field import FAR_PROBES, SEEN_NEAR, far_openness, far_share
 from .analytic import clip_triangles, point_polygon_factor, subtriangle_points
 from .direct import irradiance_at
-from .emitter_tree import emitter_tree
 
 INSET = 1e-4            # corner nudge into its face, of the scene diagonal (Cycles: 1e-4 m on a ~1 m scene)
 EMITTER_LEVEL = 3       # 9 ray targets a triangle on an emitter (its shadows are the sharpest)
@@ -191,12 +190,7 @@ def _many_emitters(el, vis, p, n, B):
     split finely, or many lamps). Those within KERNEL_RATIO of their diameter:
     point by point, as near elements. The rest: the point kernel summed over
     them, times the free share of rays to EMITTER_SAMPLES of them picked per
-    corner in proportion to what each brings it (_flat_picks; the compiled path:
-    emitter_sums.tree_picks). The picks used to be the same for every corner,
-    spread over all the emitters: in a building with lamps in every room a
-    corner's share then came from other rooms' lamps, and whole floors of the
-    furnished floor at 10k came out 12-29% dark or 31% bright at their corners
-    (their elements within 2%)."""
+    corner in proportion to what each brings it (emitter_picks.py)."""
     emit = np.flatnonzero(el.emission.max(1) > 0)
     out = np.zeros((len(p), 3))
     m = min(EMITTER_SAMPLES, len(emit))
@@ -209,7 +203,7 @@ def _many_emitters(el, vis, p, n, B):
         k = np.where((cp > 0) & (cj > 0), el.area[emit] * cp * cj / (np.pi * d2 * d2), 0.0)
         near = d2 < (KERNEL_RATIO * el.diameter[emit]) ** 2
         k[near] = 0.0
-        out[lo:lo + 512] = _picked_light(vis, P, N, k @ B[emit], *_flat_picks(el, emit, k, B, m))
+        out[lo:lo + 512] = emitter_picks.picked_light(vis, P, N, k @ B[emit], *emitter_picks.flat_picks(el, emit, k, B, m))
         a, b = np.nonzero(near)
         if len(a):
             f = _point_factors(el, vis, P[a], N[a], emit[b], True)
@@ -375,63 +369,9 @@ def _compiled(el, vis, rows, p, n, e, pi, pj, kind, start, members, B, many):
     if many:
         m = min(EMITTER_SAMPLES, len(emit))
         Hmany = np.zeros_like(kB)
-
-        def lit(r):
-            """A part of the corners: its picks (tree_picks) and their rays, traced here
-            (one part a ray thread; the picks' arrays bounded by PICK_CHUNK corners)."""
-            sl, c = slice(r[0], r[1]), r[1] - r[0]
-            tpos, tnrm, tcol = (np.zeros((c, m, 3)) for _ in range(3))
-            emitter_sums.tree_picks(p[sl], n[sl], emit, m, cen, nrm, area, diam, Bc, KERNEL_RATIO,
-                                    emitter_sums.THETA, *tr, kB[sl].sum(1), tpos, tnrm, tcol)
-            # the probes' rays to the picks as if they were elements (target i * m + s)
-            v = np.empty(c * m)
-            ro, rd, rt, rs = (np.empty((c * m, 3), np.float32), np.empty((c * m, 3), np.float32),
-                              np.empty(c * m, np.float32), np.empty(c * m, np.int64))
-            k = corner_kernels.probe_rays(p[sl], n[sl], np.arange(c), np.arange(c * m).reshape(c, m), tcol.sum(-1),
-                                          tpos.reshape(-1, 3), tnrm.reshape(-1, 3), centre, unit, eps, v, ro, rd, rt, rs)
-            v[rs[:k][vis.segments_run(ro[:k], rd[:k], rt[:k])]] = 1.0
-            Hmany[sl] = kB[sl] * _free_share(tcol, v.reshape(c, m))
-        vis.map(lit, [(lo, min(lo + PICK_CHUNK, P)) for lo in range(0, P, PICK_CHUNK)])
+        emitter_picks.tree_light(vis, p, n, emit, m, (cen, nrm, area, diam, Bc), KERNEL_RATIO, tr, kB,
+                                 (centre, unit, eps), Hmany, PICK_CHUNK)
     return seen, Hmany, pi, pj, f
-
-
-def _picked_light(vis, p, n, kB, tpos, tnrm, tcol):
-    """(P,3) the far emitters' light at the corners: their unoccluded kernel sum kB
-    times, per channel, the free share of each corner's picks (tpos, tnrm, tcol
-    (P,m,3): targets, their normals, colours; zeros where no pick), weighted by
-    the picks' colours: all free gives kB itself."""
-    P, m = tcol.shape[:2]
-    live = tcol.sum(-1) > 0
-    v = np.zeros((P, m))
-    if live.any():
-        rep = np.broadcast_to(np.arange(P)[:, None], (P, m))[live]
-        v[live] = vis.visible(p[rep], n[rep], tpos[live], tnrm[live])
-    return kB * _free_share(tcol, v)
-
-
-def _free_share(tcol, v):
-    """(P,3) per channel, the picks' free share v (P,m) weighted by their colours
-    tcol (P,m,3); 0 where a corner has no pick."""
-    den = tcol.sum(1)
-    num = (tcol * v[..., None]).sum(1)
-    return np.where(den > 0, num / np.where(den > 0, den, 1.0), 0.0)
-
-
-def _flat_picks(el, emit, k, B, m):
-    """The numpy path's picks (emitter_sums.tree_picks with every node opened): per
-    corner (rows of the far kernels k (c, len(emit))), m emitters where the running
-    sum of k B (channels summed, emitters in the emitter tree's member order)
-    passes (s + 1/2) / m of its total; their targets, normals and colours (c,m,3)."""
-    order = np.searchsorted(emit, emitter_tree(el, emit).members)
-    Bs = B[emit].sum(1)
-    cum = np.cumsum(k[:, order] * Bs[order], axis=1)
-    W = cum[:, -1]
-    thr = (np.arange(m) + 0.5) / m * W[:, None]                          # (c,m)
-    idx = np.stack([(cum < thr[:, s:s + 1]).sum(1) for s in range(m)], axis=1).clip(0, len(emit) - 1)
-    j = emit[order[idx]]                                                  # (c,m) element ids
-    col = B[j] / np.where(Bs[order[idx]] > 0, Bs[order[idx]], 1.0)[..., None]
-    col = np.where((W > 0)[:, None, None], col, 0.0)
-    return el.centroid[j], el.normal[j], col
 
 
 def _bary(L):
