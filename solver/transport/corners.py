@@ -194,6 +194,7 @@ def _many_emitters(el, vis, p, n, B):
     emit = np.flatnonzero(el.emission.max(1) > 0)
     out = np.zeros((len(p), 3))
     m = min(EMITTER_SAMPLES, len(emit))
+    order = emitter_picks.member_order(el, emit)          # the tree once, not once a batch of corners
     for lo in range(0, len(p), 512):
         P, N = p[lo:lo + 512], n[lo:lo + 512]
         r = el.centroid[emit][None] - P[:, None]                      # (c,m,3)
@@ -203,7 +204,8 @@ def _many_emitters(el, vis, p, n, B):
         k = np.where((cp > 0) & (cj > 0), el.area[emit] * cp * cj / (np.pi * d2 * d2), 0.0)
         near = d2 < (KERNEL_RATIO * el.diameter[emit]) ** 2
         k[near] = 0.0
-        out[lo:lo + 512] = emitter_picks.picked_light(vis, P, N, k @ B[emit], *emitter_picks.flat_picks(el, emit, k, B, m))
+        j, col = emitter_picks.flat_picks(emit, order, k, B, m)
+        out[lo:lo + 512] = emitter_picks.picked_light(vis, P, N, k @ B[emit], el.centroid[j], el.normal[j], col)
         a, b = np.nonzero(near)
         if len(a):
             f = _point_factors(el, vis, P[a], N[a], emit[b], True)
@@ -306,7 +308,6 @@ def _compiled(el, vis, rows, p, n, e, pi, pj, kind, start, members, B, many):
         # (none where every emitter is within 1/THETA node radii, as on the tests' box)
         tr = emitter_sums.cached_tree(el, emit, B, KERNEL_RATIO)
         nopick = np.zeros(0, np.int64)
-
         vis.map(lambda r: emitter_sums.tree_kernels(p[r[0]:r[1]], n[r[0]:r[1]], emit, nopick, cen, nrm, area, diam,
                                                     Bc, KERNEL_RATIO, emitter_sums.THETA, *tr, kB[r[0]:r[1]],
                                                     np.zeros((r[1] - r[0], 0)), cnt[r[0]:r[1]]),

@@ -71,12 +71,17 @@ def free_share(tcol, v):
     return np.where(den > 0, num / np.where(den > 0, den, 1.0), 0.0)
 
 
-def flat_picks(el, emit, k, B, m):
+def member_order(el, emit):
+    """Positions in `emit` in the emitter tree's member order: the order of
+    tree_picks' walk with every node opened (flat_picks' order)."""
+    return np.searchsorted(emit, emitter_tree(el, emit).members)
+
+
+def flat_picks(emit, order, k, B, m):
     """The numpy path's picks (emitter_sums.tree_picks with every node opened): per
     corner (rows of the far kernels k (c, len(emit))), m emitters where the running
-    sum of k B (channels summed, emitters in the emitter tree's member order)
-    passes (s + 1/2) / m of its total; their targets, normals and colours (c,m,3)."""
-    order = np.searchsorted(emit, emitter_tree(el, emit).members)
+    sum of k B (channels summed, emitters in `order`, member_order's) passes
+    (s + 1/2) / m of its total; their element ids and colours (c,m), (c,m,3)."""
     Bs = B[emit].sum(1)
     cum = np.cumsum(k[:, order] * Bs[order], axis=1)
     W = cum[:, -1]
@@ -85,4 +90,4 @@ def flat_picks(el, emit, k, B, m):
     j = emit[order[idx]]                                                  # (c,m) element ids
     col = B[j] / np.where(Bs[order[idx]] > 0, Bs[order[idx]], 1.0)[..., None]
     col = np.where((W > 0)[:, None, None], col, 0.0)
-    return el.centroid[j], el.normal[j], col
+    return j, col
