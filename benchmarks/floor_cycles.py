@@ -117,11 +117,21 @@ def _cached(path, fresh, make):
     return means, facts
 
 
-def compare(floor, mine, cyc):
-    """Per-object relative difference against the mean of the Cycles seeds, and the seeds' noise."""
-    c = np.nanmean(cyc, axis=0)
+def compare(floor, mine, cyc, samples=None):
+    """Per-object relative difference against the Cycles seeds' mean, and its noise.
+    samples (len(cyc),): each seed's sample count (None: equal). The seeds are
+    weighted by their samples (a seed of n samples has variance sigma^2 / n);
+    the noise is the weighted mean's standard error, sqrt(s^2 / sum n) with
+    s^2 = sum n_i (x_i - mean)^2 / (seeds - 1): |a - b| / 2 for two equal seeds."""
+    n = np.ones(len(cyc)) if samples is None else np.asarray(samples, float)
+    w = n[:, None, None]
+    c = (w * cyc).sum(0) / n.sum()
     rel = mine / c - 1.0                                   # (O,3)
-    noise = (np.abs(cyc[0] - cyc[1]) / 2 / c) if len(cyc) > 1 else np.full_like(c, np.nan)
+    if len(cyc) > 1:
+        s2 = (w * (cyc - c) ** 2).sum(0) / (len(cyc) - 1)
+        noise = np.sqrt(s2 / n.sum()) / c
+    else:
+        noise = np.full_like(c, np.nan)
     keep = np.asarray(floor.object_strength) == 0
     area = np.bincount(floor.face_object, weights=floor.face_area(), minlength=len(floor.object_names))
     faces = np.bincount(floor.face_object, minlength=len(floor.object_names))
@@ -143,21 +153,38 @@ def summary(rows):
     for k in kinds:
         sel = [r for r in rows if r["kind"] == k]
         v = np.array([r["rel"] for r in sel])
+        z = np.array([r["cycles_noise"] for r in sel])
         per_kind[k] = {"objects": len(sel), "mean_rel": float(v.mean()), "max_abs_rel": float(np.abs(v).max()),
-                       "over_3pct": int((np.abs(v) > 0.03).sum())}
+                       "over_3pct": int((np.abs(v) > 0.03).sum()),
+                       "over_3pct_beyond_2_noise": int((np.abs(v) > 0.03 + 2 * z).sum())}
     worst = sorted(rows, key=lambda r: -abs(r["rel"]))[:12]
     return {"objects": len(rows),
             "abs_rel_percentiles": {q: float(np.percentile(a, q)) for q in (50, 90, 99, 100)},
             "over_3pct": int((a > 0.03).sum()), "over_3pct_worst_channel": int((wc > 0.03).sum()),
+            # over 3% by more than the Cycles mean's own noise (one and two standard errors):
+            # with 16-sample seeds the noise alone puts many small objects past 3%
+            "over_3pct_beyond_1_noise": int((a > 0.03 + nz).sum()),
+            "over_3pct_beyond_2_noise": int((a > 0.03 + 2 * nz).sum()),
             "cycles_noise_median": float(np.nanmedian(nz)), "cycles_noise_max": float(np.nanmax(nz)),
             "per_kind": per_kind, "worst": worst}
+
+
+def seed_list(spec: str, samples: int):
+    """[(seed, samples)] from '1,2,3@64' (a seed without @ takes `samples`)."""
+    out = []
+    for item in spec.split(","):
+        seed, _, n = item.strip().partition("@")
+        out.append((int(seed), int(n) if n else samples))
+    return out
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--target", type=int, default=50000)
     ap.add_argument("--samples", type=int, default=64)
-    ap.add_argument("--seeds", default="1,2")
+    ap.add_argument("--seeds", default="1,2",
+                    help="Cycles seeds, each SEED or SEED@SAMPLES (default --samples), e.g. 1,2,3@64; "
+                         "the seeds' mean is weighted by their samples")
     ap.add_argument("--opt", default="storage=hierarchy", help="our SolveOptions, e.g. 'link_tolerance=1e-3'")
     ap.add_argument("--corners", action="store_true",
                     help="ours from the written corners (the final gather), weighted as Cycles' corners")
@@ -179,27 +206,29 @@ def main(argv=None):
     cyc = []
     if a.stage in ("all", "cycles"):
         report["cycles"] = []
-        for seed in map(int, a.seeds.split(",")):
-            def bake(seed=seed):
-                m, sec = cycles(floor, a.samples, seed, a.out)
-                return m, {"seconds": sec, "samples": a.samples, "seed": seed}
-            m, facts = _cached(os.path.join(a.out, f"floor_cycles_cycles{a.target}_s{a.samples}_seed{seed}.npz"),
+        for seed, n in seed_list(a.seeds, a.samples):
+            def bake(seed=seed, n=n):
+                m, sec = cycles(floor, n, seed, a.out)
+                return m, {"seconds": sec, "samples": n, "seed": seed}
+            m, facts = _cached(os.path.join(a.out, f"floor_cycles_cycles{a.target}_s{n}_seed{seed}.npz"),
                                a.fresh, bake)
             cyc.append(m)
             report["cycles"].append(facts)
             print("cycles", json.dumps(facts), flush=True)
     if a.stage == "all":
-        rows = compare(floor, mine, np.array(cyc))
+        ns = [f["samples"] for f in report["cycles"]]
+        rows = compare(floor, mine, np.array(cyc), ns)
         report["summary"] = summary(rows)
         report["rows"] = rows
         print(json.dumps(report["summary"], indent=1))
         if a.corners and "element_means" in report["ours"]:
             # the same objects with the element means, for the comparison of the two
-            el_rows = compare(floor, np.array(report["ours"]["element_means"]), np.array(cyc))
+            el_rows = compare(floor, np.array(report["ours"]["element_means"]), np.array(cyc), ns)
             report["summary_element_means"] = summary(el_rows)
             print("element means:", json.dumps({k: report["summary_element_means"][k]
                                                 for k in ("over_3pct", "abs_rel_percentiles")}))
-        with open(os.path.join(a.out, f"floor_cycles{a.target}_{tag}_s{a.samples}.json"), "w") as f:
+        stag = f"s{a.samples}" if len(set(ns)) == 1 and ns[0] == a.samples else "s" + "+".join(map(str, ns))
+        with open(os.path.join(a.out, f"floor_cycles{a.target}_{tag}_{stag}.json"), "w") as f:
             json.dump(report, f, indent=1)
 
 
