@@ -86,23 +86,28 @@ def compare(floor: Floor, export) -> dict:
     }
 
 
-def imported_floor(target: int = 2000, workdir: str = "benchmarks/out") -> Scene:
+def imported_floor(target: int = 2000, workdir: str = "benchmarks/out", dim: float = 1.0) -> Scene:
     """The furnished floor of about `target` faces, written as OBJ and imported, as a
     run_truth scene: every imported mesh in name order, the lamps as its emitters.
     At 2,000 faces (2 x 2 rooms, 84 objects) the objects are a few faces each: the
     corners the bake writes are then far from the element means, which is what
-    run_truth's per-corner comparison with Cycles measures here."""
+    run_truth's per-corner comparison with Cycles measures here. `dim` scales every
+    reflectance: at 0.1 the light is nearly all direct (the bounces a few per
+    cent of it), which parts the lamps' direct light from the interreflection."""
     floor = furnished_floor(target)
+    if dim != 1.0:
+        floor.object_colour = floor.object_colour * dim
     os.makedirs(workdir, exist_ok=True)
     import_floor(floor, workdir, name=f"floor{target}")
     objs = sorted((o for o in bpy.context.scene.objects if o.type == "MESH"), key=lambda o: o.name)
     lit = {n for n, s in zip(floor.object_names, floor.object_strength) if s > 0}
-    return Scene(f"imported_floor{target}", objs, {o.name for o in objs if o.name in lit},
+    return Scene(f"imported_floor{target}" + ("" if dim == 1.0 else f"_dim{dim:g}"), objs, {o.name for o in objs if o.name in lit},
                  {"target_faces": target, "faces": int(floor.n_faces), "objects": len(objs)})
 
 
 # run_truth's scenes beyond user_scenes.BUILDERS (not in its default list: a bigger truth)
-BUILDERS = {"imported_floor2k": lambda: imported_floor(2000)}
+BUILDERS = {"imported_floor2k": lambda: imported_floor(2000), "imported_floor10k": lambda: imported_floor(10000),
+            "imported_floor10k_dim": lambda: imported_floor(10000, dim=0.1)}
 
 
 def round_trip(target: int, seed: int = 0, workdir: str = "benchmarks/out", **kw) -> tuple[Floor, object, dict]:

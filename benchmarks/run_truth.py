@@ -66,6 +66,8 @@ SCENE_CONFIGS = {
     "imported_room": ("default", "draft", "auto", "auto_never", "auto_size0.25", "auto_size0.125"),
     "imported_room_sub15": ("default", "draft", "auto", "auto_never", "auto_never_adaptive1"),
     "imported_floor2k": ("default", "hierarchy"),
+    "imported_floor10k": ("default",),
+    "imported_floor10k_dim": ("default",),
 }
 QUICK_CONFIGS = ("auto", "auto_never")
 # every scene run_truth knows; `--scenes` defaults to the user scenes only
