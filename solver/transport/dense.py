@@ -91,9 +91,10 @@ class DenseMatrix(Rows):
         self._G_sums = None
 
     def scale_symmetric(self, c):
-        """G_ij *= c_i c_j in place (c: (n,), most entries 1)."""
+        """G_ij *= c_i c_j in place (c: (n,), most entries 1; the cap's are under 1,
+        the enclosed rows' closure's either side of it)."""
         G = self.G
-        idx = np.flatnonzero(c < 1)
+        idx = np.flatnonzero(c != 1)
         if 8 * len(idx) < len(c):        # a few rows (the Cornell box: 76 of 5,188): only those
             G[idx] *= c[idx, None].astype(G.dtype)
             G[:, idx] *= c[None, idx].astype(G.dtype)
