@@ -51,6 +51,10 @@ class SolveOptions:
     link_theta: float = 0.5             # hierarchy: (R_p + R_q) / distance below which two clusters may link
     link_tolerance: float = 5e-4        # hierarchy: the oracle's bound on what one link may move, relative
     link_rays: int = 4                  # hierarchy: visibility rays per cluster link
+    link_receiver_tolerance: float = 0.0  # hierarchy: the bound on a receiver's links' bounds summed (0: off);
+                                        # the links of receivers over it are refined (hierarchy/links.py)
+    link_shadow_factor: float = 1.0     # hierarchy: a partly visible link is refined where m min(V, 1 - V)
+                                        # is over link_tolerance times this
     threads: int = 2                    # ray-tracing threads
     history_limit: int = 2000           # at most this many history rows (evenly strided)
     quality: str = "full"               # "draft": the corners gathered only near other geometry
@@ -76,6 +80,10 @@ class SolveOptions:
             raise ValueError(f"reference_link_factor must be >= 1, got {self.reference_link_factor}")
         if not (0 < self.link_theta < 1):
             raise ValueError(f"link_theta must be in (0, 1), got {self.link_theta}")
+        if not (self.link_receiver_tolerance >= 0):
+            raise ValueError(f"link_receiver_tolerance must be >= 0, got {self.link_receiver_tolerance}")
+        if not (self.link_shadow_factor > 0):
+            raise ValueError(f"link_shadow_factor must be > 0, got {self.link_shadow_factor}")
         if not (self.link_tolerance > 0):
             raise ValueError(f"link_tolerance must be > 0, got {self.link_tolerance}")
         if int(self.link_rays) != self.link_rays or self.link_rays < 1:
