@@ -1,6 +1,6 @@
 """The hierarchy against the dense exact solve of the same elements, on the Cornell box.
 
-    OPENBLAS_NUM_THREADS=1 .venv/bin/python -m benchmarks.hierarchy_small --cells 0.05,0.03 --tolerances 5e-4,3e-4
+    OPENBLAS_NUM_THREADS=1 .venv/bin/python -m benchmarks.hierarchy_small --cells 0.05,0.03 --tolerances 1.25e-3,5e-4
 """
 from __future__ import annotations
 
@@ -15,7 +15,7 @@ from interleaved_radiosity.solver.solve import solve
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--cells", default="0.05,0.03")
-    ap.add_argument("--tolerances", default="5e-4,3e-4")
+    ap.add_argument("--tolerances", default="1.25e-3,5e-4")
     a = ap.parse_args(argv)
     print("| cell m | elements | link tolerance | mean p-error | p95 | links s | cluster links | element links |")
     print("|---|---|---|---|---|---|---|---|")
@@ -23,7 +23,8 @@ def main(argv=None):
         sc = to_arrays(cornell_box(cell_size=cell))
         for tol in map(float, a.tolerances.split(",")):
             t = time.perf_counter()
-            r = solve(sc, SolveOptions(storage="hierarchy", link_tolerance=tol, reference=True,
+            # reference_kind "exact": "auto" measures a hierarchy bake against the tight hierarchy
+            r = solve(sc, SolveOptions(storage="hierarchy", link_tolerance=tol, reference=True, reference_kind="exact",
                                        tolerance=1e-6, corner_gather=False))
             L = r.stats["links"]
             print(f"| {cell} | {r.stats['elements']:,} | {tol:g} | {r.perror['all']['mean']:.2%} | "

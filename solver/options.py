@@ -14,6 +14,7 @@ QUALITIES = ("full", "draft")
 # chosen by measurement: benchmarks/README.md, "A Draft quality")
 DRAFT_LINK_TOLERANCE = 5e-2
 DRAFT_LINK_RAYS = 4
+DRAFT_SHADOW_FACTOR = 1.0     # Draft's partly visible links as before the Full default's 0.1 (its coarse links)
 DRAFT_TOLERANCE = 1e-3
 
 
@@ -49,12 +50,11 @@ class SolveOptions:
     storage: str = "auto"               # "matrix": every pair's form factor; "hierarchy": links between
                                         # clusters (solver/hierarchy/); "auto": the hierarchy where the matrix does not fit
     link_theta: float = 0.5             # hierarchy: (R_p + R_q) / distance below which two clusters may link
-    link_tolerance: float = 5e-4        # hierarchy: the oracle's bound on what one link may move, relative
+    link_tolerance: float = 1.25e-3     # hierarchy: the oracle's bound on what one link may move, relative
     link_rays: int = 4                  # hierarchy: visibility rays per cluster link
-    link_receiver_tolerance: float = 0.0  # hierarchy: the bound on a receiver's links' bounds summed (0: off);
-                                        # the links of receivers over it are refined (hierarchy/links.py)
-    link_shadow_factor: float = 1.0     # hierarchy: a partly visible link is refined where m min(V, 1 - V)
-                                        # is over link_tolerance times this
+    link_shadow_factor: float = 0.1     # hierarchy: a partly visible link is refined where m min(V, 1 - V)
+                                        # is over link_tolerance times this (its shadow falls whole on some
+                                        # receivers: benchmarks/README.md, "The links' error per receiver")
     threads: int = 2                    # ray-tracing threads
     history_limit: int = 2000           # at most this many history rows (evenly strided)
     quality: str = "full"               # "draft": the corners gathered only near other geometry
@@ -80,8 +80,6 @@ class SolveOptions:
             raise ValueError(f"reference_link_factor must be >= 1, got {self.reference_link_factor}")
         if not (0 < self.link_theta < 1):
             raise ValueError(f"link_theta must be in (0, 1), got {self.link_theta}")
-        if not (self.link_receiver_tolerance >= 0):
-            raise ValueError(f"link_receiver_tolerance must be >= 0, got {self.link_receiver_tolerance}")
         if not (self.link_shadow_factor > 0):
             raise ValueError(f"link_shadow_factor must be > 0, got {self.link_shadow_factor}")
         if not (self.link_tolerance > 0):
@@ -106,13 +104,15 @@ class SolveOptions:
         """These options with the quality's own choices (the same options again when
         applied twice): Draft takes the hierarchy where the storage is left to
         "auto" (the links are cheaper than the matrix's form factors on a 5k-element
-        scene) at a link tolerance of at least DRAFT_LINK_TOLERANCE, and stops at an
+        scene) at a link tolerance of at least DRAFT_LINK_TOLERANCE (and a shadow factor
+        of at least DRAFT_SHADOW_FACTOR), and stops at an
         unshot fraction of DRAFT_TOLERANCE where a tighter one was asked for."""
         if self.quality != "draft":
             return self
         return replace(self, storage="hierarchy" if self.storage == "auto" else self.storage,
                        link_tolerance=max(self.link_tolerance, DRAFT_LINK_TOLERANCE),
                        link_rays=min(self.link_rays, DRAFT_LINK_RAYS),
+                       link_shadow_factor=max(self.link_shadow_factor, DRAFT_SHADOW_FACTOR),
                        tolerance=max(self.tolerance, DRAFT_TOLERANCE))
 
     def as_dict(self) -> dict:

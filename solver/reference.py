@@ -96,7 +96,6 @@ def tight_hierarchy(elements, visibility, initial, options: SolveOptions):
         ff = FormFactors(elements, visibility, cache_memory_mb=0)
         rows = hierarchy.build(elements, ff, initial, theta=options.link_theta, tol=tol, rays=options.link_rays,
                                max_bytes=options.memory_budget_mb * 2**20,
-                               receiver_tol=options.link_receiver_tolerance / options.reference_link_factor,
                                shadow_factor=options.link_shadow_factor)
         t_links = time.perf_counter() - t
         if options.open_slits:          # the same system as the bake's (transport/gap.py)

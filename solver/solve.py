@@ -229,8 +229,7 @@ class Solver:
             t = time.perf_counter()
             rows = hierarchy.build(el, ff, self.initial, theta=opts.link_theta, tol=opts.link_tolerance,
                                    rays=opts.link_rays, max_bytes=opts.memory_budget_mb * 2**20,
-                                   progress=progress, receiver_tol=opts.link_receiver_tolerance,
-                                   shadow_factor=opts.link_shadow_factor)
+                                   progress=progress, shadow_factor=opts.link_shadow_factor)
             self.timings["links"] = time.perf_counter() - t
             if rows is None:
                 return None

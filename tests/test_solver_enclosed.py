@@ -60,9 +60,10 @@ def test_walls_are_enclosed_and_the_floor_under_a_block_is_not(furnished_box):
 
 
 def test_enclosed_rows_of_the_hierarchy_sum_to_one(furnished_box):
-    """The links alone leave these rows up to a few percent off 1 (0.74% on
-    average); the bake's rows (after close_enclosed and the cap) average within
-    2e-4 of it, where the cap alone left them 0.8% short on average."""
+    """The links alone leave these rows up to a few percent off 1 (0.97% on
+    average at the default link tolerance 1.25e-3, 0.72% at 5e-4); the bake's
+    rows (after close_enclosed and the cap) average within 2.5e-4 of it (2.1e-4;
+    1.6e-4 at 5e-4), where the cap alone left them 0.8% short on average."""
     _, s = furnished_box
     assert s.storage == "hierarchy" and not s.closed
     el, H = s.elements, s.rows
@@ -79,7 +80,7 @@ def test_enclosed_rows_of_the_hierarchy_sum_to_one(furnished_box):
     mean_off = (A[enc] * np.abs(got[enc] - 1)).sum() / A[enc].sum()
     raw_off = (A[enc] * np.abs(raw[enc] - 1)).sum() / A[enc].sum()
     assert raw_off > 2e-3                      # the links' own error, which there is to correct
-    assert mean_off < 2e-4, (mean_off, raw_off)
+    assert mean_off < 2.5e-4, (mean_off, raw_off)
     assert got.max() <= 1 + 1e-6               # and still no row over 1 (the cap after it)
 
 

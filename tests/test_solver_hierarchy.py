@@ -176,6 +176,23 @@ def test_agrees_with_the_dense_exact_solve(cornell):
     assert r.perror["all"]["mean"] < 0.01, r.perror["all"]
 
 
+def test_partly_visible_links_are_held_per_receiver():
+    """A partly visible link gives every member of its ends the same visibility, so
+    where its shadow falls whole on a receiver, that receiver's error is the link's
+    m max(V, 1 - V), not the m min(V, 1 - V) the link has on average: the shadow
+    factor refines such links at a tenth of the tolerance. On the Cornell box at
+    3 cm (2,649 elements), link tolerance 1e-3: 0.98% from the dense exact solve
+    with the factor (1,666,490 rays), 1.98% without it (1,341,114 rays; 5e-4, the
+    default before the factor, took 1,988,880 rays for 1.20%)."""
+    sc = to_arrays(cornell_box(cell_size=0.03))
+    base = dict(storage="hierarchy", tolerance=1e-6, corner_gather=False, link_tolerance=1e-3)
+    r = solve(sc, SolveOptions(reference=True, reference_kind="exact", link_shadow_factor=0.1, **base))
+    assert r.elements.n > 2500 and r.stats["reference"]["kind"] == "exact"
+    assert r.perror["all"]["mean"] < 0.0125, r.perror["all"]
+    flat = solve(sc, SolveOptions(link_shadow_factor=1.0, **base))
+    assert perror_stats(flat.radiosity, r.reference, r.elements.area)["all"]["mean"] > 0.016
+
+
 def test_floor_under_a_block_stays_dark(cornell):
     """The floor under the blocks (no bottom faces) sees only the blocks' backs:
     clustered with the lit floor around it, it took the floor's light."""

@@ -29,7 +29,7 @@ def test_the_tight_reference_agrees_with_the_exact_solve(box):
     assert exact.stats["reference"]["kind"] == "exact"
     info = tight.stats["reference"]
     assert info["kind"] == "hierarchy" and info["converged"]
-    assert info["link_tolerance"] == pytest.approx(5e-4 / 10)
+    assert info["link_tolerance"] == pytest.approx(SolveOptions().link_tolerance / 10)
     A = tight.elements.area
     assert perror_stats(tight.reference, exact.reference, A)["all"]["mean"] < TIGHT_FROM_EXACT
     # it is not the bake's own result: the bake's links are looser

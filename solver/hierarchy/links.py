@@ -50,7 +50,6 @@ CLUSTER_LINK_BYTES = 12   # as stored (Links): two int32 ids, a float32 factor (
                           # node centres', `separations`: stored, its 12 bytes were half the links' memory)
 ELEMENT_LINK_BYTES = 12   # two int32 ids, a float32 G
 PAIR_CHUNK = 1 << 16      # element pairs per form-factor call
-RECEIVER_PASSES = 6       # receiver-budget passes at most (each refines the guilty links one level)
 STREAM_PAIRS = 1 << 13    # element pairs per chunk computed during the refinement (_PairStream)
 
 
@@ -102,88 +101,16 @@ def _behind_planar(tree, p, q, eps):
     return hi_q <= tree.slab[p, 1] + eps
 
 
-def _link_moves(tree, p, q, r, ap, aq, spread):
-    """The relative exitance a link can move at each end: rho_q B_p F_qp / B_q
-    at q and the mirror term at p, with the form factors bounded by the cones
-    (the BF oracle of Hanrahan et al., relative to the receiver's own exitance)."""
+def _link_error(tree, p, q, r, ap, aq, spread):
+    """The relative exitance a link can move at either end: rho_q B_p F_qp / B_q
+    and back, with the form factors bounded by the cones (the BF oracle of
+    Hanrahan et al., relative to the receiver's own exitance)."""
     cp = np.cos(np.clip(ap - tree.cone[p] - spread, 0, np.pi / 2))
     cq = np.cos(np.clip(aq - tree.cone[q] - spread, 0, np.pi / 2))
     k = cp * cq / (np.pi * np.maximum(r * r, 1e-300))
     to_q = tree.rho[q] * tree.bmax[p] * tree.area[p] * k / np.maximum(tree.bmin[q], 1e-300)
     to_p = tree.rho[p] * tree.bmax[q] * tree.area[q] * k / np.maximum(tree.bmin[p], 1e-300)
-    return to_q, to_p
-
-
-def _link_error(tree, p, q, r, ap, aq, spread):
-    """What a link can move at either end, the larger of the two (_link_moves)."""
-    to_q, to_p = _link_moves(tree, p, q, r, ap, aq, spread)
     return np.minimum(np.maximum(to_q, to_p), 1e30)
-
-
-def link_bounds(tree, p, q):
-    """(err at q, err at p) of cluster links (p, q): what the oracle bounds a
-    link's error by at each end, m (ratio^2 + the horizon term), with each
-    end's own m (the classification takes the larger for both ends). The same
-    float64 arithmetic as _classify_numpy, on the links alone."""
-    d = tree.centre[q] - tree.centre[p]
-    r = np.linalg.norm(d, axis=1)
-    ratio = (tree.radius[p] + tree.radius[q]) / np.maximum(r, 1e-300)
-    dh = d / np.maximum(r, 1e-300)[:, None]
-    spread = np.where(ratio < 1, np.arcsin(np.minimum(ratio, 1.0)), np.pi / 2)
-    ap = _angle(tree.normal[p], dh)
-    aq = _angle(tree.normal[q], -dh)
-    graze = (np.sin(np.maximum(ap + tree.cone[p] + spread - np.pi / 2, 0))
-             + np.sin(np.maximum(aq + tree.cone[q] + spread - np.pi / 2, 0)))
-    rr = np.minimum(ratio, 1.0)
-    to_q, to_p = _link_moves(tree, p, q, r, ap, aq, spread)
-    f = rr * rr + graze
-    return np.minimum(to_q, 1e30) * f, np.minimum(to_p, 1e30) * f
-
-
-def receiver_sums(tree, p, q, err_q, err_p):
-    """(N,) the largest, over each node's member elements, of the summed bounds
-    of the links that element receives through (those of its own leaf and of
-    every ancestor): a receiver's error is the sum of its links', and this is
-    that sum's bound (Hanrahan et al.'s per-link BF bound added up per receiver)."""
-    N = tree.n_nodes
-    acc = np.bincount(q, err_q, minlength=N) + np.bincount(p, err_p, minlength=N)
-    for ids in tree.levels[1:]:                       # root first: add each parent's sum
-        acc[ids] += acc[tree.parent[ids]]
-    leaf = tree.child[:, 0] < 0
-    worst = np.where(leaf, acc, 0.0)
-    for ids in reversed(tree.levels):                 # deepest first: each node its members' largest
-        inner = ids[~leaf[ids]]
-        if len(inner):
-            worst[inner] = np.maximum(worst[tree.child[inner, 0]], worst[tree.child[inner, 1]])
-    return worst
-
-
-def over_budget(tree, p, q, tol, receiver_tol):
-    """(L,) bool: the cluster links a receiver-budget pass refines. A receiver
-    element whose summed bound S is over `receiver_tol` needs its links' bounds
-    cut by receiver_tol / S, so a link is refined where its bound at that end
-    times the worst S below it is over tol receiver_tol (never, when every S is
-    within the budget: each accepted bound is under tol)."""
-    err_q, err_p = link_bounds(tree, p, q)
-    worst = receiver_sums(tree, p, q, err_q, err_p)
-    lim = tol * receiver_tol
-    return (err_q * worst[q] > lim) | (err_p * worst[p] > lim)
-
-
-def _split(tree, leaf, sp_, sq_):
-    """The children pairs of pairs (sp_, sq_) refined at the larger end, or at
-    the end that must come down to its members (a leaf end stays)."""
-    must_p = ~leaf[sp_] & tree.apart[sp_]
-    must_q = ~leaf[sq_] & tree.apart[sq_]
-    larger = tree.radius[sp_] >= tree.radius[sq_]
-    first = ~leaf[sp_] & (leaf[sq_] | np.where(must_p != must_q, must_p, larger))
-    a, b = sp_[first], sq_[first]
-    new_p = [tree.child[a, 0], tree.child[a, 1]]
-    new_q = [b, b]
-    a, b = sp_[~first], sq_[~first]
-    new_p += [a, a]
-    new_q += [tree.child[b, 0], tree.child[b, 1]]
-    return new_p, new_q
 
 
 def _classify_numpy(tree, P, Q, leaf, planar, eps, theta, tol):
@@ -257,7 +184,7 @@ def _classify(tree, P, Q, leaf, planar, eps, theta, tol, vis=None, fields=None):
 
 
 def refine(tree, ff, theta=0.5, tol=5e-4, rays=4, seed=0, max_bytes=None, progress=None, prove_closed=True,
-           stop_early=True, receiver_tol=0.0, receiver_passes=None, shadow_factor=1.0):
+           stop_early=True, shadow_factor=1.0):
     """Links for the whole scene. `ff`: the element form factors (FormFactors),
     which also give the ray end points; `tree` carries the exitance estimates
     (Tree.with_estimates); theta, tol and rays as in the module docstring
@@ -267,11 +194,7 @@ def refine(tree, ff, theta=0.5, tol=5e-4, rays=4, seed=0, max_bytes=None, progre
     `prove_closed`: pairs that blockers.py proves closed cast no rays (their
     rays would all be blocked: the same links, fewer rays). `stop_early`: a
     shaft test's rays stop at its first free one (only "any free?" decides it:
-    the same links, fewer rays). `receiver_tol` > 0: after the refinement, up to
-    `receiver_passes` (RECEIVER_PASSES) passes refine the links of every receiver
-    whose links' bounds sum over it (over_budget)."""
-    if receiver_passes is None:
-        receiver_passes = RECEIVER_PASSES
+    the same links, fewer rays)."""
     vis = ff.vis
     eps = 1e-7 * ff.el.diagonal
     leaf = tree.child[:, 0] < 0
@@ -326,121 +249,104 @@ def refine(tree, ff, theta=0.5, tol=5e-4, rays=4, seed=0, max_bytes=None, progre
 
     out_p, out_q, out_c = _Parts(), _Parts(), _Parts()
     pairs = _PairStream(ff)
+    queue = [(np.zeros(1, np.int32), np.zeros(1, np.int32))]
     stats = {"candidates": 0, "culled": 0, "occluded": 0, "partial_refined": 0, "rays": 0,
              "refined_near": 0, "refined_facing": 0, "refined_error": 0,
              # rays by what they were cast for (they sum to "rays")
              "rays_shafts": 0, "rays_shafts_confirm": 0, "rays_links": 0, "rays_links_again": 0,
              "rays_links_confirm": 0,
              # pairs whose shaft blockers.py proved closed (no rays traced for them)
-             "shafts_closed": 0, "links_closed": 0,
-             # cluster links refined by the receiver-budget passes (receiver_tol)
-             "receiver_refined": 0}
-
-    def run(queue):
-        """The refinement of the candidate pairs `queue` (a stack of (P, Q)) and all
-        their children; False if `progress` stopped it."""
-        while queue:
-            if progress is not None and progress(stats):
-                return False
-            P, Q = queue.pop()
-            if len(P) > CHUNK:
-                for lo in range(0, len(P), CHUNK):
-                    queue.append((P[lo:lo + CHUNK], Q[lo:lo + CHUNK]))
-                continue
-            stats["candidates"] += len(P)
-            code, reason, moves = _classify(tree, P, Q, leaf, planar, eps, theta, tol, vis, fields)
-            new_p, new_q = [], []
-            # ---- a node with itself: its members' mutual exchange
-            k = P[code == lk.SELF]
-            if len(k):
-                c0, c1 = tree.child[k, 0], tree.child[k, 1]
-                new_p += [c0, c1, c0]
-                new_q += [c0, c1, c1]
-            stats["culled"] += int((code == lk.CULL).sum())
-            # a well separated pair the oracle refuses only for what it might carry:
-            # if every one of many rays is blocked, nothing passes (a lamp and the
-            # rooms behind its walls), so it is dropped rather than refined
-            # (not across a cluster of members apart: a few of them may see what the rest cannot)
-            shaft = np.flatnonzero(code == lk.SHAFT)
-            if len(shaft):
-                ip, iq = P[shaft], Q[shaft]
-                free, k = cast(ip, iq, rays, None, "rays_shafts", any_free=True)
-                closed = proved(ip, iq, (free == 0) & (moves[shaft] > tol * k), "shafts_closed")
-                confirm_blocked(ip, iq, free, k, moves[shaft], "rays_shafts_confirm", closed, any_free=True)
-                blocked = free == 0
-                stats["occluded"] += int(blocked.sum())
-                code[shaft] = np.where(blocked, lk.CULL, lk.SPLIT)
-            split = code == lk.SPLIT
-            # why pairs were refined, first reason only (the report's link stats)
-            for name, r in (("refined_near", lk.NEAR), ("refined_facing", lk.FACING), ("refined_error", lk.ERROR)):
-                stats[name] += int((split & (reason == r)).sum())
-            # ---- element pairs: the matrix's own form factors
-            elem = code == lk.ELEM
-            if elem.any():
-                ea, eb = tree.order[tree.lo[P[elem]]], tree.order[tree.lo[Q[elem]]]
-                pairs.add(np.minimum(ea, eb).astype(np.int32), np.maximum(ea, eb).astype(np.int32))
-            # ---- cluster links: visibility from a few rays between random members
-            accept = np.flatnonzero(code == lk.ACCEPT)
-            if len(accept):
-                ip, iq = P[accept], Q[accept]
-                mv = moves[accept]
-                free, k = cast(ip, iq, rays, None, "rays_links")
-                closed = proved(ip, iq, (free == 0) & (mv > tol * k), "links_closed")
-                # an all-or-nothing answer that could matter gets AGAIN times the rays:
-                # a shadow over a fifth of a cluster escapes 4 rays 41% of the time
-                more(ip, iq, free, k, ((free == 0) | (free == 1)) & (mv > tol * k), AGAIN * rays, "rays_links_again",
-                     closed)
-                # still all blocked, and a gap would matter: BLOCKED_RAYS more before believing it
-                confirm_blocked(ip, iq, free, k, mv, "rays_links_confirm", closed)
-                # a partly visible link moves up to mv * min(V, 1 - V) wrongly. One
-                # that all its rays (up to AGAIN + 1 times as many, then BLOCKED_RAYS more) found
-                # blocked is taken as blocked: refining those took a lamp's links
-                # through every wall of a building down to single elements.
-                partial = (free > 0) & (mv * np.minimum(free, 1 - free) > tol * shadow_factor)
-                keep = (free > 0) & ~partial
-                stats["occluded"] += int((free == 0).sum())
-                stats["partial_refined"] += int(partial.sum())
-                # stored compact as they come (Links' types): the links of a round
-                out_p.append(ip[keep].astype(np.int32))
-                out_q.append(iq[keep].astype(np.int32))
-                out_c.append((free[keep] / np.pi).astype(np.float32))
-                split[accept[partial]] = True
-            # ---- refine the larger end (a leaf end stays)
-            if split.any():
-                a, b = _split(tree, leaf, P[split], Q[split])
-                new_p += a
-                new_q += b
-            if new_p:
-                NP, NQ = np.concatenate(new_p).astype(np.int32), np.concatenate(new_q).astype(np.int32)
-                if len(NP):
-                    queue.append((NP, NQ))
-            if max_bytes is not None:
-                held = CLUSTER_LINK_BYTES * sum(len(x) for x in out_p) + ELEMENT_LINK_BYTES * pairs.count
-                if held > max_bytes:
-                    raise SceneError(
-                        f"the hierarchy's links need more than the memory budget ({max_bytes / 2**20:,.0f} MB) "
-                        f"after {stats['candidates']:,} pairs: use a larger Max Element Size or a larger budget")
-        return True
-
-    if not run([(np.zeros(1, np.int32), np.zeros(1, np.int32))]):
-        return None
-    # receiver-budget passes: refine the links of receivers whose summed bounds
-    # are over receiver_tol, one level a pass (their children go through the
-    # same classification, rays and rules as any candidate)
-    for _ in range(receiver_passes if receiver_tol else 0):
-        lp, lq, lc = _drain(out_p, np.int32), _drain(out_q, np.int32), _drain(out_c, np.float32)
-        guilty = over_budget(tree, lp, lq, tol, receiver_tol)
-        keep = ~guilty
-        out_p.append(lp[keep])
-        out_q.append(lq[keep])
-        out_c.append(lc[keep])
-        if not guilty.any():
-            break
-        stats["receiver_refined"] += int(guilty.sum())
-        a, b = _split(tree, leaf, lp[guilty], lq[guilty])
-        del lp, lq, lc
-        if not run([(np.concatenate(a).astype(np.int32), np.concatenate(b).astype(np.int32))]):
+             "shafts_closed": 0, "links_closed": 0}
+    while queue:
+        if progress is not None and progress(stats):
             return None
+        P, Q = queue.pop()
+        if len(P) > CHUNK:
+            for lo in range(0, len(P), CHUNK):
+                queue.append((P[lo:lo + CHUNK], Q[lo:lo + CHUNK]))
+            continue
+        stats["candidates"] += len(P)
+        code, reason, moves = _classify(tree, P, Q, leaf, planar, eps, theta, tol, vis, fields)
+        new_p, new_q = [], []
+        # ---- a node with itself: its members' mutual exchange
+        k = P[code == lk.SELF]
+        if len(k):
+            c0, c1 = tree.child[k, 0], tree.child[k, 1]
+            new_p += [c0, c1, c0]
+            new_q += [c0, c1, c1]
+        stats["culled"] += int((code == lk.CULL).sum())
+        # a well separated pair the oracle refuses only for what it might carry:
+        # if every one of many rays is blocked, nothing passes (a lamp and the
+        # rooms behind its walls), so it is dropped rather than refined
+        # (not across a cluster of members apart: a few of them may see what the rest cannot)
+        shaft = np.flatnonzero(code == lk.SHAFT)
+        if len(shaft):
+            ip, iq = P[shaft], Q[shaft]
+            free, k = cast(ip, iq, rays, None, "rays_shafts", any_free=True)
+            closed = proved(ip, iq, (free == 0) & (moves[shaft] > tol * k), "shafts_closed")
+            confirm_blocked(ip, iq, free, k, moves[shaft], "rays_shafts_confirm", closed, any_free=True)
+            blocked = free == 0
+            stats["occluded"] += int(blocked.sum())
+            code[shaft] = np.where(blocked, lk.CULL, lk.SPLIT)
+        split = code == lk.SPLIT
+        # why pairs were refined, first reason only (the report's link stats)
+        for name, r in (("refined_near", lk.NEAR), ("refined_facing", lk.FACING), ("refined_error", lk.ERROR)):
+            stats[name] += int((split & (reason == r)).sum())
+        # ---- element pairs: the matrix's own form factors
+        elem = code == lk.ELEM
+        if elem.any():
+            ea, eb = tree.order[tree.lo[P[elem]]], tree.order[tree.lo[Q[elem]]]
+            pairs.add(np.minimum(ea, eb).astype(np.int32), np.maximum(ea, eb).astype(np.int32))
+        # ---- cluster links: visibility from a few rays between random members
+        accept = np.flatnonzero(code == lk.ACCEPT)
+        if len(accept):
+            ip, iq = P[accept], Q[accept]
+            mv = moves[accept]
+            free, k = cast(ip, iq, rays, None, "rays_links")
+            closed = proved(ip, iq, (free == 0) & (mv > tol * k), "links_closed")
+            # an all-or-nothing answer that could matter gets AGAIN times the rays:
+            # a shadow over a fifth of a cluster escapes 4 rays 41% of the time
+            more(ip, iq, free, k, ((free == 0) | (free == 1)) & (mv > tol * k), AGAIN * rays, "rays_links_again",
+                 closed)
+            # still all blocked, and a gap would matter: BLOCKED_RAYS more before believing it
+            confirm_blocked(ip, iq, free, k, mv, "rays_links_confirm", closed)
+            # a partly visible link moves up to mv * min(V, 1 - V) wrongly. One
+            # that all its rays (up to AGAIN + 1 times as many, then BLOCKED_RAYS more) found
+            # blocked is taken as blocked: refining those took a lamp's links
+            # through every wall of a building down to single elements.
+            partial = (free > 0) & (mv * np.minimum(free, 1 - free) > tol * shadow_factor)
+            keep = (free > 0) & ~partial
+            stats["occluded"] += int((free == 0).sum())
+            stats["partial_refined"] += int(partial.sum())
+            # stored compact as they come (Links' types): the links of a round
+            out_p.append(ip[keep].astype(np.int32))
+            out_q.append(iq[keep].astype(np.int32))
+            out_c.append((free[keep] / np.pi).astype(np.float32))
+            split[accept[partial]] = True
+        # ---- refine the larger end (a leaf end stays)
+        if split.any():
+            sp_, sq_ = P[split], Q[split]
+            # the larger end, or the end that must come down to its members
+            must_p = ~leaf[sp_] & tree.apart[sp_]
+            must_q = ~leaf[sq_] & tree.apart[sq_]
+            larger = tree.radius[sp_] >= tree.radius[sq_]
+            first = ~leaf[sp_] & (leaf[sq_] | np.where(must_p != must_q, must_p, larger))
+            a, b = sp_[first], sq_[first]
+            new_p += [tree.child[a, 0], tree.child[a, 1]]
+            new_q += [b, b]
+            a, b = sp_[~first], sq_[~first]
+            new_p += [a, a]
+            new_q += [tree.child[b, 0], tree.child[b, 1]]
+        if new_p:
+            NP, NQ = np.concatenate(new_p).astype(np.int32), np.concatenate(new_q).astype(np.int32)
+            if len(NP):
+                queue.append((NP, NQ))
+        if max_bytes is not None:
+            held = CLUSTER_LINK_BYTES * sum(len(x) for x in out_p) + ELEMENT_LINK_BYTES * pairs.count
+            if held > max_bytes:
+                raise SceneError(
+                    f"the hierarchy's links need more than the memory budget ({max_bytes / 2**20:,.0f} MB) "
+                    f"after {stats['candidates']:,} pairs: use a larger Max Element Size or a larger budget")
     # the element pairs not yet computed, in batches with the same stop check between them
     got = pairs.finish(None if progress is None else (lambda: progress(stats)))
     if got is None:

@@ -312,17 +312,16 @@ def exitance_estimate(el, initial):
     return np.maximum(est, 1e-6 * max(float(est.max()), 1e-300))
 
 
-def build(el, ff, initial, theta=0.5, tol=5e-4, rays=4, max_bytes=None, progress=None, receiver_tol=0.0,
-          shadow_factor=1.0):
+def build(el, ff, initial, theta=0.5, tol=5e-4, rays=4, max_bytes=None, progress=None, shadow_factor=1.0):
     """The hierarchy over elements `el` with form factors `ff` (FormFactors);
     `initial` (n,3) the first-bounce exitance the oracle weighs links by.
     `progress(stats)`: links.refine's hook; None when it stopped the links.
-    `receiver_tol`: links.refine's receiver budget (0: off)."""
+    `shadow_factor`: links.refine's (SolveOptions.link_shadow_factor)."""
     tree = build_tree(el.centroid, el.normal, ff._area_open, el.tris.reshape(el.n, 6, 3),
                       special=clustered_apart(el, ff.vis, ff.open_frac))
     tree.with_estimates(exitance_estimate(el, initial), el.reflectance.max(1))
     links = refine(tree, ff, theta=theta, tol=tol, rays=rays, max_bytes=max_bytes, progress=progress,
-                   receiver_tol=receiver_tol, shadow_factor=shadow_factor)
+                   shadow_factor=shadow_factor)
     if links is None:
         return None
     tree.release_refinement()
