@@ -14,8 +14,10 @@ holds exactly). A candidate pair is
   oracle's m = rho_q B_p F_qp / B_q times (ratio^2 + the horizon term), is
   under `tol`. Its visibility is the free fraction of a few rays between
   members drawn by open area (more when the answer is all-or-nothing and
-  matters); a partly visible link whose m min(V, 1 - V) is over `tol` is
-  refined instead;
+  matters); a partly visible link whose m min(V, 1 - V) is over `tol` times
+  `shadow_factor` is refined instead (the link gives all its members one V,
+  so where its shadow falls whole on a receiver that receiver is off by up
+  to m max(V, 1 - V): a bound on the link's mean is not one on its receivers);
 - dropped, when the oracle alone refused a well separated pair and every
   one of its rays is blocked (the shaft test: a lamp and the rooms behind
   its walls), unless an end is a cluster of members apart (apart.py);
@@ -188,7 +190,8 @@ def refine(tree, ff, theta=0.5, tol=5e-4, rays=4, seed=0, max_bytes=None, progre
     """Links for the whole scene. `ff`: the element form factors (FormFactors),
     which also give the ray end points; `tree` carries the exitance estimates
     (Tree.with_estimates); theta, tol and rays as in the module docstring
-    (SolveOptions link_theta, link_tolerance, link_rays). Returns Links.
+    (SolveOptions link_theta, link_tolerance, link_rays; `shadow_factor`
+    link_shadow_factor). Returns Links.
     `progress(stats)`, called once per round with the counts so far: True
     stops the refinement, which then returns None (nothing is kept).
     `prove_closed`: pairs that blockers.py proves closed cast no rays (their
@@ -310,7 +313,10 @@ def refine(tree, ff, theta=0.5, tol=5e-4, rays=4, seed=0, max_bytes=None, progre
                  closed)
             # still all blocked, and a gap would matter: BLOCKED_RAYS more before believing it
             confirm_blocked(ip, iq, free, k, mv, "rays_links_confirm", closed)
-            # a partly visible link moves up to mv * min(V, 1 - V) wrongly. One
+            # a partly visible link moves up to mv * min(V, 1 - V) wrongly on average,
+            # and up to mv * max(V, 1 - V) at a receiver its shadow covers whole:
+            # held at tol * shadow_factor (0.1 by default: benchmarks/README.md,
+            # "The links' error per receiver"). One
             # that all its rays (up to AGAIN + 1 times as many, then BLOCKED_RAYS more) found
             # blocked is taken as blocked: refining those took a lamp's links
             # through every wall of a building down to single elements.
