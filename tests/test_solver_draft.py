@@ -9,7 +9,7 @@ import pytest
 
 from interleaved_radiosity.solver import SolveOptions
 from interleaved_radiosity.solver.geometry.elements import corner_exitance
-from interleaved_radiosity.solver.options import DRAFT_LINK_TOLERANCE
+from interleaved_radiosity.solver.options import DRAFT_LINK_TOLERANCE, DRAFT_SHADOW_FACTOR
 from interleaved_radiosity.solver.scene import SceneArrays
 from interleaved_radiosity.solver.solve import Solver
 from interleaved_radiosity.solver.transport import corner_select, corners, kernels
@@ -55,6 +55,8 @@ def test_draft_reaches_the_solver():
     s = Solver(floor_with_block(), SolveOptions(quality="draft"))
     assert s.options.quality == "draft" and s.storage == "hierarchy"
     assert s.options.link_tolerance == DRAFT_LINK_TOLERANCE
+    # Draft's coarse links keep the partial test they had before Full's shadow factor (0.1)
+    assert s.options.link_shadow_factor == DRAFT_SHADOW_FACTOR == 1.0 != SolveOptions().link_shadow_factor
     full = Solver(floor_with_block(), SolveOptions())
     assert full.storage == "matrix" and full.options.link_tolerance == SolveOptions().link_tolerance
     # a storage asked for is kept; applying the quality twice changes nothing more
