@@ -52,6 +52,10 @@ HIERARCHY_CLOSED_TOL = 0.03
 WARM_START = True
 # the coarse split's cells cut along what stands on them and lamps close in front (geometry/outlines.py)
 OUTLINE_CUTS = True
+# the hierarchy's preview traces the input triangles above this many of them (the
+# occluders' simplification then comes after the preview); below, the simplified
+# occluders from the start (benchmarks/README.md, "The coarse levels' seconds")
+SIMPLIFIED_PREVIEW_UNDER = 20_000
 
 
 class Solver:
@@ -76,12 +80,12 @@ class Solver:
         self.warnings = list(scene.warnings)
         self._build_elements(scene, split)
         self.storage = self._choose_storage()
-        if self.storage == "hierarchy":
-            # the preview's stages trace against the input triangles (an Embree build
-            # of well under a second); the simplified occluders come after it
-            self._build_visibility(scene, simplified=False)
-        else:
-            self._build_visibility(scene)
+        # a large scene's preview traces against the input triangles (an Embree build of
+        # well under a second), its simplified occluders built after it; a small one's
+        # simplified occluders cost less than a second BVH (and its rays are mostly
+        # decided without Embree, geometry/clear.py): one visibility from the start
+        self._quick_preview = self.storage == "hierarchy" and len(scene.triangles) > SIMPLIFIED_PREVIEW_UNDER
+        self._build_visibility(scene, simplified=not self._quick_preview)
         self._direct_light(scene)
         self._drop_blind_backs()
         if opts.reference or opts.method == "exact":
@@ -101,7 +105,7 @@ class Solver:
             return False
         opts = self.options
         scene, self._scene = self._scene, None
-        if self.storage == "hierarchy":
+        if self._quick_preview:
             quick = self.visibility
             self._build_visibility(scene)
             self.visibility.rays_cast += quick.rays_cast

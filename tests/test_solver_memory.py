@@ -3,6 +3,7 @@ the int32 groupings and the element links sorted in place (hierarchy/gather.py,
 matrix.py), the pairs' G stored as computed, the preview's BVH let go before
 the links, and the allocator's settings (solver/allocator.py)."""
 import gc
+import sys
 import weakref
 
 import numpy as np
@@ -178,9 +179,11 @@ def test_element_pairs_stored_float32_are_the_float64_values_rounded(box):
     assert g32.dtype == np.float32 and np.array_equal(g32, g64.astype(np.float32))
 
 
-def test_the_preview_s_bvh_is_let_go_before_the_links():
-    """The hierarchy's preview traces the input triangles; build() swaps in the
-    simplified occluders, and nothing must hold the first BVH while the links build."""
+def test_the_preview_s_bvh_is_let_go_before_the_links(monkeypatch):
+    """A large scene's hierarchy preview traces the input triangles (this small box
+    made large by lowering the bound); build() swaps in the simplified occluders,
+    and nothing must hold the first BVH while the links build."""
+    monkeypatch.setattr(sys.modules[Solver.__module__], "SIMPLIFIED_PREVIEW_UNDER", 0)
     s = Solver(to_arrays(cornell_box(cell_size=0.1)), SolveOptions(storage="hierarchy", corner_gather=False),
                defer=True)
     first = weakref.ref(s.visibility)

@@ -1,0 +1,33 @@
+"""The set-up stages' fixed costs cut without changing a bake (session 11): a
+small scene on the hierarchy traces its simplified occluders from the preview
+on, one BVH instead of two, with the same corners as the two-BVH route."""
+import importlib
+
+import numpy as np
+
+from interleaved_radiosity.solver.options import SolveOptions
+from interleaved_radiosity.solver.scenes import cornell_box, to_arrays
+from interleaved_radiosity.solver.solve import Solver
+
+solve = importlib.import_module("interleaved_radiosity.solver.solve")   # the module (the package exports the function)
+
+
+def _draft(arr):
+    s = Solver(arr, SolveOptions(quality="draft"), defer=True)
+    preview = (s.visibility, s.preview["occluder_triangles"])
+    s.advance()
+    return s, preview, s.result(corners=True)
+
+
+def test_a_small_hierarchy_scene_builds_one_simplified_bvh(monkeypatch):
+    arr = to_arrays(cornell_box(cell_size=0.1)).validated()
+    s, (vis, occ), res = _draft(arr)
+    assert s.storage == "hierarchy"
+    assert occ < len(arr.triangles)              # the preview already traced the simplified occluders
+    assert s.visibility is vis                   # ... and build() kept them
+    assert len(arr.triangles) < solve.SIMPLIFIED_PREVIEW_UNDER
+    monkeypatch.setattr(solve, "SIMPLIFIED_PREVIEW_UNDER", 0)   # the large scenes' route: two BVHs
+    s2, (vis2, occ2), res2 = _draft(arr)
+    assert occ2 == len(arr.triangles) and s2.visibility is not vis2
+    np.testing.assert_array_equal(res.radiosity, res2.radiosity)
+    np.testing.assert_array_equal(res.corners, res2.corners)
