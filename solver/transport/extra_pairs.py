@@ -39,9 +39,11 @@ def gap_corners(el, rows, B, H, direct):
     figures in benchmarks/README.md, session 6). Those corners (with_gap_pairs) gather
     the gap's cells point by point instead: contour factor and rays. Storages
     without cheap entries (the hierarchy) keep the far term as it is."""
+    if not getattr(rows, "entry_access", True):
+        return None          # (asked first: lit_gap took 0.06 s of a Draft bake of the subdivided room)
     cells, height = lit_gap(el, heights=True)
     cells = np.flatnonzero(cells)
-    if not len(cells) or not getattr(rows, "entry_access", True):
+    if not len(cells):
         return None
     gl = np.zeros((el.n, B.shape[1]))
     for lo in range(0, el.n, 4096):

@@ -68,18 +68,22 @@ def find_cavities(el) -> Cavities:
         return none
     r, j = near_pairs(el.centroid[recv], el.diameter[recv], el.centroid[emit], el.diameter[emit])
     r, j = recv[r], emit[j]
+    # parallel and facing first: the same test both ways round (the same products, so
+    # the same bits), and most pairs fail it (the subdivided room's lamp of 512 cells:
+    # 171k pairs, 0.1 s when every test ran on all of them both ways)
+    facing = np.einsum("pk,pk->p", el.normal[r], el.normal[j]) <= -PARALLEL
+    r, j = r[facing], j[facing]
     r, j = np.concatenate([r, j]), np.concatenate([j, r])
     rel = el.centroid[j] - el.centroid[r]
     h = np.einsum("pk,pk->p", rel, el.normal[r])
     lateral = np.linalg.norm(rel - h[:, None] * el.normal[r], axis=1)
-    facing = np.einsum("pk,pk->p", el.normal[r], el.normal[j]) <= -PARALLEL
     dmax = np.maximum(el.diameter[r], el.diameter[j])
     # h > 0 with room to spare: the two sides of a two-sided lamp (one place,
     # opposite normals) are no cavity. The lateral bound with a margin: grid
     # neighbours sit exactly on it, and rounding decided them differently for
     # the same box at 1 mm and at 1 m
     reach = 0.5 * (el.diameter[r] + el.diameter[j]) * (1 - 1e-6)
-    ok = facing & (h > 1e-6 * dmax) & (h < CLOSE * dmax) & (lateral < reach)
+    ok = (h > 1e-6 * dmax) & (h < CLOSE * dmax) & (lateral < reach)
     c, j = r[ok], j[ok]
     if not len(c):
         return none
