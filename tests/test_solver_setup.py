@@ -31,3 +31,18 @@ def test_a_small_hierarchy_scene_builds_one_simplified_bvh(monkeypatch):
     assert occ2 == len(arr.triangles) and s2.visibility is not vis2
     np.testing.assert_array_equal(res.radiosity, res2.radiosity)
     np.testing.assert_array_equal(res.corners, res2.corners)
+
+
+def test_the_gap_corners_of_a_storage_without_entries_cost_no_lit_gap(monkeypatch):
+    """The hierarchy (no cheap entries) keeps the far term: gap_corners answers None
+    before looking for the lamp gaps' cells (lit_gap: 0.06 s of a Draft bake of the
+    subdivided room)."""
+    from interleaved_radiosity.solver.transport import extra_pairs
+
+    def boom(*a, **k):
+        raise AssertionError("lit_gap asked for a storage without entries")
+    monkeypatch.setattr(extra_pairs, "lit_gap", boom)
+
+    class NoEntries:
+        entry_access = False
+    assert extra_pairs.gap_corners(None, NoEntries(), None, None, None) is None
