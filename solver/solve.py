@@ -81,9 +81,9 @@ class Solver:
         self._build_elements(scene, split)
         self.storage = self._choose_storage()
         # a large scene's preview traces against the input triangles (an Embree build of
-        # well under a second), its simplified occluders built after it; a small one's
-        # simplified occluders cost less than a second BVH (and its rays are mostly
-        # decided without Embree, geometry/clear.py): one visibility from the start
+        # well under a second), its simplified occluders built after it; a small one
+        # builds its simplified occluders first, for the whole bake: no second BVH, and
+        # few planes have its preview's rays decided without Embree (geometry/clear.py)
         self._quick_preview = self.storage == "hierarchy" and len(scene.triangles) > SIMPLIFIED_PREVIEW_UNDER
         self._build_visibility(scene, simplified=not self._quick_preview)
         self._direct_light(scene)
