@@ -98,6 +98,9 @@ PARTS = (
     "transport.corner_kernels:corner_shares", "transport.corner_select:near_corners",
     "transport.corner_select:smoothed", "transport.corner_select:uneven", "solve:Solver.incident",
     "solve:Solver.error_bound", "transport.emitter_sums:cached_tree", "transport.emitter_sums:tree_kernels",
+    # the lamp gaps' set-up (session 11)
+    "hierarchy.matrix:HierarchyMatrix.open_slits", "transport.gap:set_cover_pairs", "transport.gap:cover_G",
+    "hierarchy.apart:clustered_apart",
 )
 
 
