@@ -46,3 +46,33 @@ def test_the_gap_corners_of_a_storage_without_entries_cost_no_lit_gap(monkeypatc
     class NoEntries:
         entry_access = False
     assert extra_pairs.gap_corners(None, NoEntries(), None, None, None) is None
+
+
+def test_the_cavity_patches_points_compiled_are_numpy_s_bit_for_bit(monkeypatch):
+    """gap.cover_G's graded points and area elements: the compiled kernel and the
+    numpy fallback give the same bits (patches of a lamp gap, a triangle's
+    repeated vertex among them), and so cover_G on the built-in box's cavities."""
+    from interleaved_radiosity.solver.geometry.elements import build_elements
+    from interleaved_radiosity.solver.transport import gap, kernels
+    assert kernels.AVAILABLE
+    rng = np.random.default_rng(11)
+    q = rng.normal(size=(37, 4, 3)) * np.array([1.0, 1e-2, 1e3])
+    q[5, 3] = q[5, 2]                                  # a triangle: its last vertex repeated
+    s, _ = gap._graded()
+    S, T = (x.reshape(-1) for x in np.meshgrid(s, s, indexing="ij"))
+    out = {}
+    for flag in (True, False):
+        monkeypatch.setattr(gap, "_COMPILED", flag)
+        out[flag] = gap._patch_points(q, S, T)
+    np.testing.assert_array_equal(out[True][0], out[False][0])
+    np.testing.assert_array_equal(out[True][1], out[False][1])
+    assert out[True][1][5].min() >= 0
+    el = build_elements(to_arrays(cornell_box(cell_size=0.1)).validated())
+    cav = gap.find_cavities(el)
+    assert len(cav.c) > 0
+    g = {}
+    for flag in (True, False):
+        monkeypatch.setattr(gap, "_COMPILED", flag)
+        g[flag] = gap.cover_G(el, cav.c, cav.j)
+    np.testing.assert_array_equal(g[True], g[False])
+    assert (g[True] > 0).all()

@@ -241,16 +241,55 @@ def cover_G(el, c, j, chunk=256):
     out = np.zeros(len(c))
     for lo in range(0, len(c), chunk):
         q = poly[small[lo:lo + chunk]]                                 # (P,4,3) bilinear patches
-        v0, v1, v2, v3 = q[:, 0, None], q[:, 1, None], q[:, 2, None], q[:, 3, None]
-        Sx, Tx = S[None, :, None], T[None, :, None]
-        pts = (1 - Sx) * (1 - Tx) * v0 + Sx * (1 - Tx) * v1 + Sx * Tx * v2 + (1 - Sx) * Tx * v3
-        du = (1 - Tx) * (v1 - v0) + Tx * (v2 - v3)
-        dv = (1 - Sx) * (v3 - v0) + Sx * (v2 - v1)
-        jac = np.linalg.norm(np.cross(du, dv), axis=-1)                # (P,K): collapses on a triangle's repeated vertex
+        pts, jac = _patch_points(q, S, T)
         n = el.normal[ends[small[lo:lo + chunk]]]
         f = _factors(pts, n, poly[other[lo:lo + chunk]])
         out[lo:lo + chunk] = (f * jac * WST[None, :]).sum(1)
     return out
+
+
+def _patch_points(q, S, T):
+    """The bilinear patches q (P,4,3) at the parameters (S, T) (K,): points (P,K,3)
+    and the area element |du x dv| (P,K), which collapses on a triangle's repeated
+    vertex. Compiled when numba is there (the numpy took about half of cover_G's
+    0.23 s on the subdivided room's 1,772 cavity pairs), the same arithmetic in
+    the same order either way, so the same bits."""
+    if _COMPILED:
+        pts, jac = np.empty((len(q), len(S), 3)), np.empty((len(q), len(S)))
+        _patch_points_jit(np.ascontiguousarray(q, np.float64), np.ascontiguousarray(S, np.float64),
+                          np.ascontiguousarray(T, np.float64), pts, jac)
+        return pts, jac
+    v0, v1, v2, v3 = q[:, 0, None], q[:, 1, None], q[:, 2, None], q[:, 3, None]
+    Sx, Tx = S[None, :, None], T[None, :, None]
+    pts = (1 - Sx) * (1 - Tx) * v0 + Sx * (1 - Tx) * v1 + Sx * Tx * v2 + (1 - Sx) * Tx * v3
+    du = (1 - Tx) * (v1 - v0) + Tx * (v2 - v3)
+    dv = (1 - Sx) * (v3 - v0) + Sx * (v2 - v1)
+    return pts, np.linalg.norm(np.cross(du, dv), axis=-1)
+
+
+_COMPILED = kernels.AVAILABLE
+if _COMPILED:
+    from numba import njit
+
+    @njit(nogil=True, cache=True)
+    def _patch_points_jit(q, S, T, pts, jac):
+        # numpy's order of operations exactly (its cross: a1 b2 - a2 b1, a2 b0 - a0 b2,
+        # a0 b1 - a1 b0; its norm: the squares summed in order); numba contracts no
+        # multiply-add without fastmath
+        du = np.empty(3)
+        dv = np.empty(3)
+        for p in range(q.shape[0]):
+            for k in range(S.shape[0]):
+                s, t = S[k], T[k]
+                w0, w1, w2, w3 = (1 - s) * (1 - t), s * (1 - t), s * t, (1 - s) * t
+                for i in range(3):
+                    pts[p, k, i] = w0 * q[p, 0, i] + w1 * q[p, 1, i] + w2 * q[p, 2, i] + w3 * q[p, 3, i]
+                    du[i] = (1 - t) * (q[p, 1, i] - q[p, 0, i]) + t * (q[p, 2, i] - q[p, 3, i])
+                    dv[i] = (1 - s) * (q[p, 3, i] - q[p, 0, i]) + s * (q[p, 2, i] - q[p, 1, i])
+                c0 = du[1] * dv[2] - du[2] * dv[1]
+                c1 = du[2] * dv[0] - du[0] * dv[2]
+                c2 = du[0] * dv[1] - du[1] * dv[0]
+                jac[p, k] = np.sqrt(c0 * c0 + c1 * c1 + c2 * c2)
 
 
 def _factors(pts, n, poly):
