@@ -35,8 +35,7 @@ def test_a_small_hierarchy_scene_builds_one_simplified_bvh(monkeypatch):
 
 def test_the_gap_corners_of_a_storage_without_entries_cost_no_lit_gap(monkeypatch):
     """The hierarchy (no cheap entries) keeps the far term: gap_corners answers None
-    before looking for the lamp gaps' cells (lit_gap: 0.06 s of a Draft bake of the
-    subdivided room)."""
+    before looking for the lamp gaps' cells (lit_gap, not free on a finely split lamp)."""
     from interleaved_radiosity.solver.transport import extra_pairs
 
     def boom(*a, **k):

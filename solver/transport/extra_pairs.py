@@ -40,7 +40,7 @@ def gap_corners(el, rows, B, H, direct):
     the gap's cells point by point instead: contour factor and rays. Storages
     without cheap entries (the hierarchy) keep the far term as it is."""
     if not getattr(rows, "entry_access", True):
-        return None          # (asked first: lit_gap took 0.06 s of a Draft bake of the subdivided room)
+        return None          # asked first: lit_gap is not free on a finely split lamp
     cells, height = lit_gap(el, heights=True)
     cells = np.flatnonzero(cells)
     if not len(cells):

@@ -69,8 +69,8 @@ def find_cavities(el) -> Cavities:
     r, j = near_pairs(el.centroid[recv], el.diameter[recv], el.centroid[emit], el.diameter[emit])
     r, j = recv[r], emit[j]
     # parallel and facing first: the same test both ways round (the same products, so
-    # the same bits), and most pairs fail it (the subdivided room's lamp of 512 cells:
-    # 171k pairs, 0.1 s when every test ran on all of them both ways)
+    # the same bits), and many pairs fail it (a finely split lamp has 100k's of near
+    # pairs: benchmarks/README.md, "The coarse levels' seconds")
     facing = np.einsum("pk,pk->p", el.normal[r], el.normal[j]) <= -PARALLEL
     r, j = r[facing], j[facing]
     r, j = np.concatenate([r, j]), np.concatenate([j, r])
@@ -251,9 +251,9 @@ def cover_G(el, c, j, chunk=256):
 def _patch_points(q, S, T):
     """The bilinear patches q (P,4,3) at the parameters (S, T) (K,): points (P,K,3)
     and the area element |du x dv| (P,K), which collapses on a triangle's repeated
-    vertex. Compiled when numba is there (the numpy took about half of cover_G's
-    0.23 s on the subdivided room's 1,772 cavity pairs), the same arithmetic in
-    the same order either way, so the same bits."""
+    vertex. Compiled when numba is there (the numpy was most of cover_G's time on
+    a finely split lamp: benchmarks/README.md, "The coarse levels' seconds"), the
+    same arithmetic in the same order either way, so the same bits."""
     if _COMPILED:
         pts, jac = np.empty((len(q), len(S), 3)), np.empty((len(q), len(S)))
         _patch_points_jit(np.ascontiguousarray(q, np.float64), np.ascontiguousarray(S, np.float64),
