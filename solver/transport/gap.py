@@ -269,7 +269,17 @@ def _patch_points(q, S, T):
 
 _COMPILED = kernels.AVAILABLE
 if _COMPILED:
+    import os
+
+    import numba
     from numba import njit
+
+    # numba's cache by module name, as kernels.py keeps it (an installed extension's
+    # bl_ext.<repo>.interleaved_radiosity... and the checkout's would load each other's entries)
+    _cache_dir_before = numba.config.CACHE_DIR
+    numba.config.CACHE_DIR = os.path.join(
+        _cache_dir_before or os.path.join(os.path.dirname(os.path.abspath(__file__)), "__pycache__", "numba"),
+        __name__)
 
     @njit(nogil=True, cache=True)
     def _patch_points_jit(q, S, T, pts, jac):
@@ -290,6 +300,8 @@ if _COMPILED:
                 c1 = du[2] * dv[0] - du[0] * dv[2]
                 c2 = du[0] * dv[1] - du[1] * dv[0]
                 jac[p, k] = np.sqrt(c0 * c0 + c1 * c1 + c2 * c2)
+
+    numba.config.CACHE_DIR = _cache_dir_before
 
 
 def _factors(pts, n, poly):
