@@ -54,8 +54,7 @@ def link_kinds(tree, links, el, theta):
 
 def _subset(links, cmask, emask):
     return Links(p=links.p[cmask].copy(), q=links.q[cmask].copy(), coef=links.coef[cmask].copy(),
-                 dvec=links.dvec[cmask].copy(), a=links.a[emask].copy(), b=links.b[emask].copy(),
-                 g=links.g[emask].copy())
+                 a=links.a[emask].copy(), b=links.b[emask].copy(), g=links.g[emask].copy())
 
 
 def row_sums_by_kind(s, theta):

@@ -14,7 +14,7 @@ from interleaved_radiosity.solver.geometry.enclosed import enclosed
 from interleaved_radiosity.solver.geometry.visibility import Visibility
 from interleaved_radiosity.solver.options import SolveOptions
 from interleaved_radiosity.solver.solve import Solver
-from interleaved_radiosity.solver.transport.closure import close_enclosed, sinkhorn
+from interleaved_radiosity.solver.transport.closure import ENCLOSED_BAND, close_enclosed, sinkhorn
 
 from solver_helpers import block_quads, lamp_under_ceiling_box, quads_to_arrays
 
@@ -73,7 +73,7 @@ def test_enclosed_rows_of_the_hierarchy_sum_to_one(furnished_box):
         raw = H.row_sums(A)
     finally:
         H.c[:] = c
-    enc = enclosed(el, s.visibility) & (s.ff.open_frac >= 1) & (np.abs(raw - 1) < 0.03)
+    enc = enclosed(el, s.visibility) & (s.ff.open_frac >= 1) & (np.abs(raw - 1) < ENCLOSED_BAND)
     assert enc.sum() >= 600 and s.rows_enclosed == enc.sum()
     got = H.row_sums(A)
     mean_off = (A[enc] * np.abs(got[enc] - 1)).sum() / A[enc].sum()
@@ -91,13 +91,13 @@ def test_close_enclosed_keeps_other_rows_at_most_their_sum():
     A = rng.uniform(0.5, 2.0, n)
     M = rng.uniform(0.97, 1.03, (n, n))
     G = np.outer(A, A) / A.sum() * (M + M.T) / 2        # row sums of F about 1, either side
-    g = np.where(np.arange(n) % 8 == 0, 1.08, 1.0)      # and a few 8% over (out of the band)
+    g = np.where(np.arange(n) % 8 == 0, 1.0 + 2 * ENCLOSED_BAND, 1.0)   # and a few out of the band
     G *= g[:, None] * g[None, :]
     G /= np.median(G.sum(1) / A)
     s = G.sum(1) / A
     assert (s > 1.0).any() and (s < 1.0).any()
     enc = np.arange(n) < 25
-    near = np.abs(s - 1) < 0.03
+    near = np.abs(s - 1) < ENCLOSED_BAND
     d, closed = close_enclosed(lambda v: G @ v, A, s, enc, np.ones(n, bool), iterations=200)
     assert (closed == (enc & near)).all() and closed.sum() >= 3
     got = d * (G @ d) / A

@@ -23,7 +23,7 @@ from .blind import _directions, _frames
 from .visibility import quantise
 
 # per element: an opening of under 1/RAYS of the hemisphere's cosine weight may
-# pass. Only rows within closure.ENCLOSED_BAND (3%) of 1 are asked about. 32 rays
+# pass. Only rows within closure.ENCLOSED_BAND (10%) of 1 are asked about. 32 rays
 # answered otherwise on 47 of the 50k floor's 40,856 such rows, 16 left walls of
 # the closed test box unenclosed (benchmarks/README.md, session 9)
 RAYS = 64

@@ -94,11 +94,15 @@ def normalise_closed(G, area, iterations=50, block=1024, active=None):
 # against 195 with these; benchmarks/README.md, session 9)
 ENCLOSED_ITERATIONS = 6
 ENCLOSED_EXPONENT = 0.5
-# ... and only rows this close to 1: the links' error. Rows further short are
-# the near field's quadrature loss (books between books, 4-11%), which belongs
-# to their close, dim neighbours: a row scale would hand it to every source
-# alike, lamps included (shelves +10% too bright at 10k, benchmarks/README.md)
-ENCLOSED_BAND = 0.03
+# ... and only rows this close to 1. In session 8 the near field's rows were
+# 4-11% short on books and shelves, a loss that belongs to their close, dim
+# neighbours: a row scale handed it to every source alike, lamps included
+# (shelves +10% too bright at 10k), so the band was 3%. That loss is gone (the
+# 10k floor's books and shelves within 0.3% of Monte Carlo on average), but their
+# rows still lie +-6% (p10 / p90) either side of it, and a 3% band held the
+# short ones and capped the long ones: a one-signed cut of 1.4-2% on books
+# (benchmarks/README.md, session 11)
+ENCLOSED_BAND = 0.10
 
 
 def enclosed_candidates(sums, active, band=ENCLOSED_BAND):
