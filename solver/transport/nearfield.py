@@ -193,6 +193,8 @@ def vis_targets(el, dst, pts, n_src, level):
     receiver turns its back on, is never drawn, and the parts of a large
     receiver next to the source are drawn as often as they weigh. Where no
     candidate has weight, the receiver's points are cycled (s mod count).
+    All of that only where no cosine direction from x lands on the receiver
+    (cosine_targets, tried first: the grid is too coarse next to a small gap).
     """
     P, S = pts.shape[:2]
     rp, ra = subtriangle_points(el.tris[dst], max(level, kernels.VIS_LEVEL))   # (P,2,r,3), (P,2,r)
