@@ -289,7 +289,7 @@ def test_a_block_face_sees_the_floor_in_the_gap_to_its_neighbour(backend):
     floor between the blocks, against Monte Carlo from the face with every
     other face blocking. Each source point's ray went to one of the cell's
     level-4 midpoints, 4-5 cm apart, drawn by the kernel: mostly one under a
-    block, so the pair came out 0 in 12 of these 18 and 0.56 of Monte Carlo in
+    block, so the pair came out 0 in 10 of these 18 and 0.56 of Monte Carlo in
     sum. A cosine direction from the point that lands on the cell puts the
     target where the kernel is, in the gap: 0.90 of it in sum."""
     ours, mc = [], []
