@@ -98,7 +98,7 @@ ENCLOSED_EXPONENT = 0.5
 # 4-11% short on books and shelves, a loss that belongs to their close, dim
 # neighbours: a row scale handed it to every source alike, lamps included
 # (shelves +10% too bright at 10k), so the band was 3%. That loss is gone (the
-# 10k floor's books and shelves within 0.3% of Monte Carlo on average), but their
+# 10k floor's books and shelves within 0.5% of Monte Carlo on average), but their
 # rows still lie +-6% (p10 / p90) either side of it, and a 3% band held the
 # short ones and capped the long ones: a one-signed cut of 1.4-2% on books
 # (benchmarks/README.md, session 11)
