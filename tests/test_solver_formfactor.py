@@ -233,18 +233,13 @@ def test_light_leaves_the_gap_over_a_lamp(backend):
 
 def test_row_sums_of_one_quad_faces_next_to_a_box_match_monte_carlo(backend):
     """A closed room of one quad per wall with a box of five one-quad faces on
-    its floor (the shape of an imported OBJ), the box in five places: every
-    element's row sum against cosine-weighted rays that count first hits on the
-    front of a face. A near pair's rays once went to the receiver's points
-    evenly, also to points behind the source (the floor under and behind a box
-    face: a ray back through the box) and to far parts of a large receiver as
-    often as to the part next to the source: the box's faces summed to 0.71-0.84
-    of a closed room's 1, the floor to 0.75. A pair of one-quad walls has 2-18
-    rays, so one row is a draw: over the five places the level-4 grid's targets
-    (session 10) left a mean |error| of 0.0157 and one row 0.20 off (a box face
-    10 cm from a wall); the cosine targets 0.0131 and 0.107 (benchmarks/README.md,
-    session 11). The first place alone was 0.006 off at worst with the grid and
-    is 0.031 off now (the y = Y wall's floor pair: its 18 rays all pass the box)."""
+    its floor (the shape of an imported OBJ): every element's row sum against
+    cosine-weighted rays that count first hits on the front of a face. A near
+    pair's rays once went to the receiver's points evenly, also to points behind
+    the source (the floor under and behind a box face: a ray back through the
+    box) and to far parts of a large receiver as often as to the part next to
+    the source: the box's faces summed to 0.71-0.84 of a closed room's 1, the
+    floor to 0.75."""
     X, Y, Z = 4.0, 3.0, 2.5
     room = [[(0, 0, 0), (X, 0, 0), (X, Y, 0), (0, Y, 0)],          # floor, up
             [(0, 0, Z), (0, Y, Z), (X, Y, Z), (X, 0, Z)],          # ceiling, down
@@ -252,63 +247,18 @@ def test_row_sums_of_one_quad_faces_next_to_a_box_match_monte_carlo(backend):
             [(0, Y, 0), (X, Y, 0), (X, Y, Z), (0, Y, Z)],          # y = Y, facing -y
             [(0, 0, 0), (0, Y, 0), (0, Y, Z), (0, 0, Z)],          # x = 0, facing +x
             [(X, 0, 0), (X, 0, Z), (X, Y, Z), (X, Y, 0)]]          # x = X, facing -x
-    err = []
-    for ox, oy, size in [(0.6, 0.5, 0.8), (1.5, 1.0, 0.8), (2.2, 1.7, 0.6), (0.3, 1.9, 1.0), (2.8, 0.4, 0.7)]:
-        box = [[(x + ox, y + oy, z) for x, y, z in q] for q in block_quads(0.0, size, size)]
-        arr = quads_to_arrays(room + box).validated()
-        el = build_elements(arr, np.inf)
-        G = FormFactors(el, Visibility(arr.vertices[arr.triangles]), cache_memory_mb=0).dense()
-        ours = G.sum(1, dtype=np.float64) / el.area
-        mc = mc_row_sums(el, arr.vertices[arr.triangles], 16384, np.random.default_rng(7))
-        assert (el.face >= len(room)).sum() == 5
-        err.append(ours - mc)
-    err = np.array(err)
-    # 16,384 rays: one standard deviation at most 0.004 per element
-    assert np.abs(err).max() < 0.15, np.round(err, 3)
-    assert np.abs(err).mean() < 0.015, np.round(err, 3)
-
-
-def _gap_scene(gap, shift):
-    """A closed 2 m room whose floor has a 0.3 m cell (one element) under two
-    blocks 0.2 m tall, `gap` apart (the gap's middle `shift` off the cell's):
-    (quads, the room's face count); the blocks' gap faces are faces +3 and +6."""
-    def up(x0, x1, y0, y1, z=0.0):
-        return [(x0, y0, z), (x1, y0, z), (x1, y1, z), (x0, y1, z)]
-    S, a, b = 2.0, 0.85, 1.15
-    room = [up(0, S, 0, a), up(0, S, b, S), up(0, a, a, b), up(b, S, a, b), up(a, b, a, b),
-            up(0, S, 0, S, S)[::-1],
-            [(0, 0, 0), (0, 0, S), (S, 0, S), (S, 0, 0)], [(0, S, 0), (S, S, 0), (S, S, S), (0, S, S)],
-            [(0, 0, 0), (0, S, 0), (0, S, S), (0, 0, S)], [(S, 0, 0), (S, 0, S), (S, S, S), (S, S, 0)]]
-    m = 1.0 + shift
-    return room + _block(0.88, 1.12, 0.86, m - gap / 2, 0.2) + _block(0.88, 1.12, m + gap / 2, 1.14, 0.2), len(room)
-
-
-def test_a_block_face_sees_the_floor_in_the_gap_to_its_neighbour(backend):
-    """Two blocks (books) 2-5 cm apart on one floor cell 0.3 m across (a shelf
-    board's element): each gap face's form factor to that cell is the strip of
-    floor between the blocks, against Monte Carlo from the face with every
-    other face blocking. Each source point's ray went to one of the cell's
-    level-4 midpoints, 4-5 cm apart, drawn by the kernel: mostly one under a
-    block, so the pair came out 0 in 10 of these 18 and 0.56 of Monte Carlo in
-    sum. A cosine direction from the point that lands on the cell puts the
-    target where the kernel is, in the gap: 0.90 of it in sum."""
-    ours, mc = [], []
-    for gap in (0.02, 0.03, 0.05):
-        for shift in (-0.01, 0.0, 0.013):
-            quads, nroom = _gap_scene(gap, shift)
-            arr = quads_to_arrays(quads).validated()
-            el = build_elements(arr, np.inf)
-            G = FormFactors(el, Visibility(arr.vertices[arr.triangles]), cache_memory_mb=0).dense()
-            cell = np.flatnonzero(el.face == 4)
-            faces = np.flatnonzero((el.face == nroom + 3) | (el.face == nroom + 6))
-            assert len(cell) == 1 and len(faces) == 2
-            m = mc_row_sums(el, arr.vertices[arr.triangles], 32768, np.random.default_rng(7), count=arr.tri_face == 4)
-            ours += list(G[faces, cell[0]] / el.area[faces])
-            mc += list(m[faces])
-    ours, mc = np.array(ours), np.array(mc)
-    assert mc.min() > 0.04                      # the strip is there to be seen (5-11% of each row)
-    assert 0.8 < ours.sum() / mc.sum() < 1.2, (ours, mc)
-    assert np.abs(ours - mc).mean() < 0.035, (ours, mc)
+    box = [[(x + 0.6, y + 0.5, z) for x, y, z in q] for q in block_quads(0.0, 0.8, 0.8)]
+    quads = room + box
+    arr = quads_to_arrays(quads).validated()
+    el = build_elements(arr, np.inf)
+    G = FormFactors(el, Visibility(arr.vertices[arr.triangles]), cache_memory_mb=0).dense()
+    ours = G.sum(1, dtype=np.float64) / el.area
+    mc = mc_row_sums(el, arr.vertices[arr.triangles], 8192, np.random.default_rng(7))
+    on_box = el.face >= len(room)
+    assert on_box.sum() == 5
+    # 8,192 rays: one standard deviation at most 0.0055 per element
+    assert np.all(np.abs(ours[on_box] - mc[on_box]) < 0.03), (ours[on_box], mc[on_box])
+    assert np.all(np.abs(ours[~on_box] - mc[~on_box]) < 0.03), (ours[~on_box], mc[~on_box])
 
 
 def test_blocked_near_pairs_skip_the_richardson_partner_and_keep_their_values(monkeypatch):

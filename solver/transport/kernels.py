@@ -44,19 +44,6 @@ from .fields import AREA, CX, CY, CZ, DIAM, NX, NY, NZ, Q, S1X, S1Y, S1Z, S2X, S
 # the attributes at run time changes the numpy path only.)
 VIS_LEVEL = 4
 VIS_STEP = 0.6180339887498949
-# ... but first, up to VIS_TRIES cosine-distributed directions from the source
-# point (the m-th from the 2-D sequence (0.5 + m VIS_R2) mod 1, m = s VIS_TRIES + k)
-# are traced to the receiver's plane: the first that lands inside the receiver
-# gives the target, a point drawn by that kernel exactly (not from a grid of
-# midpoints). A receiver 5-10 times larger than its gap to the source (a board
-# under a book, a book's neighbour 3 cm away) has most of the kernel's weight
-# within a gap's width of the source point, where the level-4 midpoints, a fifth
-# of the receiver apart, put none or one: the books' and shelves' rows on the
-# furnished floor were 4% off Monte Carlo per element, both ways
-# (benchmarks/README.md, session 11). The grid draw stays for the points whose
-# every try misses (a small or distant receiver).
-VIS_TRIES = 8
-VIS_R2 = (0.7548776662466927, 0.5698402909980532)
 
 try:
     if os.environ.get("RADIOSITY_NO_JIT"):
@@ -369,52 +356,6 @@ if AVAILABLE:
         return (0.5 + s * VIS_STEP) % 1.0
 
     @njit(nogil=True, cache=True)
-    def _cosine_target(px, py, pz, nsx, nsy, nsz, tris_r, tw_r, nrx, nry, nrz, p, s, out):
-        """The first of VIS_TRIES cosine directions from the source point that
-        lands on the receiver's real triangles (p's): its point in `out`, True;
-        False when every try misses (nearfield.cosine_targets, the numpy twin)."""
-        if abs(nsx) < 0.9:
-            ax, ay, az = 1.0, 0.0, 0.0
-        else:
-            ax, ay, az = 0.0, 1.0, 0.0
-        tx, ty, tz = nsy * az - nsz * ay, nsz * ax - nsx * az, nsx * ay - nsy * ax
-        tn = np.sqrt(tx * tx + ty * ty + tz * tz)
-        tx, ty, tz = tx / tn, ty / tn, tz / tn
-        bx, by, bz = nsy * tz - nsz * ty, nsz * tx - nsx * tz, nsx * ty - nsy * tx
-        for k in range(VIS_TRIES):
-            m = s * VIS_TRIES + k
-            u1 = (0.5 + m * VIS_R2[0]) % 1.0
-            u2 = (0.5 + m * VIS_R2[1]) % 1.0
-            r = np.sqrt(u1)
-            c, sn = r * np.cos(2.0 * np.pi * u2), r * np.sin(2.0 * np.pi * u2)
-            h = np.sqrt(1.0 - u1)
-            dx, dy, dz = c * tx + sn * bx + h * nsx, c * ty + sn * by + h * nsy, c * tz + sn * bz + h * nsz
-            den = dx * nrx + dy * nry + dz * nrz
-            if not den < 0.0:
-                continue
-            for q in range(2):
-                if tw_r[p, q] <= 0:
-                    continue
-                qx0, qy0, qz0 = tris_r[p, q, 0, 0], tris_r[p, q, 0, 1], tris_r[p, q, 0, 2]
-                tt = ((qx0 - px) * nrx + (qy0 - py) * nry + (qz0 - pz) * nrz) / den
-                if not tt > 0.0:
-                    break
-                yx, yy, yz = px + tt * dx - qx0, py + tt * dy - qy0, pz + tt * dz - qz0
-                ex, ey, ez = tris_r[p, q, 1, 0] - qx0, tris_r[p, q, 1, 1] - qy0, tris_r[p, q, 1, 2] - qz0
-                gx, gy, gz = tris_r[p, q, 2, 0] - qx0, tris_r[p, q, 2, 1] - qy0, tris_r[p, q, 2, 2] - qz0
-                d00, d01, d11 = ex * ex + ey * ey + ez * ez, ex * gx + ey * gy + ez * gz, gx * gx + gy * gy + gz * gz
-                d20, d21 = yx * ex + yy * ey + yz * ez, yx * gx + yy * gy + yz * gz
-                dd = d00 * d11 - d01 * d01
-                if not dd > 0.0:
-                    continue
-                b1 = (d11 * d20 - d01 * d21) / dd
-                b2 = (d00 * d21 - d01 * d20) / dd
-                if b1 >= 0.0 and b2 >= 0.0 and b1 + b2 <= 1.0:
-                    out[0], out[1], out[2] = px + tt * dx, py + tt * dy, pz + tt * dz
-                    return True
-        return False
-
-    @njit(nogil=True, cache=True)
     def near_points(tris_s, tw_s, n_s, poly, pw, tris_r, tw_r, n_r, L, eps, f, w, v, o, d, t, ray_of):
         """The level-L source points of near pairs: factors, weights and visibility rays.
 
@@ -439,7 +380,6 @@ if AVAILABLE:
         cand = np.empty((2 * nr, 3))
         cw = np.empty(2 * nr)
         cum = np.empty(2 * nr)
-        hitp = np.empty(3)
         k = 0
         for p in range(P):
             nreal = 0
@@ -478,30 +418,25 @@ if AVAILABLE:
                 v[p, s] = 0.0
                 if not (ff > 0 and ww > 0) or nreal == 0:
                     continue
-                # the target drawn by the point-to-point kernel cos cos / r^2: its
-                # visibility is then the point's visible share in expectation. A
-                # cosine direction that lands on the receiver first; else over the
-                # candidates (one fixed draw per source point)
-                if _cosine_target(px, py, pz, n_s[p, 0], n_s[p, 1], n_s[p, 2], tris_r, tw_r,
-                                  n_r[p, 0], n_r[p, 1], n_r[p, 2], p, s, hitp):
-                    qx, qy, qz = hitp[0], hitp[1], hitp[2]
-                else:
-                    tot = 0.0
-                    for c in range(nc):
-                        dx, dy, dz = cand[c, 0] - px, cand[c, 1] - py, cand[c, 2] - pz
-                        cs = dx * n_s[p, 0] + dy * n_s[p, 1] + dz * n_s[p, 2]
-                        cr = -(dx * n_r[p, 0] + dy * n_r[p, 1] + dz * n_r[p, 2])
-                        r2 = dx * dx + dy * dy + dz * dz
-                        if cs > 0 and cr > 0 and r2 > 0:
-                            tot += cs * cr / (r2 * r2) * cw[c]
-                        cum[c] = tot
-                    j = s % nc
-                    if tot > 0:
-                        x = _vis_draw(s) * tot
-                        j = 0
-                        while j < nc - 1 and cum[j] <= x:
-                            j += 1
-                    qx, qy, qz = cand[j, 0], cand[j, 1], cand[j, 2]
+                # the target drawn by the point-to-point kernel cos cos / r^2 over
+                # the candidates (one fixed draw per source point): its visibility
+                # is then the point's visible share in expectation
+                tot = 0.0
+                for c in range(nc):
+                    dx, dy, dz = cand[c, 0] - px, cand[c, 1] - py, cand[c, 2] - pz
+                    cs = dx * n_s[p, 0] + dy * n_s[p, 1] + dz * n_s[p, 2]
+                    cr = -(dx * n_r[p, 0] + dy * n_r[p, 1] + dz * n_r[p, 2])
+                    r2 = dx * dx + dy * dy + dz * dz
+                    if cs > 0 and cr > 0 and r2 > 0:
+                        tot += cs * cr / (r2 * r2) * cw[c]
+                    cum[c] = tot
+                j = s % nc
+                if tot > 0:
+                    x = _vis_draw(s) * tot
+                    j = 0
+                    while j < nc - 1 and cum[j] <= x:
+                        j += 1
+                qx, qy, qz = cand[j, 0], cand[j, 1], cand[j, 2]
                 ox, oy, oz = px + eps * n_s[p, 0], py + eps * n_s[p, 1], pz + eps * n_s[p, 2]
                 dx = qx + eps * n_r[p, 0] - ox
                 dy = qy + eps * n_r[p, 1] - oy

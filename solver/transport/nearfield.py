@@ -193,8 +193,6 @@ def vis_targets(el, dst, pts, n_src, level):
     receiver turns its back on, is never drawn, and the parts of a large
     receiver next to the source are drawn as often as they weigh. Where no
     candidate has weight, the receiver's points are cycled (s mod count).
-    All of that only where no cosine direction from x lands on the receiver
-    (cosine_targets, tried first: the grid is too coarse next to a small gap).
     """
     P, S = pts.shape[:2]
     rp, ra = subtriangle_points(el.tris[dst], max(level, kernels.VIS_LEVEL))   # (P,2,r,3), (P,2,r)
@@ -216,56 +214,7 @@ def vis_targets(el, dst, pts, n_src, level):
     j = np.minimum((cum <= x[..., None]).sum(2), rp.shape[1] - 1)
     nreal = real.reshape(P, -1).sum(1)
     j = np.where(tot > 0, j, s[None, :] % nreal[:, None])
-    q = np.take_along_axis(rp, j[..., None], 1)
-    hit, y = cosine_targets(el, dst, pts, n_src)
-    return np.where(hit[..., None], y, q)
-
-
-def cosine_targets(el, dst, pts, n_src):
-    """((P,S) bool, (P,S,3)): the first of kernels.VIS_TRIES cosine-distributed
-    directions from each source point that lands on its pair's receiver (real
-    triangles), and where; the compiled `_cosine_target`'s twin. Such a point is
-    drawn by the point-to-point kernel exactly, where the level-VIS_LEVEL grid
-    has none within a small gap's width of the source point (kernels.VIS_TRIES)."""
-    P, S = pts.shape[:2]
-    T = kernels.VIS_TRIES
-    m = np.arange(S)[:, None] * T + np.arange(T)[None, :]                   # (S,T)
-    u1 = (0.5 + m * kernels.VIS_R2[0]) % 1.0
-    u2 = (0.5 + m * kernels.VIS_R2[1]) % 1.0
-    r, h = np.sqrt(u1), np.sqrt(1.0 - u1)
-    c, sn = r * np.cos(2.0 * np.pi * u2), r * np.sin(2.0 * np.pi * u2)
-    n = n_src
-    a = np.where(np.abs(n[:, :1]) < 0.9, [[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]])
-    t = np.cross(n, a)
-    t /= np.linalg.norm(t, axis=1, keepdims=True)
-    b = np.cross(n, t)
-    d = (c[None, :, :, None] * t[:, None, None, :] + sn[None, :, :, None] * b[:, None, None, :]
-         + h[None, :, :, None] * n[:, None, None, :])                                       # (P,S,T,3)
-    nr = el.normal[dst]
-    den = np.einsum("pstc,pc->pst", d, nr)
-    found = np.zeros((P, S, T), bool)
-    where = np.zeros((P, S, T, 3))
-    tris, tw = el.tris[dst], el.tri_weight[dst]
-    for q in range(2):
-        q0 = tris[:, q, 0]
-        e, g = tris[:, q, 1] - q0, tris[:, q, 2] - q0
-        with np.errstate(divide="ignore", invalid="ignore"):
-            tt = np.einsum("psc,pc->ps", q0[:, None, :] - pts, nr)[:, :, None] / den
-        ok = (den < 0) & (tt > 0) & (tw[:, q] > 0)[:, None, None]
-        y = pts[:, :, None, :] + np.where(ok, tt, 0.0)[..., None] * d
-        yy = y - q0[:, None, None, :]
-        d00, d01, d11 = (np.einsum("pc,pc->p", u, v)[:, None, None] for u, v in ((e, e), (e, g), (g, g)))
-        d20, d21 = np.einsum("pstc,pc->pst", yy, e), np.einsum("pstc,pc->pst", yy, g)
-        dd = d00 * d11 - d01 * d01
-        with np.errstate(divide="ignore", invalid="ignore"):
-            b1 = (d11 * d20 - d01 * d21) / dd
-            b2 = (d00 * d21 - d01 * d20) / dd
-        inside = ok & (dd > 0) & (b1 >= 0) & (b2 >= 0) & (b1 + b2 <= 1) & ~found
-        where[inside] = y[inside]
-        found |= inside
-    first = np.argmax(found, axis=2)                                               # (P,S)
-    hit = found.any(2)
-    return hit, np.take_along_axis(where, first[..., None, None], 2)[:, :, 0]
+    return np.take_along_axis(rp, j[..., None], 1)
 
 
 def _visible_share(g, f, w, v):
