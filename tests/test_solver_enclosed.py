@@ -157,3 +157,26 @@ def test_the_closure_s_passes_leave_less_than_as_many_square_root_passes():
         d, closed = close_enclosed(lambda v: G @ v, A, s, enc, enc, iterations=3, exponent=om)
         res[om] = np.abs(d * (G @ d) / A - 1)[closed].mean()
     assert res[2 / 3] < 0.5 * res[0.5], res
+
+
+def test_enclosed_rows_six_percent_off_either_way_reach_one():
+    """The near field leaves single rows of books and shelves about 6% either
+    side of 1 (p10 / p90 on the 10k floor), with their mean within 0.5% of it.
+    With a 3% band the short ones were held and the long ones capped, a
+    one-signed cut (books' rows as solved 2.1% short of Monte Carlo at 10k);
+    the default band now scales both to 1."""
+    rng = np.random.default_rng(5)
+    n = 60
+    A = rng.uniform(0.5, 2.0, n)
+    M = rng.uniform(0.99, 1.01, (n, n))
+    G = np.outer(A, A) / A.sum() * (M + M.T) / 2
+    g = np.where(np.arange(n) % 2 == 0, 0.94, 1.06)       # rows about 6% short and 6% over, alternately
+    G *= g[:, None] * g[None, :]
+    s = G.sum(1) / A
+    short, long_ = s < 0.96, s > 1.04
+    assert short.sum() >= 10 and long_.sum() >= 10
+    enc = np.ones(n, bool)
+    d, closed = close_enclosed(lambda v: G @ v, A, s, enc, np.ones(n, bool), iterations=200)
+    got = d * (G @ d) / A
+    assert closed[short].all() and closed[long_].all()
+    assert np.allclose(got, 1.0, atol=1e-5)
