@@ -76,13 +76,12 @@ def lamp_under_ceiling_box(gap=0.005):
     return arr.validated(), quads
 
 
-def mc_row_sums(el, triangles, rays, rng, count=None):
+def mc_row_sums(el, triangles, rays, rng):
     """(n,) each element's sum of form factors to the front of every triangle in
     `triangles` (m,3,3; one-sided, facing by their winding), by cosine-weighted
     Monte Carlo from points spread over the element: the fraction of rays whose
     first hit is a triangle's front. An Embree scene of its own (embreex), so
-    the oracle shares no code with the solver's visibility or form factors.
-    `count` (m,) bool: only hits on these triangles count (the others still block)."""
+    the oracle shares no code with the solver's visibility or form factors."""
     from embreex import rtcore_scene
     from embreex.mesh_construction import TriangleMesh
 
@@ -112,8 +111,6 @@ def mc_row_sums(el, triangles, rays, rng, count=None):
     hit = prim >= 0
     front = np.zeros(len(e), bool)
     front[hit] = np.einsum("kc,kc->k", D[hit], tn[prim[hit]]) < 0
-    if count is not None:
-        front[hit] &= np.asarray(count, bool)[prim[hit]]
     return front.reshape(el.n, rays).mean(1)
 
 
