@@ -14,7 +14,7 @@ from interleaved_radiosity.solver.geometry.enclosed import enclosed
 from interleaved_radiosity.solver.geometry.visibility import Visibility
 from interleaved_radiosity.solver.options import SolveOptions
 from interleaved_radiosity.solver.solve import Solver
-from interleaved_radiosity.solver.transport.closure import close_enclosed, sinkhorn
+from interleaved_radiosity.solver.transport.closure import ENCLOSED_BAND, close_enclosed, sinkhorn
 
 from solver_helpers import block_quads, lamp_under_ceiling_box, quads_to_arrays
 
@@ -74,7 +74,7 @@ def test_enclosed_rows_of_the_hierarchy_sum_to_one(furnished_box):
         raw = H.row_sums(A)
     finally:
         H.c[:] = c
-    enc = enclosed(el, s.visibility) & (s.ff.open_frac >= 1) & (np.abs(raw - 1) < 0.03)
+    enc = enclosed(el, s.visibility) & (s.ff.open_frac >= 1) & (np.abs(raw - 1) < ENCLOSED_BAND)
     assert enc.sum() >= 600 and s.rows_enclosed == enc.sum()
     got = H.row_sums(A)
     mean_off = (A[enc] * np.abs(got[enc] - 1)).sum() / A[enc].sum()
@@ -92,13 +92,13 @@ def test_close_enclosed_keeps_other_rows_at_most_their_sum():
     A = rng.uniform(0.5, 2.0, n)
     M = rng.uniform(0.97, 1.03, (n, n))
     G = np.outer(A, A) / A.sum() * (M + M.T) / 2        # row sums of F about 1, either side
-    g = np.where(np.arange(n) % 8 == 0, 1.08, 1.0)      # and a few 8% over (out of the band)
+    g = np.where(np.arange(n) % 8 == 0, 1.0 + 2 * ENCLOSED_BAND, 1.0)   # and a few out of the band
     G *= g[:, None] * g[None, :]
     G /= np.median(G.sum(1) / A)
     s = G.sum(1) / A
     assert (s > 1.0).any() and (s < 1.0).any()
     enc = np.arange(n) < 25
-    near = np.abs(s - 1) < 0.03
+    near = np.abs(s - 1) < ENCLOSED_BAND
     d, closed = close_enclosed(lambda v: G @ v, A, s, enc, np.ones(n, bool), iterations=200)
     assert (closed == (enc & near)).all() and closed.sum() >= 3
     got = d * (G @ d) / A
@@ -173,7 +173,7 @@ def test_enclosed_rows_of_the_full_matrix_sum_to_one_too(furnished_box):
     assert s.ff.G_row_sums is not None        # the matrix's own row sums before the closure
     raw = s.ff.G_row_sums / A
     got = s.rows.row_sums(A)
-    enc = enclosed(el, s.visibility) & (s.ff.open_frac >= 1) & (np.abs(raw - 1) < 0.03)
+    enc = enclosed(el, s.visibility) & (s.ff.open_frac >= 1) & (np.abs(raw - 1) < ENCLOSED_BAND)
     assert enc.sum() >= 600 and s.rows_enclosed == enc.sum()
     mean_off = (A[enc] * np.abs(got[enc] - 1)).sum() / A[enc].sum()
     raw_off = (A[enc] * np.abs(raw[enc] - 1)).sum() / A[enc].sum()
@@ -196,3 +196,26 @@ def test_dense_scale_symmetric_scales_rows_up_as_well_as_down():
     D = DenseMatrix(G.copy())
     D.scale_symmetric(c)
     assert np.allclose(D.G, G * np.outer(c, c).astype(np.float32), rtol=1e-6)
+
+
+def test_enclosed_rows_six_percent_off_either_way_reach_one():
+    """The near field leaves single rows of books and shelves about 6% either
+    side of 1 (p10 / p90 on the 10k floor), with their mean within 0.5% of it.
+    With a 3% band the short ones were held and the long ones capped, a
+    one-signed cut (books' rows as solved 2.1% short of Monte Carlo at 10k);
+    the default band now scales both to 1."""
+    rng = np.random.default_rng(5)
+    n = 60
+    A = rng.uniform(0.5, 2.0, n)
+    M = rng.uniform(0.99, 1.01, (n, n))
+    G = np.outer(A, A) / A.sum() * (M + M.T) / 2
+    g = np.where(np.arange(n) % 2 == 0, 0.94, 1.06)       # rows about 6% short and 6% over, alternately
+    G *= g[:, None] * g[None, :]
+    s = G.sum(1) / A
+    short, long_ = s < 0.96, s > 1.04
+    assert short.sum() >= 10 and long_.sum() >= 10
+    enc = np.ones(n, bool)
+    d, closed = close_enclosed(lambda v: G @ v, A, s, enc, np.ones(n, bool), iterations=200)
+    got = d * (G @ d) / A
+    assert closed[short].all() and closed[long_].all()
+    assert np.allclose(got, 1.0, atol=1e-5)
