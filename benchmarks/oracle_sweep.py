@@ -30,6 +30,7 @@ import os
 
 import numpy as np
 
+from interleaved_radiosity.solver.hierarchy import links as HL
 from interleaved_radiosity.solver.iterate.error import perror, perror_stats
 from interleaved_radiosity.solver.options import SolveOptions
 from interleaved_radiosity.solver.scenes import cornell_box, to_arrays
@@ -49,24 +50,37 @@ def _oracle(kind, arg, cache):
             r = solve(arrays, SolveOptions(storage="hierarchy", reference=True, reference_kind="exact", **base))
             np.savez(path, reference=r.reference)
     else:
-        arrays = furnished_floor(int(arg)).arrays
+        floor = furnished_floor(int(arg))
+        arrays = floor.arrays
         base = dict(tolerance=1e-5, corner_gather=False, closure_correction=False)
         if not os.path.exists(path):
             s = Solver(arrays, SolveOptions(storage="matrix", **base))
             s.advance()
             np.savez(path, reference=s.result().radiosity)
-    return arrays, np.load(path)["reference"], base
+    return arrays, np.load(path)["reference"], base, (floor if kind == "floor" else None)
+
+
+def kind_energy(floor, el, b, ref):
+    """{kind: sum A b / sum A ref - 1} per kind of the floor's objects (channel
+    sums): where the links' energy goes missing or comes extra."""
+    kind = np.asarray(floor.object_kind)[floor.face_object[el.face]]
+    w = el.area[:, None]
+    return {k: round(float((w[kind == k] * b[kind == k]).sum() / (w[kind == k] * ref[kind == k]).sum() - 1), 5)
+            for k in sorted(set(kind))}
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--scene", default="cornell:0.03", help="cornell:CELL or floor:SIZE")
     ap.add_argument("--cache", default="benchmarks/out", help="where the oracle is kept")
+    ap.add_argument("--rule", default=HL.KEPT_RULE, choices=("fresh", "thresholds", "none"),
+                    help="hierarchy.links.KEPT_RULE (none: the kept links as before it)")
     ap.add_argument("runs", nargs="+", help="SolveOptions of each run, e.g. link_tolerance=1e-3,link_shadow_factor=0.1")
     a = ap.parse_args(argv)
     os.makedirs(a.cache, exist_ok=True)
     kind, arg = a.scene.split(":")
-    arrays, ref, base = _oracle(kind, arg, a.cache)
+    HL.KEPT_RULE = a.rule
+    arrays, ref, base, floor = _oracle(kind, arg, a.cache)
     for spec in a.runs:
         opts = dict(base, **parse_opts(spec))
         s = Solver(arrays, SolveOptions(storage="hierarchy", **opts))
@@ -79,6 +93,8 @@ def main(argv=None):
                           "mean": round(st["mean"], 5), "p95": round(st["p95"], 5),
                           "signed": round(float((A / A.sum()) @ perror(r.radiosity, ref, A).mean(1)), 5),
                           "rays": L["rays"], "cluster_links": L["cluster_links"], "element_links": L["element_links"],
+                          "rays_links_fresh": L.get("rays_links_fresh", 0), "rule": a.rule,
+                          **({"kinds": kind_energy(floor, r.elements, r.radiosity, ref)} if floor else {}),
                           "links_s": round(r.timings["links"], 2), "load": round(os.getloadavg()[0], 1)}), flush=True)
 
 

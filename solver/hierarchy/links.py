@@ -51,6 +51,13 @@ CHUNK = 1 << 18           # candidate pairs per vectorised round (the pending on
 CLUSTER_LINK_BYTES = 12   # as stored (Links): two int32 ids, a float32 factor (the separation is the
                           # node centres', `separations`: stored, its 12 bytes were half the links' memory)
 ELEMENT_LINK_BYTES = 12   # two int32 ids, a float32 G
+# How an accepted link's kept V is made unbiased by the decision that kept it
+# (benchmarks/README.md, "The kept links' bias"): "fresh", the V of a link that
+# the partial rule could have refined, and did not, comes from `rays` new rays
+# (independent of the answer that decided it); "thresholds", the extra rays'
+# thresholds at the partial rule's (tol * shadow_factor * k) instead of tol * k;
+# "none", neither (as before). Only benchmarks.links_bias sets anything else.
+KEPT_RULE = "fresh"
 PAIR_CHUNK = 1 << 16      # element pairs per form-factor call
 STREAM_PAIRS = 1 << 13    # element pairs per chunk computed during the refinement (_PairStream)
 
@@ -186,7 +193,7 @@ def _classify(tree, P, Q, leaf, planar, eps, theta, tol, vis=None, fields=None):
 
 
 def refine(tree, ff, theta=0.5, tol=5e-4, rays=4, seed=0, max_bytes=None, progress=None, prove_closed=True,
-           stop_early=True, shadow_factor=1.0):
+           stop_early=True, shadow_factor=1.0, record=None):
     """Links for the whole scene. `ff`: the element form factors (FormFactors),
     which also give the ray end points; `tree` carries the exitance estimates
     (Tree.with_estimates); theta, tol and rays as in the module docstring
@@ -197,7 +204,9 @@ def refine(tree, ff, theta=0.5, tol=5e-4, rays=4, seed=0, max_bytes=None, progre
     `prove_closed`: pairs that blockers.py proves closed cast no rays (their
     rays would all be blocked: the same links, fewer rays). `stop_early`: a
     shaft test's rays stop at its first free one (only "any free?" decides it:
-    the same links, fewer rays)."""
+    the same links, fewer rays). `record(what, ip, iq, mv, free, k, refined)`,
+    when given, sees each round's shaft tests ("shaft") and accepted links
+    ("link") as decided (benchmarks.links_bias)."""
     vis = ff.vis
     eps = 1e-7 * ff.el.diagonal
     leaf = tree.child[:, 0] < 0
@@ -237,18 +246,38 @@ def refine(tree, ff, theta=0.5, tol=5e-4, rays=4, seed=0, max_bytes=None, progre
             free[again] = (free[again] * k[again] + f2 * k2) / (k[again] + k2)
             k[again] += k2
 
-    def confirm_blocked(ip, iq, free, k, mv, why, closed, any_free=False):
+    def confirm_blocked(ip, iq, free, k, mv, why, closed, any_free=False, more_tol=tol):
         """BLOCKED_RAYS more for links all of whose rays were blocked and for
         which a gap would matter (mv > tol k), in rounds that stop at the first
         free ray: the same rule (dropped only if every ray is blocked) as all
         at once, but a shaft that has a gap (a third of them, through doors)
         is told in the first round or two."""
-        todo = (free == 0) & (mv > tol * k)
+        todo = (free == 0) & (mv > more_tol * k)
         for n in CONFIRM_ROUNDS:
             if not todo.any():
                 break
             more(ip, iq, free, k, todo, n, why, closed, any_free)
             todo &= free == 0
+
+    # what an accepted link's extra rays and proofs are weighed against (tol k)
+    link_tol = tol * shadow_factor if KEPT_RULE == "thresholds" else tol
+
+    def _fresh(ip, iq, mv, free, k, partial, closed):
+        """The kept V of links the partial rule could have refined (m / 2 over
+        tol * shadow_factor) and did not, from `rays` new rays. Which answers
+        are kept depends on the answer: of a link with V = 0.3 and 4 rays, the
+        all-blocked answers (24%) are dropped and the mid ones refined, so the
+        kept answers average under V (benchmarks/README.md, "The kept links'
+        bias"). Rays drawn after the decision do not depend on it, so their
+        mean is V whatever was decided. Left as decided: links proved closed
+        (exact) and those all of whose rays, BLOCKED_RAYS more with them, were
+        blocked (their V is under a few per cent)."""
+        confirmed = (free == 0) & (k > (AGAIN + 1) * rays)
+        redo = ~partial & (mv > 2 * tol * shadow_factor) & ~closed & ~confirmed
+        if redo.any():
+            f2, _k2 = cast(ip[redo], iq[redo], rays, None, "rays_links_fresh")
+            free[redo] = f2
+            stats["links_fresh"] += int(redo.sum())
 
     out_p, out_q, out_c = _Parts(), _Parts(), _Parts()
     pairs = _PairStream(ff)
@@ -257,7 +286,9 @@ def refine(tree, ff, theta=0.5, tol=5e-4, rays=4, seed=0, max_bytes=None, progre
              "refined_near": 0, "refined_facing": 0, "refined_error": 0,
              # rays by what they were cast for (they sum to "rays")
              "rays_shafts": 0, "rays_shafts_confirm": 0, "rays_links": 0, "rays_links_again": 0,
-             "rays_links_confirm": 0,
+             "rays_links_confirm": 0, "rays_links_fresh": 0,
+             # kept links whose V came from fresh rays (KEPT_RULE "fresh")
+             "links_fresh": 0,
              # pairs whose shaft blockers.py proved closed (no rays traced for them)
              "shafts_closed": 0, "links_closed": 0}
     while queue:
@@ -289,6 +320,8 @@ def refine(tree, ff, theta=0.5, tol=5e-4, rays=4, seed=0, max_bytes=None, progre
             closed = proved(ip, iq, (free == 0) & (moves[shaft] > tol * k), "shafts_closed")
             confirm_blocked(ip, iq, free, k, moves[shaft], "rays_shafts_confirm", closed, any_free=True)
             blocked = free == 0
+            if record is not None:
+                record("shaft", ip, iq, moves[shaft], free.copy(), k.copy(), ~blocked)
             stats["occluded"] += int(blocked.sum())
             code[shaft] = np.where(blocked, lk.CULL, lk.SPLIT)
         split = code == lk.SPLIT
@@ -306,13 +339,13 @@ def refine(tree, ff, theta=0.5, tol=5e-4, rays=4, seed=0, max_bytes=None, progre
             ip, iq = P[accept], Q[accept]
             mv = moves[accept]
             free, k = cast(ip, iq, rays, None, "rays_links")
-            closed = proved(ip, iq, (free == 0) & (mv > tol * k), "links_closed")
+            closed = proved(ip, iq, (free == 0) & (mv > link_tol * k), "links_closed")
             # an all-or-nothing answer that could matter gets AGAIN times the rays:
             # a shadow over a fifth of a cluster escapes 4 rays 41% of the time
-            more(ip, iq, free, k, ((free == 0) | (free == 1)) & (mv > tol * k), AGAIN * rays, "rays_links_again",
-                 closed)
+            more(ip, iq, free, k, ((free == 0) | (free == 1)) & (mv > link_tol * k), AGAIN * rays,
+                 "rays_links_again", closed)
             # still all blocked, and a gap would matter: BLOCKED_RAYS more before believing it
-            confirm_blocked(ip, iq, free, k, mv, "rays_links_confirm", closed)
+            confirm_blocked(ip, iq, free, k, mv, "rays_links_confirm", closed, more_tol=link_tol)
             # a partly visible link moves up to mv * min(V, 1 - V) wrongly on average,
             # and up to mv * max(V, 1 - V) at a receiver its shadow covers whole:
             # held at tol * shadow_factor (0.1 by default: benchmarks/README.md,
@@ -321,7 +354,11 @@ def refine(tree, ff, theta=0.5, tol=5e-4, rays=4, seed=0, max_bytes=None, progre
             # blocked is taken as blocked: refining those took a lamp's links
             # through every wall of a building down to single elements.
             partial = (free > 0) & (mv * np.minimum(free, 1 - free) > tol * shadow_factor)
+            if KEPT_RULE == "fresh":
+                _fresh(ip, iq, mv, free, k, partial, closed)
             keep = (free > 0) & ~partial
+            if record is not None:
+                record("link", ip, iq, mv, free.copy(), k.copy(), partial)
             stats["occluded"] += int((free == 0).sum())
             stats["partial_refined"] += int(partial.sum())
             # stored compact as they come (Links' types): the links of a round
