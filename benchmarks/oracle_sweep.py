@@ -31,6 +31,7 @@ import os
 import numpy as np
 
 from interleaved_radiosity.solver.hierarchy import links as HL
+from interleaved_radiosity.solver.hierarchy import matrix as HM
 from interleaved_radiosity.solver.iterate.error import perror, perror_stats
 from interleaved_radiosity.solver.options import SolveOptions
 from interleaved_radiosity.solver.scenes import cornell_box, to_arrays
@@ -75,11 +76,16 @@ def main(argv=None):
     ap.add_argument("--cache", default="benchmarks/out", help="where the oracle is kept")
     ap.add_argument("--rule", default=HL.KEPT_RULE, choices=("fresh", "thresholds", "none"),
                     help="hierarchy.links.KEPT_RULE (none: the kept links as before it)")
+    ap.add_argument("--seed", type=int, default=0, help="the links' ray seed (run-to-run noise)")
     ap.add_argument("runs", nargs="+", help="SolveOptions of each run, e.g. link_tolerance=1e-3,link_shadow_factor=0.1")
     a = ap.parse_args(argv)
     os.makedirs(a.cache, exist_ok=True)
     kind, arg = a.scene.split(":")
     HL.KEPT_RULE = a.rule
+    if a.seed:
+        # the links' rays from another counter (links.refine's seed; the bake's is 0)
+        orig = HM.refine
+        HM.refine = lambda *args, **kw: orig(*args, seed=a.seed, **kw)
     arrays, ref, base, floor = _oracle(kind, arg, a.cache)
     for spec in a.runs:
         opts = dict(base, **parse_opts(spec))
@@ -93,7 +99,8 @@ def main(argv=None):
                           "mean": round(st["mean"], 5), "p95": round(st["p95"], 5),
                           "signed": round(float((A / A.sum()) @ perror(r.radiosity, ref, A).mean(1)), 5),
                           "rays": L["rays"], "cluster_links": L["cluster_links"], "element_links": L["element_links"],
-                          "rays_links_fresh": L.get("rays_links_fresh", 0), "rule": a.rule,
+                          "rays_links_fresh": L.get("rays_links_fresh", 0), "rule": a.rule, "seed": a.seed,
+                          "rays_shafts_confirm": L["rays_shafts_confirm"],
                           **({"kinds": kind_energy(floor, r.elements, r.radiosity, ref)} if floor else {}),
                           "links_s": round(r.timings["links"], 2), "load": round(os.getloadavg()[0], 1)}), flush=True)
 

@@ -193,6 +193,44 @@ def test_partly_visible_links_are_held_per_receiver():
     assert perror_stats(flat.radiosity, r.reference, r.elements.area)["all"]["mean"] > 0.016
 
 
+def _slats(n, cover, z=0.5):
+    """n slats across the unit square at height z, covering `cover` of it (both faces)."""
+    out = []
+    for i in range(n):
+        y0, y1 = i / n, i / n + cover / n
+        out += [[(0, y0, z), (1, y0, z), (1, y1, z), (0, y1, z)], [(0, y0, z), (0, y1, z), (1, y1, z), (1, y0, z)]]
+    return out
+
+
+@pytest.fixture(scope="module")
+def slatted():
+    """A lit floor under a ceiling with slats between covering 70% (V about 0.3):
+    its elements, form factors and the dense G."""
+    quads = [FLOOR, _down(1.0)] + _slats(4, 0.7)
+    em = [[1.0] * 3] + [[0.0] * 3] * (len(quads) - 1)
+    arr = quads_to_arrays(quads, emission=em)
+    arr = arr.validated()
+    el = build_elements(arr, 0.1)
+    ff = FormFactors(el, Visibility(arr.vertices[arr.triangles]), cache_memory_mb=0)
+    return arr, el, ff, ff.dense().astype(np.float64)
+
+
+def test_kept_links_carry_their_visibility_through_slats(slatted):
+    """Which links are kept depends on their rays' answer: at the shadow factor's
+    0.1, a link through the slats whose 4 rays are all blocked was dropped and one
+    with a mid answer refined, so the kept ones carried less than their V (with
+    the kept V from the deciding rays, the ceiling got 25% too little of the
+    floor's light at this tolerance, 5.8% at 3e-3). From rays drawn after the
+    decision the kept V is unbiased: within a few per cent of the dense G."""
+    _, el, ff, G = slatted
+    H = build(el, ff, el.emission + el.reflectance, tol=1e-2, shadow_factor=0.1)
+    assert H.links.stats["cluster_links"] > 1000 and H.links.stats["element_links"] == 0
+    H.c[:] = 1.0
+    x = (el.face == 0).astype(float)
+    top = el.face == 1
+    assert H.times(x)[top].sum() / (G @ x)[top].sum() == pytest.approx(1.0, abs=0.05)
+
+
 def test_floor_under_a_block_stays_dark(cornell):
     """The floor under the blocks (no bottom faces) sees only the blocks' backs:
     clustered with the lit floor around it, it took the floor's light."""
