@@ -18,6 +18,9 @@ holds exactly). A candidate pair is
   `shadow_factor` is refined instead (the link gives all its members one V,
   so where its shadow falls whole on a receiver that receiver is off by up
   to m max(V, 1 - V): a bound on the link's mean is not one on its receivers);
+  one that this rule could have refined and did not keeps the V of fresh
+  rays, drawn after the decision (KEPT_RULE: the deciding rays' V is biased
+  by the decision);
 - dropped, when the oracle alone refused a well separated pair and every
   one of its rays is blocked (the shaft test: a lamp and the rooms behind
   its walls), unless an end is a cluster of members apart (apart.py);
