@@ -119,7 +119,7 @@ def test_the_links_are_the_same_with_and_without_the_proof(floor):
     assert a["rays_shafts"] < 0.8 * b["rays_shafts"]              # the rounds that stop at a free ray
     assert a["rays_links"] == b["rays_links"]                     # the links' own first rays: all cast
     assert a["rays"] == sum(a[k] for k in ("rays_shafts", "rays_shafts_confirm", "rays_links",
-                                          "rays_links_again", "rays_links_confirm"))
+                                          "rays_links_again", "rays_links_confirm", "rays_links_fresh"))
 
 
 def _covers(cen, pts, query):

@@ -265,18 +265,18 @@ def refine(tree, ff, theta=0.5, tol=5e-4, rays=4, seed=0, max_bytes=None, progre
     # what an accepted link's extra rays and proofs are weighed against (tol k)
     link_tol = tol * shadow_factor if KEPT_RULE == "thresholds" else tol
 
-    def _fresh(ip, iq, mv, free, k, partial, closed):
+    def _fresh(ip, iq, mv, free, k, partial, asked):
         """The kept V of links the partial rule could have refined (m / 2 over
         tol * shadow_factor) and did not, from `rays` new rays. Which answers
         are kept depends on the answer: of a link with V = 0.3 and 4 rays, the
         all-blocked answers (24%) are dropped and the mid ones refined, so the
         kept answers average under V (benchmarks/README.md, "The kept links'
         bias"). Rays drawn after the decision do not depend on it, so their
-        mean is V whatever was decided. Left as decided: links proved closed
-        (exact) and those all of whose rays, BLOCKED_RAYS more with them, were
-        blocked (their V is under a few per cent)."""
-        confirmed = (free == 0) & (k > (AGAIN + 1) * rays)
-        redo = ~partial & (mv > 2 * tol * shadow_factor) & ~closed & ~confirmed
+        mean is V whatever was decided. Left as decided: links `asked` (all
+        first rays blocked, a gap would matter: offered to the proof, then
+        given AGAIN and BLOCKED_RAYS more) that stayed all blocked, whether
+        proved closed or traced: so the proof changes no link here either."""
+        redo = ~partial & (mv > 2 * tol * shadow_factor) & ~(asked & (free == 0))
         if redo.any():
             f2, _k2 = cast(ip[redo], iq[redo], rays, None, "rays_links_fresh")
             free[redo] = f2
@@ -342,7 +342,8 @@ def refine(tree, ff, theta=0.5, tol=5e-4, rays=4, seed=0, max_bytes=None, progre
             ip, iq = P[accept], Q[accept]
             mv = moves[accept]
             free, k = cast(ip, iq, rays, None, "rays_links")
-            closed = proved(ip, iq, (free == 0) & (mv > link_tol * k), "links_closed")
+            asked = (free == 0) & (mv > link_tol * k)
+            closed = proved(ip, iq, asked, "links_closed")
             # an all-or-nothing answer that could matter gets AGAIN times the rays:
             # a shadow over a fifth of a cluster escapes 4 rays 41% of the time
             more(ip, iq, free, k, ((free == 0) | (free == 1)) & (mv > link_tol * k), AGAIN * rays,
@@ -358,7 +359,7 @@ def refine(tree, ff, theta=0.5, tol=5e-4, rays=4, seed=0, max_bytes=None, progre
             # through every wall of a building down to single elements.
             partial = (free > 0) & (mv * np.minimum(free, 1 - free) > tol * shadow_factor)
             if KEPT_RULE == "fresh":
-                _fresh(ip, iq, mv, free, k, partial, closed)
+                _fresh(ip, iq, mv, free, k, partial, asked)
             keep = (free > 0) & ~partial
             if record is not None:
                 record("link", ip, iq, mv, free.copy(), k.copy(), partial)
