@@ -7,7 +7,7 @@ import pytest
 import importlib
 from interleaved_radiosity.solver.geometry.elements import build_elements
 from interleaved_radiosity.solver.geometry.visibility import Visibility
-from interleaved_radiosity.solver.hierarchy import apart
+from interleaved_radiosity.solver.hierarchy import apart, links
 from interleaved_radiosity.solver.hierarchy.matrix import _field, build
 from interleaved_radiosity.solver.hierarchy.tree import build_tree
 from interleaved_radiosity.solver.iterate.error import perror_stats
@@ -215,13 +215,16 @@ def slatted():
     return arr, el, ff, ff.dense().astype(np.float64)
 
 
-def test_kept_links_carry_their_visibility_through_slats(slatted):
+def test_kept_links_carry_their_visibility_through_slats(slatted, monkeypatch):
     """Which links are kept depends on their rays' answer: at the shadow factor's
     0.1, a link through the slats whose 4 rays are all blocked was dropped and one
     with a mid answer refined, so the kept ones carried less than their V (with
     the kept V from the deciding rays, the ceiling got 25% too little of the
     floor's light at this tolerance, 5.8% at 3e-3). From rays drawn after the
-    decision the kept V is unbiased: within a few per cent of the dense G."""
+    decision the kept V is unbiased: within a few per cent of the dense G
+    (links.KEPT_RULE "fresh", not the default: benchmarks/README.md, "The kept
+    links' bias")."""
+    monkeypatch.setattr(links, "KEPT_RULE", "fresh")
     _, el, ff, G = slatted
     H = build(el, ff, el.emission + el.reflectance, tol=1e-2, shadow_factor=0.1)
     assert H.links.stats["cluster_links"] > 1000 and H.links.stats["element_links"] == 0

@@ -106,7 +106,11 @@ def test_shafts_along_the_floor_through_a_wall_are_proved(floor):
     assert np.all(free == 0)
 
 
-def test_the_links_are_the_same_with_and_without_the_proof(floor):
+@pytest.mark.parametrize("rule", ["none", "fresh"])
+def test_the_links_are_the_same_with_and_without_the_proof(floor, rule, monkeypatch):
+    """(links.KEPT_RULE "fresh" too: its fresh rays skip the links the proof was
+    asked about that stayed blocked, proved or traced.)"""
+    monkeypatch.setattr(links, "KEPT_RULE", rule)
     s, tree, _, _ = floor
     ff = s.ff
     with_proof = links.refine(tree, ff)

@@ -18,9 +18,8 @@ holds exactly). A candidate pair is
   `shadow_factor` is refined instead (the link gives all its members one V,
   so where its shadow falls whole on a receiver that receiver is off by up
   to m max(V, 1 - V): a bound on the link's mean is not one on its receivers);
-  one that this rule could have refined and did not keeps the V of fresh
-  rays, drawn after the decision (KEPT_RULE: the deciding rays' V is biased
-  by the decision);
+  the deciding rays' V of the links kept is biased by the decision
+  (KEPT_RULE "fresh" takes it from rays drawn after; not the default);
 - dropped, when the oracle alone refused a well separated pair and every
   one of its rays is blocked (the shaft test: a lamp and the rooms behind
   its walls), unless an end is a cluster of members apart (apart.py);
@@ -54,13 +53,16 @@ CHUNK = 1 << 18           # candidate pairs per vectorised round (the pending on
 CLUSTER_LINK_BYTES = 12   # as stored (Links): two int32 ids, a float32 factor (the separation is the
                           # node centres', `separations`: stored, its 12 bytes were half the links' memory)
 ELEMENT_LINK_BYTES = 12   # two int32 ids, a float32 G
-# How an accepted link's kept V is made unbiased by the decision that kept it
+# How an accepted link's kept V is kept clear of the decision that kept it
 # (benchmarks/README.md, "The kept links' bias"): "fresh", the V of a link that
 # the partial rule could have refined, and did not, comes from `rays` new rays
 # (independent of the answer that decided it); "thresholds", the extra rays'
 # thresholds at the partial rule's (tol * shadow_factor * k) instead of tol * k;
-# "none", neither (as before). Only benchmarks.links_bias sets anything else.
-KEPT_RULE = "fresh"
+# "none", neither. "none" stays the default: "fresh" is unbiased per link and
+# better at 10k, but at 50k the floor's per-element error against the full
+# matrix went from 2.09% to 2.70% (main is bright there, and the dropped links'
+# darkness was part of what balanced it). The benchmarks set the others.
+KEPT_RULE = "none"
 PAIR_CHUNK = 1 << 16      # element pairs per form-factor call
 STREAM_PAIRS = 1 << 13    # element pairs per chunk computed during the refinement (_PairStream)
 
