@@ -267,7 +267,7 @@ def refine(tree, ff, theta=0.5, tol=5e-4, rays=4, seed=0, max_bytes=None, progre
     # what an accepted link's extra rays and proofs are weighed against (tol k)
     link_tol = tol * shadow_factor if KEPT_RULE == "thresholds" else tol
 
-    def _fresh(ip, iq, mv, free, k, partial, asked):
+    def _fresh(ip, iq, mv, free, partial, asked):
         """The kept V of links the partial rule could have refined (m / 2 over
         tol * shadow_factor) and did not, from `rays` new rays. Which answers
         are kept depends on the answer: of a link with V = 0.3 and 4 rays, the
@@ -280,8 +280,7 @@ def refine(tree, ff, theta=0.5, tol=5e-4, rays=4, seed=0, max_bytes=None, progre
         proved closed or traced: so the proof changes no link here either."""
         redo = ~partial & (mv > 2 * tol * shadow_factor) & ~(asked & (free == 0))
         if redo.any():
-            f2, _k2 = cast(ip[redo], iq[redo], rays, None, "rays_links_fresh")
-            free[redo] = f2
+            free[redo] = cast(ip[redo], iq[redo], rays, None, "rays_links_fresh")[0]
             stats["links_fresh"] += int(redo.sum())
 
     out_p, out_q, out_c = _Parts(), _Parts(), _Parts()
@@ -361,7 +360,7 @@ def refine(tree, ff, theta=0.5, tol=5e-4, rays=4, seed=0, max_bytes=None, progre
             # through every wall of a building down to single elements.
             partial = (free > 0) & (mv * np.minimum(free, 1 - free) > tol * shadow_factor)
             if KEPT_RULE == "fresh":
-                _fresh(ip, iq, mv, free, k, partial, asked)
+                _fresh(ip, iq, mv, free, partial, asked)
             keep = (free > 0) & ~partial
             if record is not None:
                 record("link", ip, iq, mv, free.copy(), k.copy(), partial)
