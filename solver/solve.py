@@ -268,6 +268,7 @@ class Solver:
                     "on demand, which is much slower; use a larger Max Element Size "
                     "(or raise the cache: cache_memory_mb)")
             return ff
+        self.ff_open_frac = ff.open_frac
         self._close_or_cap(rows)
         return rows
 
@@ -287,15 +288,18 @@ class Solver:
         return "hierarchy" if n > HIERARCHY_FROM or not fits_packed else "matrix"
 
     def _close_or_cap(self, rows):
-        """Closed rooms made to sum to 1, the hierarchy's enclosed rows to 1, rows
-        over 1 scaled down (closure.close_or_cap); the report's counts and the
-        error bound's largest row sum from what it did."""
+        """Closed rooms made to sum to 1, the enclosed rows to 1, rows over 1
+        scaled down (closure.close_or_cap); the report's counts and the error
+        bound's largest row sum from what it did. The enclosed rows' closure
+        serves the full matrix as it does the hierarchy: the cap alone cut only
+        the rows over 1 and their neighbours with them, a one-signed loss (the
+        imported 10k floor's furniture 3-5% dark against Cycles on the matrix,
+        1-2% on the hierarchy; benchmarks/README.md, session 11)."""
         el = self.elements
-        find = None
-        if self.storage == "hierarchy":
-            # `open_frac` < 1 elements (covered: their G counts the open part) are left to the cap
-            def find(among):
-                return enclosed(el, self.visibility, among=among & (self.ff_open_frac >= 1.0))
+
+        # `open_frac` < 1 elements (covered: their G counts the open part) are left to the cap
+        def find(among):
+            return enclosed(el, self.visibility, among=among & (self.ff_open_frac >= 1.0))
         # the hierarchy's row sums carry its links' error (about 1%, docs/solver.md)
         tr = close_or_cap(rows, el.area, self.options.closure_correction,
                           HIERARCHY_CLOSED_TOL if self.storage == "hierarchy" else CLOSED_TOL, find)

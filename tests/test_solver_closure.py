@@ -148,3 +148,20 @@ def test_bookkeeping_stays_exact_with_elements_that_see_nothing(seed, n, dead, m
             break
     np.testing.assert_allclose(s.B[off], E[off], rtol=0, atol=0)
     np.testing.assert_allclose(s.B, Bstar, rtol=1e-6, atol=1e-9 * scale)
+
+
+def test_the_cap_counts_rows_over_one_by_more_than_rounding_only():
+    """A row at 1 + 3e-8 (where the enclosed rows' closure leaves rows it put at
+    1: float32 rounding, and a scale of the scene moves it to 1 - 4e-8) is
+    capped but not counted: counted, rows_capped flipped with the scene's scale
+    (test_solver_scale.py, test_random_boxes_at_random_scales) with no
+    difference in the bake. A row 1% over is counted."""
+    from interleaved_radiosity.solver.transport.closure import ROUNDING, close_or_cap
+    G = np.array([[0.0, 0.4, 0.3], [0.4, 0.0, 0.2], [0.3, 0.2, 0.0]])
+    area = np.array([0.7, 0.6, 0.5]) / np.array([1 + 3e-8, 1.01, 0.9])   # rows of F: 1 + 3e-8, 1.01, 0.9
+    rows = DenseMatrix(G.copy(), None)
+    tr = close_or_cap(rows, area, True, 1e-3)
+    assert not tr.closed and 3e-8 < ROUNDING
+    assert tr.capped == 1
+    assert np.all(rows.row_sums(area) <= 1 + 1e-12)       # the row within rounding capped all the same
+    np.testing.assert_allclose(rows.G, rows.G.T)

@@ -160,6 +160,28 @@ def test_the_closure_s_passes_leave_less_than_as_many_square_root_passes():
     assert res[2 / 3] < 0.5 * res[0.5], res
 
 
+def test_enclosed_rows_of_the_full_matrix_sum_to_one_too(furnished_box):
+    """The same box on the full matrix: its enclosed rows closed to 1 as the
+    hierarchy's are (before, the matrix had the cap alone: the imported 10k
+    floor's furniture 3-5% dark against Cycles, benchmarks/README.md,
+    session 11)."""
+    arr, _ = furnished_box
+    s = Solver(arr, SolveOptions(storage="matrix", corner_gather=False))
+    assert s.storage == "matrix" and not s.closed
+    el = s.elements
+    A = el.area
+    assert s.ff.G_row_sums is not None        # the matrix's own row sums before the closure
+    raw = s.ff.G_row_sums / A
+    got = s.rows.row_sums(A)
+    enc = enclosed(el, s.visibility) & (s.ff.open_frac >= 1) & (np.abs(raw - 1) < ENCLOSED_BAND)
+    assert enc.sum() >= 600 and s.rows_enclosed == enc.sum()
+    mean_off = (A[enc] * np.abs(got[enc] - 1)).sum() / A[enc].sum()
+    raw_off = (A[enc] * np.abs(raw[enc] - 1)).sum() / A[enc].sum()
+    assert raw_off > 5 * mean_off, (raw_off, mean_off)
+    assert mean_off < 2e-4, (mean_off, raw_off)
+    assert got.max() <= 1 + 1e-6
+
+
 def test_dense_scale_symmetric_scales_rows_up_as_well_as_down():
     """DenseMatrix.scale_symmetric with a few entries of c over 1 (the enclosed
     rows' closure raises rows): G_ij c_i c_j for every pair, not only c < 1."""

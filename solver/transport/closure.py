@@ -25,6 +25,13 @@ CLOSED_TOL = 1e-3
 # Row sums at most this: the element sees (almost) nothing and takes no part
 # in the closure (nor gathers, nor counts in the convergence measure).
 SEES_NOTHING = 1e-3
+# A row within this of 1 sums to 1 up to the float32 rounding of G (a few 1e-8
+# per row, and that much apart between two scales of one scene): close_enclosed's
+# Sinkhorn stops there, and the cap does not count it (it still caps it, so no
+# row is left over 1). Counted, the rows the closure had put at 1 made the count
+# flip with the scene's scale (359 against 360: one row at 1 + 2e-8 at one scale,
+# 1 - 4e-8 at the other), with no difference in the bake.
+ROUNDING = 1e-6
 
 
 def row_sums(G, area):
@@ -127,7 +134,7 @@ def close_enclosed(product, area, sums, enclosed, active, iterations=ENCLOSED_IT
     area = np.asarray(area, float)
     close = enclosed & enclosed_candidates(sums, active, band)
     target = area * np.where(close, 1.0, np.minimum(sums, 1.0))
-    return sinkhorn(product, target, active, iterations=iterations, tol=1e-6, exponent=exponent,
+    return sinkhorn(product, target, active, iterations=iterations, tol=ROUNDING, exponent=exponent,
                     first=first), close
 
 
@@ -139,7 +146,7 @@ class Treated:
     normalised: bool        # ... and made to sum to 1 (closure_correction)
     enclosed: int           # rows scaled to 1 as enclosed (close_enclosed)
     enclosed_seconds: float | None   # the enclosed step's seconds (None: not run)
-    capped: int             # rows over 1, scaled down
+    capped: int             # rows over 1 by more than ROUNDING, scaled down (those within it are too)
     sums: np.ndarray        # the row sums of F before the cap
 
 
@@ -180,4 +187,4 @@ def close_or_cap(rows, area, closure_correction, closed_tol, find_enclosed=None)
     over = sums > 1.0
     if over.any():
         rows.scale_symmetric(np.where(over, 1.0 / np.maximum(sums, 1.0), 1.0))
-    return Treated(active, closed, False, n_enclosed, seconds, int(over.sum()), sums)
+    return Treated(active, closed, False, n_enclosed, seconds, int((sums > 1.0 + ROUNDING).sum()), sums)
