@@ -310,7 +310,7 @@ class Solver:
         if tr.normalised:
             self._row_sum_max = 1.0 + ROW_SUM_ROUNDING
             return
-        s = tr.sums
+        s = tr.raw              # the warning is about the geometry: the sums before the closure
         if s.max() > 1 + ROW_SUM_WARN:
             # quadrature next to contact gives rows slightly over 1; coincident or
             # overlapping copies of geometry up to 2 (each sees the room through the other)
@@ -318,7 +318,7 @@ class Solver:
                 f"{int((s > 1 + ROW_SUM_WARN).sum())} element(s) see more than their whole "
                 f"hemisphere (form-factor row sums up to {s.max():.3f}): coincident or "
                 "overlapping faces? Their form factors were scaled down to sum to 1")
-        self._row_sum_max = float(min(s.max(), 1.0 + ROW_SUM_ROUNDING))
+        self._row_sum_max = float(min(tr.sums.max(), 1.0 + ROW_SUM_ROUNDING))
 
     def _reference(self):
         """The reference solution, timed apart from the bake: the exact solve of the

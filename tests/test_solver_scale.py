@@ -67,6 +67,28 @@ def test_sigma_points_of_a_square_do_not_turn_with_scale():
     np.testing.assert_allclose(cov, np.diag([1 / 12, 1 / 12, 0]), atol=1e-15)
 
 
+
+def test_sigma_points_of_a_right_isosceles_triangle_do_not_turn_with_scale():
+    """A floor cell cut by a block's corner into a right isosceles triangle: its
+    long axis lies at 45 degrees to its first edge, so which of the two axes
+    fixed s1's sign was a tie that rounding decided, and the sigma points turned
+    180 degrees between scales. In a random room (test_random_boxes_at_random_scales'
+    shrunk examples, main as well) such a sliver in the gap between a block and
+    a wall saw the lamp through one of its 4 emitter rays at one scale and
+    through none at the other: 16% of its light, 30-50% apart on an element."""
+    rng = np.random.default_rng(5)
+    leg = 0.0599735811750959
+    tri = np.array([[leg, 0.5, 0.0], [0.0, 0.5, 0.0], [leg, 0.5 - leg, 0.0]])      # first edge along a leg
+    w = np.array([[1.0]])
+    ref = None
+    for _ in range(40):
+        s = 10.0 ** rng.uniform(-3, 4)
+        t = (tri + rng.uniform(-1, 1, 3) * 1e-13) * s                                   # the frame's rounding
+        got = sigma_vectors(t[None, None], w, t.mean(0)[None], np.array([0.5 * leg * leg * s * s])) / s
+        if ref is None:
+            ref = got
+        np.testing.assert_allclose(got, ref, atol=1e-9)
+
 # --------------------------------------------------------------------------- property
 
 def _box_quads(lo, hi, inward, bottom=True):

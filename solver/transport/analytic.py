@@ -110,6 +110,8 @@ def subtriangle_points(tri, level):
 
 # In-plane eigenvalues closer than this (relative) are one double eigenvalue.
 ISOTROPIC_GAP = 1e-6
+# s1's components along u and w equal to this (relative) are a tie, decided for u.
+AXIS_TIE = 1e-6
 
 
 def sigma_vectors(tris, tri_weight, centroid, area):
@@ -154,7 +156,11 @@ def sigma_vectors(tris, tri_weight, centroid, area):
         s1[iso] = a[:, None] * u[iso] + b[:, None] * w[iso]
         s2[iso] = c[:, None] * w[iso]
     su, sw = np.einsum("ij,ij->i", s1, u), np.einsum("ij,ij->i", s1, w)
-    flip1 = np.where(np.abs(su) >= np.abs(sw), su, sw) < 0      # against the axis s1 is nearer to
+    # against the axis s1 is nearer to; at 45 degrees (a right isosceles triangle's
+    # long axis, to a leg) a tie goes to u: compared exactly, rounding decided it and
+    # the sigma points turned 180 degrees with the scale (test_solver_scale.py)
+    nearer_u = np.abs(su) >= (1.0 - AXIS_TIE) * np.abs(sw)
+    flip1 = np.where(nearer_u, su, sw) < 0
     s1[flip1] *= -1
     flip2 = np.einsum("ij,ij->i", np.cross(s1, s2), nrm) < 0
     s2[flip2] *= -1

@@ -27,10 +27,7 @@ CLOSED_TOL = 1e-3
 SEES_NOTHING = 1e-3
 # A row within this of 1 sums to 1 up to the float32 rounding of G (a few 1e-8
 # per row, and that much apart between two scales of one scene): close_enclosed's
-# Sinkhorn stops there, and the cap does not count it (it still caps it, so no
-# row is left over 1). Counted, the rows the closure had put at 1 made the count
-# flip with the scene's scale (359 against 360: one row at 1 + 2e-8 at one scale,
-# 1 - 4e-8 at the other), with no difference in the bake.
+# Sinkhorn stops there, and the count of rows over 1 leaves such rows out.
 ROUNDING = 1e-6
 
 
@@ -146,8 +143,9 @@ class Treated:
     normalised: bool        # ... and made to sum to 1 (closure_correction)
     enclosed: int           # rows scaled to 1 as enclosed (close_enclosed)
     enclosed_seconds: float | None   # the enclosed step's seconds (None: not run)
-    capped: int             # rows over 1 by more than ROUNDING, scaled down (those within it are too)
+    capped: int             # rows whose own sum was over 1 (by more than ROUNDING): scaled to 1
     sums: np.ndarray        # the row sums of F before the cap
+    raw: np.ndarray         # ... and before the closure: the quadrature's own
 
 
 def close_or_cap(rows, area, closure_correction, closed_tol, find_enclosed=None):
@@ -173,7 +171,8 @@ def close_or_cap(rows, area, closure_correction, closed_tol, find_enclosed=None)
     closed = is_closed(sums, tol=closed_tol)
     if closure_correction and closed:
         rows.normalise_closed(area, active=active)
-        return Treated(active, True, True, 0, None, 0, sums)
+        return Treated(active, True, True, 0, None, 0, sums, sums)
+    raw = sums
     n_enclosed, seconds = 0, None
     if closure_correction and find_enclosed is not None:
         t = time.perf_counter()
@@ -187,4 +186,8 @@ def close_or_cap(rows, area, closure_correction, closed_tol, find_enclosed=None)
     over = sums > 1.0
     if over.any():
         rows.scale_symmetric(np.where(over, 1.0 / np.maximum(sums, 1.0), 1.0))
-    return Treated(active, closed, False, n_enclosed, seconds, int((sums > 1.0 + ROUNDING).sum()), sums)
+    # Counted from the rows' own sums: every row over 1 ends at 1 (the closure's target
+    # for it, or the cap). After the closure, what is over 1 is its Sinkhorn's residual
+    # (1e-7 .. 1e-3 after six passes), and a count of that flipped with the scene's
+    # scale (359 against 360 rows, with no difference in the bake beyond 2e-7)
+    return Treated(active, closed, False, n_enclosed, seconds, int((raw > 1.0 + ROUNDING).sum()), sums, raw)
