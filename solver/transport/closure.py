@@ -151,7 +151,7 @@ class Treated:
 def close_or_cap(rows, area, closure_correction, closed_tol, find_enclosed=None):
     """Closed rooms: rows of F made to sum to exactly 1 (normalise_closed).
     Otherwise, given `find_enclosed(active)` ((n,) bool: the elements that see
-    geometry in every direction; the hierarchy's), those rows scaled to 1 and
+    geometry in every direction; both storages pass it), those rows scaled to 1 and
     the others to at most their sum (close_enclosed); then rows over 1 scaled
     down, G_ij c_i c_j with c = min(1, 1/s), so every row sums to <= 1 (the
     iteration can diverge otherwise). Both keep G symmetric. `rows` is a
@@ -160,7 +160,7 @@ def close_or_cap(rows, area, closure_correction, closed_tol, find_enclosed=None)
     area = np.asarray(area, float)
     g1 = None
     if find_enclosed is not None:
-        # the hierarchy's rows (row_sums is G 1 / A there): G 1 kept, the first Sinkhorn pass's own product
+        # G 1 kept: the first Sinkhorn pass's own product (and the row sums, G 1 / A)
         g1 = rows.times(np.ones(len(area)))
         sums = g1 / area
     else:
