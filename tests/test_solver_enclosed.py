@@ -198,6 +198,22 @@ def test_dense_scale_symmetric_scales_rows_up_as_well_as_down():
     assert np.allclose(D.G, G * np.outer(c, c).astype(np.float32), rtol=1e-6)
 
 
+
+@pytest.mark.parametrize("compiled", [True, False])
+def test_dense_times_one_vector_is_the_float64_product(compiled, monkeypatch):
+    """DenseMatrix.times of one vector (the closure's Sinkhorn passes) takes the
+    compiled product when numba is there, numpy's blocks otherwise: both the
+    float64 product of the float32 G."""
+    from interleaved_radiosity.solver.transport import dense, kernels
+    monkeypatch.setattr(kernels, "AVAILABLE", compiled and kernels.AVAILABLE)
+    rng = np.random.default_rng(3)
+    n = 700
+    G = rng.uniform(0.0, 1e-3, (n, n)).astype(np.float32)
+    x = rng.uniform(0.5, 1.5, n)
+    got = dense.DenseMatrix(G).times(x)
+    assert got.shape == (n,)
+    np.testing.assert_allclose(got, G.astype(np.float64) @ x, rtol=1e-12)
+
 def test_enclosed_rows_six_percent_off_either_way_reach_one():
     """The near field leaves single rows of books and shelves about 6% either
     side of 1 (p10 / p90 on the 10k floor), with their mean within 0.5% of it.

@@ -289,6 +289,7 @@ def _report(prep, result, written, single, warnings, t_write):
         "bvh": st.get("bvh"),
         "form_factors": st.get("form_factors"),
         "links": st.get("links"),
+        "enclosed": st.get("enclosed"),
         "direct_light": st.get("direct_light"),
         "preview": st.get("preview"),
         "iterations": st.get("iterations"),

@@ -68,6 +68,11 @@ class DenseMatrix(Rows):
         product = self._product()
         if product is not None and X.ndim == 2:
             return product(0, self.n, X)
+        if product is not None and X.ndim == 1:
+            # one vector (the enclosed rows' Sinkhorn passes and row sums): the compiled
+            # three-column product, which reads G once as one column would; numpy's
+            # float64 copy of each block is 5x slower (0.48 s against 0.085 s at 8,000)
+            return product(0, self.n, np.repeat(np.asarray(X, np.float64)[:, None], 3, 1))[:, 0]
         out = np.empty((self.n,) + X.shape[1:])
         for lo in range(0, self.n, block):
             out[lo:lo + block] = self.G[lo:lo + block].astype(np.float64) @ X
