@@ -188,6 +188,6 @@ def close_or_cap(rows, area, closure_correction, closed_tol, find_enclosed=None)
         rows.scale_symmetric(np.where(over, 1.0 / np.maximum(sums, 1.0), 1.0))
     # Counted from the rows' own sums: every row over 1 ends at 1 (the closure's target
     # for it, or the cap). After the closure, what is over 1 is its Sinkhorn's residual
-    # (1e-7 .. 1e-3 after six passes), and a count of that flipped with the scene's
+    # (from 1e-8 up to 0.8% after six passes on the random rooms), and a count of that flipped with the scene's
     # scale (359 against 360 rows, with no difference in the bake beyond 2e-7)
     return Treated(active, closed, False, n_enclosed, seconds, int((raw > 1.0 + ROUNDING).sum()), sums, raw)
