@@ -182,6 +182,28 @@ def test_enclosed_rows_of_the_full_matrix_sum_to_one_too(furnished_box):
     assert got.max() <= 1 + 1e-6
 
 
+
+def test_enclosed_rows_of_the_float16_tiles_sum_to_one_too(furnished_box):
+    """The same box with a budget that fits the float16 tiles but not float32:
+    the tiles' scale_symmetric multiplies their weight vector, so rows go up
+    as well as down there too, and the enclosed rows reach 1 as the float32
+    matrix's do."""
+    from interleaved_radiosity.solver.transport.packed import PackedMatrix, packed_bytes
+    arr, _ = furnished_box
+    dense = Solver(arr, SolveOptions(storage="matrix", corner_gather=False))
+    el = dense.elements
+    n, A = el.n, el.area
+    budget = (packed_bytes(n) + 4 * n * n) / 2 / 2**20
+    s = Solver(arr, SolveOptions(storage="matrix", corner_gather=False, cache_memory_mb=budget))
+    assert isinstance(s.rows, PackedMatrix)
+    raw = dense.ff.G_row_sums / A
+    enc = enclosed(el, s.visibility) & (s.ff.open_frac >= 1) & (np.abs(raw - 1) < ENCLOSED_BAND)
+    assert enc.sum() >= 600 and s.rows_enclosed == enc.sum()
+    got = s.rows.row_sums(A)
+    mean_off = (A[enc] * np.abs(got[enc] - 1)).sum() / A[enc].sum()
+    assert mean_off < 2e-4, mean_off
+    assert got.max() <= 1 + 1e-6
+
 def test_dense_scale_symmetric_scales_rows_up_as_well_as_down():
     """DenseMatrix.scale_symmetric with a few entries of c over 1 (the enclosed
     rows' closure raises rows): G_ij c_i c_j for every pair, not only c < 1."""
