@@ -268,6 +268,7 @@ class Solver:
                     "on demand, which is much slower; use a larger Max Element Size "
                     "(or raise the cache: cache_memory_mb)")
             return ff
+        self.ff_open_frac = ff.open_frac
         self._close_or_cap(rows)
         return rows
 
@@ -287,15 +288,18 @@ class Solver:
         return "hierarchy" if n > HIERARCHY_FROM or not fits_packed else "matrix"
 
     def _close_or_cap(self, rows):
-        """Closed rooms made to sum to 1, the hierarchy's enclosed rows to 1, rows
-        over 1 scaled down (closure.close_or_cap); the report's counts and the
-        error bound's largest row sum from what it did."""
+        """Closed rooms made to sum to 1, the enclosed rows to 1, rows over 1
+        scaled down (closure.close_or_cap); the report's counts and the error
+        bound's largest row sum from what it did. The enclosed rows' closure
+        serves the full matrix as it does the hierarchy: the cap alone cut only
+        the rows over 1 and their neighbours with them, a one-signed loss (the
+        imported 10k floor's furniture 3-5% dark against Cycles on the matrix,
+        1-2% on the hierarchy; benchmarks/README.md, session 11)."""
         el = self.elements
-        find = None
-        if self.storage == "hierarchy":
-            # `open_frac` < 1 elements (covered: their G counts the open part) are left to the cap
-            def find(among):
-                return enclosed(el, self.visibility, among=among & (self.ff_open_frac >= 1.0))
+
+        # `open_frac` < 1 elements (covered: their G counts the open part) are left to the cap
+        def find(among):
+            return enclosed(el, self.visibility, among=among & (self.ff_open_frac >= 1.0))
         # the hierarchy's row sums carry its links' error (about 1%, docs/solver.md)
         tr = close_or_cap(rows, el.area, self.options.closure_correction,
                           HIERARCHY_CLOSED_TOL if self.storage == "hierarchy" else CLOSED_TOL, find)
@@ -306,7 +310,7 @@ class Solver:
         if tr.normalised:
             self._row_sum_max = 1.0 + ROW_SUM_ROUNDING
             return
-        s = tr.sums
+        s = tr.raw              # the warning is about the geometry: the sums before the closure
         if s.max() > 1 + ROW_SUM_WARN:
             # quadrature next to contact gives rows slightly over 1; coincident or
             # overlapping copies of geometry up to 2 (each sees the room through the other)
@@ -314,7 +318,7 @@ class Solver:
                 f"{int((s > 1 + ROW_SUM_WARN).sum())} element(s) see more than their whole "
                 f"hemisphere (form-factor row sums up to {s.max():.3f}): coincident or "
                 "overlapping faces? Their form factors were scaled down to sum to 1")
-        self._row_sum_max = float(min(s.max(), 1.0 + ROW_SUM_ROUNDING))
+        self._row_sum_max = float(min(tr.sums.max(), 1.0 + ROW_SUM_ROUNDING))
 
     def _reference(self):
         """The reference solution, timed apart from the bake: the exact solve of the

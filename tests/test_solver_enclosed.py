@@ -160,6 +160,50 @@ def test_the_closure_s_passes_leave_less_than_as_many_square_root_passes():
     assert res[2 / 3] < 0.5 * res[0.5], res
 
 
+def test_enclosed_rows_of_the_full_matrix_sum_to_one_too(furnished_box):
+    """The same box on the full matrix: its enclosed rows closed to 1 as the
+    hierarchy's are (before, the matrix had the cap alone: the imported 10k
+    floor's furniture 3-5% dark against Cycles, benchmarks/README.md,
+    session 11)."""
+    arr, _ = furnished_box
+    s = Solver(arr, SolveOptions(storage="matrix", corner_gather=False))
+    assert s.storage == "matrix" and not s.closed
+    el = s.elements
+    A = el.area
+    assert s.ff.G_row_sums is not None        # the matrix's own row sums before the closure
+    raw = s.ff.G_row_sums / A
+    got = s.rows.row_sums(A)
+    enc = enclosed(el, s.visibility) & (s.ff.open_frac >= 1) & (np.abs(raw - 1) < ENCLOSED_BAND)
+    assert enc.sum() >= 600 and s.rows_enclosed == enc.sum()
+    mean_off = (A[enc] * np.abs(got[enc] - 1)).sum() / A[enc].sum()
+    raw_off = (A[enc] * np.abs(raw[enc] - 1)).sum() / A[enc].sum()
+    assert raw_off > 5 * mean_off, (raw_off, mean_off)
+    assert mean_off < 2e-4, (mean_off, raw_off)
+    assert got.max() <= 1 + 1e-6
+
+
+
+def test_enclosed_rows_of_the_float16_tiles_sum_to_one_too(furnished_box):
+    """The same box with a budget that fits the float16 tiles but not float32:
+    the tiles' scale_symmetric multiplies their weight vector, so rows go up
+    as well as down there too, and the enclosed rows reach 1 as the float32
+    matrix's do."""
+    from interleaved_radiosity.solver.transport.packed import PackedMatrix, packed_bytes
+    arr, _ = furnished_box
+    dense = Solver(arr, SolveOptions(storage="matrix", corner_gather=False))
+    el = dense.elements
+    n, A = el.n, el.area
+    budget = (packed_bytes(n) + 4 * n * n) / 2 / 2**20
+    s = Solver(arr, SolveOptions(storage="matrix", corner_gather=False, cache_memory_mb=budget))
+    assert isinstance(s.rows, PackedMatrix)
+    raw = dense.ff.G_row_sums / A
+    enc = enclosed(el, s.visibility) & (s.ff.open_frac >= 1) & (np.abs(raw - 1) < ENCLOSED_BAND)
+    assert enc.sum() >= 600 and s.rows_enclosed == enc.sum()
+    got = s.rows.row_sums(A)
+    mean_off = (A[enc] * np.abs(got[enc] - 1)).sum() / A[enc].sum()
+    assert mean_off < 2e-4, mean_off
+    assert got.max() <= 1 + 1e-6
+
 def test_dense_scale_symmetric_scales_rows_up_as_well_as_down():
     """DenseMatrix.scale_symmetric with a few entries of c over 1 (the enclosed
     rows' closure raises rows): G_ij c_i c_j for every pair, not only c < 1."""
@@ -175,6 +219,22 @@ def test_dense_scale_symmetric_scales_rows_up_as_well_as_down():
     D.scale_symmetric(c)
     assert np.allclose(D.G, G * np.outer(c, c).astype(np.float32), rtol=1e-6)
 
+
+
+@pytest.mark.parametrize("compiled", [True, False])
+def test_dense_times_one_vector_is_the_float64_product(compiled, monkeypatch):
+    """DenseMatrix.times of one vector (the closure's Sinkhorn passes) takes the
+    compiled product when numba is there, numpy's blocks otherwise: both the
+    float64 product of the float32 G."""
+    from interleaved_radiosity.solver.transport import dense, kernels
+    monkeypatch.setattr(kernels, "AVAILABLE", compiled and kernels.AVAILABLE)
+    rng = np.random.default_rng(3)
+    n = 700
+    G = rng.uniform(0.0, 1e-3, (n, n)).astype(np.float32)
+    x = rng.uniform(0.5, 1.5, n)
+    got = dense.DenseMatrix(G).times(x)
+    assert got.shape == (n,)
+    np.testing.assert_allclose(got, G.astype(np.float64) @ x, rtol=1e-12)
 
 def test_enclosed_rows_six_percent_off_either_way_reach_one():
     """The near field leaves single rows of books and shelves about 6% either

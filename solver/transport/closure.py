@@ -25,6 +25,10 @@ CLOSED_TOL = 1e-3
 # Row sums at most this: the element sees (almost) nothing and takes no part
 # in the closure (nor gathers, nor counts in the convergence measure).
 SEES_NOTHING = 1e-3
+# A row within this of 1 sums to 1 up to the float32 rounding of G (a few 1e-8
+# per row, and that much apart between two scales of one scene): close_enclosed's
+# Sinkhorn stops there, and the count of rows over 1 leaves such rows out.
+ROUNDING = 1e-6
 
 
 def row_sums(G, area):
@@ -127,7 +131,7 @@ def close_enclosed(product, area, sums, enclosed, active, iterations=ENCLOSED_IT
     area = np.asarray(area, float)
     close = enclosed & enclosed_candidates(sums, active, band)
     target = area * np.where(close, 1.0, np.minimum(sums, 1.0))
-    return sinkhorn(product, target, active, iterations=iterations, tol=1e-6, exponent=exponent,
+    return sinkhorn(product, target, active, iterations=iterations, tol=ROUNDING, exponent=exponent,
                     first=first), close
 
 
@@ -139,14 +143,15 @@ class Treated:
     normalised: bool        # ... and made to sum to 1 (closure_correction)
     enclosed: int           # rows scaled to 1 as enclosed (close_enclosed)
     enclosed_seconds: float | None   # the enclosed step's seconds (None: not run)
-    capped: int             # rows over 1, scaled down
+    capped: int             # rows whose own sum was over 1 (by more than ROUNDING): scaled to 1
     sums: np.ndarray        # the row sums of F before the cap
+    raw: np.ndarray         # ... and before the closure: the quadrature's own
 
 
 def close_or_cap(rows, area, closure_correction, closed_tol, find_enclosed=None):
     """Closed rooms: rows of F made to sum to exactly 1 (normalise_closed).
     Otherwise, given `find_enclosed(active)` ((n,) bool: the elements that see
-    geometry in every direction; the hierarchy's), those rows scaled to 1 and
+    geometry in every direction; both storages pass it), those rows scaled to 1 and
     the others to at most their sum (close_enclosed); then rows over 1 scaled
     down, G_ij c_i c_j with c = min(1, 1/s), so every row sums to <= 1 (the
     iteration can diverge otherwise). Both keep G symmetric. `rows` is a
@@ -155,7 +160,7 @@ def close_or_cap(rows, area, closure_correction, closed_tol, find_enclosed=None)
     area = np.asarray(area, float)
     g1 = None
     if find_enclosed is not None:
-        # the hierarchy's rows (row_sums is G 1 / A there): G 1 kept, the first Sinkhorn pass's own product
+        # G 1 kept: the first Sinkhorn pass's own product (and the row sums, G 1 / A)
         g1 = rows.times(np.ones(len(area)))
         sums = g1 / area
     else:
@@ -166,7 +171,8 @@ def close_or_cap(rows, area, closure_correction, closed_tol, find_enclosed=None)
     closed = is_closed(sums, tol=closed_tol)
     if closure_correction and closed:
         rows.normalise_closed(area, active=active)
-        return Treated(active, True, True, 0, None, 0, sums)
+        return Treated(active, True, True, 0, None, 0, sums, sums)
+    raw = sums
     n_enclosed, seconds = 0, None
     if closure_correction and find_enclosed is not None:
         t = time.perf_counter()
@@ -180,4 +186,8 @@ def close_or_cap(rows, area, closure_correction, closed_tol, find_enclosed=None)
     over = sums > 1.0
     if over.any():
         rows.scale_symmetric(np.where(over, 1.0 / np.maximum(sums, 1.0), 1.0))
-    return Treated(active, closed, False, n_enclosed, seconds, int(over.sum()), sums)
+    # Counted from the rows' own sums: every row over 1 ends at 1 (the closure's target
+    # for it, or the cap). After the closure, what is over 1 is its Sinkhorn's residual
+    # (from 1e-8 up to 0.8% after six passes on the random rooms), and a count of that flipped with the scene's
+    # scale (359 against 360 rows, with no difference in the bake beyond 2e-7)
+    return Treated(active, closed, False, n_enclosed, seconds, int((raw > 1.0 + ROUNDING).sum()), sums, raw)
