@@ -291,10 +291,9 @@ class Solver:
         """Closed rooms made to sum to 1, the enclosed rows to 1, rows over 1
         scaled down (closure.close_or_cap); the report's counts and the error
         bound's largest row sum from what it did. The enclosed rows' closure
-        serves the full matrix as it does the hierarchy: the cap alone cut only
-        the rows over 1 and their neighbours with them, a one-signed loss (the
-        imported 10k floor's furniture 3-5% dark against Cycles on the matrix,
-        1-2% on the hierarchy; benchmarks/README.md, session 11)."""
+        serves both storages: the cap alone cut only the rows over 1 and their
+        neighbours with them, a one-signed loss (benchmarks/README.md, "The full
+        matrix's enclosed rows")."""
         el = self.elements
 
         # `open_frac` < 1 elements (covered: their G counts the open part) are left to the cap

@@ -43,11 +43,9 @@ refinement makes the same links, only with fewer rays
 """
 from __future__ import annotations
 
-import os
-
 import numpy as np
 
-from ..transport.kernels import AVAILABLE
+from ..transport.kernels import AVAILABLE, cache_by_module
 
 AREA_TOL = 1e-9           # members' area sum against the rectangle's (relative)
 AXIS_TOL = 1e-12          # 1 - |n_a|: a normal along an axis
@@ -259,10 +257,7 @@ if AVAILABLE:
     import numba
     from numba import njit
 
-    _cache_dir_before = numba.config.CACHE_DIR
-    numba.config.CACHE_DIR = os.path.join(
-        _cache_dir_before or os.path.join(os.path.dirname(os.path.abspath(__file__)), "__pycache__", "numba"),
-        __name__)
+    _cache_dir_before = cache_by_module(__file__, __name__)
 
     @njit(nogil=True, cache=True, inline="always")
     def _first_above(a, i, j, x):

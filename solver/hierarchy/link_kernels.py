@@ -13,11 +13,9 @@ directory (kernels.py says why).
 """
 from __future__ import annotations
 
-import os
-
 import numpy as np
 
-from ..transport.kernels import AVAILABLE
+from ..transport.kernels import AVAILABLE, cache_by_module
 
 # codes of classify(): what becomes of a candidate pair
 DROP, SELF, CULL, ELEM, ACCEPT, SHAFT, SPLIT = range(7)
@@ -65,10 +63,7 @@ if AVAILABLE:
     import numba
     from numba import njit
 
-    _cache_dir_before = numba.config.CACHE_DIR
-    numba.config.CACHE_DIR = os.path.join(
-        _cache_dir_before or os.path.join(os.path.dirname(os.path.abspath(__file__)), "__pycache__", "numba"),
-        __name__)
+    _cache_dir_before = cache_by_module(__file__, __name__)
 
     _U_GOLDEN, _U_M1, _U_M2 = np.uint64(_GOLDEN), np.uint64(_M1), np.uint64(_M2)
     _S30, _S27, _S31, _S11 = np.uint64(30), np.uint64(27), np.uint64(31), np.uint64(11)

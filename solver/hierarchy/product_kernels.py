@@ -17,20 +17,15 @@ directory (kernels.py says why).
 """
 from __future__ import annotations
 
-import os
-
 import numpy as np
 
-from ..transport.kernels import AVAILABLE
+from ..transport.kernels import AVAILABLE, cache_by_module
 
 if AVAILABLE:
     import numba
     from numba import njit
 
-    _cache_dir_before = numba.config.CACHE_DIR
-    numba.config.CACHE_DIR = os.path.join(
-        _cache_dir_before or os.path.join(os.path.dirname(os.path.abspath(__file__)), "__pycache__", "numba"),
-        __name__)
+    _cache_dir_before = cache_by_module(__file__, __name__)
 
     @njit(nogil=True, cache=True)
     def pull(inner, child, centre, leaf, an, offset, X, W, M):

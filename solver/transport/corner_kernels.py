@@ -9,11 +9,9 @@ Cached on disk like kernels.py, each module name in its own cache directory
 """
 from __future__ import annotations
 
-import os
-
 import numpy as np
 
-from .kernels import AVAILABLE
+from .kernels import AVAILABLE, cache_by_module
 
 if AVAILABLE:
     import numba
@@ -21,10 +19,7 @@ if AVAILABLE:
 
     from .kernels import _contour
 
-    _cache_dir_before = numba.config.CACHE_DIR
-    numba.config.CACHE_DIR = os.path.join(
-        _cache_dir_before or os.path.join(os.path.dirname(os.path.abspath(__file__)), "__pycache__", "numba"),
-        __name__)
+    _cache_dir_before = cache_by_module(__file__, __name__)
 
     _GRID = 2.0 ** 40
 

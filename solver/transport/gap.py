@@ -269,17 +269,10 @@ def _patch_points(q, S, T):
 
 _COMPILED = kernels.AVAILABLE
 if _COMPILED:
-    import os
-
     import numba
     from numba import njit
 
-    # numba's cache by module name, as kernels.py keeps it (an installed extension's
-    # bl_ext.<repo>.interleaved_radiosity... and the checkout's would load each other's entries)
-    _cache_dir_before = numba.config.CACHE_DIR
-    numba.config.CACHE_DIR = os.path.join(
-        _cache_dir_before or os.path.join(os.path.dirname(os.path.abspath(__file__)), "__pycache__", "numba"),
-        __name__)
+    _cache_dir_before = kernels.cache_by_module(__file__, __name__)
 
     @njit(nogil=True, cache=True)
     def _patch_points_jit(q, S, T, pts, jac):

@@ -69,20 +69,26 @@ def status() -> str:
     return f"compiled kernels (numba {numba.__version__})" if AVAILABLE else f"numpy, no compiled kernels: {REASON}"
 
 
+def cache_by_module(file, name):
+    """Points numba's on-disk cache at module `name`'s own directory for the
+    kernels decorated next (the directory is fixed when a kernel is decorated),
+    and returns the setting to put back after them. Call only when AVAILABLE.
+    numba keys its cache by source file, but a cached kernel rebuilds its
+    globals by module name: the same file imported as
+    `interleaved_radiosity.solver.transport.kernels` (the venv, the CLI) and as
+    `bl_ext.<repo>.interleaved_radiosity.solver.transport.kernels` (an installed
+    extension) would load each other's entries and fail with "No module named
+    ..." where only one name imports. The directory is under NUMBA_CACHE_DIR if
+    the user set one, else next to `file`."""
+    before = numba.config.CACHE_DIR
+    numba.config.CACHE_DIR = os.path.join(
+        before or os.path.join(os.path.dirname(os.path.abspath(file)), "__pycache__", "numba"), name)
+    return before
+
+
 if AVAILABLE:
     _f32 = np.float32
-    # numba keys its on-disk cache by source file, but a cached kernel
-    # rebuilds its globals by module name: the same file imported as
-    # `interleaved_radiosity.solver.transport.kernels` (the venv, the CLI) and as
-    # `bl_ext.<repo>.interleaved_radiosity.solver.transport.kernels` (an installed
-    # extension) would load each other's entries and fail with "No module named ..."
-    # where only one name imports. So each module
-    # name gets its own cache directory (under NUMBA_CACHE_DIR if the user
-    # set one, else next to this file); it is fixed when a kernel is decorated.
-    _cache_dir_before = numba.config.CACHE_DIR
-    numba.config.CACHE_DIR = os.path.join(
-        _cache_dir_before or os.path.join(os.path.dirname(os.path.abspath(__file__)), "__pycache__", "numba"),
-        __name__)
+    _cache_dir_before = cache_by_module(__file__, __name__)
 
     @njit(nogil=True, cache=True)
     def _p16(f, a, b):
