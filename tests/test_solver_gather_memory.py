@@ -137,3 +137,21 @@ def test_the_emitter_kernels_are_the_numpy_sums():
     ck.emitter_near_pairs(p, emit, cen, diam, corners.KERNEL_RATIO, off, ni, nj)
     a, b = np.nonzero(near)
     assert np.array_equal(ni, a) and np.array_equal(nj, emit[b])
+
+
+def test_the_heaps_are_trimmed_before_every_block(box, monkeypatch):
+    """What a block frees in small buffers stays in the heaps, cut up between live
+    ones, unless handed back (allocator.trim): the 200k floor's resident crept by
+    ~55 MB over its 102 blocks (benchmarks/README.md, session 12). Each block now
+    starts with a trim, after the previous block's buffers are gone."""
+    from interleaved_radiosity.solver import allocator
+    s = box
+    monkeypatch.setattr(corners, "POINTS_PER_BLOCK", 128)
+    view = s.rows.gather_view(s.elements, s.ff)
+    events = []
+    monkeypatch.setattr(allocator, "trim", lambda: events.append("trim"))
+    corners.gather_corners(s.elements, s.visibility, view, s.lights, s.state.B, s.incident(), s.irradiance,
+                           view.near_pairs, s.ff.open_frac, on_block=lambda done, total: events.append(done))
+    blocks = [i for i, x in enumerate(events[:-1]) if x != "trim"]
+    assert len(blocks) >= 8
+    assert all(events[i + 1] == "trim" for i in blocks)

@@ -47,6 +47,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .. import allocator
 from . import corner_kernels, corner_select, emitter_picks, emitter_sums, extra_pairs, kernels, near_slope
 from .extra_pairs import gap_corners, wide_sources, with_gap_pairs, with_wide_pairs
 from .far_donor import buried_values, far_donors
@@ -534,6 +535,7 @@ def gather_corners(el, vis, rows, lights, B, H, direct, pairs, open_frac, point_
     for lo, hi in _blocks(start, e if at is None else e[at]):
         if on_block is not None and on_block(lo, todo):
             return None
+        allocator.trim()     # the last block's small buffers, freed into the heaps between live ones
         sl = slice(lo, hi) if at is None else at[lo:hi]
         Hp[sl], (li, lj, lf) = _gather_points(el, vis, rows, lights, B, H, direct, open_frac, p[sl], e[sl], start,
                                               members, point_emitters, emitter_share, gap, ef[sl], wide)
