@@ -72,7 +72,8 @@ STAGES = [(S, "build_elements", "elements"), (S, "Visibility", "visibility (bvh)
           (S.Solver, "_close_or_cap", "closure"), (S.Solver, "_start_iteration", "iteration start"),
           (S.Solver, "advance", "iterations"), (HG.GatherView, "far_sources", "  far sources"),
           (HG.GatherView, "prepare_far_sources", "  far-source table"),
-          (HM, "GatherView", "gather view"), (S, "gather_corners", "corners")]
+          (HM, "GatherView", "gather view"), (HG.GatherView, "times", "  emitter share"),
+          (S, "gather_corners", "corners")]
 
 
 def inventory(root, top=25, least=1 << 20):

@@ -155,3 +155,24 @@ def test_the_heaps_are_trimmed_before_every_block(box, monkeypatch):
     blocks = [i for i, x in enumerate(events[:-1]) if x != "trim"]
     assert len(blocks) >= 8
     assert all(events[i + 1] == "trim" for i in blocks)
+
+
+def test_the_emitters_product_comes_before_the_table_and_the_corner_arrays(box, monkeypatch):
+    """The hierarchy gives the emitters' share of each element's light by one
+    product, whose own buffers (~130 MB on the 200k floor) sat on top of the
+    far-source table and the corner arrays: the gather's peak, 995 MB there. It
+    now runs first, before any of them is made; the corners are the same."""
+    s = box
+    view = s.rows.gather_view(s.elements, s.ff)
+    args = (s.elements, s.visibility, view, s.lights, s.state.B, s.incident(), s.irradiance, view.near_pairs,
+            s.ff.open_frac)
+    before = corners.gather_corners(*args)
+    order = []
+    times, prepare, points = view.times, view.prepare_far_sources, corners.corner_points
+    monkeypatch.setattr(view, "times", lambda X: order.append("product") or times(X))
+    monkeypatch.setattr(view, "prepare_far_sources", lambda *a: order.append("table") or prepare(*a))
+    monkeypatch.setattr(corners, "corner_points", lambda el: order.append("points") or points(el))
+    after = corners.gather_corners(*args)
+    assert (s.elements.emission.max(1) > 0).any()
+    assert order == ["product", "table", "points"]
+    assert np.array_equal(before[0], after[0]) and np.array_equal(before[1], after[1])

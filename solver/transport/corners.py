@@ -503,6 +503,13 @@ def gather_corners(el, vis, rows, lights, B, H, direct, pairs, open_frac, point_
     stats: a dict given the corner points' count and how many were gathered.
     """
     is_emitter = el.emission.max(1) > 0
+    # storages without cheap entries (the hierarchy, hierarchy/gather.py) give
+    # every emitter's share of an element's light in one product; first, so that
+    # the product's own buffers (~130 MB on the 200k floor) come before the table
+    # and the corner arrays, not on top of them (where the 200k gather peaked)
+    emitter_share = None
+    if not getattr(rows, "entry_access", True) and is_emitter.any():
+        emitter_share = rows.times(B * is_emitter[:, None]) / el.area[:, None]
     # the hierarchy's: a table for the blocks, its orderings let go (first: its peak under no
     # corner array); Draft asks for its few gathered corners' elements only, in the blocks
     if hasattr(rows, "prepare_far_sources") and near_span is None:
@@ -510,11 +517,6 @@ def gather_corners(el, vis, rows, lights, B, H, direct, pairs, open_frac, point_
     p, e, index = corner_points(el)
     # the hierarchy's view gives its near pairs' CSR itself (GatherView.neighbours, int32)
     start, members = rows.neighbours() if hasattr(rows, "neighbours") else _neighbours(el.n, pairs)
-    # storages without cheap entries (the hierarchy, hierarchy/gather.py) give
-    # every emitter's share of an element's light in one product
-    emitter_share = None
-    if not getattr(rows, "entry_access", True) and is_emitter.any():
-        emitter_share = rows.times(B * is_emitter[:, None]) / el.area[:, None]
     # the corners in blocks: each block's pairs, targets and rays are freed
     # before the next (every corner's sums are its own: the same numbers)
     gap = gap_corners(el, rows, B, H, direct) if extra_pairs.GAP_SHARE is not None else None
