@@ -176,3 +176,20 @@ def test_the_emitters_product_comes_before_the_table_and_the_corner_arrays(box, 
     assert (s.elements.emission.max(1) > 0).any()
     assert order == ["product", "table", "points"]
     assert np.array_equal(before[0], after[0]) and np.array_equal(before[1], after[1])
+
+
+def test_the_far_donors_rays_are_built_a_chunk_of_corners_at_a_time(box, monkeypatch):
+    """far_donors traced every corner's ray to its centroid in one call (the rays
+    and their float64 frames for all of the 200k floor's 798k corners at once, on
+    top of the gather's arrays); a chunk at a time it finds the same donors."""
+    from interleaved_radiosity.solver.transport import far_donor
+    s, el = box, box.elements
+    p, e, index = corners.corner_points(el)
+    whole = far_donor.far_donors(el, s.visibility, p, e, index)
+    assert (whole != e).any()                       # some corner does take a donor
+    sizes, visible = [], s.visibility.visible
+    monkeypatch.setattr(far_donor, "CHUNK", 97, raising=False)
+    monkeypatch.setattr(s.visibility, "visible", lambda p_, *a, **k: sizes.append(len(p_)) or visible(p_, *a, **k))
+    chunked = far_donor.far_donors(el, s.visibility, p, e, index)
+    assert len(sizes) > len(e) // 97 and sizes[0] == 97
+    assert np.array_equal(whole, chunked)

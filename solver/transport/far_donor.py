@@ -21,6 +21,7 @@ from __future__ import annotations
 import numpy as np
 
 PLANE_TOL = 1e-6        # same plane: normals within this of each other and offsets within this of the diagonal
+CHUNK = 1 << 17         # corners whose centroid rays are built at once (~150 bytes a ray passing through)
 
 
 def far_donors(el, vis, p, e, index):
@@ -30,8 +31,13 @@ def far_donors(el, vis, p, e, index):
     donor = e.copy()
     if not len(e):
         return donor
-    n = el.normal[e]
-    blocked = np.flatnonzero(vis.visible(p, n, el.centroid[e], n) < 1)
+    # in chunks: every corner at once put ~120 MB of rays and their float64 frames on
+    # top of the gather's arrays (the 200k floor's 798k corners); each ray is its own
+    blocked = []
+    for lo in range(0, len(e), CHUNK):
+        n = el.normal[e[lo:lo + CHUNK]]
+        blocked.append(lo + np.flatnonzero(vis.visible(p[lo:lo + CHUNK], n, el.centroid[e[lo:lo + CHUNK]], n) < 1))
+    blocked = np.concatenate(blocked)
     if not len(blocked):
         return donor
     # each corner's vertex by position (faces exported flat carry their own copies
