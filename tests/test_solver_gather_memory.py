@@ -141,8 +141,8 @@ def test_the_emitter_kernels_are_the_numpy_sums():
 
 def test_the_heaps_are_trimmed_before_every_block(box, monkeypatch):
     """What a block frees in small buffers stays in the heaps, cut up between live
-    ones, unless handed back (allocator.trim): the 200k floor's resident crept by
-    ~55 MB over its 102 blocks (benchmarks/README.md, session 12). Each block now
+    ones, unless handed back (allocator.trim): the 200k floor's resident crept over
+    its blocks (benchmarks/README.md, session 12). Each block now
     starts with a trim, after the previous block's buffers are gone."""
     from interleaved_radiosity.solver import allocator
     s = box
@@ -159,9 +159,8 @@ def test_the_heaps_are_trimmed_before_every_block(box, monkeypatch):
 
 def test_the_emitters_product_comes_before_the_table_and_the_corner_arrays(box, monkeypatch):
     """The hierarchy gives the emitters' share of each element's light by one
-    product, whose own buffers (~130 MB on the 200k floor) sat on top of the
-    far-source table and the corner arrays: the gather's peak, 995 MB there. It
-    now runs first, before any of them is made; the corners are the same."""
+    product, whose own buffers sat on top of the far-source table and the corner
+    arrays. It now runs first, before any of them is made; the corners are the same."""
     s = box
     view = s.rows.gather_view(s.elements, s.ff)
     args = (s.elements, s.visibility, view, s.lights, s.state.B, s.incident(), s.irradiance, view.near_pairs,

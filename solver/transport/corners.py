@@ -505,8 +505,7 @@ def gather_corners(el, vis, rows, lights, B, H, direct, pairs, open_frac, point_
     is_emitter = el.emission.max(1) > 0
     # storages without cheap entries (the hierarchy, hierarchy/gather.py) give
     # every emitter's share of an element's light in one product; first, so that
-    # the product's own buffers (~130 MB on the 200k floor) come before the table
-    # and the corner arrays, not on top of them (where the 200k gather peaked)
+    # the product's own buffers come before the table and the corner arrays, not on top of them
     emitter_share = None
     if not getattr(rows, "entry_access", True) and is_emitter.any():
         emitter_share = rows.times(B * is_emitter[:, None]) / el.area[:, None]

@@ -21,7 +21,7 @@ from __future__ import annotations
 import numpy as np
 
 PLANE_TOL = 1e-6        # same plane: normals within this of each other and offsets within this of the diagonal
-CHUNK = 1 << 17         # corners whose centroid rays are built at once (~150 bytes a ray passing through)
+CHUNK = 1 << 17         # corners whose centroid rays are built at once (their rays and float64 frames)
 
 
 def far_donors(el, vis, p, e, index):
@@ -31,8 +31,8 @@ def far_donors(el, vis, p, e, index):
     donor = e.copy()
     if not len(e):
         return donor
-    # in chunks: every corner at once put ~120 MB of rays and their float64 frames on
-    # top of the gather's arrays (the 200k floor's 798k corners); each ray is its own
+    # in chunks: every corner at once put all their rays and frames on top of the
+    # gather's arrays, the 200k floor's peak (benchmarks/README.md, session 12); each ray is its own
     blocked = []
     for lo in range(0, len(e), CHUNK):
         n = el.normal[e[lo:lo + CHUNK]]
