@@ -1,0 +1,119 @@
+"""Is the full-matrix oracle dark? Its storages and the hierarchy side by side, per kind.
+
+    PYTHONPATH=. OPENBLAS_NUM_THREADS=1 .venv/bin/python -m benchmarks.oracle_storage --size 10000 \\
+        --runs dense,tiles,hierarchy
+    PYTHONPATH=. OPENBLAS_NUM_THREADS=1 .venv/bin/python -m benchmarks.oracle_storage --size 50000 \\
+        --runs tiles,hierarchy --mc 2000
+
+The same furnished floor, each run without the closure (as benchmarks.oracle_sweep):
+`dense` the full matrix as float32 (the 10k oracle), `tiles` the full matrix as
+float16 tiles (packed.py; the 50k oracle; forced at any size by a cache just
+big enough for them), `hierarchy` the default links. For each run: the row
+sums of F after the cap (per kind, area-weighted), the rows capped, the
+tiles' clipped entries, and the converged radiosity (tolerance 1e-5). Every run
+is compared with the first, signed: row sums, per-element p-error, per-kind
+energy. `--mc K`: a Monte Carlo row sum (cosine rays by Embree, the same
+sampler as benchmarks.hierarchy_rowsums) on K fully open elements, each run's
+row sums compared with it on those elements. Errors and counts do not depend
+on the load.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+
+import numpy as np
+
+from interleaved_radiosity.solver.iterate.error import perror
+from interleaved_radiosity.solver.options import SolveOptions
+from interleaved_radiosity.solver.solve import Solver
+from interleaved_radiosity.solver.transport.packed import packed_bytes
+
+from .floor_scene import furnished_floor
+from .hierarchy_rowsums import monte_carlo
+
+BASE = dict(tolerance=1e-5, corner_gather=False, closure_correction=False)
+
+
+def options(run, n):
+    if run == "dense":
+        return SolveOptions(storage="matrix", **BASE)
+    if run == "tiles":
+        # over the tiles' bytes, under the float32 matrix's: FormFactors picks the tiles
+        mb = packed_bytes(n) / 2**20 * 1.05 + 1
+        assert mb * 2**20 < 4 * n * n, "too small for the tiles to be chosen over float32"
+        return SolveOptions(storage="matrix", cache_memory_mb=mb, **BASE)
+    if run == "hierarchy":
+        return SolveOptions(storage="hierarchy", **BASE)
+    raise ValueError(run)
+
+
+def by_kind(kind, w, x):
+    return {k: round(float((w[kind == k] * x[kind == k]).sum() / w[kind == k].sum()), 5) for k in sorted(set(kind))}
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--size", type=int, default=10000)
+    ap.add_argument("--runs", default="dense,tiles,hierarchy")
+    ap.add_argument("--mc", type=int, default=0, help="elements for the Monte Carlo row sums (0: none)")
+    ap.add_argument("--rays", type=int, default=1024)
+    ap.add_argument("--save", help="npz of each run's row sums and radiosity")
+    a = ap.parse_args(argv)
+    floor = furnished_floor(a.size)
+    first = None
+    mc_idx = mc = None
+    saved = {}
+    for run in a.runs.split(","):
+        t = time.perf_counter()
+        s = Solver(floor.arrays, options(run, a.size if first is None else first["n"]))
+        s.advance()
+        el = s.elements
+        A = el.area
+        kind = np.asarray(floor.object_kind)[floor.face_object[el.face]]
+        sums = s.rows.row_sums(A)
+        B = s.result().radiosity
+        out = {"size": a.size, "run": run, "elements": el.n, "storage_class": type(s.rows).__name__,
+               "rows_capped": int(s.rows_capped), "clipped": int(getattr(s.rows, "clipped", 0)),
+               "rowsum_mean": round(float(A @ sums / A.sum()), 6), "rowsum_kinds": by_kind(kind, A, sums)}
+        if a.mc and mc_idx is None:
+            rng = np.random.default_rng(0)
+            cand = np.flatnonzero((s.ff_open_frac >= 1) & (sums > 1e-3))
+            mc_idx = np.sort(rng.choice(cand, min(a.mc, len(cand)), replace=False))
+            names, label = np.unique(kind, return_inverse=True)
+            mc = monte_carlo(el, s.visibility, mc_idx, a.rays, label, len(names))[0].sum(1)
+            out["mc_mean"] = round(float(A[mc_idx] @ mc / A[mc_idx].sum()), 6)
+            saved["mc_idx"], saved["mc"] = mc_idx, mc
+        if mc_idx is not None:
+            w = A[mc_idx]
+            d = sums[mc_idx] - mc
+            out["rowsum_minus_mc"] = round(float(w @ d / w.sum()), 6)
+            out["rowsum_minus_mc_kinds"] = by_kind(kind[mc_idx], w, d)
+        if first is None:
+            first = {"n": el.n, "A": A, "B": B, "sums": sums, "kind": kind, "run": run}
+        else:
+            assert el.n == first["n"] and np.allclose(A, first["A"]), "the runs' elements differ"
+            W = A / A.sum()
+            out["against"] = first["run"]
+            out["rowsum_minus_first"] = round(float(W @ (sums - first["sums"])), 7)
+            out["rowsum_minus_first_kinds"] = by_kind(kind, A, sums - first["sums"])
+            p = perror(B, first["B"], A).mean(1)
+            out["signed"] = round(float(W @ p), 5)
+            out["mean"] = round(float(W @ np.abs(perror(B, first["B"], A)).mean(1)), 5)
+            w = A[:, None]
+            out["energy_kinds"] = {k: round(float((w[kind == k] * B[kind == k]).sum()
+                                                  / (w[kind == k] * first["B"][kind == k]).sum() - 1), 5)
+                                   for k in sorted(set(kind))}
+        saved[f"{run}_sums"], saved[f"{run}_B"] = sums, B
+        out["seconds"] = round(time.perf_counter() - t, 1)
+        out["load"] = round(os.getloadavg()[0], 1)
+        print(json.dumps(out), flush=True)
+        del s
+    if a.save:
+        np.savez(a.save, **saved)
+
+
+if __name__ == "__main__":
+    main()
