@@ -22,10 +22,12 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import sys
 import time
 
 import numpy as np
 
+import interleaved_radiosity.solver.solve  # noqa: F401  (the module, not the package's function of that name)
 from interleaved_radiosity.solver.iterate.error import perror
 from interleaved_radiosity.solver.options import SolveOptions
 from interleaved_radiosity.solver.solve import Solver
@@ -33,6 +35,20 @@ from interleaved_radiosity.solver.transport.packed import packed_bytes
 
 from .floor_scene import furnished_floor
 from .hierarchy_rowsums import monte_carlo
+
+_TREATED = []
+
+
+def _recording(orig):
+    def close_or_cap(*args, **kw):
+        tr = orig(*args, **kw)
+        _TREATED.append(tr)
+        return tr
+    return close_or_cap
+
+
+SV = sys.modules["interleaved_radiosity.solver.solve"]
+SV.close_or_cap = _recording(SV.close_or_cap)      # the raw row sums, before the cap
 
 BASE = dict(tolerance=1e-5, corner_gather=False, closure_correction=False)
 
@@ -75,9 +91,13 @@ def main(argv=None):
         kind = np.asarray(floor.object_kind)[floor.face_object[el.face]]
         sums = s.rows.row_sums(A)
         B = s.result().radiosity
+        raw = _TREATED[-1].raw
         out = {"size": a.size, "run": run, "elements": el.n, "storage_class": type(s.rows).__name__,
                "rows_capped": int(s.rows_capped), "clipped": int(getattr(s.rows, "clipped", 0)),
-               "rowsum_mean": round(float(A @ sums / A.sum()), 6), "rowsum_kinds": by_kind(kind, A, sums)}
+               "rowsum_mean": round(float(A @ sums / A.sum()), 6), "rowsum_kinds": by_kind(kind, A, sums),
+               "raw_mean": round(float(A @ raw / A.sum()), 6), "raw_kinds": by_kind(kind, A, raw),
+               "raw_over_1_share": round(float(A[raw > 1].sum() / A.sum()), 4),
+               "raw_excess_mean": round(float(A @ np.maximum(raw - 1, 0) / A.sum()), 6)}
         if a.mc and mc_idx is None:
             rng = np.random.default_rng(0)
             cand = np.flatnonzero((s.ff_open_frac >= 1) & (sums > 1e-3))
