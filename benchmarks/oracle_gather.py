@@ -72,7 +72,9 @@ def main(argv=None):
     B0 = idx = None
     for storage in ("matrix", "hierarchy"):
         t = time.perf_counter()
-        s = Solver(floor.arrays, SolveOptions(storage=storage, **BASE))
+        s = Solver(floor.arrays, SolveOptions(storage=storage, **BASE), defer=True)
+        E = s.initial.sum(1)          # the lamps' exitance: its gather is the first bounce
+        s.build()
         s.advance()
         el, rows = s.elements, s.rows
         A = el.area
@@ -85,11 +87,16 @@ def main(argv=None):
             idx = np.sort(rng.choice(cand, min(a.mc, len(cand)), replace=False))
             names, label = np.unique(kind, return_inverse=True)
             mc = monte_carlo(el, s.visibility, idx, a.rays, label, len(names), B0)[1]
+            mcE = monte_carlo(el, s.visibility, idx, a.rays, label, len(names), E, seed=2)[1]
         w = A[idx]
         capped = rows.times(B0)[idx] / A[idx]
         raw = uncapped(rows, B0)
         raw = None if raw is None else raw[idx] / A[idx]
-        out = {"size": a.size, "storage": type(rows).__name__, "elements": el.n, "sampled": len(idx),
+        capE = rows.times(E)[idx] / A[idx]
+        rawE = uncapped(rows, E)
+        out = {"first_bounce_capped_vs_mc": rel(kind[idx], w, capE, mcE),
+               "first_bounce_uncapped_vs_mc": None if rawE is None else rel(kind[idx], w, rawE[idx] / A[idx], mcE)}
+        out = {**out, "size": a.size, "storage": type(rows).__name__, "elements": el.n, "sampled": len(idx),
                "rays": a.rays, "gather_capped_vs_mc": rel(kind[idx], w, capped, mc),
                "gather_uncapped_vs_mc": None if raw is None else rel(kind[idx], w, raw, mc)}
         if isinstance(rows, PackedMatrix) and a.rows:
