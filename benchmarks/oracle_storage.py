@@ -12,7 +12,9 @@ big enough for them), `hierarchy` the default links. For each run: the row
 sums of F after the cap (per kind, area-weighted), the rows capped, the
 tiles' clipped entries, and the converged radiosity (tolerance 1e-5). Every run
 is compared with the first, signed: row sums, per-element p-error, per-kind
-energy. `--mc K`: a Monte Carlo row sum (cosine rays by Embree, the same
+energy, and the same split by quarters of the area, darkest first by the
+first run's radiosity (`--quarters NPZ` computes that split of a saved run
+without running anything). `--mc K`: a Monte Carlo row sum (cosine rays by Embree, the same
 sampler as benchmarks.hierarchy_rowsums) on K fully open elements, each run's
 row sums compared with it on those elements. Errors and counts do not depend
 on the load.
@@ -24,6 +26,7 @@ import json
 import os
 import sys
 import time
+from dataclasses import replace
 
 import numpy as np
 
@@ -70,6 +73,39 @@ def by_kind(kind, w, x):
     return {k: round(float((w[kind == k] * x[kind == k]).sum() / w[kind == k].sum()), 5) for k in sorted(set(kind))}
 
 
+def quarters(A, B, R, kind):
+    """Signed p-error (channel mean) of B against R by quarters of the area,
+    darkest first by R (lamps aside): each quarter's own mean, its share of the
+    whole mean, its energy; and the darkest quarter's shares per kind."""
+    p = perror(B, R, A).mean(1)
+    m = kind != "lamps"
+    lum = R.sum(1)
+    o = np.argsort(lum[m])
+    cw = np.cumsum(A[m][o])
+    cw /= cw[-1]
+    band = np.digitize(lum, [lum[m][o][np.searchsorted(cw, q)] for q in (0.25, 0.5, 0.75)])
+    tot = (A * m).sum()
+    out = []
+    for b in range(4):
+        w = A * (m & (band == b))
+        out.append({"signed": round(float(w @ p / w.sum()), 5), "share": round(float(w @ p / tot), 5),
+                    "energy": round(float((w[:, None] * B).sum() / (w[:, None] * R).sum() - 1), 5)})
+    d = m & (band == 0)
+    return {"quarters": out,
+            "darkest_kinds_share": {k: round(float((A * d * (kind == k)) @ p / tot), 5) for k in sorted(set(kind[m]))}}
+
+
+def from_saved(size, path, against):
+    """quarters() of a saved run (--save) against another of its runs."""
+    floor = furnished_floor(size)
+    s = Solver(floor.arrays, options("hierarchy", size), defer=True)     # the same elements, no links
+    el = s.elements
+    kind = np.asarray(floor.object_kind)[floor.face_object[el.face]]
+    d = np.load(path)
+    print(json.dumps({"size": size, "saved": path, "against": against,
+                      **quarters(el.area, d["hierarchy_B"], d[f"{against}_B"], kind)}))
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--size", type=int, default=10000)
@@ -77,14 +113,22 @@ def main(argv=None):
     ap.add_argument("--mc", type=int, default=0, help="elements for the Monte Carlo row sums (0: none)")
     ap.add_argument("--rays", type=int, default=1024)
     ap.add_argument("--save", help="npz of each run's row sums and radiosity")
+    ap.add_argument("--link-tolerance", type=float, help="the hierarchy run's link_tolerance")
+    ap.add_argument("--quarters", help="a saved npz: the hierarchy's quarters() against --against, nothing run")
+    ap.add_argument("--against", default="tiles")
     a = ap.parse_args(argv)
+    if a.quarters:
+        return from_saved(a.size, a.quarters, a.against)
     floor = furnished_floor(a.size)
     first = None
     mc_idx = mc = None
     saved = {}
     for run in a.runs.split(","):
         t = time.perf_counter()
-        s = Solver(floor.arrays, options(run, a.size if first is None else first["n"]))
+        o = options(run, a.size if first is None else first["n"])
+        if run == "hierarchy" and a.link_tolerance:
+            o = replace(o, link_tolerance=a.link_tolerance)
+        s = Solver(floor.arrays, o)
         s.advance()
         el = s.elements
         A = el.area
@@ -123,6 +167,9 @@ def main(argv=None):
             out["signed"] = round(float(W @ p), 5)
             out["mean"] = round(float(W @ np.abs(perror(B, first["B"], A)).mean(1)), 5)
             w = A[:, None]
+            lit = A * (kind != "lamps")          # the lamps' own exitance would dilute it
+            out["energy"] = round(float((lit @ B).sum() / (lit @ first["B"]).sum() - 1), 5)
+            out.update(quarters(A, B, first["B"], kind))
             out["energy_kinds"] = {k: round(float((w[kind == k] * B[kind == k]).sum()
                                                   / (w[kind == k] * first["B"][kind == k]).sum() - 1), 5)
                                    for k in sorted(set(kind))}
