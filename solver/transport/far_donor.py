@@ -35,8 +35,9 @@ def far_donors(el, vis, p, e, index):
     # gather's arrays, the 200k floor's peak (benchmarks/README.md, session 12); each ray is its own
     blocked = []
     for lo in range(0, len(e), CHUNK):
-        n = el.normal[e[lo:lo + CHUNK]]
-        blocked.append(lo + np.flatnonzero(vis.visible(p[lo:lo + CHUNK], n, el.centroid[e[lo:lo + CHUNK]], n) < 1))
+        ec = e[lo:lo + CHUNK]
+        n = el.normal[ec]
+        blocked.append(lo + np.flatnonzero(vis.visible(p[lo:lo + CHUNK], n, el.centroid[ec], n) < 1))
     blocked = np.concatenate(blocked)
     if not len(blocked):
         return donor
